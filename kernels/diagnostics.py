@@ -1,0 +1,52 @@
+"""Device-side reductions for conservation monitors (no host synchronisation until read).
+
+Totals are accumulated in float64 whatever the state's precision. Layout of the output vector:
+
+    0 sum_p (rho_p - rho0) v_p / h^d      (mass perturbation, in units of rho0-free lattice mass)
+    1..3 sum_p m_p u_p / h^d              (momentum, padded with 0 in 2D)
+    4 sum_p m_p |u_p|^2 / (2 h^d)         (kinetic energy)
+    5 max_p |u_p|^2
+    6 number of non-finite values in (d, u, drho0, eps_v)
+"""
+
+from functools import lru_cache
+
+import warp as wp
+
+TOTALS_SIZE = 7
+
+
+@lru_cache(maxsize=None)
+def totals_kernel(dim: int, dtype):
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def reduce_totals(
+        rho0: dtype,
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+        totals: wp.array(dtype=wp.float64),
+    ):
+        p = wp.tid()
+        up = u[p]
+        dr = drho0[p]
+        m = wp.float64(rho0) + wp.float64(dr)  # mass / h^d
+        wp.atomic_add(totals, 0, wp.float64(dr))
+        u2 = wp.float64(0.0)
+        bad = int(0)
+        for a in range(dim):
+            ua = wp.float64(up[a])
+            wp.atomic_add(totals, 1 + a, m * ua)
+            u2 = u2 + ua * ua
+            if not wp.isfinite(up[a]) or not wp.isfinite(d[p][a]):
+                bad += 1
+        wp.atomic_add(totals, 4, wp.float64(0.5) * m * u2)
+        wp.atomic_max(totals, 5, u2)
+        if not wp.isfinite(dr) or not wp.isfinite(eps_v[p]):
+            bad += 1
+        if bad > 0:
+            wp.atomic_add(totals, 6, wp.float64(bad))
+
+    return reduce_totals

@@ -1,0 +1,179 @@
+"""M4' remeshing (Hieber & Koumoutsakos 2008, Eq. 16-17), periodic, in perturbation form.
+
+Each particle scatters its mass and momentum to the 4^d nodes around it with tensor-product M4'
+weights W_pj. Quantities are scattered divided by h^d, and mass as a perturbation about rho0:
+
+    node_drho[j] = sum_p [ drho0_p W_pj + rho0 (W_pj - delta_pj) ]   = sum_p m_p W_pj / h^d - rho0
+    node_mom[j]  = sum_p (rho0 + drho0_p) u_p W_pj                  = sum_p m_p u_p W_pj / h^d
+
+Since every node is the home node of exactly one particle, sum_p delta_pj = 1 and the first line is
+exact; but it is formed from small numbers only (W_pj - delta_pj is small for a particle near its
+node and is computed without cancellation), so float32 keeps the density perturbation's precision.
+
+Two finalisations, chosen per scene:
+
+* ``m4p`` (plain, exactly conservative): rho_j = rho0 + node_drho[j], u_j = node_mom[j] / rho_j.
+  Plain M4' weights sum to one over the nodes and conserve the moments of order 0, 1 and 2, so
+  total mass and momentum are conserved to rounding.
+* ``m4p-eq17`` (the paper's volume normalisation, Eq. 17): every quantity is divided by the
+  scattered volume, node_dvol[j] = sum_p [eps_p W_pj + (W_pj - delta_pj)] = sum_p v_p W_pj / h^d - 1,
+  so rho_j = (rho0 + node_drho) / (1 + node_dvol). The velocity is unchanged (mass and momentum share
+  the factor). Consistent, but total mass drifts when particle volumes do not tile space.
+
+New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisation zeroes the node
+buffers it has read, so the next scatter needs no separate clearing pass.
+"""
+
+from functools import lru_cache
+
+import warp as wp
+
+from .neighbours import lattice_funcs
+from .smoothing import smoothing_funcs
+
+REMESH_SCHEMES = ("m4p", "m4p-eq17")
+
+
+@lru_cache(maxsize=None)
+def remesh_kernels(dim: int, dtype, scheme: str):
+    """remesh_scatter_m4p and remesh_finalize for one configuration (cached)."""
+    if scheme not in REMESH_SCHEMES:
+        raise ValueError(f"remesh scheme must be one of {REMESH_SCHEMES}, got {scheme!r}")
+    eq17 = scheme == "m4p-eq17"
+    lf = lattice_funcs(dim, dtype)
+    sf = smoothing_funcs(dtype)
+    vec = lf.vec
+    vec4 = wp.types.vector(4, dtype)
+
+    @wp.func
+    def axis_weights(delta: dtype):
+        """Base offset, the 4 M4' weights of one axis, the home node's slot (or -1) and its defect."""
+        base = int(wp.floor(delta)) - 1
+        w = vec4()
+        for a in range(4):
+            w[a] = sf.m4p_offset(base + a, delta)
+        home = -base
+        if home < 0 or home > 3:
+            home = -1
+        return base, w, home, sf.m4p_defect0(delta)
+
+    @wp.func
+    def home_defect(ex: dtype, ey: dtype, ez: dtype) -> dtype:
+        """prod_k (1 + e_k) - 1 without cancellation."""
+        t = ex + ey + ex * ey
+        if wp.static(dim == 3):
+            t = t + ez + t * ez
+        return t
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 4})
+    def remesh_scatter_m4p(
+        n: wp.vec3i,
+        inv_h: dtype,
+        rho0: dtype,
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+        node_drho: wp.array(dtype=dtype),
+        node_mom: wp.array(dtype=vec),
+        node_dvol: wp.array(dtype=dtype),
+    ):
+        """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16)."""
+        p = wp.tid()
+        cp = lf.lattice_coords(p, n)
+        dp = d[p] * inv_h
+        dr = drho0[p]
+        mom = (rho0 + dr) * u[p]
+        ev = eps_v[p]
+        bx, wx, hx, ex = axis_weights(dp[0])
+        by, wy, hy, ey = axis_weights(dp[1])
+        bz = int(0)
+        wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
+        hz = int(0)
+        ez = dtype(0.0)
+        nz = 1
+        if wp.static(dim == 3):
+            bz, wz, hz, ez = axis_weights(dp[2])
+            nz = 4
+        home_seen = bool(False)
+        for c in range(nz):
+            for b in range(4):
+                wyz = wy[b] * wz[c]
+                for a in range(4):
+                    w = wx[a] * wyz
+                    o = wp.vec3i(bx + a, by + b, bz + c)
+                    j = lf.neighbour_index(cp, o, n)
+                    w_minus_delta = w
+                    if a == hx and b == hy and c == hz:
+                        w_minus_delta = home_defect(ex, ey, ez)
+                        home_seen = True
+                    wp.atomic_add(node_drho, j, dr * w + rho0 * w_minus_delta)
+                    wp.atomic_add(node_mom, j, w * mom)
+                    if wp.static(eq17):
+                        wp.atomic_add(node_dvol, j, ev * w + w_minus_delta)
+        if not home_seen:
+            # a particle displaced by two cells or more: its home node still owes the -rho0 of delta_pj
+            wp.atomic_add(node_drho, p, -rho0)
+            if wp.static(eq17):
+                wp.atomic_add(node_dvol, p, dtype(-1.0))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def remesh_finalize(
+        rho0: dtype,
+        node_drho: wp.array(dtype=dtype),
+        node_mom: wp.array(dtype=vec),
+        node_dvol: wp.array(dtype=dtype),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+    ):
+        """New particles on the nodes: density and velocity from the scattered sums (Eq. 17)."""
+        j = wp.tid()
+        dr = node_drho[j]
+        u[j] = node_mom[j] / (rho0 + dr)
+        if wp.static(eq17):
+            dv = node_dvol[j]
+            dr = (dr - rho0 * dv) / (dtype(1.0) + dv)
+            node_dvol[j] = dtype(0.0)
+        drho0[j] = dr
+        d[j] = vec()
+        eps_v[j] = dtype(0.0)
+        node_drho[j] = dtype(0.0)
+        node_mom[j] = vec()
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 4})
+    def interpolate_m4p(
+        n: wp.vec3i,
+        inv_h: dtype,
+        d: wp.array(dtype=vec),
+        node_f: wp.array(dtype=dtype),
+        f: wp.array(dtype=dtype),
+    ):
+        """f_p = sum_j node_f[j] M4'(x_p - X_j): node-to-particle interpolation, the adjoint of the scatter."""
+        p = wp.tid()
+        cp = lf.lattice_coords(p, n)
+        dp = d[p] * inv_h
+        bx, wx, hx, ex = axis_weights(dp[0])
+        by, wy, hy, ey = axis_weights(dp[1])
+        bz = int(0)
+        wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
+        nz = 1
+        if wp.static(dim == 3):
+            bz, wz, hz, ez = axis_weights(dp[2])
+            nz = 4
+        acc = dtype(0.0)
+        for c in range(nz):
+            for b in range(4):
+                for a in range(4):
+                    j = lf.neighbour_index(cp, wp.vec3i(bx + a, by + b, bz + c), n)
+                    acc = acc + wx[a] * wy[b] * wz[c] * node_f[j]
+        f[p] = acc
+
+    class Kernels:
+        pass
+
+    k = Kernels()
+    k.remesh_scatter_m4p, k.remesh_finalize, k.interpolate_m4p = remesh_scatter_m4p, remesh_finalize, interpolate_m4p
+    k.eq17 = eq17
+    return k

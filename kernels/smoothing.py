@@ -1,0 +1,211 @@
+"""Smoothing and interpolation functions of rSPH (Hieber & Koumoutsakos 2008, Sec. 3).
+
+Every function here is a ``@wp.func`` of a scaled distance ``s = |x| / eps`` (or ``|x| / h``)
+and is generated once per scalar type (float32 / float64) by :func:`smoothing_funcs`.
+
+* ``quartic``       the M5 quartic B-spline of the paper (Eq. 14), support s < 5/2;
+* ``quartic_ds``    its derivative d f / d s;
+* ``m4p``           the M4' remeshing kernel (Eq. 16), support s < 2, interpolating
+                    (M4'(0) = 1, M4'(1) = M4'(2) = 0) and exact for quadratics;
+* ``m4p_offset``    M4' evaluated for a node ``o`` lattice steps from a particle's home node and a
+                    displacement ``delta`` (in units of h), written so that small weights near the
+                    knots keep full relative precision in float32;
+* ``m4p_defect0``   M4'(delta) - 1 for the home node, to full relative precision;
+* ``eta_profile``   the PSE kernel profile 1 / (s^10 + 1) (Eq. 29-30).
+
+Radial normalisation constants (so that the kernel integrates to one in d dimensions) and the PSE
+constants (second moment 2) are computed on the host by exact polynomial integration.
+"""
+
+import math
+from functools import lru_cache
+from types import SimpleNamespace
+
+import numpy as np
+from numpy.polynomial import Polynomial as P
+
+import warp as wp
+
+QUARTIC_SUPPORT = 2.5
+"""Support radius of the quartic spline, in units of eps."""
+
+M4P_SUPPORT = 2.0
+"""Support radius of M4', in units of h."""
+
+
+def quartic_pieces() -> list[tuple[float, float, P]]:
+    """The quartic spline f(s) as (s_lo, s_hi, polynomial) pieces (paper Eq. 14)."""
+    return [
+        (0.0, 0.5, P([115.0 / 192.0, 0.0, -5.0 / 8.0, 0.0, 1.0 / 4.0])),
+        (0.5, 1.5, P([55.0 / 96.0, 5.0 / 24.0, -5.0 / 4.0, 5.0 / 6.0, -1.0 / 6.0])),
+        (1.5, 2.5, P([2.5, -1.0]) ** 4 / 24.0),
+    ]
+
+
+def quartic_radial_norm(dim: int) -> float:
+    """sigma_d with sigma_d * int_{R^d} f(|x|) dx = 1: the radial normalisation of the quartic spline."""
+    if dim == 1:
+        return 1.0 / (2.0 * sum((p.integ()(b) - p.integ()(a)) for a, b, p in quartic_pieces()))
+    surface = {2: 2.0 * math.pi, 3: 4.0 * math.pi}[dim]
+    radial = P([0.0] * (dim - 1) + [1.0])  # s^(d-1)
+    integral = sum(((p * radial).integ()(b) - (p * radial).integ()(a)) for a, b, p in quartic_pieces())
+    return 1.0 / (surface * integral)
+
+
+def pse_norm(dim: int) -> float:
+    """C_d with int x_1^2 C_d / (|x|^10 + 1) dx = 2 over R^d (paper Eq. 29-30).
+
+    Uses int_0^inf r^(a-1) / (1 + r^b) dr = (pi / b) / sin(pi a / b).
+    3D: 15 / pi^2 (the extracted text's "15 / (eps^3 pi)" lost a factor of pi); 2D: 20 sin(2 pi/5) / pi^2.
+    """
+    b = 10.0
+    if dim == 2:
+        radial = (math.pi / b) / math.sin(math.pi * 4.0 / b)  # int r^3 / (1 + r^10)
+        return 2.0 / (0.5 * 2.0 * math.pi * radial)
+    if dim == 3:
+        radial = (math.pi / b) / math.sin(math.pi * 5.0 / b)  # int r^4 / (1 + r^10)
+        return 2.0 / ((1.0 / 3.0) * 4.0 * math.pi * radial)
+    raise ValueError(f"dim must be 2 or 3, got {dim}")
+
+
+def quartic_numpy(s: np.ndarray) -> np.ndarray:
+    """Host reference of the quartic spline, for tests and tables."""
+    s = np.abs(np.asarray(s, dtype=np.float64))
+    out = np.zeros_like(s)
+    for a, b, p in quartic_pieces():
+        sel = (s >= a) & (s < b)
+        out[sel] = p(s[sel])
+    return out
+
+
+def m4p_numpy(s: np.ndarray) -> np.ndarray:
+    """Host reference of M4' (paper Eq. 16)."""
+    s = np.abs(np.asarray(s, dtype=np.float64))
+    return np.where(s < 1.0, 1.0 - 2.5 * s**2 + 1.5 * s**3, np.where(s < 2.0, 0.5 * (1.0 - s) * (2.0 - s) ** 2, 0.0))
+
+
+@lru_cache(maxsize=None)
+def smoothing_funcs(dtype) -> SimpleNamespace:
+    """The ``@wp.func`` smoothing functions for one scalar type (cached)."""
+
+    @wp.func
+    def quartic(s: dtype) -> dtype:
+        s = wp.abs(s)
+        s2 = s * s
+        if s < dtype(0.5):
+            return s2 * s2 * dtype(0.25) - s2 * dtype(0.625) + dtype(115.0 / 192.0)
+        elif s < dtype(1.5):
+            return (
+                -s2 * s2 / dtype(6.0)
+                + dtype(5.0 / 6.0) * s2 * s
+                - dtype(1.25) * s2
+                + dtype(5.0 / 24.0) * s
+                + dtype(55.0 / 96.0)
+            )
+        elif s < dtype(2.5):
+            t = dtype(2.5) - s
+            return t * t * t * t / dtype(24.0)
+        return dtype(0.0)
+
+    @wp.func
+    def quartic_ds(s: dtype) -> dtype:
+        """d f / d s for s >= 0."""
+        s2 = s * s
+        if s < dtype(0.5):
+            return s2 * s - dtype(1.25) * s
+        elif s < dtype(1.5):
+            return -dtype(2.0 / 3.0) * s2 * s + dtype(2.5) * s2 - dtype(2.5) * s + dtype(5.0 / 24.0)
+        elif s < dtype(2.5):
+            t = dtype(2.5) - s
+            return -t * t * t / dtype(6.0)
+        return dtype(0.0)
+
+    @wp.func
+    def m4p(s: dtype) -> dtype:
+        s = wp.abs(s)
+        if s < dtype(1.0):
+            return dtype(1.0) - dtype(2.5) * s * s + dtype(1.5) * s * s * s
+        elif s < dtype(2.0):
+            t = dtype(2.0) - s
+            return dtype(0.5) * (dtype(1.0) - s) * t * t
+        return dtype(0.0)
+
+    @wp.func
+    def m4p_offset(o: int, delta: dtype) -> dtype:
+        """M4'(|o - delta|) for a node o steps from the home node of a particle displaced by delta.
+
+        The distances to the knots (1 - |a|, 2 - |a|) are formed from delta directly, so that a weight
+        near a knot (small when the particle sits near a lattice node) keeps its relative precision.
+        """
+        if o == 0:
+            return m4p(delta)
+        sg = dtype(1.0)
+        if o < 0:
+            sg = dtype(-1.0)
+        ao = wp.abs(o)
+        r1 = dtype(0.0)
+        r2 = dtype(0.0)
+        if dtype(ao) - sg * delta >= dtype(0.0):
+            r1 = dtype(1 - ao) + sg * delta
+            r2 = dtype(2 - ao) + sg * delta
+        else:
+            r1 = dtype(1 + ao) - sg * delta
+            r2 = dtype(2 + ao) - sg * delta
+        if r1 > dtype(0.0):
+            return r1 * (dtype(0.5) + r1 * (dtype(2.0) - dtype(1.5) * r1))
+        elif r2 > dtype(0.0):
+            return dtype(0.5) * r1 * r2 * r2
+        return dtype(0.0)
+
+    @wp.func
+    def m4p_defect0(delta: dtype) -> dtype:
+        """M4'(delta) - 1, exact in relative terms for small delta."""
+        a = wp.abs(delta)
+        if a < dtype(1.0):
+            return a * a * (dtype(1.5) * a - dtype(2.5))
+        return m4p(a) - dtype(1.0)
+
+    @wp.func
+    def eta_profile(s: dtype) -> dtype:
+        s2 = s * s
+        s4 = s2 * s2
+        return dtype(1.0) / (s4 * s4 * s2 + dtype(1.0))
+
+    return SimpleNamespace(
+        quartic=quartic,
+        quartic_ds=quartic_ds,
+        m4p=m4p,
+        m4p_offset=m4p_offset,
+        m4p_defect0=m4p_defect0,
+        eta_profile=eta_profile,
+    )
+
+
+@lru_cache(maxsize=None)
+def profile_kernel(dtype):
+    """A kernel that evaluates every profile on an array of s (for tests and plots)."""
+    f = smoothing_funcs(dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def eval_profiles(s: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
+        i = wp.tid()
+        out[i, 0] = f.quartic(s[i])
+        out[i, 1] = f.quartic_ds(wp.abs(s[i]))
+        out[i, 2] = f.m4p(s[i])
+        out[i, 3] = f.eta_profile(s[i])
+
+    return eval_profiles
+
+
+@lru_cache(maxsize=None)
+def m4p_offset_kernel(dtype):
+    """A kernel that evaluates m4p_offset and m4p_defect0 (for the precision tests)."""
+    f = smoothing_funcs(dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def eval_m4p_offset(o: wp.array(dtype=int), delta: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
+        i = wp.tid()
+        out[i, 0] = f.m4p_offset(o[i], delta[i])
+        out[i, 1] = f.m4p_defect0(delta[i])
+
+    return eval_m4p_offset

@@ -1,0 +1,229 @@
+"""Simulation: the Python API for scripts (scene -> state -> solver -> diagnostics).
+
+    import warp_rsph
+    scene = warp_rsph.load_scene("taylor-green").replace(**{"domain.cells": [32, 32]})
+    sim = warp_rsph.Simulation(scene, device="cpu")
+    sim.run(callback=lambda s: print(s.time, s.totals()["kinetic_energy"]))
+    print(warp_rsph.taylor_green_error(sim))
+"""
+
+import math
+import time as _time
+from collections.abc import Callable
+
+import numpy as np
+
+import warp as wp
+
+from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
+from .scene import Scene, SceneError
+from .solver import Solver
+from .state import Lattice, ParticleState
+
+_DTYPES = {"float32": wp.float32, "float64": wp.float64}
+
+
+def taylor_green_fields(scene: Scene, x: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity [length/time] and incompressible pressure / rho0 [length^2/time^2] of the Taylor-Green vortex.
+
+    2D: u = -U cos(kx) sin(ky) F, v = U sin(kx) cos(ky) F, p/rho0 = -U^2/4 (cos 2kx + cos 2ky) F^2,
+    F = exp(-2 k^2 nu t) (exact Navier-Stokes solution). 3D: the Brachet et al. initial field
+    u = U sin(kx) cos(ky) cos(kz), v = -U cos(kx) sin(ky) cos(kz), w = 0,
+    p/rho0 = U^2/16 (cos 2kx + cos 2ky)(cos 2kz + 2), with the viscous decay F = exp(-3 k^2 nu t) of the
+    low-Reynolds-number limit. k = 2 pi / length along x.
+    """
+    U = scene.fluid.velocity
+    k = 2.0 * math.pi / scene.domain.lengths[0]
+    nu = scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
+    kx = k * x
+    if scene.domain.dim == 2:
+        F = math.exp(-2.0 * k * k * nu * t)
+        u = np.stack([-np.cos(kx[:, 0]) * np.sin(kx[:, 1]), np.sin(kx[:, 0]) * np.cos(kx[:, 1])], axis=-1) * U * F
+        p = -0.25 * U * U * (np.cos(2 * kx[:, 0]) + np.cos(2 * kx[:, 1])) * F * F
+    else:
+        F = math.exp(-3.0 * k * k * nu * t)
+        c, s = np.cos(kx), np.sin(kx)
+        u = np.stack([s[:, 0] * c[:, 1] * c[:, 2], -c[:, 0] * s[:, 1] * c[:, 2], np.zeros(len(x))], axis=-1) * U * F
+        p = U * U / 16.0 * (np.cos(2 * kx[:, 0]) + np.cos(2 * kx[:, 1])) * (np.cos(2 * kx[:, 2]) + 2.0) * F * F
+    return u, p
+
+
+def initial_state(scene: Scene, dtype, device) -> ParticleState:
+    """Particles on the lattice with the scene's initial velocity and the matching density."""
+    dom = scene.domain
+    lattice = Lattice(dim=dom.dim, cells=tuple(dom.cells), h=dom.h)
+    state = ParticleState.zeros(lattice, dtype, device)
+    x = lattice.node_positions()
+    kind = scene.initial.kind
+    if kind == "taylor-green":
+        u, p = taylor_green_fields(scene, x, 0.0)
+        drho = scene.fluid.density * p / scene.fluid.sound_speed**2
+    elif kind == "uniform":
+        u = np.broadcast_to(np.asarray(scene.initial.velocity, dtype=np.float64), x.shape)
+        drho = np.zeros(len(x))
+    else:
+        u = np.zeros_like(x)
+        drho = np.zeros(len(x))
+    state.set(u=u, drho0=drho)
+    return state
+
+
+class Simulation:
+    """A scene running on one device.
+
+    Args:
+        scene: the scene to run.
+        device: "cpu", "cuda:0", ... (default: Warp's preferred device).
+        precision: "float32" or "float64"; default from the scene, else float64 on CPU and float32 on CUDA.
+        graph: capture the step as a CUDA graph (default: on for CUDA devices).
+    """
+
+    def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
+                 graph: bool | None = None):  # fmt: skip
+        wp.init()
+        self.scene = scene
+        self.device = wp.get_device(device)
+        precision = precision or scene.numerics.precision or ("float64" if self.device.is_cpu else "float32")
+        if precision not in _DTYPES:
+            raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
+        self.precision = precision
+        self.dtype = _DTYPES[precision]
+        if scene.time.cfl_advective > scene.numerics.max_displacement:
+            raise SceneError(
+                f"time.cfl_advective = {scene.time.cfl_advective} exceeds numerics.max_displacement = "
+                f"{scene.numerics.max_displacement}: particles could move beyond the neighbour table in a step"
+            )
+        self.dt = scene.time_step()
+        if scene.time.dt is None:  # land on t_end exactly
+            self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
+        with wp.ScopedDevice(self.device):
+            self.state = initial_state(scene, self.dtype, self.device)
+            self.solver = Solver(scene, self.state)
+            self._totals = wp.zeros(TOTALS_SIZE, dtype=wp.float64, device=self.device)
+            self._totals_kernel = totals_kernel(scene.domain.dim, self.dtype)
+        self.time = 0.0
+        self.step_count = 0
+        self.wall_time = 0.0
+        self.use_graph = self.device.is_cuda if graph is None else bool(graph)
+        self._graph = None
+        self.history: dict[str, list] = {k: [] for k in _HISTORY_KEYS}
+        self.record()
+
+    # --- stepping --------------------------------------------------------------------------------------
+    def _capture(self) -> None:
+        # warm up (compiles every kernel) outside the capture, on a copy-free dry run
+        with wp.ScopedCapture(device=self.device) as cap:
+            self.solver.step(self.dt)
+        self._graph = cap.graph
+
+    def step(self, count: int = 1) -> None:
+        """Advance by ``count`` steps of ``self.dt``."""
+        t0 = _time.perf_counter()
+        with wp.ScopedDevice(self.device):
+            for _ in range(count):
+                if self.use_graph:
+                    if self._graph is None:
+                        self._load_modules()
+                        self._capture()
+                    wp.capture_launch(self._graph)
+                else:
+                    self.solver.step(self.dt)
+                self.step_count += 1
+                self.time = self.step_count * self.dt
+        if self.device.is_cuda:
+            wp.synchronize_device(self.device)
+        self.wall_time += _time.perf_counter() - t0
+
+    def _load_modules(self) -> None:
+        for kernel in [self.solver.sph.eval_divergence, self.solver.sph.eval_momentum_rhs,
+                       *self.solver.stage_kernels, self.solver.remesh_k.remesh_scatter_m4p,
+                       self.solver.remesh_k.remesh_finalize]:  # fmt: skip
+            kernel.module.load(self.device)
+
+    def run(self, t_end: float | None = None, *, callback: Callable[["Simulation"], None] | None = None,
+            progress: bool = False) -> None:  # fmt: skip
+        """Run to ``t_end`` (default: the scene's), recording diagnostics every ``output.diagnostics_every`` steps.
+
+        ``callback(sim)`` is called after each recording. Stops with RuntimeError if a non-finite value appears.
+        """
+        t_end = self.scene.time.t_end if t_end is None else float(t_end)
+        total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
+        every = self.scene.output.diagnostics_every
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, unit="step", leave=False)
+        done = 0
+        while done < total:
+            n = min(every - self.step_count % every, total - done)
+            self.step(n)
+            done += n
+            if bar is not None:
+                bar.update(n)
+            if self.step_count % every == 0 or done == total:
+                self.record()
+                if self.history["nonfinite"][-1] > 0:
+                    raise RuntimeError(
+                        f"non-finite values in {int(self.history['nonfinite'][-1])} particle fields at step "
+                        f"{self.step_count}, t = {self.time:.6g}"
+                    )
+                if callback is not None:
+                    callback(self)
+        if bar is not None:
+            bar.close()
+
+    # --- diagnostics -----------------------------------------------------------------------------------
+    def totals(self) -> dict:
+        """Conserved and monitored totals of the current state (one device reduction, one host read)."""
+        s = self.state
+        self._totals.zero_()
+        wp.launch(self._totals_kernel, dim=s.count, inputs=[self.solver.rho0, s.d, s.u, s.drho0, s.eps_v],
+                  outputs=[self._totals], device=self.device)  # fmt: skip
+        t = self._totals.numpy()
+        hd = s.lattice.h**s.lattice.dim
+        rho0 = self.scene.fluid.density
+        return {
+            "mass": hd * (rho0 * s.count + t[0]),
+            "mass_perturbation": hd * t[0],
+            "momentum": hd * t[1 : 1 + s.lattice.dim],
+            "kinetic_energy": hd * t[4],
+            "max_speed": math.sqrt(max(t[5], 0.0)),
+            "nonfinite": int(t[6]),
+        }
+
+    def record(self) -> None:
+        tot = self.totals()
+        mom = np.zeros(3)
+        mom[: len(tot["momentum"])] = tot["momentum"]
+        row = {"time": self.time, "step": self.step_count, "mass": tot["mass"], "momentum": mom,
+               "kinetic_energy": tot["kinetic_energy"], "max_speed": tot["max_speed"],
+               "nonfinite": tot["nonfinite"], "wall_time": self.wall_time}  # fmt: skip
+        for k, v in row.items():
+            self.history[k].append(v)
+
+    def history_arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.history.items()}
+
+    # --- state as numpy ------------------------------------------------------------------------------
+    def positions(self) -> np.ndarray:
+        return self.state.positions()
+
+    def velocities(self) -> np.ndarray:
+        return self.state.velocities()
+
+    def densities(self) -> np.ndarray:
+        return self.state.densities(self.scene.fluid.density)
+
+
+_HISTORY_KEYS = ("time", "step", "mass", "momentum", "kinetic_energy", "max_speed", "nonfinite", "wall_time")
+
+
+def taylor_green_error(sim: Simulation) -> float:
+    """Relative L1 error of the velocity magnitude against the exact Taylor-Green solution at sim.time."""
+    if sim.scene.initial.kind != "taylor-green":
+        raise ValueError("taylor_green_error needs a scene with initial.kind = 'taylor-green'")
+    u_exact, _ = taylor_green_fields(sim.scene, sim.state.lattice.node_positions(), sim.time)
+    speed = np.linalg.norm(sim.velocities(), axis=1)
+    speed_exact = np.linalg.norm(u_exact, axis=1)
+    return float(np.abs(speed - speed_exact).sum() / speed_exact.sum())

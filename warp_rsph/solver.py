@@ -1,0 +1,203 @@
+"""Solver: one rSPH time step as the list of launches of the paper's algorithm.
+
+    for each RK stage:
+        [hashgrid] rebuild the neighbour grid
+        eval_divergence      div u                         (dv/dt = <div u> v)
+        eval_momentum_rhs    du/dt: pressure, [PSE viscosity, grad div], [body force]
+        rk_stage_update      d, u, eps_v
+    remesh_scatter_m4p + remesh_finalize                    (mass, momentum -> lattice, Eq. 16-17)
+
+Effects that the scene does not enable are absent from the compiled kernels (``wp.static``), and
+arrays they would need are not allocated. Every launch goes through ``Solver.launch``, which counts
+launches per kernel name (``Solver.launch_counts``) so tests can prove what a scene runs.
+"""
+
+from collections import Counter
+
+import numpy as np
+
+import warp as wp
+
+from .kernels.integrate import rk_stage_kernel
+from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
+from .kernels.remesh import remesh_kernels
+from .kernels.smoothing import QUARTIC_SUPPORT
+from .kernels.sph import MomentumTerms, sph_kernels
+from .scene import Scene, SceneError
+from .state import ParticleState
+
+
+def _kernel_name(kernel) -> str:
+    return getattr(kernel, "key", None) or getattr(kernel, "__name__", str(kernel))
+
+
+class Solver:
+    """Advances a :class:`ParticleState` by one time step of rSPH for a :class:`Scene`."""
+
+    def __init__(self, scene: Scene, state: ParticleState):
+        self.scene = scene
+        self.state = state
+        lat = state.lattice
+        dim, dtype, device = lat.dim, state.dtype, state.device
+        self.dim, self.dtype, self.device = dim, dtype, device
+        vec = state.vec
+        self.launch_counts: Counter[str] = Counter()
+
+        fluid = scene.fluid
+        self.rho0 = dtype(fluid.density)
+        self.c0_sq = dtype(fluid.sound_speed**2)
+        self.mu = dtype(fluid.density * fluid.kinematic_viscosity if scene.effects.viscosity else 0.0)
+        self.body_force = vec(*(scene.effects.body_force or [0.0] * dim))
+        self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=scene.effects.body_force is not None)
+
+        self.h = dtype(lat.h)
+        self.inv_h = dtype(1.0 / lat.h)
+        self.inv_eps = dtype(1.0 / scene.eps)
+        self.box = vec(*lat.lengths)
+        self.n = lat.n
+
+        # neighbours: offsets within support + twice the largest displacement (both particles move)
+        support = QUARTIC_SUPPORT * scene.numerics.kernel_width
+        reach = support + 2.0 * scene.numerics.max_displacement
+        if 2.0 * reach >= min(lat.cells):
+            raise SceneError(
+                f"domain.cells = {list(lat.cells)} is too small for the kernel: the neighbour reach is "
+                f"{reach:.2f} h (numerics.kernel_width * 2.5 + 2 * numerics.max_displacement), so every axis "
+                f"needs more than {2.0 * reach:.1f} nodes"
+            )
+        self.neighbours = scene.numerics.neighbours
+        self._empty_points = wp.empty(0, dtype=wp.types.vector(3, dtype), device=device)
+        if self.neighbours == "lattice":
+            self.offsets = wp.array(lattice_offsets(dim, reach), dtype=wp.vec3i, device=device)
+            self.hash_grid = None
+        else:
+            self.offsets = wp.empty(0, dtype=wp.vec3i, device=device)
+            self.hash_grid = PeriodicHashGrid(
+                dim=dim, cells=lat.cells, h=lat.h, radius=support * lat.h, dtype=dtype, device=device
+            )
+
+        self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms)
+        self.tableau = scene.tableau
+        accumulate = self.tableau.needs_accumulator
+        stages = self.tableau.stages
+        self.stage_kernels = [
+            rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
+            for s in range(stages)
+        ]
+        self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh)
+
+        count = lat.count
+        self.div_u = wp.zeros(count, dtype=dtype, device=device)
+        self.dudt = wp.zeros(count, dtype=vec, device=device)
+        self.u0 = wp.zeros(count, dtype=vec, device=device) if stages > 1 else wp.empty(0, dtype=vec, device=device)
+        if accumulate:
+            self.acc_d = wp.zeros(count, dtype=vec, device=device)
+            self.acc_u = wp.zeros(count, dtype=vec, device=device)
+            self.acc_e = wp.zeros(count, dtype=dtype, device=device)
+        else:
+            self.acc_d = self.acc_u = wp.empty(0, dtype=vec, device=device)
+            self.acc_e = wp.empty(0, dtype=dtype, device=device)
+        self.node_drho = wp.zeros(count, dtype=dtype, device=device)
+        self.node_mom = wp.zeros(count, dtype=vec, device=device)
+        self.node_dvol = (
+            wp.zeros(count, dtype=dtype, device=device)
+            if self.remesh_k.eq17
+            else wp.empty(0, dtype=dtype, device=device)
+        )
+
+    # --- plumbing ----------------------------------------------------------------------------------
+    def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
+        self.launch_counts[_kernel_name(kernel)] += 1
+        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs or [], device=self.device)
+
+    def allocated_bytes(self) -> int:
+        """Bytes held by the solver's work arrays (not counting the particle state)."""
+        arrays = [self.div_u, self.dudt, self.u0, self.acc_d, self.acc_u, self.acc_e, self.node_drho,
+                  self.node_mom, self.node_dvol, self.offsets]  # fmt: skip
+        return sum(a.capacity for a in arrays if a is not None)
+
+    def _neighbour_args(self) -> list:
+        if self.hash_grid is None:
+            return [self.n, self.h, self.inv_eps, self.box, self.offsets, wp.uint64(0), self._empty_points]
+        return [self.n, self.h, self.inv_eps, self.box, self.offsets, self.hash_grid.id, self.hash_grid.points]
+
+    # --- the algorithm -------------------------------------------------------------------------------
+    def build_neighbours(self) -> None:
+        """HashGrid path only: the lattice path needs no build (the offset table is fixed)."""
+        if self.hash_grid is not None:
+            self.launch_counts["hash_grid_build"] += 1
+            self.hash_grid.build(self.state.d, self.box)
+
+    def eval_divergence(self) -> None:
+        s = self.state
+        self.launch(
+            self.sph.eval_divergence,
+            dim=s.count,
+            inputs=[*self._neighbour_args(), s.d, s.u, s.eps_v],
+            outputs=[self.div_u],
+        )
+
+    def eval_momentum_rhs(self) -> None:
+        s = self.state
+        self.launch(
+            self.sph.eval_momentum_rhs,
+            dim=s.count,
+            inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force,
+                    s.d, s.u, s.eps_v, s.drho0, self.div_u],  # fmt: skip
+            outputs=[self.dudt],
+        )
+
+    def rk_stage_update(self, stage: int, dt: float) -> None:
+        s = self.state
+        tab = self.tableau
+        a_next = tab.a[stage] if stage < tab.stages - 1 else 0.0
+        self.launch(
+            self.stage_kernels[stage],
+            dim=s.count,
+            inputs=[self.dtype(a_next * dt), self.dtype(dt), self.dtype(tab.b[stage]), self.div_u, self.dudt],
+            outputs=[self.u0, s.d, s.u, s.eps_v, self.acc_d, self.acc_u, self.acc_e],
+        )
+
+    def remesh(self) -> None:
+        s = self.state
+        k = self.remesh_k
+        self.launch(
+            k.remesh_scatter_m4p,
+            dim=s.count,
+            inputs=[self.n, self.inv_h, self.rho0, s.d, s.u, s.drho0, s.eps_v],
+            outputs=[self.node_drho, self.node_mom, self.node_dvol],
+        )
+        self.launch(
+            k.remesh_finalize,
+            dim=s.count,
+            inputs=[self.rho0, self.node_drho, self.node_mom, self.node_dvol],
+            outputs=[s.d, s.u, s.drho0, s.eps_v],
+        )
+
+    def step(self, dt: float) -> None:
+        """Advance the state by dt: the RK stages, then remeshing onto the lattice."""
+        for stage in range(self.tableau.stages):
+            self.build_neighbours()
+            self.eval_divergence()
+            self.eval_momentum_rhs()
+            self.rk_stage_update(stage, dt)
+        self.remesh()
+
+    # --- stand-alone operators (tests, post-processing) -----------------------------------------------
+    def apply_operators(self, f: np.ndarray, u: np.ndarray):
+        """Corrected gradient of f, divergence and PSE Laplacian of u at the current particle positions."""
+        s = self.state
+        np_dtype = wp.dtype_to_numpy(self.dtype)
+        f_arr = wp.array(np.asarray(f, dtype=np_dtype), dtype=self.dtype, device=self.device)
+        u_arr = wp.array(np.asarray(u, dtype=np_dtype), dtype=s.vec, device=self.device)
+        grad_f = wp.zeros(s.count, dtype=s.vec, device=self.device)
+        div_u = wp.zeros(s.count, dtype=self.dtype, device=self.device)
+        lap_u = wp.zeros(s.count, dtype=s.vec, device=self.device)
+        self.build_neighbours()
+        self.launch(
+            self.sph.eval_operators,
+            dim=s.count,
+            inputs=[*self._neighbour_args(), s.d, s.eps_v, f_arr, u_arr],
+            outputs=[grad_f, div_u, lap_u],
+        )
+        return grad_f.numpy(), div_u.numpy(), lap_u.numpy()

@@ -1,0 +1,113 @@
+"""Particle state on the periodic lattice: structures of wp.arrays with units and shapes.
+
+Particle p lives near lattice node X_p = (i, j, k) h with p = i + n_x (j + n_y k). After every
+remeshing it sits exactly on X_p with volume h^d; within a step it moves by d_p.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+import warp as wp
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """The periodic lattice: ``cells`` nodes per axis with spacing ``h`` [length], origin at 0."""
+
+    dim: int
+    cells: tuple[int, ...]
+    h: float
+
+    @property
+    def count(self) -> int:
+        return math.prod(self.cells)
+
+    @property
+    def lengths(self) -> tuple[float, ...]:
+        return tuple(c * self.h for c in self.cells)
+
+    @property
+    def n(self) -> wp.vec3i:
+        """Node counts as the kernels take them (1 along z in 2D)."""
+        return wp.vec3i(*(list(self.cells) + [1] * (3 - self.dim)))
+
+    def node_positions(self) -> np.ndarray:
+        """Node positions [length], shape (count, dim), float64, in lattice order."""
+        axes = [np.arange(c) * self.h for c in self.cells]
+        mesh = np.meshgrid(*axes, indexing="ij")
+        # lattice order is i-fastest: p = i + n_x (j + n_y k)
+        return np.stack([m.transpose().reshape(-1) for m in mesh], axis=-1)
+
+
+@dataclass
+class ParticleState:
+    """Particles in lattice order (DESIGN principle 4). Arrays have shape (count,).
+
+    d      displacement from the home node [length], vec(dim)
+    u      velocity [length/time], vec(dim)
+    drho0  density perturbation rho - rho0 at the start of the step [mass/length^dim]; with the
+           volume h^d of a remeshed particle this fixes its mass m = (rho0 + drho0) h^d
+    eps_v  volume strain v / h^d - 1 [-]; 0 after remeshing
+    """
+
+    lattice: Lattice
+    dtype: type
+    device: "wp.Device"
+    d: wp.array
+    u: wp.array
+    drho0: wp.array
+    eps_v: wp.array
+
+    @classmethod
+    def zeros(cls, lattice: Lattice, dtype, device) -> "ParticleState":
+        vec = wp.types.vector(lattice.dim, dtype)
+        n = lattice.count
+        device = wp.get_device(device)
+        return cls(
+            lattice=lattice,
+            dtype=dtype,
+            device=device,
+            d=wp.zeros(n, dtype=vec, device=device),
+            u=wp.zeros(n, dtype=vec, device=device),
+            drho0=wp.zeros(n, dtype=dtype, device=device),
+            eps_v=wp.zeros(n, dtype=dtype, device=device),
+        )
+
+    @property
+    def count(self) -> int:
+        return self.lattice.count
+
+    @property
+    def vec(self):
+        return wp.types.vector(self.lattice.dim, self.dtype)
+
+    def set(self, *, d=None, u=None, drho0=None, eps_v=None) -> None:
+        """Copy host arrays into the state (shape (count, dim) or (count,))."""
+        np_dtype = wp.dtype_to_numpy(self.dtype)
+        for name, value in (("d", d), ("u", u), ("drho0", drho0), ("eps_v", eps_v)):
+            if value is not None:
+                arr = getattr(self, name)
+                arr.assign(wp.array(np.asarray(value, dtype=np_dtype), dtype=arr.dtype, device=self.device))
+
+    def positions(self) -> np.ndarray:
+        """x = X + d wrapped into the box [length], shape (count, dim), float64."""
+        x = self.lattice.node_positions() + self.d.numpy().astype(np.float64)
+        box = np.asarray(self.lattice.lengths)
+        return np.mod(x, box)
+
+    def velocities(self) -> np.ndarray:
+        return self.u.numpy().astype(np.float64)
+
+    def densities(self, rho0: float) -> np.ndarray:
+        """rho = m / v [mass/length^dim], shape (count,)."""
+        dr = self.drho0.numpy().astype(np.float64)
+        ev = self.eps_v.numpy().astype(np.float64)
+        return (rho0 + dr) / (1.0 + ev)
+
+    def volumes(self) -> np.ndarray:
+        return self.lattice.h**self.lattice.dim * (1.0 + self.eps_v.numpy().astype(np.float64))
+
+    def masses(self, rho0: float) -> np.ndarray:
+        return self.lattice.h**self.lattice.dim * (rho0 + self.drho0.numpy().astype(np.float64))
