@@ -7,16 +7,18 @@ Totals are accumulated in float64 whatever the state's precision. Layout of the 
     4 sum_p m_p |u_p|^2 / (2 h^d)         (kinetic energy)
     5 max_p |u_p|^2
     6 number of non-finite values in (d, u, drho0, eps_v)
+    7 sum_p (v_p / h^d) rho0 (x^2/2 - x^3/6), x = (rho_p - rho0) / rho0: times c0^2 h^d, the acoustic
+      (isothermal compression) energy c0^2 int (rho ln(rho/rho0) - rho + rho0) dV to third order in x
 """
 
-from functools import lru_cache
+from functools import cache
 
 import warp as wp
 
-TOTALS_SIZE = 7
+TOTALS_SIZE = 8
 
 
-@lru_cache(maxsize=None)
+@cache
 def totals_kernel(dim: int, dtype):
     vec = wp.types.vector(dim, dtype)
 
@@ -35,7 +37,7 @@ def totals_kernel(dim: int, dtype):
         m = wp.float64(rho0) + wp.float64(dr)  # mass / h^d
         wp.atomic_add(totals, 0, wp.float64(dr))
         u2 = wp.float64(0.0)
-        bad = int(0)
+        bad = 0
         for a in range(dim):
             ua = wp.float64(up[a])
             wp.atomic_add(totals, 1 + a, m * ua)
@@ -44,6 +46,10 @@ def totals_kernel(dim: int, dtype):
                 bad += 1
         wp.atomic_add(totals, 4, wp.float64(0.5) * m * u2)
         wp.atomic_max(totals, 5, u2)
+        ev = wp.float64(eps_v[p])
+        r0 = wp.float64(rho0)
+        x = (wp.float64(dr) - r0 * ev) / ((wp.float64(1.0) + ev) * r0)
+        wp.atomic_add(totals, 7, (wp.float64(1.0) + ev) * r0 * x * x * (wp.float64(0.5) - x / wp.float64(6.0)))
         if not wp.isfinite(dr) or not wp.isfinite(eps_v[p]):
             bad += 1
         if bad > 0:

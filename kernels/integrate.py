@@ -12,7 +12,7 @@ y_n = (d = 0, u_n, eps_v = 0) and only u_n needs a copy (written by the first st
 """
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import warp as wp
 
@@ -43,7 +43,7 @@ INTEGRATORS = {
 }
 
 
-@lru_cache(maxsize=None)
+@cache
 def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
     """One stage update, specialised for its place in the scheme (no runtime branch on the stage)."""
     vec = wp.types.vector(dim, dtype)
@@ -70,7 +70,8 @@ def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: boo
         ke = (dtype(1.0) + eps_v[p]) * div_u[p]
         un = kd
         if wp.static(first):
-            u0[p] = un
+            if wp.static(not last):  # a one-stage scheme keeps no copy
+                u0[p] = un
         else:
             un = u0[p]
         if wp.static(last):

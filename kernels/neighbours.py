@@ -13,11 +13,10 @@ box visits the cells at the opposite face, and the minimum image is taken on the
 """
 
 import math
-from functools import lru_cache
+from functools import cache
 from types import SimpleNamespace
 
 import numpy as np
-
 import warp as wp
 
 
@@ -38,7 +37,7 @@ def lattice_offsets(dim: int, radius: float) -> np.ndarray:
     return np.ascontiguousarray(grid[order].astype(np.int32))
 
 
-@lru_cache(maxsize=None)
+@cache
 def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
     """``@wp.func`` helpers for lattice indexing in ``dim`` dimensions (cached per dim and dtype)."""
     vec = wp.types.vector(dim, dtype)
@@ -65,6 +64,18 @@ def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
         j = wrap(c[1] + o[1], n[1])
         k = wrap(c[2] + o[2], n[2])
         return i + n[0] * (j + n[1] * k)
+
+    @wp.func
+    def wrap_any(i: int, n: int) -> int:
+        r = i % n
+        if r < 0:
+            r += n
+        return r
+
+    @wp.func
+    def neighbour_index_any(c: wp.vec3i, o: wp.vec3i, n: wp.vec3i) -> int:
+        """Lattice index of the node c + o for any offset (remeshing of far-displaced particles)."""
+        return wrap_any(c[0] + o[0], n[0]) + n[0] * (wrap_any(c[1] + o[1], n[1]) + n[1] * wrap_any(c[2] + o[2], n[2]))
 
     @wp.func
     def offset_vector(o: wp.vec3i, h: dtype) -> vec:
@@ -95,18 +106,22 @@ def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
         dc = cp - cq
         return min_image(offset_vector(dc, h) + dp - dq, box)
 
+    vec3 = wp.types.vector(3, dtype)
+    zero = dtype(0.0)
+
     @wp.func
-    def to_vec3(x: vec) -> wp.types.vector(3, dtype):
+    def to_vec3(x: vec) -> vec3:
         if wp.static(dim == 2):
-            return wp.types.vector(3, dtype)(x[0], x[1], dtype(0.0))
+            return vec3(x[0], x[1], zero)
         else:
-            return wp.types.vector(3, dtype)(x[0], x[1], x[2])
+            return vec3(x[0], x[1], x[2])
 
     return SimpleNamespace(
         vec=vec,
         lattice_coords=lattice_coords,
         wrap=wrap,
         neighbour_index=neighbour_index,
+        neighbour_index_any=neighbour_index_any,
         offset_vector=offset_vector,
         node_position=node_position,
         min_image=min_image,
@@ -115,7 +130,7 @@ def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def hash_position_kernel(dim: int, dtype):
     """Kernel writing x = X + d, wrapped into the periodic box, as vec3 points for wp.HashGrid."""
     lf = lattice_funcs(dim, dtype)

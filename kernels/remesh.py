@@ -24,7 +24,7 @@ New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisat
 buffers it has read, so the next scatter needs no separate clearing pass.
 """
 
-from functools import lru_cache
+from functools import cache
 
 import warp as wp
 
@@ -34,7 +34,7 @@ from .smoothing import smoothing_funcs
 REMESH_SCHEMES = ("m4p", "m4p-eq17")
 
 
-@lru_cache(maxsize=None)
+@cache
 def remesh_kernels(dim: int, dtype, scheme: str):
     """remesh_scatter_m4p and remesh_finalize for one configuration (cached)."""
     if scheme not in REMESH_SCHEMES:
@@ -48,7 +48,9 @@ def remesh_kernels(dim: int, dtype, scheme: str):
     @wp.func
     def axis_weights(delta: dtype):
         """Base offset, the 4 M4' weights of one axis, the home node's slot (or -1) and its defect."""
-        base = int(wp.floor(delta)) - 1
+        base = 0
+        if wp.isfinite(delta):  # a non-finite displacement scatters NaN near home, never out of bounds
+            base = int(wp.floor(wp.clamp(delta, dtype(-1.0e6), dtype(1.0e6)))) - 1
         w = vec4()
         for a in range(4):
             w[a] = sf.m4p_offset(base + a, delta)
@@ -87,22 +89,22 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         ev = eps_v[p]
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
-        bz = int(0)
+        bz = 0
         wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
-        hz = int(0)
+        hz = 0
         ez = dtype(0.0)
         nz = 1
         if wp.static(dim == 3):
             bz, wz, hz, ez = axis_weights(dp[2])
             nz = 4
-        home_seen = bool(False)
+        home_seen = False
         for c in range(nz):
             for b in range(4):
                 wyz = wy[b] * wz[c]
                 for a in range(4):
                     w = wx[a] * wyz
                     o = wp.vec3i(bx + a, by + b, bz + c)
-                    j = lf.neighbour_index(cp, o, n)
+                    j = lf.neighbour_index_any(cp, o, n)
                     w_minus_delta = w
                     if a == hx and b == hy and c == hz:
                         w_minus_delta = home_defect(ex, ey, ez)
@@ -156,7 +158,7 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         dp = d[p] * inv_h
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
-        bz = int(0)
+        bz = 0
         wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
         nz = 1
         if wp.static(dim == 3):
@@ -166,7 +168,7 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         for c in range(nz):
             for b in range(4):
                 for a in range(4):
-                    j = lf.neighbour_index(cp, wp.vec3i(bx + a, by + b, bz + c), n)
+                    j = lf.neighbour_index_any(cp, wp.vec3i(bx + a, by + b, bz + c), n)
                     acc = acc + wx[a] * wy[b] * wz[c] * node_f[j]
         f[p] = acc
 

@@ -18,13 +18,12 @@ constants (second moment 2) are computed on the host by exact polynomial integra
 """
 
 import math
-from functools import lru_cache
+from functools import cache
 from types import SimpleNamespace
 
 import numpy as np
-from numpy.polynomial import Polynomial as P
-
 import warp as wp
+from numpy.polynomial import Polynomial as P
 
 QUARTIC_SUPPORT = 2.5
 """Support radius of the quartic spline, in units of eps."""
@@ -84,23 +83,27 @@ def m4p_numpy(s: np.ndarray) -> np.ndarray:
     return np.where(s < 1.0, 1.0 - 2.5 * s**2 + 1.5 * s**3, np.where(s < 2.0, 0.5 * (1.0 - s) * (2.0 - s) ** 2, 0.0))
 
 
-@lru_cache(maxsize=None)
+@cache
 def smoothing_funcs(dtype) -> SimpleNamespace:
-    """The ``@wp.func`` smoothing functions for one scalar type (cached)."""
+    """The ``@wp.func`` smoothing functions for one scalar type (cached).
+
+    Rational constants are written ``(dtype(a) / dtype(b))``: inside a Warp function ``dtype(a / b)``
+    evaluates ``a / b`` on float32 literals, which would cost float64 kernels ~1e-8 of accuracy.
+    """
 
     @wp.func
     def quartic(s: dtype) -> dtype:
         s = wp.abs(s)
         s2 = s * s
         if s < dtype(0.5):
-            return s2 * s2 * dtype(0.25) - s2 * dtype(0.625) + dtype(115.0 / 192.0)
+            return s2 * s2 * dtype(0.25) - s2 * dtype(0.625) + (dtype(115.0) / dtype(192.0))
         elif s < dtype(1.5):
             return (
                 -s2 * s2 / dtype(6.0)
-                + dtype(5.0 / 6.0) * s2 * s
+                + (dtype(5.0) / dtype(6.0)) * s2 * s
                 - dtype(1.25) * s2
-                + dtype(5.0 / 24.0) * s
-                + dtype(55.0 / 96.0)
+                + (dtype(5.0) / dtype(24.0)) * s
+                + (dtype(55.0) / dtype(96.0))
             )
         elif s < dtype(2.5):
             t = dtype(2.5) - s
@@ -114,7 +117,7 @@ def smoothing_funcs(dtype) -> SimpleNamespace:
         if s < dtype(0.5):
             return s2 * s - dtype(1.25) * s
         elif s < dtype(1.5):
-            return -dtype(2.0 / 3.0) * s2 * s + dtype(2.5) * s2 - dtype(2.5) * s + dtype(5.0 / 24.0)
+            return -(dtype(2.0) / dtype(3.0)) * s2 * s + dtype(2.5) * s2 - dtype(2.5) * s + (dtype(5.0) / dtype(24.0))
         elif s < dtype(2.5):
             t = dtype(2.5) - s
             return -t * t * t / dtype(6.0)
@@ -181,7 +184,7 @@ def smoothing_funcs(dtype) -> SimpleNamespace:
     )
 
 
-@lru_cache(maxsize=None)
+@cache
 def profile_kernel(dtype):
     """A kernel that evaluates every profile on an array of s (for tests and plots)."""
     f = smoothing_funcs(dtype)
@@ -197,7 +200,7 @@ def profile_kernel(dtype):
     return eval_profiles
 
 
-@lru_cache(maxsize=None)
+@cache
 def m4p_offset_kernel(dtype):
     """A kernel that evaluates m4p_offset and m4p_defect0 (for the precision tests)."""
     f = smoothing_funcs(dtype)

@@ -25,7 +25,7 @@ passes per RK stage).
 """
 
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import warp as wp
 
@@ -41,7 +41,7 @@ class MomentumTerms:
     body_force: bool = False
 
 
-@lru_cache(maxsize=None)
+@cache
 def pair_funcs(dim: int, dtype) -> "object":
     """Per-pair kernel weights shared by every operator (cached per dim and dtype)."""
     sf = smoothing_funcs(dtype)
@@ -81,7 +81,7 @@ def _kernel(fn):
     return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
 
 
-@lru_cache(maxsize=None)
+@cache
 def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms()):
     """Build eval_divergence, eval_momentum_rhs and eval_operators for one configuration.
 
@@ -126,7 +126,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         S = mat()
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
+            q = 0
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
@@ -199,7 +199,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         g_div = vec()
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
+            q = 0
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
@@ -270,17 +270,21 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         m2 = dtype(0.0)
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
+            q = 0
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
-                    B, S, g_f, lap, m2 = ops_pair(B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps)
+                    B, S, g_f, lap, m2 = ops_pair(
+                        B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
+                    )
         else:
             for k in range(offsets.shape[0]):
                 o = offsets[k]
                 q = lf.neighbour_index(cp, o, n)
                 r = dp - d[q] - lf.offset_vector(o, h)
-                B, S, g_f, lap, m2 = ops_pair(B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps)
+                B, S, g_f, lap, m2 = ops_pair(
+                        B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
+                    )
         b_inv = wp.inverse(B)
         grad_f[p] = wp.transpose(b_inv) * g_f * inv_eps
         div_u[p] = wp.trace(S * b_inv) * inv_eps
@@ -303,11 +307,11 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         p = wp.tid()
         cp = lf.lattice_coords(p, n)
         dp = d[p]
-        c = int(0)
+        c = 0
         cap = neighbours.shape[1]
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], radius)
-            q = int(0)
+            q = 0
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)

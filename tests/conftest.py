@@ -1,7 +1,6 @@
 """Test configuration: a ``device`` fixture running each test on cpu and, where present, cuda:0."""
 
 import pytest
-
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING

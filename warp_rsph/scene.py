@@ -68,7 +68,7 @@ class Domain(_Model):
         lengths = self.lengths
         if len(lengths) != self.dim:
             raise ValueError(f"length has {len(lengths)} entries but dim = {self.dim}")
-        hs = [L / n for L, n in zip(lengths, self.cells)]
+        hs = [L / n for L, n in zip(lengths, self.cells, strict=True)]
         if max(hs) - min(hs) > 1e-9 * max(hs):
             raise ValueError(f"length / cells must be the same on every axis (a cubic lattice), got spacings {hs}")
         return self
@@ -134,9 +134,14 @@ class Time(_Model):
     t_end: float = Field(0.2, gt=0.0, allow_inf_nan=False)
     dt: float | None = Field(None, gt=0.0, allow_inf_nan=False)  # None: from the stability limits
     integrator: Literal["euler", "rk2", "rk4"] = "rk2"
-    cfl_acoustic: float = Field(0.5, gt=0.0, le=2.0)
+    cfl_acoustic: float | None = Field(None, gt=0.0, le=2.0)  # None: DEFAULT_CFL_ACOUSTIC[integrator]
     cfl_viscous: float = Field(0.125, gt=0.0, le=1.0)
     cfl_advective: float = Field(0.1, gt=0.0, le=0.5)
+
+
+DEFAULT_CFL_ACOUSTIC = {"euler": 0.1, "rk2": 0.25, "rk4": 0.4}
+"""Acoustic CFL numbers that stayed stable in a 2D Taylor-Green vortex at Re = 100 up to t = 1 (32^2):
+midpoint RK2 amplifies imaginary eigenvalues (|1 + iz - z^2/2| > 1) and grew visibly at 0.5; RK4 diverged at 0.7."""
 
 
 class Numerics(_Model):
@@ -164,7 +169,8 @@ class Scene(_Model):
     @model_validator(mode="after")
     def _vectors_match_dim(self):
         dim = self.domain.dim
-        for field, value in (("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity)):
+        vectors = (("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity))
+        for field, value in vectors:
             if value is not None and len(value) != dim:
                 raise ValueError(f"{field} has {len(value)} components but domain.dim = {dim}")
         return self
@@ -185,8 +191,9 @@ class Scene(_Model):
         u_max = self.fluid.velocity
         if self.initial.kind == "uniform":
             u_max = max(u_max, math.sqrt(sum(c * c for c in self.initial.velocity)))
+        cfl_acoustic = self.time.cfl_acoustic or DEFAULT_CFL_ACOUSTIC[self.time.integrator]
         limits = {
-            "acoustic": self.time.cfl_acoustic * h / (self.fluid.sound_speed + u_max),
+            "acoustic": cfl_acoustic * h / (self.fluid.sound_speed + u_max),
             "advective": self.time.cfl_advective * h / u_max,
         }
         if self.effects.viscosity:

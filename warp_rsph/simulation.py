@@ -12,7 +12,6 @@ import time as _time
 from collections.abc import Callable
 
 import numpy as np
-
 import warp as wp
 
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
@@ -188,6 +187,7 @@ class Simulation:
             "mass_perturbation": hd * t[0],
             "momentum": hd * t[1 : 1 + s.lattice.dim],
             "kinetic_energy": hd * t[4],
+            "acoustic_energy": hd * self.scene.fluid.sound_speed**2 * t[7],
             "max_speed": math.sqrt(max(t[5], 0.0)),
             "nonfinite": int(t[6]),
         }
@@ -197,7 +197,8 @@ class Simulation:
         mom = np.zeros(3)
         mom[: len(tot["momentum"])] = tot["momentum"]
         row = {"time": self.time, "step": self.step_count, "mass": tot["mass"], "momentum": mom,
-               "kinetic_energy": tot["kinetic_energy"], "max_speed": tot["max_speed"],
+               "kinetic_energy": tot["kinetic_energy"],
+               "acoustic_energy": tot["acoustic_energy"], "max_speed": tot["max_speed"],
                "nonfinite": tot["nonfinite"], "wall_time": self.wall_time}  # fmt: skip
         for k, v in row.items():
             self.history[k].append(v)
@@ -216,7 +217,8 @@ class Simulation:
         return self.state.densities(self.scene.fluid.density)
 
 
-_HISTORY_KEYS = ("time", "step", "mass", "momentum", "kinetic_energy", "max_speed", "nonfinite", "wall_time")
+_HISTORY_KEYS = ("time", "step", "mass", "momentum", "kinetic_energy", "acoustic_energy", "max_speed", "nonfinite",
+                 "wall_time")  # fmt: skip
 
 
 def taylor_green_error(sim: Simulation) -> float:

@@ -15,7 +15,6 @@ launches per kernel name (``Solver.launch_counts``) so tests can prove what a sc
 from collections import Counter
 
 import numpy as np
-
 import warp as wp
 
 from .kernels.integrate import rk_stage_kernel
@@ -28,7 +27,9 @@ from .state import ParticleState
 
 
 def _kernel_name(kernel) -> str:
-    return getattr(kernel, "key", None) or getattr(kernel, "__name__", str(kernel))
+    """The kernel's Python name (Warp's key is qualified by the factory that built it)."""
+    func = getattr(kernel, "func", None)
+    return func.__name__ if func is not None else str(kernel)
 
 
 class Solver:

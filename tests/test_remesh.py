@@ -1,0 +1,196 @@
+"""M4' remeshing (kernels/remesh.py through ``Solver.remesh``): conservation, interpolation, Eq. 17, float32.
+
+Particle p carries mass m_p = (rho0 + drho0_p) h^d and volume v_p = (1 + eps_v_p) h^d at x_p = X_p + d_p;
+after remeshing it sits on its node X_p with the scattered mass and momentum (module docstring).
+
+Moments about the origin are only conserved where the scatter does not wrap across the periodic
+faces, so displacements vanish on the particles near the faces: a particle exactly on its node
+keeps all of its mass (M4'(0) = 1, M4'(1) = M4'(2) = 0) and those particles add the same terms before
+and after. The background rho0 h^d sum_j X_j^a is the same exact number before and after as well, so
+the mass moments are compared in perturbation form, which makes the check as strict as the data.
+"""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+from warp_rsph.kernels.remesh import remesh_kernels
+
+import warp_rsph as wr
+
+RHO0 = 1.0
+
+
+def make_sim(device, dim, n, scheme="m4p", precision="float64"):
+    scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d").replace(
+        **{"domain.cells": [n] * dim, "numerics.remesh": scheme}
+    )
+    sim = wr.Simulation(scene, device=device, precision=precision)
+    assert sim.scene.fluid.density == RHO0
+    return sim
+
+
+def node_coords(lat):
+    return np.rint(lat.node_positions() / lat.h).astype(int)
+
+
+def away_from_faces(lat, margin):
+    """Particles whose home node is at least ``margin`` nodes from every face."""
+    c = node_coords(lat)
+    return np.all((c >= margin) & (c <= np.asarray(lat.cells) - 1 - margin), axis=1)
+
+
+def read(state):
+    return {k: getattr(state, k).numpy().astype(np.float64) for k in ("d", "u", "drho0", "eps_v")}
+
+
+def mass_moments(X, d, drho, hd):
+    """Perturbation parts of sum m x^a (orders 0, 1, 2): sum m x^a - rho0 h^d sum X^a, and their scales."""
+    terms = [
+        drho[:, None],
+        drho[:, None] * (X + d) + RHO0 * d,
+        (drho[:, None, None] * np.einsum("pa,pb->pab", X + d, X + d)
+         + RHO0 * (np.einsum("pa,pb->pab", X, d) + np.einsum("pa,pb->pab", d, X) + np.einsum("pa,pb->pab", d, d))),
+    ]  # fmt: skip
+    return [hd * t.sum(axis=0) for t in terms], [hd * np.abs(t).sum(axis=0).max() for t in terms]
+
+
+def momentum_moments(x, m, u):
+    """sum m u (x)^a for orders 0, 1, 2, and their scales."""
+    terms = [m[:, None] * u, np.einsum("p,pc,pa->pca", m, u, x), np.einsum("p,pc,pa,pb->pcab", m, u, x, x)]
+    return [t.sum(axis=0) for t in terms], [np.abs(t).sum(axis=0).max() for t in terms]
+
+
+@pytest.mark.parametrize("dim, n, jitter", [(2, 24, 0.5), (3, 14, 0.5), (2, 24, 2.5), (3, 16, 2.5)],
+                         ids=["2d", "3d", "2d-far", "3d-far"])  # fmt: skip
+def test_plain_m4p_conserves_mass_momentum_and_moments(device, dim, n, jitter):
+    """Plain M4': totals of mass and momentum and their first and second moments conserved to rounding.
+
+    ``jitter`` is the largest displacement per axis in h; 2.5 h also moves particles off their home
+    node's stencil (the remesh must still account for the node they leave).
+    """
+    sim = make_sim(device, dim, n, "m4p")
+    st, lat = sim.state, sim.state.lattice
+    h, hd = lat.h, lat.h**dim
+    X = lat.node_positions()
+    rng = np.random.default_rng(dim + int(jitter * 10))
+    d = rng.uniform(-jitter * h, jitter * h, X.shape)
+    d[~away_from_faces(lat, int(math.ceil(jitter)) + 2)] = 0.0  # no scatter wraps across a face
+    if jitter > 2.0:
+        assert np.any(np.abs(d).max(axis=1) > 2.0 * h)
+    u = rng.normal(size=X.shape)
+    drho = rng.uniform(-0.05, 0.05, lat.count)
+    st.set(d=d, u=u, drho0=drho, eps_v=np.zeros(lat.count))
+
+    m_before, m_scale = mass_moments(X, d, drho, hd)
+    p_before, p_scale = momentum_moments(X + d, (RHO0 + drho) * hd, u)
+    sim.solver.remesh()
+    new = read(st)
+    assert np.all(new["d"] == 0.0) and np.all(new["eps_v"] == 0.0)
+    m_after, _ = mass_moments(X, np.zeros_like(d), new["drho0"], hd)
+    p_after, _ = momentum_moments(X, (RHO0 + new["drho0"]) * hd, new["u"])
+    for order in range(3):
+        np.testing.assert_allclose(m_after[order], m_before[order], rtol=0, atol=1e-12 * m_scale[order],
+                                   err_msg=f"mass moment of order {order}")  # fmt: skip
+        np.testing.assert_allclose(p_after[order], p_before[order], rtol=0, atol=1e-12 * p_scale[order],
+                                   err_msg=f"momentum moment of order {order}")  # fmt: skip
+    # and the scatter did move something: the new density differs from the old one
+    assert np.abs(new["drho0"] - drho).max() > 1e-3
+
+
+@pytest.mark.parametrize("dim, n", [(2, 20), (3, 12)])
+def test_interpolate_m4p_is_exact_for_quadratics(device, dim, n):
+    """f_p = sum_j f(X_j) M4'(x_p - X_j) equals f(x_p) for a quadratic f (M4' reproduces moments 0-2)."""
+    lat = wr.Lattice(dim=dim, cells=(n,) * dim, h=1.0 / n)
+    dtype = wp.float64
+    vec = wp.types.vector(dim, dtype)
+    rng = np.random.default_rng(20 + dim)
+    X = lat.node_positions()
+    d = rng.uniform(-1.5 * lat.h, 1.5 * lat.h, X.shape)
+    c0, b, Q = rng.normal(), rng.normal(size=dim), rng.normal(size=(dim, dim))
+    kernel = remesh_kernels(dim, dtype, "m4p").interpolate_m4p
+
+    def interpolate(node_values):
+        out = wp.zeros(lat.count, dtype=dtype, device=device)
+        wp.launch(kernel, dim=lat.count,
+                  inputs=[lat.n, dtype(1.0 / lat.h), wp.array(d, dtype=vec, device=device),
+                          wp.array(node_values, dtype=dtype, device=device)],
+                  outputs=[out], device=device)  # fmt: skip
+        return out.numpy()
+
+    inner = away_from_faces(lat, 4)  # the stencil of |d| <= 1.5 h reaches 3 nodes: no wrap
+    x = X + d
+
+    def quad(y):
+        return c0 + y @ b + np.einsum("pa,ab,pb->p", y, Q, y)
+
+    got = interpolate(quad(X))
+    scale = np.abs(quad(x[inner])).max()
+    np.testing.assert_allclose(got[inner], quad(x[inner]), rtol=0, atol=1e-12 * scale)
+    # M4' is third order: a cubic is not reproduced (the test can tell)
+    cubic = interpolate(X[:, 0] ** 3)
+    assert np.abs(cubic[inner] - x[inner, 0] ** 3).max() > 1e-3 * lat.h**3
+
+
+def smooth_map(lat):
+    """d = 0.2 h sin(2 pi X_a + phi_a) per axis and eps_v = div d (so the volumes do not tile exactly)."""
+    X = lat.node_positions()
+    phase = np.array([0.3, 1.1, 2.0])[: lat.dim]
+    d = 0.2 * lat.h * np.sin(2.0 * np.pi * X + phase)
+    eps_v = (0.2 * lat.h * 2.0 * np.pi * np.cos(2.0 * np.pi * X + phase)).sum(axis=1)
+    return d, eps_v
+
+
+@pytest.mark.parametrize("dim, ns", [(2, (16, 32, 64)), (3, (12, 16, 24))], ids=["2d", "3d"])
+def test_eq17_mass_drift_shrinks_with_h(device, dim, ns):
+    """Eq. 17 divides by the scattered volume: one remesh of a smooth non-tiling map drifts the total mass
+    by an amount that vanishes as h -> 0 (measured ~h^4 with d ~ h); plain M4' conserves it to rounding."""
+    drifts = []
+    for n in ns:
+        for scheme in ("m4p-eq17", "m4p"):
+            sim = make_sim(device, dim, n, scheme)
+            lat = sim.state.lattice
+            d, eps_v = smooth_map(lat)
+            sim.state.set(d=d, u=np.zeros_like(d), drho0=np.zeros(lat.count), eps_v=eps_v)
+            mass_before = sim.totals()["mass"]
+            sim.solver.remesh()
+            drift = abs(sim.totals()["mass"] - mass_before) / mass_before
+            # the perturbation form of the totals: mass - rho0 L^d, read from drho0 directly
+            drift_pert = abs(sim.state.drho0.numpy().sum()) / (RHO0 * lat.count)
+            if scheme == "m4p":
+                assert drift_pert < 1e-15 and drift < 1e-14
+            else:
+                np.testing.assert_allclose(drift, drift_pert, rtol=1e-6)
+                drifts.append(drift_pert)
+    drifts = np.asarray(drifts)
+    assert np.all(drifts > 1e-12), f"Eq. 17 drift {drifts} is not measurable: the volumes tile?"
+    assert np.all(np.diff(drifts) < 0), f"Eq. 17 drift does not shrink with h: {drifts}"
+    order = float(np.polyfit(np.log(ns), -np.log(drifts), 1)[0])
+    assert order >= 3.5, f"Eq. 17 drift order {order:.2f}, drifts {drifts}"
+
+
+@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17"])
+@pytest.mark.parametrize("dim, n", [(2, 32), (3, 16)])
+def test_float32_remesh_keeps_small_density_perturbation(device, dim, n, scheme):
+    """Particles near rest with drho0 ~ 1e-4 (M ~ 0.01): float32 drho0 after remeshing within 1e-3 of float64."""
+    out = {}
+    for precision in ("float64", "float32"):
+        sim = make_sim(device, dim, n, scheme, precision)
+        lat = sim.state.lattice
+        X = lat.node_positions()
+        rng = np.random.default_rng(7)
+        inputs = dict(
+            d=rng.uniform(-0.05 * lat.h, 0.05 * lat.h, X.shape),
+            u=1e-3 * np.sin(2.0 * np.pi * X[:, ::-1]),
+            drho0=1e-4 * np.cos(2.0 * np.pi * X[:, 0]) * np.sin(2.0 * np.pi * X[:, 1] + 0.3),
+            eps_v=rng.uniform(-1e-4, 1e-4, lat.count),
+        )
+        sim.state.set(**{k: v.astype(np.float32) for k, v in inputs.items()})  # identical inputs in both
+        sim.solver.remesh()
+        out[precision] = read(sim.state)
+    ref, f32 = out["float64"], out["float32"]
+    err = np.abs(f32["drho0"] - ref["drho0"]).max() / np.abs(ref["drho0"]).max()
+    assert err < 1e-3, f"float32 density perturbation off by {err:.2e} relative"
+    u_err = np.abs(f32["u"] - ref["u"]).max() / np.abs(ref["u"]).max()
+    assert u_err < 1e-3, f"float32 velocity off by {u_err:.2e} relative"

@@ -1,0 +1,98 @@
+"""Scene loading and validation: every bad input is an error that names the key."""
+
+import math
+
+import pytest
+
+import warp_rsph as wr
+from warp_rsph.scene import SceneError, load_scene, parse_override, scene_from_dict
+
+
+def test_builtin_scenes_load():
+    names = wr.builtin_scenes()
+    assert {"taylor-green", "taylor-green-3d"} <= set(names)
+    for name in names:
+        scene = load_scene(name)
+        assert scene.domain.particle_count == math.prod(scene.domain.cells)
+
+
+def test_toml_file_roundtrip(tmp_path):
+    path = tmp_path / "s.toml"
+    path.write_text('name = "x"\n[domain]\ndim = 3\ncells = [8, 8, 16]\nlength = [1.0, 1.0, 2.0]\n')
+    scene = load_scene(path)
+    assert scene.domain.dim == 3 and scene.domain.h == pytest.approx(1.0 / 8.0)
+
+
+@pytest.mark.parametrize(
+    "data, key",
+    [
+        ({"domian": {}}, "domian"),
+        ({"domain": {"dim": 2, "cells": [16, 16], "colour": 1}}, "domain.colour"),
+        ({"domain": {"dim": 4}}, "domain.dim"),
+        ({"domain": {"dim": 2, "cells": [16, -16]}}, "domain.cells"),
+        ({"domain": {"dim": 3, "cells": [16, 16]}}, "domain"),
+        ({"fluid": {"mach": "fast"}}, "fluid.mach"),
+        ({"fluid": {"reynolds": -1.0}}, "fluid.reynolds"),
+        ({"fluid": {"mach": 2.0}}, "fluid.mach"),
+        ({"time": {"integrator": "rk3"}}, "time.integrator"),
+        ({"time": {"dt": 0.0}}, "time.dt"),
+        ({"numerics": {"remesh": "m6"}}, "numerics.remesh"),
+        ({"effects": {"body_force": [0.0, 0.0, 1.0]}}, "effects.body_force"),
+        ({"initial": {"kind": "uniform"}}, "initial"),
+    ],
+)
+def test_bad_values_name_the_key(data, key):
+    with pytest.raises(SceneError) as err:
+        scene_from_dict(data)
+    assert key in str(err.value)
+
+
+def test_non_cubic_lattice_refused():
+    with pytest.raises(SceneError, match="same on every axis"):
+        scene_from_dict({"domain": {"dim": 2, "cells": [16, 32], "length": [1.0, 1.0]}})
+
+
+def test_fixed_dt_beyond_limit_names_the_limit():
+    scene = load_scene("taylor-green")
+    limits = scene.time_step_limits()
+    assert scene.time_step() == pytest.approx(min(limits.values()))
+    with pytest.raises(SceneError, match="acoustic limit"):
+        scene.replace(**{"time.dt": 2.0 * limits["acoustic"]}).time_step()
+    low_re = scene.replace(**{"fluid.reynolds": 0.01, "fluid.mach": 0.9})
+    with pytest.raises(SceneError, match="viscous limit"):
+        low_re.replace(**{"time.dt": 1.5 * low_re.time_step_limits()["viscous"]}).time_step()
+    ok = scene.replace(**{"time.dt": 0.5 * limits["acoustic"]})
+    assert ok.time_step() == pytest.approx(0.5 * limits["acoustic"])
+
+
+def test_viscous_limit_absent_when_inviscid():
+    scene = load_scene("taylor-green").replace(**{"effects.viscosity": False})
+    assert "viscous" not in scene.time_step_limits()
+
+
+def test_overrides():
+    assert parse_override("domain.cells=[32, 32]") == ("domain.cells", [32, 32])
+    assert parse_override("time.integrator=rk4") == ("time.integrator", "rk4")
+    assert parse_override("fluid.mach=0.1") == ("fluid.mach", 0.1)
+    with pytest.raises(SceneError, match="key=value"):
+        parse_override("fluid.mach")
+    with pytest.raises(SceneError, match="unknown scene key 'fluid.colour'"):
+        load_scene("taylor-green").replace(**{"fluid.colour": 1})
+
+
+def test_missing_scene_file():
+    with pytest.raises(SceneError, match="neither a file nor a built-in scene"):
+        load_scene("no-such-scene.toml")
+
+
+def test_invalid_toml(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[domain\n")
+    with pytest.raises(SceneError, match="not valid TOML"):
+        load_scene(path)
+
+
+def test_domain_too_small_for_kernel():
+    scene = load_scene("taylor-green").replace(**{"domain.cells": [4, 4]})
+    with pytest.raises(SceneError, match="too small for the kernel"):
+        wr.Simulation(scene, device="cpu")
