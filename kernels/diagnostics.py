@@ -37,7 +37,7 @@ def totals_kernel(dim: int, dtype):
         m = wp.float64(rho0) + wp.float64(dr)  # mass / h^d
         wp.atomic_add(totals, 0, wp.float64(dr))
         u2 = wp.float64(0.0)
-        bad = 0
+        bad = int(0)
         for a in range(dim):
             ua = wp.float64(up[a])
             wp.atomic_add(totals, 1 + a, m * ua)

@@ -48,7 +48,7 @@ def remesh_kernels(dim: int, dtype, scheme: str):
     @wp.func
     def axis_weights(delta: dtype):
         """Base offset, the 4 M4' weights of one axis, the home node's slot (or -1) and its defect."""
-        base = 0
+        base = int(0)
         if wp.isfinite(delta):  # a non-finite displacement scatters NaN near home, never out of bounds
             base = int(wp.floor(wp.clamp(delta, dtype(-1.0e6), dtype(1.0e6)))) - 1
         w = vec4()
@@ -89,15 +89,15 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         ev = eps_v[p]
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
-        bz = 0
+        bz = int(0)
         wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
-        hz = 0
+        hz = int(0)
         ez = dtype(0.0)
         nz = 1
         if wp.static(dim == 3):
             bz, wz, hz, ez = axis_weights(dp[2])
             nz = 4
-        home_seen = False
+        home_seen = bool(False)
         for c in range(nz):
             for b in range(4):
                 wyz = wy[b] * wz[c]
@@ -158,7 +158,7 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         dp = d[p] * inv_h
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
-        bz = 0
+        bz = int(0)
         wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
         nz = 1
         if wp.static(dim == 3):

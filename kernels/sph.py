@@ -126,7 +126,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         S = mat()
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = 0
+            q = int(0)
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
@@ -199,7 +199,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         g_div = vec()
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = 0
+            q = int(0)
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
@@ -270,7 +270,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         m2 = dtype(0.0)
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = 0
+            q = int(0)
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
@@ -283,8 +283,8 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                 q = lf.neighbour_index(cp, o, n)
                 r = dp - d[q] - lf.offset_vector(o, h)
                 B, S, g_f, lap, m2 = ops_pair(
-                        B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
-                    )
+                    B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
+                )
         b_inv = wp.inverse(B)
         grad_f[p] = wp.transpose(b_inv) * g_f * inv_eps
         div_u[p] = wp.trace(S * b_inv) * inv_eps
@@ -307,11 +307,11 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         p = wp.tid()
         cp = lf.lattice_coords(p, n)
         dp = d[p]
-        c = 0
+        c = int(0)
         cap = neighbours.shape[1]
         if wp.static(use_hash):
             query = wp.hash_grid_query(grid, points[p], radius)
-            q = 0
+            q = int(0)
             while wp.hash_grid_query_next(query, q):
                 if q != p:
                     r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
