@@ -16,9 +16,11 @@ Two finalisations, chosen per scene:
   Plain M4' weights sum to one over the nodes and conserve the moments of order 0, 1 and 2, so
   total mass and momentum are conserved to rounding.
 * ``m4p-eq17`` (the paper's volume normalisation, Eq. 17): every quantity is divided by the
-  scattered volume, node_dvol[j] = sum_p [eps_p W_pj + (W_pj - delta_pj)] = sum_p v_p W_pj / h^d - 1,
-  so rho_j = (rho0 + node_drho) / (1 + node_dvol). The velocity is unchanged (mass and momentum share
-  the factor). Consistent, but total mass drifts when particle volumes do not tile space.
+  scattered volume, node_dvol[j] = sum_p [eps_p W_pj + (W_pj - delta_pj)] = sum_p v_p W_pj / h^d - 1.
+  Then rho_j - rho0 = sum_p (rho_p - rho0) v_p W_pj / sum_p v_p W_pj, so this variant scatters
+  node_drho[j] = sum_p (drho0_p - rho0 eps_p) W_pj (= sum_p (rho_p - rho0) v_p W_pj / h^d, no cancellation)
+  and rho_j - rho0 = node_drho / (1 + node_dvol). The velocity is the same as with plain weights (mass and
+  momentum share the factor). Consistent, but total mass drifts when particle volumes do not tile space.
 
 New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisation zeroes the node
 buffers it has read, so the next scatter needs no separate clearing pass.
@@ -109,15 +111,18 @@ def remesh_kernels(dim: int, dtype, scheme: str):
                     if a == hx and b == hy and c == hz:
                         w_minus_delta = home_defect(ex, ey, ez)
                         home_seen = True
-                    wp.atomic_add(node_drho, j, dr * w + rho0 * w_minus_delta)
                     wp.atomic_add(node_mom, j, w * mom)
                     if wp.static(eq17):
+                        wp.atomic_add(node_drho, j, (dr - rho0 * ev) * w)
                         wp.atomic_add(node_dvol, j, ev * w + w_minus_delta)
+                    else:
+                        wp.atomic_add(node_drho, j, dr * w + rho0 * w_minus_delta)
         if not home_seen:
-            # a particle displaced by two cells or more: its home node still owes the -rho0 of delta_pj
-            wp.atomic_add(node_drho, p, -rho0)
+            # a particle displaced by two cells or more: its home node still owes the -delta_pj terms
             if wp.static(eq17):
                 wp.atomic_add(node_dvol, p, dtype(-1.0))
+            else:
+                wp.atomic_add(node_drho, p, -rho0)
 
     @wp.kernel(module="unique", enable_backward=False)
     def remesh_finalize(
@@ -133,11 +138,13 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         """New particles on the nodes: density and velocity from the scattered sums (Eq. 17)."""
         j = wp.tid()
         dr = node_drho[j]
-        u[j] = node_mom[j] / (rho0 + dr)
         if wp.static(eq17):
             dv = node_dvol[j]
-            dr = (dr - rho0 * dv) / (dtype(1.0) + dv)
+            dr = dr / (dtype(1.0) + dv)
+            u[j] = node_mom[j] / ((rho0 + dr) * (dtype(1.0) + dv))
             node_dvol[j] = dtype(0.0)
+        else:
+            u[j] = node_mom[j] / (rho0 + dr)
         drho0[j] = dr
         d[j] = vec()
         eps_v[j] = dtype(0.0)
