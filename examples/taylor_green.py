@@ -13,8 +13,8 @@ import argparse
 import math
 
 import numpy as np
-
 import warp as wp
+
 import warp_rsph as wr
 
 
@@ -69,11 +69,15 @@ def main():
         device = wp.get_device()
         rows = run(args)
     print(f"\n{args.dim}D Taylor-Green, Re = {args.reynolds:g}, Mach = {args.mach:g}, {args.integrator}, "
-          f"t = {args.t_end:g}, {args.remesh}, eps/h = {args.kernel_width:g}, on {device.alias} ({device.name})")  # fmt: skip
-    print("| lattice | particles | steps | L1 error of \\|u\\| | observed order | decay-rate error | mass drift | wall s |")
+          f"t = {args.t_end:g}, {args.remesh}, eps/h = {args.kernel_width:g}, "
+          f"on {device.alias} ({device.name})")  # fmt: skip
+    print("| lattice | particles | steps | L1 error of \\|u\\| | observed order | decay-rate error | mass drift "
+          "| wall s |")
     print("|---|---|---|---|---|---|---|---|")
     for i, r in enumerate(rows):
-        order = "" if i == 0 else f"{math.log(rows[i - 1]['error'] / r['error']) / math.log(r['cells'] / rows[i - 1]['cells']):.2f}"
+        order = ""
+        if i > 0:
+            order = f"{math.log(rows[i - 1]['error'] / r['error']) / math.log(r['cells'] / rows[i - 1]['cells']):.2f}"
         print(f"| {r['cells']}^{args.dim} | {r['particles']:,} | {r['steps']} | {r['error']:.3e} | {order} "
               f"| {r['rate_error']:+.2e} | {r['mass_drift']:.1e} | {r['wall']:.2f} |")  # fmt: skip
 
