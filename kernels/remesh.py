@@ -151,6 +151,60 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         node_drho[j] = dtype(0.0)
         node_mom[j] = vec()
 
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 3})
+    def remesh_finalize_filtered(
+        n: wp.vec3i,
+        rho0: dtype,
+        node_drho: wp.array(dtype=dtype),
+        node_mom: wp.array(dtype=vec),
+        node_dvol: wp.array(dtype=dtype),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+    ):
+        """As remesh_finalize, with the scattered mass, momentum (and volume) filtered first by the tensor
+        product of (1/4, 1/2, 1/4): second order, conservative (its weights sum to one over every node and
+        every source), and it removes the odd-even lattice mode that the centred operators do not see."""
+        j = wp.tid()
+        cj = lf.lattice_coords(j, n)
+        fw = wp.vec3(0.25, 0.5, 0.25)
+        dr = dtype(0.0)
+        dv = dtype(0.0)
+        mom = vec()
+        kz = 1
+        if wp.static(dim == 3):
+            kz = 3
+        for c in range(kz):
+            for b in range(3):
+                for a in range(3):
+                    w = dtype(fw[a] * fw[b])
+                    oz = 0
+                    if wp.static(dim == 3):
+                        w = w * dtype(fw[c])
+                        oz = c - 1
+                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 1, b - 1, oz), n)
+                    dr += w * node_drho[q]
+                    mom += w * node_mom[q]
+                    if wp.static(eq17):
+                        dv += w * node_dvol[q]
+        if wp.static(eq17):
+            dr = dr / (dtype(1.0) + dv)
+            u[j] = mom / ((rho0 + dr) * (dtype(1.0) + dv))
+        else:
+            u[j] = mom / (rho0 + dr)
+        drho0[j] = dr
+        d[j] = vec()
+        eps_v[j] = dtype(0.0)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def remesh_clear(node_drho: wp.array(dtype=dtype), node_mom: wp.array(dtype=vec), node_dvol: wp.array(dtype=dtype)):
+        j = wp.tid()
+        node_drho[j] = dtype(0.0)
+        node_mom[j] = vec()
+        if wp.static(eq17):
+            node_dvol[j] = dtype(0.0)
+
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 4})
     def interpolate_m4p(
         n: wp.vec3i,
@@ -184,5 +238,6 @@ def remesh_kernels(dim: int, dtype, scheme: str):
 
     k = Kernels()
     k.remesh_scatter_m4p, k.remesh_finalize, k.interpolate_m4p = remesh_scatter_m4p, remesh_finalize, interpolate_m4p
+    k.remesh_finalize_filtered, k.remesh_clear = remesh_finalize_filtered, remesh_clear
     k.eq17 = eq17
     return k

@@ -128,6 +128,47 @@ class Effects(_Model):
 
     viscosity: bool = True
     body_force: tuple[float, ...] | None = None  # constant acceleration [length/time^2]
+    ghost_density: bool = True  # with bodies: particles inside near the surface take their fluid neighbours' density
+    filter_every: int | None = Field(None, ge=1)  # steps between (1/4, 1/2, 1/4) filters of mass and momentum
+
+
+class Body(_Model):
+    """An immersed body, enforced by direct forcing at boundary points on its surface (paper Eq. 20-25).
+
+    ``cylinder`` (2D) and ``sphere`` (3D): ``center`` and ``diameter``; ``wall``: the plane x_axis = position,
+    an infinitely thin no-slip wall (fluid on both sides). ``velocity``: prescribed translation (default: at rest).
+    """
+
+    kind: Literal["cylinder", "sphere", "wall"]
+    name: str | None = None
+    center: tuple[float, ...] | None = None
+    diameter: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    axis: int = Field(1, ge=0, le=2)  # wall normal axis
+    position: float = Field(0.0, allow_inf_nan=False)  # wall coordinate along its axis
+    velocity: tuple[float, ...] | None = None
+
+    @model_validator(mode="after")
+    def _geometry_given(self):
+        if self.kind in ("cylinder", "sphere") and (self.center is None or self.diameter is None):
+            raise ValueError(f"a {self.kind} needs center and diameter")
+        return self
+
+
+class Boundaries(_Model):
+    """Domain boundaries along x; y and z stay periodic.
+
+    ``inflow-outflow``: layers of image particles before x = 0 hold the inflow velocity with a zero-gradient
+    density (pressure), layers after x = length hold rho0 (prescribed pressure) with a zero-gradient velocity.
+    The inflow is ramped smoothly, U(t) = U sin^2(pi t / (2 ramp_time)) for t < ramp_time; a lateral inlet
+    velocity perturbation * U sin(2 pi t / perturbation_period) for t < perturbation_until triggers shedding.
+    """
+
+    x: Literal["periodic", "inflow-outflow"] = "periodic"
+    inflow_velocity: float = Field(1.0, allow_inf_nan=False)
+    ramp_time: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+    perturbation: float = Field(0.0, ge=0.0, le=1.0)
+    perturbation_period: float = Field(1.0, gt=0.0)
+    perturbation_until: float = Field(0.0, ge=0.0)
 
 
 class Time(_Model):
@@ -150,10 +191,37 @@ class Numerics(_Model):
     precision: Literal["float32", "float64"] | None = None  # None: float64 on CPU, float32 on CUDA
     neighbours: Literal["lattice", "hashgrid"] = "lattice"
     max_displacement: float = Field(0.1, gt=0.0, le=0.5)  # in h; sizes the lattice offset table
+    ib_iterations: int = Field(2, ge=1, le=10)  # direct-forcing passes per stage (multi-direct forcing)
+    ib_interior: bool = True  # also force the particles enclosed by a body (phi < 0) to its velocity
 
 
 class Output(_Model):
+    """What a run writes into its output folder, and how often (in steps); None switches an output off.
+
+    ``fields_every``: HDF5 field frames (``fields.h5`` + ``fields.xdmf``), also written at step 0 and at the end.
+    ``usd_every``: USD frames (``stage.usda``) of every ``usd_stride``-th particle (lattice order) inside
+    ``usd_region`` ([[lo...], [hi...]], an axis-aligned box; None: the whole domain), coloured by ``usd_color``
+    mapped onto [0, ``usd_color_range``] (speed) or [-range, range] (vorticity); None: the first frame's max.
+    ``checkpoint_every``: checkpoints (``checkpoints/``); one is always written at the end and on Ctrl-C, and
+    the newest ``checkpoint_keep`` are kept.
+    """
+
     diagnostics_every: int = Field(10, ge=1)  # steps
+    fields_every: int | None = Field(100, ge=1)  # steps between HDF5 field frames; None: no fields
+    usd_every: int | None = Field(None, ge=1)  # steps between USD frames; None: no USD
+    usd_stride: int = Field(1, ge=1)  # every k-th particle in lattice order
+    usd_region: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # [[lo...], [hi...]] [length]
+    usd_color: Literal["speed", "vorticity"] = "speed"
+    usd_color_range: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    checkpoint_every: int | None = Field(None, ge=1)  # steps between checkpoints; None: at the end only
+    checkpoint_keep: int = Field(2, ge=1)  # newest checkpoints kept on disk
+
+    @field_validator("usd_region")
+    @classmethod
+    def _region_ordered(cls, v):
+        if v is not None and (len(v[0]) != len(v[1]) or any(not lo < hi for lo, hi in zip(*v, strict=True))):
+            raise ValueError(f"must be [[lo...], [hi...]] with lo < hi on every axis, got {[list(c) for c in v]}")
+        return v
 
 
 class Scene(_Model):
@@ -165,14 +233,48 @@ class Scene(_Model):
     time: Time = Time()
     numerics: Numerics = Numerics()
     output: Output = Output()
+    boundaries: Boundaries = Boundaries()
+    bodies: tuple[Body, ...] = ()
 
     @model_validator(mode="after")
     def _vectors_match_dim(self):
         dim = self.domain.dim
-        vectors = (("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity))
+        vectors = [("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity)]
+        for i, b in enumerate(self.bodies):
+            vectors += [(f"bodies.{i}.center", b.center), (f"bodies.{i}.velocity", b.velocity)]
         for field, value in vectors:
             if value is not None and len(value) != dim:
                 raise ValueError(f"{field} has {len(value)} components but domain.dim = {dim}")
+        return self
+
+    @model_validator(mode="after")
+    def _bodies_fit(self):
+        dim, lengths, h = self.domain.dim, self.domain.lengths, self.domain.h
+        for i, b in enumerate(self.bodies):
+            where = f"bodies.{i} ({b.kind})"
+            if b.kind == "cylinder" and dim != 2:
+                raise ValueError(f"{where}: a cylinder needs domain.dim = 2 (use a sphere in 3D)")
+            if b.kind == "sphere" and dim != 3:
+                raise ValueError(f"{where}: a sphere needs domain.dim = 3 (use a cylinder in 2D)")
+            if b.kind == "wall":
+                if b.axis >= dim:
+                    raise ValueError(f"{where}: axis = {b.axis} but domain.dim = {dim}")
+                if b.axis == 0 and self.boundaries.x != "periodic":
+                    raise ValueError(f"{where}: a wall normal to x needs boundaries.x = 'periodic'")
+                if not (0.0 <= b.position <= lengths[b.axis]):
+                    raise ValueError(f"{where}: position {b.position} is outside [0, {lengths[b.axis]}]")
+                continue
+            r = 0.5 * b.diameter
+            if b.diameter < 4.0 * h:
+                raise ValueError(f"{where}: diameter {b.diameter} is under 4 lattice spacings (h = {h:.4g}); "
+                                 f"refine domain.cells")  # fmt: skip
+            margin = 2.5 * self.numerics.kernel_width * h + 2.0 * h
+            for a in range(dim):
+                if b.center[a] - r < margin or b.center[a] + r > lengths[a] - margin:
+                    raise ValueError(
+                        f"{where}: the body is cut by the domain along axis {a} (center {b.center[a]}, radius {r}, "
+                        f"domain [0, {lengths[a]}], margin {margin:.3g})"
+                    )
         return self
 
     # --- derived ---------------------------------------------------------------------------------
@@ -180,6 +282,18 @@ class Scene(_Model):
     def eps(self) -> float:
         """Smoothing length eps = kernel_width h [length]."""
         return self.numerics.kernel_width * self.domain.h
+
+    @property
+    def neighbour_reach(self) -> float:
+        """Largest lattice offset [h] at which two particles can interact within a step."""
+        return 2.5 * self.numerics.kernel_width + 2.0 * self.numerics.max_displacement
+
+    @property
+    def image_layers(self) -> int:
+        """Image layers at each end of x for inflow/outflow (0 if periodic): the reach plus the M4' stencil."""
+        if self.boundaries.x == "periodic":
+            return 0
+        return int(math.ceil(self.neighbour_reach)) + 2
 
     @property
     def tableau(self):

@@ -50,7 +50,10 @@ def taylor_green_fields(scene: Scene, x: np.ndarray, t: float) -> tuple[np.ndarr
 def initial_state(scene: Scene, dtype, device) -> ParticleState:
     """Particles on the lattice with the scene's initial velocity and the matching density."""
     dom = scene.domain
-    lattice = Lattice(dim=dom.dim, cells=tuple(dom.cells), h=dom.h)
+    g = scene.image_layers
+    cells = (dom.cells[0] + 2 * g, *dom.cells[1:])
+    origin = (-g * dom.h, 0.0, 0.0)
+    lattice = Lattice(dim=dom.dim, cells=cells, h=dom.h, origin=origin, image_layers=g)
     state = ParticleState.zeros(lattice, dtype, device)
     x = lattice.node_positions()
     kind = scene.initial.kind
@@ -98,35 +101,45 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             self.state = initial_state(scene, self.dtype, self.device)
             self.solver = Solver(scene, self.state)
+            self.solver.prepare(0.0)
             self._totals = wp.zeros(TOTALS_SIZE, dtype=wp.float64, device=self.device)
             self._totals_kernel = totals_kernel(scene.domain.dim, self.dtype)
         self.time = 0.0
         self.step_count = 0
         self.wall_time = 0.0
         self.use_graph = self.device.is_cuda if graph is None else bool(graph)
-        self._graph = None
-        self.history: dict[str, list] = {k: [] for k in _HISTORY_KEYS}
+        self._graphs: dict[bool, object] = {}
+        keys = list(_HISTORY_KEYS)
+        if scene.bodies:
+            keys += ["body_force", "drag_coefficient", "lift_coefficient"]
+        self.history: dict[str, list] = {k: [] for k in keys}
         self.record()
 
     # --- stepping --------------------------------------------------------------------------------------
-    def _capture(self) -> None:
-        # warm up (compiles every kernel) outside the capture, on a copy-free dry run
+    def _capture(self, filtered: bool):
         with wp.ScopedCapture(device=self.device) as cap:
-            self.solver.step(self.dt)
-        self._graph = cap.graph
+            self.solver.step(self.dt, filtered=filtered)
+        self._graphs[filtered] = cap.graph
+        return cap.graph
+
+    def _filtered_next(self) -> bool:
+        every = self.scene.effects.filter_every
+        return every is not None and (self.step_count + 1) % every == 0
 
     def step(self, count: int = 1) -> None:
         """Advance by ``count`` steps of ``self.dt``."""
         t0 = _time.perf_counter()
         with wp.ScopedDevice(self.device):
             for _ in range(count):
+                filtered = self._filtered_next()
                 if self.use_graph:
-                    if self._graph is None:
+                    graph = self._graphs.get(filtered)
+                    if graph is None:
                         self._load_modules()
-                        self._capture()
-                    wp.capture_launch(self._graph)
+                        graph = self._capture(filtered)
+                    wp.capture_launch(graph)
                 else:
-                    self.solver.step(self.dt)
+                    self.solver.step(self.dt, filtered=filtered)
                 self.step_count += 1
                 self.time = self.step_count * self.dt
         if self.device.is_cuda:
@@ -134,20 +147,38 @@ class Simulation:
         self.wall_time += _time.perf_counter() - t0
 
     def _load_modules(self) -> None:
-        for kernel in [self.solver.sph.eval_divergence, self.solver.sph.eval_momentum_rhs,
-                       *self.solver.stage_kernels, self.solver.remesh_k.remesh_scatter_m4p,
-                       self.solver.remesh_k.remesh_finalize]:  # fmt: skip
-            kernel.module.load(self.device)
+        """Compile every kernel of the step before a capture (no compilation may happen inside one)."""
+        saved = self._snapshot()
+        self.solver.step(self.dt, filtered=self._filtered_next())
+        self._restore(saved)
+
+    def _snapshot(self):
+        s = self.state
+        arrays = [s.d, s.u, s.drho0, s.eps_v]
+        if self.solver.open_x is not None:
+            arrays.append(self.solver.open_x.clock)
+        if self.solver.bodies is not None:
+            arrays.append(self.solver.bodies.force_acc)
+        return [(a, wp.clone(a)) for a in arrays]
+
+    @staticmethod
+    def _restore(saved) -> None:
+        for a, copy in saved:
+            wp.copy(a, copy)
 
     def run(self, t_end: float | None = None, *, callback: Callable[["Simulation"], None] | None = None,
-            progress: bool = False) -> None:  # fmt: skip
+            progress: bool = False, outputs=None) -> None:  # fmt: skip
         """Run to ``t_end`` (default: the scene's), recording diagnostics every ``output.diagnostics_every`` steps.
 
         ``callback(sim)`` is called after each recording. Stops with RuntimeError if a non-finite value appears.
+        ``outputs`` (e.g. :class:`warp_rsph.outputs.Outputs`) is called as ``outputs(sim, final)`` whenever the
+        step count reaches a multiple of ``diagnostics_every`` or of one of ``outputs.cadences``, and at the end
+        (``final`` True); if it returns True the run stops there.
         """
         t_end = self.scene.time.t_end if t_end is None else float(t_end)
         total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
         every = self.scene.output.diagnostics_every
+        cadences = (every, *(outputs.cadences if outputs is not None else ()))
         bar = None
         if progress:
             from tqdm import tqdm
@@ -155,7 +186,7 @@ class Simulation:
             bar = tqdm(total=total, unit="step", leave=False)
         done = 0
         while done < total:
-            n = min(every - self.step_count % every, total - done)
+            n = min(min(c - self.step_count % c for c in cadences), total - done)
             self.step(n)
             done += n
             if bar is not None:
@@ -169,6 +200,8 @@ class Simulation:
                     )
                 if callback is not None:
                     callback(self)
+            if outputs is not None and outputs(self, done == total):
+                break
         if bar is not None:
             bar.close()
 
@@ -200,8 +233,22 @@ class Simulation:
                "kinetic_energy": tot["kinetic_energy"],
                "acoustic_energy": tot["acoustic_energy"], "max_speed": tot["max_speed"],
                "nonfinite": tot["nonfinite"], "wall_time": self.wall_time}  # fmt: skip
+        if self.solver.bodies is not None:
+            forces = self.solver.bodies.forces()
+            padded = np.zeros((len(forces), 3))
+            padded[:, : forces.shape[1]] = forces
+            coef = self.force_coefficients(forces)
+            row.update(body_force=padded, drag_coefficient=coef[:, 0], lift_coefficient=coef[:, 1])
         for k, v in row.items():
             self.history[k].append(v)
+
+    def force_coefficients(self, forces: np.ndarray) -> np.ndarray:
+        """C = 2 F / (rho0 U^2 A) per body and axis, with A the diameter (2D) or frontal area (3D)."""
+        from .bodies import reference_area
+
+        fl = self.scene.fluid
+        areas = np.array([reference_area(b, self.scene.domain.dim) for b in self.scene.bodies])
+        return 2.0 * forces / (fl.density * fl.velocity**2 * areas[:, None])
 
     def history_arrays(self) -> dict[str, np.ndarray]:
         return {k: np.asarray(v) for k, v in self.history.items()}

@@ -105,6 +105,22 @@ class Solver:
             if self.remesh_k.eq17
             else wp.empty(0, dtype=dtype, device=device)
         )
+        self.filter_every = scene.effects.filter_every
+
+        # optional effects: nothing below exists unless the scene asks for it
+        self.lattice_offsets = self.offsets
+        if scene.bodies and self.neighbours != "lattice":
+            self.lattice_offsets = wp.array(lattice_offsets(dim, support + 1e-9), dtype=wp.vec3i, device=device)
+        self.bodies = None
+        if scene.bodies:
+            from .bodies import ImmersedBodies
+
+            self.bodies = ImmersedBodies(scene, self)
+        self.open_x = None
+        if scene.boundaries.x == "inflow-outflow":
+            from .boundaries import OpenBoundaryX
+
+            self.open_x = OpenBoundaryX(scene, self)
 
     # --- plumbing ----------------------------------------------------------------------------------
     def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
@@ -159,7 +175,7 @@ class Solver:
             outputs=[self.u0, s.d, s.u, s.eps_v, self.acc_d, self.acc_u, self.acc_e],
         )
 
-    def remesh(self) -> None:
+    def remesh(self, *, filtered: bool = False) -> None:
         s = self.state
         k = self.remesh_k
         self.launch(
@@ -169,20 +185,41 @@ class Solver:
             outputs=[self.node_drho, self.node_mom, self.node_dvol],
         )
         self.launch(
-            k.remesh_finalize,
+            k.remesh_finalize_filtered if filtered else k.remesh_finalize,
             dim=s.count,
-            inputs=[self.rho0, self.node_drho, self.node_mom, self.node_dvol],
+            inputs=[self.n, self.rho0, self.node_drho, self.node_mom, self.node_dvol] if filtered
+            else [self.rho0, self.node_drho, self.node_mom, self.node_dvol],
             outputs=[s.d, s.u, s.drho0, s.eps_v],
         )
+        if filtered:  # the filtered finalisation reads neighbours, so it cannot clear as it goes
+            self.launch(k.remesh_clear, dim=s.count, inputs=[self.node_drho, self.node_mom, self.node_dvol])
 
-    def step(self, dt: float) -> None:
-        """Advance the state by dt: the RK stages, then remeshing onto the lattice."""
-        for stage in range(self.tableau.stages):
+    def step(self, dt: float, *, filtered: bool = False) -> None:
+        """Advance the state by dt: the RK stages, then remeshing onto the lattice (filtered if asked)."""
+        tab = self.tableau
+        for stage in range(tab.stages):
             self.build_neighbours()
             self.eval_divergence()
             self.eval_momentum_rhs()
+            if self.bodies is not None:
+                self.bodies.apply(stage, dt)
             self.rk_stage_update(stage, dt)
-        self.remesh()
+            if self.open_x is not None:
+                self.open_x.apply((tab.a[stage] if stage < tab.stages - 1 else 1.0) * dt)
+        self.remesh(filtered=filtered)
+        if self.open_x is not None:
+            self.open_x.apply(dt)
+            self.open_x.advance_clock(dt)
+        if self.bodies is not None:
+            self.bodies.reset_levelset()
+
+    def prepare(self, t: float = 0.0) -> None:
+        """Make a freshly initialised state consistent: image layers, level set, ghost density."""
+        if self.open_x is not None:
+            self.open_x.set_time(t)
+            self.open_x.apply(0.0)
+        if self.bodies is not None:
+            self.bodies.reset_levelset()
 
     # --- stand-alone operators (tests, post-processing) -----------------------------------------------
     def apply_operators(self, f: np.ndarray, u: np.ndarray):

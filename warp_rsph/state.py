@@ -18,6 +18,8 @@ class Lattice:
     dim: int
     cells: tuple[int, ...]
     h: float
+    origin: tuple[float, ...] = (0.0, 0.0, 0.0)  # position of node 0 [length] (image layers sit before x = 0)
+    image_layers: int = 0  # layers of inflow / outflow image particles at each end of x
 
     @property
     def count(self) -> int:
@@ -32,9 +34,13 @@ class Lattice:
         """Node counts as the kernels take them (1 along z in 2D)."""
         return wp.vec3i(*(list(self.cells) + [1] * (3 - self.dim)))
 
+    @property
+    def fluid_cells(self) -> tuple[int, ...]:
+        return (self.cells[0] - 2 * self.image_layers, *self.cells[1:])
+
     def node_positions(self) -> np.ndarray:
         """Node positions [length], shape (count, dim), float64, in lattice order."""
-        axes = [np.arange(c) * self.h for c in self.cells]
+        axes = [self.origin[a] + np.arange(c) * self.h for a, c in enumerate(self.cells)]
         mesh = np.meshgrid(*axes, indexing="ij")
         # lattice order is i-fastest: p = i + n_x (j + n_y k)
         return np.stack([m.transpose().reshape(-1) for m in mesh], axis=-1)
@@ -94,7 +100,8 @@ class ParticleState:
         """x = X + d wrapped into the box [length], shape (count, dim), float64."""
         x = self.lattice.node_positions() + self.d.numpy().astype(np.float64)
         box = np.asarray(self.lattice.lengths)
-        return np.mod(x, box)
+        origin = np.asarray(self.lattice.origin[: self.lattice.dim])
+        return np.mod(x - origin, box) + origin
 
     def velocities(self) -> np.ndarray:
         return self.u.numpy().astype(np.float64)

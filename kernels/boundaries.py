@@ -1,0 +1,82 @@
+"""Inflow and outflow along x through layers of image particles (paper Sec. 5).
+
+The lattice holds ``G`` image layers before the fluid (i < G) and ``G`` after it (i >= G + nx_fluid);
+G exceeds the neighbour reach, so fluid particles never see across the periodic wrap of the lattice.
+Image particles move with the flow like any other (their mass enters the fluid through remeshing), but
+after every stage and every remeshing their values are reset:
+
+    inflow  (i < G):          u = U(t) e_x + v_pert(t) e_y,   rho = rho of the first fluid node (zero gradient)
+    outflow (i >= G + nx):    u = u of the last fluid node (zero gradient),   rho = rho0 (prescribed pressure)
+
+with eps_v = 0, so an image's density is its drho0. U(t) = U sin^2(pi t / (2 T_ramp)) for t < T_ramp.
+The time is read from a device clock (``clock[0]``, the start of the step) plus the stage offset, so the
+step can be graph-captured.
+"""
+
+from functools import cache
+
+import warp as wp
+
+from .neighbours import lattice_funcs
+from .sph import pair_funcs
+
+
+@cache
+def open_boundary_kernels(dim: int, dtype):
+    lf = lattice_funcs(dim, dtype)
+    pf = pair_funcs(dim, dtype)
+    vec = lf.vec
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def apply_open_boundary(
+        n: wp.vec3i,
+        layers: int,
+        nx_fluid: int,
+        t_offset: wp.float64,
+        clock: wp.array(dtype=wp.float64),
+        inflow_u: dtype,
+        ramp_time: dtype,
+        perturbation: dtype,
+        perturbation_period: dtype,
+        perturbation_until: dtype,
+        rho0: dtype,
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+    ):
+        """Reset the image particles (launched over 2 G n_y n_z threads)."""
+        tid = wp.tid()
+        slot = tid % (2 * layers)
+        row = tid // (2 * layers)
+        base = row * n[0]  # index of (0, j, k)
+        if slot < layers:
+            p = base + slot
+            src = base + layers
+            t = dtype(clock[0] + t_offset)
+            speed = inflow_u
+            if t < ramp_time:
+                s = wp.sin(dtype(0.5 * wp.pi) * t / ramp_time)
+                speed = inflow_u * s * s
+            uin = vec()
+            uin[0] = speed
+            if t < perturbation_until:
+                uin[1] = perturbation * inflow_u * wp.sin(dtype(2.0 * wp.pi) * t / perturbation_period)
+            u[p] = uin
+            drho0[p] = pf.density_pert(drho0[src], eps_v[src], rho0)
+        else:
+            p = base + nx_fluid + slot
+            src = base + layers + nx_fluid - 1
+            u[p] = u[src]
+            drho0[p] = dtype(0.0)
+        eps_v[p] = dtype(0.0)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def advance_clock(clock: wp.array(dtype=wp.float64), dt: wp.float64):
+        clock[0] = clock[0] + dt
+
+    class Kernels:
+        pass
+
+    k = Kernels()
+    k.apply_open_boundary, k.advance_clock = apply_open_boundary, advance_clock
+    return k

@@ -1,0 +1,189 @@
+"""Immersed boundary by direct forcing (Hieber & Koumoutsakos 2008, Eq. 20-25).
+
+Per RK stage, after the momentum right-hand side rhs_p is known, the stage would produce the tentative
+velocity u*_p = base_p + c rhs_p (base = u_n, or u_n + dt sum_s b_s k_s in the last stage of a scheme
+with an accumulator; c = a_{s+1} dt, or b_last dt in the last stage). The forcing makes the velocity at
+every boundary point X_b equal to the body velocity after the stage:
+
+    1. interpolate   u*_b = sum_p v_p u*_p W_bp / V_b,    V_b = sum_p v_p W_bp
+    2. force         f_b = (u_desired_b - u*_b) / c      (the paper's f_b = u_desired/dt plus the
+                                                           interpolated f_p = -u/dt - rhs/rho)
+    3. spread        rhs_p += sum_b f_b dV_b W_bp / V_b
+    4. advance       the stage update then uses rhs_p with the forcing included.
+
+W_bp = prod_k M4'((X_b - x_p)_k / h) over the particles whose home nodes are in the 5^d block around X_b
+(4^d for the kernel support plus one layer for their displacement), and dV_b = (surface element) * h.
+Interpolation and spreading are adjoint in the inner products weighted by v_p and dV_b, and spreading
+conserves the total force: sum_p v_p f_p = sum_b dV_b f_b exactly. Several passes (``iterations``)
+re-interpolate with the forcing already spread (multi-direct forcing), since the kernels of neighbouring
+boundary points overlap. The force the fluid exerts on the body is -rho0 sum_b f_b dV_b, accumulated per
+step with the RK weights b_s.
+"""
+
+from functools import cache
+
+import warp as wp
+
+from .neighbours import lattice_funcs
+from .smoothing import smoothing_funcs
+
+
+@cache
+def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """ib_interpolate / ib_spread for one place in the RK scheme (cached)."""
+    lf = lattice_funcs(dim, dtype)
+    sf = smoothing_funcs(dtype)
+    vec = lf.vec
+    nz = 5 if dim == 3 else 1
+    hd_dim = dim
+
+    @wp.func
+    def stencil_base(xb: vec, inv_h: dtype) -> wp.vec3i:
+        c = wp.vec3i(0, 0, 0)
+        for a in range(dim):
+            c[a] = int(wp.floor(xb[a] * inv_h)) - 2
+        return c
+
+    @wp.func
+    def weight(xb: vec, c: wp.vec3i, dq: vec, h: dtype, inv_h: dtype) -> dtype:
+        """M4' tensor weight between the boundary point and the particle of (unwrapped) node c."""
+        r = xb - lf.node_position(c, h) - dq
+        w = dtype(1.0)
+        for a in range(dim):
+            w = w * sf.m4p(r[a] * inv_h)
+        return w
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ib_interpolate(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        rho0: dtype,
+        c: dtype,
+        b_weight: dtype,
+        dt: dtype,
+        first_pass: int,
+        xb: wp.array(dtype=vec),
+        ub: wp.array(dtype=vec),
+        dvb: wp.array(dtype=dtype),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u0: wp.array(dtype=vec),
+        acc_u: wp.array(dtype=vec),
+        eps_v: wp.array(dtype=dtype),
+        dudt: wp.array(dtype=vec),
+        strength: wp.array(dtype=vec),
+        force_acc: wp.array(dtype=vec),
+    ):
+        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b, and the body force accumulator."""
+        b = wp.tid()
+        x = xb[b]
+        base = stencil_base(x, inv_h)
+        vol = dtype(0.0)
+        us = vec()
+        for kz in range(nz):
+            for ky in range(5):
+                for kx in range(5):
+                    cq = base + wp.vec3i(kx, ky, kz)
+                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+                    w = weight(x, cq, d[q], h, inv_h)
+                    if w != dtype(0.0):
+                        vw = w * (dtype(1.0) + eps_v[q])
+                        un = u[q]
+                        if wp.static(not first):
+                            un = u0[q]
+                        if wp.static(last and accumulate):
+                            un = un + dt * acc_u[q]
+                        vol += vw
+                        us += vw * (un + c * dudt[q])
+        f = (ub[b] - us / vol) / c
+        strength[b] = f * (dvb[b] / (vol * wp.pow(h, dtype(hd_dim))))
+        contribution = (-rho0 * b_weight * dvb[b]) * f
+        if wp.static(first):
+            if first_pass == 1:
+                force_acc[b] = contribution
+            else:
+                force_acc[b] = force_acc[b] + contribution
+        else:
+            force_acc[b] = force_acc[b] + contribution
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ib_spread(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        xb: wp.array(dtype=vec),
+        d: wp.array(dtype=vec),
+        strength: wp.array(dtype=vec),
+        dudt: wp.array(dtype=vec),
+    ):
+        """Step 3: dudt_p += strength_b W_bp for the particles around boundary point b."""
+        b = wp.tid()
+        x = xb[b]
+        base = stencil_base(x, inv_h)
+        s = strength[b]
+        for kz in range(nz):
+            for ky in range(5):
+                for kx in range(5):
+                    cq = base + wp.vec3i(kx, ky, kz)
+                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+                    w = weight(x, cq, d[q], h, inv_h)
+                    if w != dtype(0.0):
+                        wp.atomic_add(dudt, q, w * s)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def ib_interior(
+        h: dtype,
+        rho0: dtype,
+        c: dtype,
+        b_weight: dtype,
+        dt: dtype,
+        inside: wp.array(dtype=int),
+        body_u: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u0: wp.array(dtype=vec),
+        acc_u: wp.array(dtype=vec),
+        eps_v: wp.array(dtype=dtype),
+        dudt: wp.array(dtype=vec),
+        interior_force: wp.array(dtype=vec),
+    ):
+        """Particles inside a body (phi < 0) are forced to the body's velocity: f_p = (u_body - u*_p) / c.
+
+        The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
+        the smoothed boundary); the level set identifies the enclosed particles."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0:
+            return
+        un = u[p]
+        if wp.static(not first):
+            un = u0[p]
+        if wp.static(last and accumulate):
+            un = un + dt * acc_u[p]
+        f = (body_u[bid] - (un + c * dudt[p])) / c
+        dudt[p] = dudt[p] + f
+        vol = wp.pow(h, dtype(hd_dim)) * (dtype(1.0) + eps_v[p])
+        wp.atomic_add(interior_force, bid, (-rho0 * b_weight * vol) * f)
+
+    class Kernels:
+        pass
+
+    k = Kernels()
+    k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate, ib_spread, ib_interior
+    return k
+
+
+@cache
+def body_force_kernel(dim: int, dtype):
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def reduce_body_force(body_id: wp.array(dtype=int), force_acc: wp.array(dtype=vec),
+                          forces: wp.array2d(dtype=wp.float64)):  # fmt: skip
+        """forces[body, axis] = sum over the body's boundary points of the accumulated force."""
+        b = wp.tid()
+        f = force_acc[b]
+        for a in range(dim):
+            wp.atomic_add(forces, body_id[b], a, wp.float64(f[a]))
+
+    return reduce_body_force

@@ -1,0 +1,226 @@
+"""Immersed bodies: geometry, boundary points, level set and the direct-forcing IB of the solver.
+
+Coordinates given to kernels are lattice-relative (the lattice node c sits at c h); the scene's
+coordinates are the fluid domain's, and the lattice origin (image layers before x = 0) is subtracted here.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from .kernels.ib import body_force_kernel, ib_kernels
+from .kernels.levelset import BODY_BALL, BODY_WALL, levelset_kernels
+from .kernels.smoothing import QUARTIC_SUPPORT
+from .scene import Body, Scene
+
+
+@dataclass
+class BoundaryPoints:
+    """Points on the body surfaces (host arrays, scene coordinates).
+
+    x        positions [length], (count, dim)
+    normal   outward unit normals, (count, dim)
+    area     surface element [length^(dim-1)], (count,)
+    body     index of the body each point belongs to, (count,)
+    velocity desired velocity [length/time], (count, dim)
+    """
+
+    x: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    body: np.ndarray
+    velocity: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.area)
+
+
+def cylinder_points(center, diameter: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """N ~ pi d / h points evenly on the circle, offset by half a spacing."""
+    count = max(8, int(round(math.pi * diameter / h)))
+    theta = 2.0 * math.pi * (np.arange(count) + 0.5) / count
+    normal = np.stack([np.cos(theta), np.sin(theta)], axis=1)
+    x = np.asarray(center, dtype=np.float64) + 0.5 * diameter * normal
+    return x, normal, np.full(count, math.pi * diameter / count)
+
+
+def sphere_points(center, diameter: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """N ~ pi d^2 / h^2 points on a Fibonacci spiral: nearly uniform, spacing about h."""
+    count = max(32, int(round(math.pi * diameter**2 / h**2)))
+    i = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * i / count
+    rho = np.sqrt(1.0 - z * z)
+    phi = math.pi * (3.0 - math.sqrt(5.0)) * i
+    normal = np.stack([rho * np.cos(phi), rho * np.sin(phi), z], axis=1)
+    x = np.asarray(center, dtype=np.float64) + 0.5 * diameter * normal
+    return x, normal, np.full(count, math.pi * diameter**2 / count)
+
+
+def wall_points(axis: int, position: float, lengths, h: float, dim: int) -> tuple[np.ndarray, ...]:
+    """Points on the plane x_axis = position at the lattice nodes of the other axes (spacing h)."""
+    axes = [np.arange(int(round(lengths[a] / h))) * h if a != axis else np.array([position]) for a in range(dim)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dim)
+    normal = np.zeros_like(grid)
+    normal[:, axis] = 1.0
+    return grid, normal, np.full(len(grid), h ** (dim - 1))
+
+
+def boundary_points(scene: Scene) -> BoundaryPoints:
+    h, dim = scene.domain.h, scene.domain.dim
+    parts = []
+    for i, b in enumerate(scene.bodies):
+        if b.kind == "cylinder":
+            x, nrm, area = cylinder_points(b.center, b.diameter, h)
+        elif b.kind == "sphere":
+            x, nrm, area = sphere_points(b.center, b.diameter, h)
+        else:
+            x, nrm, area = wall_points(b.axis, b.position, scene.domain.lengths, h, dim)
+        vel = np.broadcast_to(np.asarray(b.velocity or [0.0] * dim, dtype=np.float64), x.shape)
+        parts.append((x, nrm, area, np.full(len(area), i, dtype=np.int32), vel))
+    cat = [np.concatenate([p[k] for p in parts]) for k in range(5)]
+    return BoundaryPoints(*cat)
+
+
+def reference_area(body: Body, dim: int) -> float:
+    """Frontal area (3D) or length (2D) that force coefficients are normalised with."""
+    if body.kind == "wall":
+        return 1.0
+    return body.diameter if dim == 2 else math.pi * body.diameter**2 / 4.0
+
+
+class ImmersedBodies:
+    """Direct-forcing immersed boundary and level set of a scene's bodies (allocated only when it has some)."""
+
+    def __init__(self, scene: Scene, solver):
+        self.scene = scene
+        self.solver = solver
+        s = solver.state
+        dim, dtype, device = s.lattice.dim, s.dtype, s.device
+        vec = s.vec
+        self.dim, self.dtype, self.device = dim, dtype, device
+        origin = np.asarray(s.lattice.origin[:dim])
+        pts = boundary_points(scene)
+        self.points = pts
+        np_dtype = wp.dtype_to_numpy(dtype)
+        self.xb = wp.array((pts.x - origin).astype(np_dtype), dtype=vec, device=device)
+        self.ub = wp.array(pts.velocity.astype(np_dtype), dtype=vec, device=device)
+        self.dvb = wp.array((pts.area * s.lattice.h).astype(np_dtype), dtype=dtype, device=device)
+        self.body_id = wp.array(pts.body, dtype=int, device=device)
+        self.strength = wp.zeros(pts.count, dtype=vec, device=device)
+        self.force_acc = wp.zeros(pts.count, dtype=vec, device=device)
+        self.forces_buf = wp.zeros((len(scene.bodies), dim), dtype=wp.float64, device=device)
+        self.iterations = scene.numerics.ib_iterations
+
+        tab = solver.tableau
+        self.stage_kernels = [
+            ib_kernels(dim, dtype, first=(st == 0), last=(st == tab.stages - 1), accumulate=tab.needs_accumulator)
+            for st in range(tab.stages)
+        ]
+        self.force_kernel = body_force_kernel(dim, dtype)
+
+        # level set
+        kinds, centers, radii, axes, positions = [], [], [], [], []
+        for b in scene.bodies:
+            if b.kind == "wall":
+                kinds.append(BODY_WALL)
+                centers.append([0.0] * dim)
+                radii.append(0.0)
+                axes.append(b.axis)
+                positions.append(b.position - origin[b.axis])
+            else:
+                kinds.append(BODY_BALL)
+                centers.append(np.asarray(b.center) - origin)
+                radii.append(0.5 * b.diameter)
+                axes.append(0)
+                positions.append(0.0)
+        self.kind = wp.array(np.asarray(kinds, dtype=np.int32), dtype=int, device=device)
+        self.center = wp.array(np.asarray(centers, dtype=np_dtype).reshape(-1, dim), dtype=vec, device=device)
+        self.radius = wp.array(np.asarray(radii, dtype=np_dtype), dtype=dtype, device=device)
+        self.axis = wp.array(np.asarray(axes, dtype=np.int32), dtype=int, device=device)
+        self.pos = wp.array(np.asarray(positions, dtype=np_dtype), dtype=dtype, device=device)
+        self.phi = wp.zeros(s.count, dtype=dtype, device=device)
+        self.inside = wp.zeros(s.count, dtype=int, device=device)
+        body_u = [list(b.velocity or [0.0] * dim) for b in scene.bodies]
+        self.body_u = wp.array(np.asarray(body_u, dtype=np_dtype), dtype=vec, device=device)
+        self.interior_force = wp.zeros(len(scene.bodies), dtype=vec, device=device)
+        self.interior_forcing = scene.numerics.ib_interior and any(b.kind != "wall" for b in scene.bodies)
+        self.ls = levelset_kernels(dim, dtype)
+        self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
+        self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
+
+    # --- per stage ------------------------------------------------------------------------------------
+    def apply(self, stage: int, dt: float) -> None:
+        """Add the direct forcing of every boundary point to the stage's right-hand side (solver.dudt)."""
+        sv, s = self.solver, self.solver.state
+        tab = sv.tableau
+        last = stage == tab.stages - 1
+        c = tab.b[stage] * dt if last else tab.a[stage] * dt
+        k = self.stage_kernels[stage]
+        if self.interior_forcing:
+            if stage == 0:
+                self.interior_force.zero_()
+            sv.launch(k.ib_interior, dim=s.count,
+                      inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
+                              self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
+                      outputs=[sv.dudt, self.interior_force])  # fmt: skip
+        for it in range(self.iterations):
+            sv.launch(k.ib_interpolate, dim=self.points.count,
+                      inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt),
+                              1 if it == 0 else 0, self.xb, self.ub, self.dvb, s.d, s.u, sv.u0, sv.acc_u, s.eps_v,
+                              sv.dudt],
+                      outputs=[self.strength, self.force_acc])  # fmt: skip
+            sv.launch(k.ib_spread, dim=self.points.count,
+                      inputs=[sv.n, sv.h, sv.inv_h, self.xb, s.d, self.strength], outputs=[sv.dudt])  # fmt: skip
+
+    # --- after remeshing ----------------------------------------------------------------------------------
+    def reset_levelset(self) -> None:
+        sv = self.solver
+        sv.launch(self.ls.reset_levelset, dim=sv.state.count,
+                  inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
+                  outputs=[self.phi, self.inside])  # fmt: skip
+        if self.ghost:
+            sv.launch(self.ls.ghost_density, dim=sv.state.count,
+                      inputs=[sv.n, sv.h, sv.inv_eps, self.ghost_band, sv.lattice_offsets, self.phi],
+                      outputs=[sv.state.drho0])  # fmt: skip
+
+    # --- diagnostics ----------------------------------------------------------------------------------------
+    def forces(self) -> np.ndarray:
+        """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]."""
+        self.forces_buf.zero_()
+        wp.launch(self.force_kernel, dim=self.points.count, inputs=[self.body_id, self.force_acc],
+                  outputs=[self.forces_buf], device=self.device)  # fmt: skip
+        forces = self.forces_buf.numpy()
+        if self.interior_forcing:
+            forces = forces + self.interior_force.numpy().astype(np.float64)
+        return forces
+
+    def interpolate_velocity(self) -> np.ndarray:
+        """Velocity of the fluid at the boundary points now (M4', volume-weighted), host (count, dim)."""
+        x = self.points.x - np.asarray(self.solver.state.lattice.origin[: self.dim])
+        return interpolate_at(self.solver.state, x)
+
+
+def interpolate_at(state, x: np.ndarray) -> np.ndarray:
+    """Host M4' interpolation of the particle velocity at lattice-relative points x (tests, diagnostics)."""
+    from .kernels.smoothing import m4p_numpy
+
+    lat = state.lattice
+    h, dim = lat.h, lat.dim
+    d = state.d.numpy().astype(np.float64)
+    u = state.velocities()
+    w_vol = 1.0 + state.eps_v.numpy().astype(np.float64)
+    cells = np.asarray(lat.cells)
+    out = np.zeros((len(x), dim))
+    offs = np.stack(np.meshgrid(*[np.arange(-2, 3)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
+    for i, xb in enumerate(x):
+        base = np.floor(xb / h).astype(int)
+        nodes = base + offs
+        wrapped = np.mod(nodes, cells[:dim])
+        idx = wrapped[:, 0] + cells[0] * (wrapped[:, 1] + (cells[1] * wrapped[:, 2] if dim == 3 else 0))
+        r = xb - nodes * h - d[idx]
+        w = np.prod(m4p_numpy(r / h), axis=1) * w_vol[idx]
+        out[i] = (w[:, None] * u[idx]).sum(axis=0) / w.sum()
+    return out
