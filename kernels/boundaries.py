@@ -5,7 +5,10 @@ G exceeds the neighbour reach, so fluid particles never see across the periodic 
 Image particles move with the flow like any other (their mass enters the fluid through remeshing), but
 after every stage and every remeshing their values are reset:
 
-    inflow  (i < G):          u = U(t) e_x + v_pert(t) e_y,   rho = rho of the first fluid node (zero gradient)
+    inflow  (i < G):          rho = rho of the first fluid node (zero gradient),
+                              u = (U(t) - c0 (rho - rho0) / rho0) e_x + v_pert(t) e_y
+                              (the incoming characteristic u + c0 rho'/rho0 is prescribed, so an acoustic wave
+                              that reaches the inlet leaves instead of reflecting)
     outflow (i >= G + nx):    u = u of the last fluid node (zero gradient),   rho = rho0 (prescribed pressure)
 
 with eps_v = 0, so an image's density is its drho0. U(t) = U sin^2(pi t / (2 T_ramp)) for t < T_ramp.
@@ -40,6 +43,7 @@ def open_boundary_kernels(dim: int, dtype):
         perturbation_period: dtype,
         perturbation_until: dtype,
         rho0: dtype,
+        c0: dtype,
         u: wp.array(dtype=vec),
         drho0: wp.array(dtype=dtype),
         eps_v: wp.array(dtype=dtype),
@@ -57,12 +61,13 @@ def open_boundary_kernels(dim: int, dtype):
             if t < ramp_time:
                 s = wp.sin(dtype(0.5 * wp.pi) * t / ramp_time)
                 speed = inflow_u * s * s
+            rho_src = pf.density_pert(drho0[src], eps_v[src], rho0)
             uin = vec()
-            uin[0] = speed
+            uin[0] = speed - c0 * rho_src / rho0
             if t < perturbation_until:
                 uin[1] = perturbation * inflow_u * wp.sin(dtype(2.0 * wp.pi) * t / perturbation_period)
             u[p] = uin
-            drho0[p] = pf.density_pert(drho0[src], eps_v[src], rho0)
+            drho0[p] = rho_src
         else:
             p = base + nx_fluid + slot
             src = base + layers + nx_fluid - 1

@@ -39,6 +39,7 @@ class MomentumTerms:
 
     viscosity: bool = True
     body_force: bool = False
+    sponge: bool = False  # absorbing layer before the outflow: -sigma s^2 (u - U e_x), s in [0, 1] across it
 
 
 @cache
@@ -178,6 +179,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         c0_sq: dtype,
         mu: dtype,
         body_force: vec,
+        sponge: wp.types.vector(4, dtype),
         d: wp.array(dtype=vec),
         u: wp.array(dtype=vec),
         eps_v: wp.array(dtype=dtype),
@@ -226,6 +228,13 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         acc = force / (rho0 + rp)
         if wp.static(terms.body_force):
             acc = acc + body_force
+        if wp.static(terms.sponge):
+            # sponge = (x_start, 1 / length, sigma, U), lattice-relative x
+            s = (dtype(cp[0]) * h + dp[0] - sponge[0]) * sponge[1]
+            if s > dtype(0.0):
+                target = vec()
+                target[0] = sponge[3]
+                acc = acc - (sponge[2] * wp.min(s, dtype(1.0)) * wp.min(s, dtype(1.0))) * (up - target)
         dudt[p] = acc
 
     @wp.func

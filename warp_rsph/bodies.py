@@ -162,10 +162,7 @@ class ImmersedBodies:
         if self.interior_forcing:
             if stage == 0:
                 self.interior_force.zero_()
-            sv.launch(k.ib_interior, dim=s.count,
-                      inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
-                              self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
-                      outputs=[sv.dudt, self.interior_force])  # fmt: skip
+            self._interior(k, c, stage, dt)
         for it in range(self.iterations):
             sv.launch(k.ib_interpolate, dim=self.points.count,
                       inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt),
@@ -174,6 +171,16 @@ class ImmersedBodies:
                       outputs=[self.strength, self.force_acc])  # fmt: skip
             sv.launch(k.ib_spread, dim=self.points.count,
                       inputs=[sv.n, sv.h, sv.inv_h, self.xb, s.d, self.strength], outputs=[sv.dudt])  # fmt: skip
+        if self.interior_forcing:
+            # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
+            self._interior(k, c, stage, dt)
+
+    def _interior(self, k, c: float, stage: int, dt: float) -> None:
+        sv, s, tab = self.solver, self.solver.state, self.solver.tableau
+        sv.launch(k.ib_interior, dim=s.count,
+                  inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
+                          self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
+                  outputs=[sv.dudt, self.interior_force])  # fmt: skip
 
     # --- after remeshing ----------------------------------------------------------------------------------
     def reset_levelset(self) -> None:

@@ -19,6 +19,7 @@ class OpenBoundaryX:
         dt = solver.dtype
         self.params = [dt(b.inflow_velocity), dt(b.ramp_time), dt(b.perturbation), dt(b.perturbation_period),
                        dt(b.perturbation_until)]  # fmt: skip
+        self.c0 = dt(scene.fluid.sound_speed)
         self.kernels = open_boundary_kernels(lat.dim, solver.dtype)
         self.clock = wp.zeros(1, dtype=wp.float64, device=solver.device)
 
@@ -26,7 +27,8 @@ class OpenBoundaryX:
         """Set the images for the time clock + t_offset (the clock holds the start of the step)."""
         sv, s = self.solver, self.solver.state
         sv.launch(self.kernels.apply_open_boundary, dim=2 * self.layers * self.rows,
-                  inputs=[sv.n, self.layers, self.nx_fluid, wp.float64(t_offset), self.clock, *self.params, sv.rho0],
+                  inputs=[sv.n, self.layers, self.nx_fluid, wp.float64(t_offset), self.clock, *self.params, sv.rho0,
+                          self.c0],
                   outputs=[s.u, s.drho0, s.eps_v])  # fmt: skip
 
     def advance_clock(self, dt: float) -> None:

@@ -161,6 +161,8 @@ class Boundaries(_Model):
     density (pressure), layers after x = length hold rho0 (prescribed pressure) with a zero-gradient velocity.
     The inflow is ramped smoothly, U(t) = U sin^2(pi t / (2 ramp_time)) for t < ramp_time; a lateral inlet
     velocity perturbation * U sin(2 pi t / perturbation_period) for t < perturbation_until triggers shedding.
+    A sponge of ``sponge_length`` before the outflow damps u towards U e_x at a rate rising as s^2 to
+    ``sponge_strength``: it absorbs the start-up pressure waves that the image layers would reflect.
     """
 
     x: Literal["periodic", "inflow-outflow"] = "periodic"
@@ -169,6 +171,8 @@ class Boundaries(_Model):
     perturbation: float = Field(0.0, ge=0.0, le=1.0)
     perturbation_period: float = Field(1.0, gt=0.0)
     perturbation_until: float = Field(0.0, ge=0.0)
+    sponge_length: float = Field(0.0, ge=0.0, allow_inf_nan=False)  # absorbing layer before the outflow [length]
+    sponge_strength: float = Field(5.0, ge=0.0, allow_inf_nan=False)  # its largest damping rate sigma [1/time]
 
 
 class Time(_Model):
@@ -270,7 +274,11 @@ class Scene(_Model):
                                  f"refine domain.cells")  # fmt: skip
             margin = 2.5 * self.numerics.kernel_width * h + 2.0 * h
             for a in range(dim):
-                if b.center[a] - r < margin or b.center[a] + r > lengths[a] - margin:
+                if b.diameter > lengths[a] - 2.0 * margin:
+                    raise ValueError(f"{where}: diameter {b.diameter} does not fit the periodic length {lengths[a]} "
+                                     f"of axis {a} with the kernel's margin {margin:.3g} on each side")  # fmt: skip
+                open_axis = a == 0 and self.boundaries.x != "periodic"
+                if open_axis and (b.center[a] - r < margin or b.center[a] + r > lengths[a] - margin):
                     raise ValueError(
                         f"{where}: the body is cut by the domain along axis {a} (center {b.center[a]}, radius {r}, "
                         f"domain [0, {lengths[a]}], margin {margin:.3g})"

@@ -49,7 +49,14 @@ class Solver:
         self.c0_sq = dtype(fluid.sound_speed**2)
         self.mu = dtype(fluid.density * fluid.kinematic_viscosity if scene.effects.viscosity else 0.0)
         self.body_force = vec(*(scene.effects.body_force or [0.0] * dim))
-        self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=scene.effects.body_force is not None)
+        b = scene.boundaries
+        sponge_on = b.x == "inflow-outflow" and b.sponge_length > 0.0
+        self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=scene.effects.body_force is not None,
+                                   sponge=sponge_on)  # fmt: skip
+        x_start = scene.domain.lengths[0] - b.sponge_length + scene.image_layers * lat.h  # lattice-relative
+        self.sponge = wp.types.vector(4, dtype)(
+            x_start, 1.0 / b.sponge_length if sponge_on else 0.0, b.sponge_strength, b.inflow_velocity
+        )
 
         self.h = dtype(lat.h)
         self.inv_h = dtype(1.0 / lat.h)
@@ -159,7 +166,7 @@ class Solver:
         self.launch(
             self.sph.eval_momentum_rhs,
             dim=s.count,
-            inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force,
+            inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force, self.sponge,
                     s.d, s.u, s.eps_v, s.drho0, self.div_u],  # fmt: skip
             outputs=[self.dudt],
         )

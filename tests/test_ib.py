@@ -1,0 +1,189 @@
+"""Immersed boundary, level set and open boundaries."""
+
+import math
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_rsph as wr
+from warp_rsph.bodies import interpolate_at
+
+
+def body_scene(dim: int, **overrides) -> wr.Scene:
+    if dim == 2:
+        data = {"domain": {"dim": 2, "cells": [24, 24]},
+                "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3}]}  # fmt: skip
+    else:
+        data = {"domain": {"dim": 3, "cells": [20, 20, 20]},
+                "bodies": [{"kind": "sphere", "center": [0.5, 0.5, 0.5], "diameter": 0.4}]}  # fmt: skip
+    data["initial"] = {"kind": "rest"}
+    scene = wr.scene_from_dict(data)
+    return scene.replace(**overrides) if overrides else scene
+
+
+def run_interpolation(sim: wr.Simulation, u: np.ndarray, dudt: np.ndarray, c: float = 1.0):
+    """Launch one IB interpolation + spreading pass of the first stage; returns (f_b, dudt after)."""
+    sv, s, ib = sim.solver, sim.state, sim.solver.bodies
+    s.set(u=u)
+    sv.dudt.assign(wp.array(dudt, dtype=s.vec, device=s.device))
+    k = ib.stage_kernels[0]
+    wp.launch(k.ib_interpolate, dim=ib.points.count,
+              inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, sv.dtype(c), sv.dtype(1.0), sv.dtype(0.1), 1, ib.xb, ib.ub,
+                      ib.dvb, s.d, s.u, sv.u0, sv.acc_u, s.eps_v, sv.dudt],
+              outputs=[ib.strength, ib.force_acc], device=s.device)  # fmt: skip
+    f_b = -ib.force_acc.numpy() / (sim.scene.fluid.density * ib.dvb.numpy()[:, None])
+    wp.launch(k.ib_spread, dim=ib.points.count, inputs=[sv.n, sv.h, sv.inv_h, ib.xb, s.d, ib.strength],
+              outputs=[sv.dudt], device=s.device)  # fmt: skip
+    return f_b, sv.dudt.numpy().astype(np.float64)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_interpolation_exact_for_linear_fields(device, dim):
+    sim = wr.Simulation(body_scene(dim), device=device, precision="float64")
+    rng = np.random.default_rng(1)
+    A = rng.normal(size=(dim, dim))
+    b = rng.normal(size=dim)
+    x = sim.state.lattice.node_positions()
+    u = x @ A.T + b  # the body is far from the periodic seam, so the field is linear where it is sampled
+    f_b, _ = run_interpolation(sim, u, np.zeros_like(u))
+    exact = sim.solver.bodies.points.x @ A.T + b
+    np.testing.assert_allclose(-f_b, exact, rtol=0, atol=1e-12 * np.abs(exact).max())
+    # the host reference interpolation agrees
+    xb = sim.solver.bodies.points.x
+    np.testing.assert_allclose(interpolate_at(sim.state, xb), exact, atol=1e-12 * np.abs(exact).max())
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_spreading_conserves_the_total_force(device, dim):
+    """sum_p v_p f_p = sum_b dV_b f_b to rounding, on disordered particles with non-uniform volumes."""
+    sim = wr.Simulation(body_scene(dim), device=device, precision="float64")
+    s = sim.state
+    rng = np.random.default_rng(2)
+    h = s.lattice.h
+    s.set(d=rng.uniform(-0.2, 0.2, (s.count, dim)) * h, eps_v=rng.uniform(-0.05, 0.05, s.count))
+    u = rng.normal(size=(s.count, dim))
+    f_b, dudt = run_interpolation(sim, u, np.zeros_like(u))
+    vol = s.volumes()
+    spread = (vol[:, None] * dudt).sum(axis=0)
+    on_points = (sim.solver.bodies.dvb.numpy()[:, None] * f_b).sum(axis=0)
+    np.testing.assert_allclose(spread, on_points, rtol=1e-12, atol=1e-14 * np.abs(on_points).max())
+
+
+def test_no_bodies_no_ib_launches():
+    sim = wr.Simulation(wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16]}), device="cpu")
+    sim.step(1)
+    assert sim.solver.bodies is None and sim.solver.open_x is None
+    assert not any(k.startswith(("ib_", "reset_levelset", "ghost", "apply_open")) for k in sim.solver.launch_counts)
+    body = wr.Simulation(body_scene(2), device="cpu")
+    body.step(1)
+    assert body.solver.launch_counts["ib_interpolate"] == 2 * 2  # 2 stages x 2 passes
+    assert body.solver.launch_counts["reset_levelset"] == 2  # at start and after the remesh
+    assert body.solver.launch_counts["ib_interior"] == 2 * 2  # before and after the surface passes
+
+
+def test_levelset_is_signed_distance():
+    sim = wr.Simulation(body_scene(2), device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    phi = sim.solver.bodies.phi.numpy()
+    np.testing.assert_allclose(phi, np.linalg.norm(x - 0.5, axis=1) - 0.15, atol=1e-12)
+    inside = sim.solver.bodies.inside.numpy()
+    assert np.all((inside == 0) == (phi < 0)) and np.all(inside[phi >= 0] == -1)
+
+
+def poiseuille_analytic(y, t, G, nu, H):
+    """Start-up plane Poiseuille flow between walls at y = 0 and H driven by the acceleration G."""
+    u = G / (2 * nu) * y * (H - y)
+    for n in range(1, 400, 2):
+        decay = math.exp(-((n * math.pi) ** 2) * nu * t / H**2)
+        u -= 4 * G * H**2 / (nu * math.pi**3 * n**3) * np.sin(n * math.pi * y / H) * decay
+    return u
+
+
+def poiseuille_error(cells: int, wall_offset: float = 0.0, t_end: float = 0.05) -> float:
+    h = 1.0 / cells
+    y0, y1 = 0.25 + wall_offset * h, 0.75 + wall_offset * h
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [8, cells], "length": [8.0 / cells, 1.0]},
+        "fluid": {"reynolds": 10.0, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "effects": {"body_force": [1.0, 0.0]},
+        "time": {"t_end": t_end},
+        "bodies": [{"kind": "wall", "axis": 1, "position": y0}, {"kind": "wall", "axis": 1, "position": y1}],
+        "output": {"diagnostics_every": 100000},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    sim.run()
+    x, u = sim.state.lattice.node_positions(), sim.velocities()
+    sel = (x[:, 1] > y0) & (x[:, 1] < y1)
+    exact = poiseuille_analytic(x[sel, 1] - y0, sim.time, 1.0, scene.fluid.kinematic_viscosity, y1 - y0)
+    return float(np.abs(u[sel, 0] - exact).max() / np.abs(exact).max())
+
+
+def test_poiseuille_start_up_second_order():
+    """Walls through the IB on lattice lines (as in the paper's unit-square setup): observed order >= 1.7
+    against the analytic start-up series at t = 0.05 (Re = 10, Mach 0.1; 16, 32, 64 nodes across)."""
+    cells = [16, 32, 64]
+    errors = [poiseuille_error(n) for n in cells]
+    order = np.polyfit(np.log(cells), -np.log(errors), 1)[0]
+    assert order >= 1.7, f"order {order:.2f}, errors {errors}"
+    assert errors[-1] < 2e-3
+
+
+def test_poiseuille_off_lattice_walls_first_order():
+    """Walls half-way between lattice lines: the regularised delta shifts the effective wall by a fraction of h,
+    so the error is first order (measured 0.18, 0.089, 0.043 at t = 0.5). A known limit of smoothed direct forcing."""
+    cells = [16, 32, 64]
+    errors = [poiseuille_error(n, wall_offset=0.5, t_end=0.5) for n in cells]
+    order = np.polyfit(np.log(cells), -np.log(errors), 1)[0]
+    assert 0.9 <= order < 1.5, f"order {order:.2f}, errors {errors}"
+
+
+def test_cylinder_array_drag_matches_hasimoto():
+    """Steady Stokes flow through a square array of cylinders (the periodic box, d = l/4, Re_d = 0.3), driven by
+    a body force: the drag F / (mu U) is within 10% of Hasimoto (1959), and the enclosed fluid is at rest."""
+    n, d, g = 32, 0.25, 20.0
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [n, n]},
+        "fluid": {"reynolds": 1.0, "mach": 0.02},
+        "initial": {"kind": "rest"},
+        "effects": {"body_force": [g, 0.0]},
+        "time": {"t_end": 0.5},
+        "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": d}],
+        "output": {"diagnostics_every": 256},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    sim.run()
+    x, u = sim.state.lattice.node_positions(), sim.velocities()
+    U = u[:, 0].mean()  # superficial velocity
+    hist = sim.history_arrays()
+    assert abs(hist["momentum"][-1][0] / hist["momentum"][-2][0] - 1.0) < 0.01, "not steady yet"
+    F = hist["body_force"][-1][0][0]
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    c = math.pi * (d / 2) ** 2
+    hasimoto = 4 * math.pi / (-0.5 * math.log(c) - 0.738 + c - 0.887 * c**2 + 2.039 * c**3)
+    assert abs(F / (mu * U) / hasimoto - 1.0) < 0.10, (F / (mu * U), hasimoto)
+    assert abs(F / (g * 1.0) - 1.0) < 0.02, "force on the body must balance the body force on the cell"
+    enclosed = np.linalg.norm(x - 0.5, axis=1) < 0.5 * d
+    assert np.abs(u[enclosed]).max() < 0.01 * U
+
+
+def test_open_channel_stays_uniform():
+    """Inflow/outflow with no body: after the ramp the flow is uniform U and the density stays near rho0."""
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [48, 16], "length": [6.0, 2.0]},
+        "fluid": {"reynolds": 100.0, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "boundaries": {"x": "inflow-outflow", "ramp_time": 1.0, "sponge_length": 1.5},
+        "effects": {"filter_every": 50},
+        "time": {"t_end": 4.0},
+        "output": {"diagnostics_every": 50},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    sim.run()
+    lat = sim.state.lattice
+    g = lat.image_layers
+    u = sim.velocities().reshape(lat.cells[1], lat.cells[0], 2)[:, g:-g]
+    rho = sim.densities().reshape(lat.cells[1], lat.cells[0])[:, g:-g]
+    assert np.abs(u[..., 0] - 1.0).max() < 0.02 and np.abs(u[..., 1]).max() < 0.02
+    assert np.abs(rho - 1.0).max() < 0.01
