@@ -1,0 +1,95 @@
+# Copyright (c) 2026 warp-rsph developers. Apache-2.0.
+"""Flow past a cylinder (2D) or sphere (3D) with rSPH-IB (Hieber & Koumoutsakos, J. Comput. Phys. 227 (2008)).
+
+Runs a built-in body scene (``cylinder`` or ``sphere``) with overrides and prints the force coefficients:
+mean drag over the last part of the run, the lift amplitude, and the Strouhal number from an FFT of the
+lift, with the particle count, steps and wall time.
+
+    python examples/flow_past_body.py --scene cylinder --device cuda:0
+    python examples/flow_past_body.py --scene cylinder --set fluid.reynolds=40 --t-end 80
+    python examples/flow_past_body.py --scene sphere --set domain.cells=[180,120,120] --t-end 40
+"""
+
+import argparse
+import json
+import math
+
+import numpy as np
+
+import warp as wp
+import warp_rsph as wr
+
+
+def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) -> float:
+    """Dominant frequency of the lift coefficient times d / U (FFT of the detrended, windowed signal)."""
+    if len(t) < 16 or np.ptp(lift) < 1e-6:
+        return float("nan")
+    dt = np.median(np.diff(t))
+    sig = (lift - lift.mean()) * np.hanning(len(lift))
+    spec = np.abs(np.fft.rfft(sig, n=8 * len(sig)))
+    freq = np.fft.rfftfreq(8 * len(sig), dt)
+    return float(freq[1:][np.argmax(spec[1:])] * diameter / velocity)
+
+
+def summarise(sim: wr.Simulation, average_from: float) -> dict:
+    h = sim.history_arrays()
+    t = h["time"]
+    sel = t >= average_from
+    cd = h["drag_coefficient"][:, 0]
+    cl = h["lift_coefficient"][:, 0]
+    body = sim.scene.bodies[0]
+    return {
+        "scene": sim.scene.name,
+        "reynolds": sim.scene.fluid.reynolds,
+        "mach": sim.scene.fluid.mach,
+        "h_over_d": sim.scene.domain.h / body.diameter,
+        "particles": sim.state.count,
+        "steps": sim.step_count,
+        "t_end": sim.time,
+        "cd_mean": float(cd[sel].mean()),
+        "cd_std": float(cd[sel].std()),
+        "cl_amplitude": float(0.5 * np.ptp(cl[sel])),
+        "cl_rms": float(np.sqrt(np.mean((cl[sel] - cl[sel].mean()) ** 2))),
+        "strouhal": strouhal(t[sel], cl[sel], body.diameter, sim.scene.fluid.velocity),
+        "wall_s": sim.wall_time,
+        "device": f"{sim.device.alias} ({sim.device.name})",
+        "precision": sim.precision,
+    }
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="cylinder")
+    p.add_argument("--device", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--t-end", type=float, default=None)
+    p.add_argument("--average-from", type=float, default=None, help="start of the averaging window (default: t_end/2)")
+    p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
+    p.add_argument("--stage-path", default=None, help="(USD output: see warp-rsph run)")
+    p.add_argument("--headless", action="store_true")
+    args = p.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    scene = wr.load_scene(args.scene)
+    overrides = dict(wr.parse_override(s) for s in args.set)
+    if args.t_end is not None:
+        overrides["time.t_end"] = args.t_end
+    if overrides:
+        scene = scene.replace(**overrides)
+    with wp.ScopedDevice(args.device):
+        sim = wr.Simulation(scene)
+        sim.run()
+    avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
+    res = summarise(sim, avg)
+    print(json.dumps(res))
+    print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "
+          f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
+          f"{res['particles']:,} particles, {res['steps']} steps, {res['wall_s']:.1f} s on {res['device']}")  # fmt: skip
+    if args.json:
+        with open(args.json, "a") as f:
+            f.write(json.dumps(res) + "\n")
+    if not math.isfinite(res["cd_mean"]):
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
