@@ -52,6 +52,7 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
         "cl_rms": float(np.sqrt(np.mean((cl[sel] - cl[sel].mean()) ** 2))),
         "strouhal": strouhal(t[sel], cl[sel], body.diameter, sim.scene.fluid.velocity),
         "wall_s": sim.wall_time,
+        "history": {"time": t.tolist(), "cd": cd.tolist(), "cl": cl.tolist()},
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,
     }
@@ -80,7 +81,7 @@ def main():
         sim.run()
     avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
     res = summarise(sim, avg)
-    print(json.dumps(res))
+    print(json.dumps({k: v for k, v in res.items() if k != "history"}))
     print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "
           f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
           f"{res['particles']:,} particles, {res['steps']} steps, {res['wall_s']:.1f} s on {res['device']}")  # fmt: skip

@@ -396,11 +396,14 @@ def load_scene(source: str | Path) -> Scene:
 
 
 def parse_override(text: str) -> tuple[str, Any]:
-    """Parse ``key=value`` with a TOML value (``domain.cells=[32,32]``, ``time.integrator=rk4``)."""
+    """Parse ``key=value`` with a TOML value (``domain.cells=[32,32]``, ``time.integrator=rk4``);
+    ``none`` clears an optional field (``time.dt=none``)."""
     if "=" not in text:
         raise SceneError(f"override '{text}' is not of the form key=value")
     key, raw = text.split("=", 1)
     key = key.strip()
+    if raw.strip().lower() in ("none", "null"):
+        return key, None
     try:
         value = tomllib.loads(f"v = {raw.strip()}")["v"]
     except tomllib.TOMLDecodeError:
