@@ -7,9 +7,10 @@ python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site .
 OUT=${OUT:-/tmp/out}; J=$OUT/validation.jsonl
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader; date -u
 run() { local t=$1; shift; echo "== $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 --json "$J" "$@" 2>&1 | tail -1; }
+echo "| device | scene | lattice | particles | boundary points | RK | ms/step no body | ms/step body | ratio | particle-updates/s |"
+timeout 40 python3 benchmarks/ib_cost.py --device cuda:0 --scene cylinder --cells 1536 768 --integrator rk2 2>&1 | tail -1
 run 100 --scene cylinder --t-end 150 --average-from 100
-run 100 --scene cylinder --t-end 150 --average-from 100 --set effects.filter_every=1000
-run 80 --scene sphere --set domain.cells=[150,100,100] --set time.integrator=rk2 --t-end 20 --average-from 14
-run 140 --scene cylinder --set domain.cells=[576,288] --set time.dt=none --t-end 150 --average-from 100 --set effects.filter_every=1000
-run 100 --scene cylinder --set fluid.reynolds=200 --t-end 150 --average-from 100 --set effects.filter_every=1000
-run 40 --scene cylinder --set fluid.reynolds=10 --set boundaries.perturbation=0.0 --t-end 50 --average-from 40
+run 150 --scene sphere --t-end 20 --average-from 14
+run 140 --scene cylinder --set domain.cells=[576,288] --set time.dt=none --t-end 150 --average-from 100
+run 100 --scene cylinder --set fluid.reynolds=200 --t-end 150 --average-from 100
+for re in 10 20 40; do run 40 --scene cylinder --set fluid.reynolds=$re --set boundaries.perturbation=0.0 --t-end 50 --average-from 40; done

@@ -9,7 +9,10 @@ after every stage and every remeshing their values are reset:
                               u = (U(t) - c0 (rho - rho0) / rho0) e_x + v_pert(t) e_y
                               (the incoming characteristic u + c0 rho'/rho0 is prescribed, so an acoustic wave
                               that reaches the inlet leaves instead of reflecting)
-    outflow (i >= G + nx):    u = u of the last fluid node (zero gradient),   rho = rho0 (prescribed pressure)
+    outflow (i >= G + nx):    u = u of the last fluid node (zero gradient),
+                              rho = rho0 (1 + (u_x - U(t)) / c0)
+                              (the pressure is held at rho0 c0^2 up to the incoming characteristic
+                              u - c0 rho'/rho0 = U(t): a plain rho = rho0 reflects every pressure wave back)
 
 with eps_v = 0, so an image's density is its drho0. U(t) = U sin^2(pi t / (2 T_ramp)) for t < T_ramp.
 The time is read from a device clock (``clock[0]``, the start of the step) plus the stage offset, so the
@@ -53,14 +56,14 @@ def open_boundary_kernels(dim: int, dtype):
         slot = tid % (2 * layers)
         row = tid // (2 * layers)
         base = row * n[0]  # index of (0, j, k)
+        t = dtype(clock[0] + t_offset)
+        speed = inflow_u
+        if t < ramp_time:
+            s = wp.sin(dtype(0.5 * wp.pi) * t / ramp_time)
+            speed = inflow_u * s * s
         if slot < layers:
             p = base + slot
             src = base + layers
-            t = dtype(clock[0] + t_offset)
-            speed = inflow_u
-            if t < ramp_time:
-                s = wp.sin(dtype(0.5 * wp.pi) * t / ramp_time)
-                speed = inflow_u * s * s
             rho_src = pf.density_pert(drho0[src], eps_v[src], rho0)
             uin = vec()
             uin[0] = speed - c0 * rho_src / rho0
@@ -71,8 +74,9 @@ def open_boundary_kernels(dim: int, dtype):
         else:
             p = base + nx_fluid + slot
             src = base + layers + nx_fluid - 1
-            u[p] = u[src]
-            drho0[p] = dtype(0.0)
+            us = u[src]
+            u[p] = us
+            drho0[p] = rho0 * (us[0] - speed) / c0
         eps_v[p] = dtype(0.0)
 
     @wp.kernel(module="unique", enable_backward=False)

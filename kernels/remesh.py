@@ -37,11 +37,16 @@ REMESH_SCHEMES = ("m4p", "m4p-eq17")
 
 
 @cache
-def remesh_kernels(dim: int, dtype, scheme: str):
+def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2):
     """remesh_scatter_m4p and remesh_finalize for one configuration (cached)."""
     if scheme not in REMESH_SCHEMES:
         raise ValueError(f"remesh scheme must be one of {REMESH_SCHEMES}, got {scheme!r}")
     eq17 = scheme == "m4p-eq17"
+    if filter_order not in (2, 4):
+        raise ValueError(f"filter order must be 2 or 4, got {filter_order}")
+    # symmetric, conservative 1D filters: transfer 1 - sin^2(kh/2) (order 2) or 1 - sin^4(kh/2) (order 4);
+    # both remove the odd-even mode, the fourth-order one barely touches resolved scales
+    fw5 = (0.0, 0.25, 0.5, 0.25, 0.0) if filter_order == 2 else (-1.0 / 16, 4.0 / 16, 10.0 / 16, 4.0 / 16, -1.0 / 16)
     lf = lattice_funcs(dim, dtype)
     sf = smoothing_funcs(dtype)
     vec = lf.vec
@@ -151,7 +156,17 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         node_drho[j] = dtype(0.0)
         node_mom[j] = vec()
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 3})
+    fw_edge, fw_next, fw_mid = dtype(fw5[0]), dtype(fw5[1]), dtype(fw5[2])
+
+    @wp.func
+    def filter_weight(a: int) -> dtype:
+        if a == 2:
+            return fw_mid
+        if a == 1 or a == 3:
+            return fw_next
+        return fw_edge
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
     def remesh_finalize_filtered(
         n: wp.vec3i,
         rho0: dtype,
@@ -164,35 +179,47 @@ def remesh_kernels(dim: int, dtype, scheme: str):
         eps_v: wp.array(dtype=dtype),
     ):
         """As remesh_finalize, with the scattered mass, momentum (and volume) filtered first by the tensor
-        product of (1/4, 1/2, 1/4): second order, conservative (its weights sum to one over every node and
-        every source), and it removes the odd-even lattice mode that the centred operators do not see."""
+        product of (1/4, 1/2, 1/4) (second order, the paper's) or (-1, 4, 10, 4, -1)/16 (fourth order):
+        conservative (the weights sum to one over every node and every source), and both remove the
+        odd-even lattice mode that the centred operators do not see."""
         j = wp.tid()
         cj = lf.lattice_coords(j, n)
-        fw = wp.vec3(0.25, 0.5, 0.25)
+        dr_plain = node_drho[j]
+        mom_plain = node_mom[j]
+        dv_plain = dtype(0.0)
+        if wp.static(eq17):
+            dv_plain = node_dvol[j]
         dr = dtype(0.0)
         dv = dtype(0.0)
         mom = vec()
         kz = 1
         if wp.static(dim == 3):
-            kz = 3
+            kz = 5
         for c in range(kz):
-            for b in range(3):
-                for a in range(3):
-                    w = dtype(fw[a] * fw[b])
+            for b in range(5):
+                for a in range(5):
+                    w = filter_weight(a) * filter_weight(b)
                     oz = 0
                     if wp.static(dim == 3):
-                        w = w * dtype(fw[c])
-                        oz = c - 1
-                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 1, b - 1, oz), n)
+                        w = w * filter_weight(c)
+                        oz = c - 2
+                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), n)
                     dr += w * node_drho[q]
                     mom += w * node_mom[q]
                     if wp.static(eq17):
                         dv += w * node_dvol[q]
-        if wp.static(eq17):
-            dr = dr / (dtype(1.0) + dv)
-            u[j] = mom / ((rho0 + dr) * (dtype(1.0) + dv))
+        if wp.static(not filter_momentum):  # filter the density only; the velocity is the plain remeshed one
+            mom = mom_plain
+            dr_u = dr_plain
+            dv_u = dv_plain
         else:
-            u[j] = mom / (rho0 + dr)
+            dr_u = dr
+            dv_u = dv
+        if wp.static(eq17):
+            u[j] = mom / ((rho0 + dr_u / (dtype(1.0) + dv_u)) * (dtype(1.0) + dv_u))
+            dr = dr / (dtype(1.0) + dv)
+        else:
+            u[j] = mom / (rho0 + dr_u)
         drho0[j] = dr
         d[j] = vec()
         eps_v[j] = dtype(0.0)

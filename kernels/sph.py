@@ -39,7 +39,7 @@ class MomentumTerms:
 
     viscosity: bool = True
     body_force: bool = False
-    sponge: bool = False  # absorbing layer before the outflow: -sigma s^2 (u - U e_x), s in [0, 1] across it
+    sponge: bool = False  # absorbing layer before the outflow: -sigma s^2 (u - U(t) e_x), s in [0, 1] across it
 
 
 @cache
@@ -180,6 +180,8 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         mu: dtype,
         body_force: vec,
         sponge: wp.types.vector(4, dtype),
+        sponge_ramp: dtype,
+        clock: wp.array(dtype=wp.float64),
         d: wp.array(dtype=vec),
         u: wp.array(dtype=vec),
         eps_v: wp.array(dtype=dtype),
@@ -229,11 +231,15 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         if wp.static(terms.body_force):
             acc = acc + body_force
         if wp.static(terms.sponge):
-            # sponge = (x_start, 1 / length, sigma, U), lattice-relative x
+            # sponge = (x_start, 1 / length, sigma, U), lattice-relative x; U follows the inflow's ramp
             s = (dtype(cp[0]) * h + dp[0] - sponge[0]) * sponge[1]
             if s > dtype(0.0):
                 target = vec()
                 target[0] = sponge[3]
+                t = dtype(clock[0])
+                if t < sponge_ramp:
+                    ramp = wp.sin(dtype(0.5 * wp.pi) * t / sponge_ramp)
+                    target[0] = sponge[3] * ramp * ramp
                 acc = acc - (sponge[2] * wp.min(s, dtype(1.0)) * wp.min(s, dtype(1.0))) * (up - target)
         dudt[p] = acc
 

@@ -130,6 +130,8 @@ class Effects(_Model):
     body_force: tuple[float, ...] | None = None  # constant acceleration [length/time^2]
     ghost_density: bool = True  # with bodies: particles inside near the surface take their fluid neighbours' density
     filter_every: int | None = Field(None, ge=1)  # steps between (1/4, 1/2, 1/4) filters of mass and momentum
+    filter_momentum: bool = True  # false: the filter smooths the density (pressure) only
+    filter_order: Literal[2, 4] = 2  # 2: (1/4, 1/2, 1/4) as in the paper; 4: (-1, 4, 10, 4, -1)/16
 
 
 class Body(_Model):
@@ -191,7 +193,7 @@ midpoint RK2 amplifies imaginary eigenvalues (|1 + iz - z^2/2| > 1) and grew vis
 
 class Numerics(_Model):
     kernel_width: float = Field(1.0, ge=0.5, le=3.0)  # eps / h
-    remesh: Literal["m4p", "m4p-eq17"] = "m4p"
+    remesh: Literal["m4p", "m4p-eq17"] = "m4p-eq17"  # see docs/method.md: plain m4p needs viscosity or a filter
     precision: Literal["float32", "float64"] | None = None  # None: float64 on CPU, float32 on CUDA
     neighbours: Literal["lattice", "hashgrid"] = "lattice"
     max_displacement: float = Field(0.1, gt=0.0, le=0.5)  # in h; sizes the lattice offset table

@@ -57,6 +57,7 @@ class Solver:
         self.sponge = wp.types.vector(4, dtype)(
             x_start, 1.0 / b.sponge_length if sponge_on else 0.0, b.sponge_strength, b.inflow_velocity
         )
+        self.sponge_ramp = dtype(b.ramp_time)
 
         self.h = dtype(lat.h)
         self.inv_h = dtype(1.0 / lat.h)
@@ -92,7 +93,8 @@ class Solver:
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
             for s in range(stages)
         ]
-        self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh)
+        self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, scene.effects.filter_momentum,
+                                       scene.effects.filter_order)  # fmt: skip
 
         count = lat.count
         self.div_u = wp.zeros(count, dtype=dtype, device=device)
@@ -128,6 +130,8 @@ class Solver:
             from .boundaries import OpenBoundaryX
 
             self.open_x = OpenBoundaryX(scene, self)
+        # the device clock (start of the step) of time-dependent effects; a one-element placeholder otherwise
+        self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=device)
 
     # --- plumbing ----------------------------------------------------------------------------------
     def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
@@ -167,6 +171,7 @@ class Solver:
             self.sph.eval_momentum_rhs,
             dim=s.count,
             inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force, self.sponge,
+                    self.sponge_ramp, self.clock,
                     s.d, s.u, s.eps_v, s.drho0, self.div_u],  # fmt: skip
             outputs=[self.dudt],
         )
