@@ -7,6 +7,10 @@ mass drift and the wall time: what accuracy costs in time.
 
     python examples/taylor_green.py --device cuda:0 --cells 32 64 128 256
     python examples/taylor_green.py --dim 3 --cells 16 24 32 --reynolds 5 --t-end 0.02
+    python examples/taylor_green.py --cells 64 --stage-path example_taylor_green.usda   # USD of the particles
+
+With ``--stage-path`` the finest run is written as a USD stage (UsdGeom.Points coloured by vorticity, a frame
+every ``--frame-every`` steps; open it with usdview or Omniverse).
 """
 
 import argparse
@@ -18,16 +22,42 @@ import warp as wp
 import warp_rsph as wr
 
 
+def stage_writer(sim: wr.Simulation, args):
+    """A run callback writing a USD frame of the particles every ``args.frame_every`` steps to ``args.stage_path``."""
+    from warp_rsph.io.usd import UsdWriter, colormap
+    from warp_rsph.outputs import vorticity
+
+    writer = UsdWriter(args.stage_path, time_scale=1.0 / (sim.dt * args.frame_every))
+    h = sim.state.lattice.h
+    w_max = 2.0 * (2.0 * math.pi) * sim.scene.fluid.velocity  # |omega| of the initial vortex (2D)
+
+    def write(s: wr.Simulation) -> None:
+        if s.step_count % args.frame_every and s.time < s.scene.time.t_end - 0.5 * s.dt:
+            return
+        w = vorticity(s)
+        w = w if w.ndim == 1 else np.linalg.norm(w, axis=1)
+        writer.write_particle_frame(s.time, s.positions(), ids=np.arange(s.state.count),
+                                    colors=colormap(w, -w_max, w_max, "coolwarm"), values=w, value_name="vorticity",
+                                    width=h)  # fmt: skip
+
+    write(sim)
+    return write
+
+
 def run(args) -> list[dict]:
     base = wr.load_scene("taylor-green" if args.dim == 2 else "taylor-green-3d")
     rows = []
     for n in args.cells:
         overrides = {"domain.cells": [n] * args.dim, "time.integrator": args.integrator, "fluid.mach": args.mach,
                      "fluid.reynolds": args.reynolds, "time.t_end": args.t_end, "numerics.remesh": args.remesh,
-                     "numerics.kernel_width": args.kernel_width, "output.diagnostics_every": 10}  # fmt: skip
+                     "numerics.kernel_width": args.kernel_width,
+                     "output.diagnostics_every": args.frame_every}  # fmt: skip
         scene = base.replace(**overrides)
         sim = wr.Simulation(scene, device=args.device, precision=args.precision)
-        sim.run()
+        if args.stage_path is not None and n == args.cells[-1]:
+            sim.run(callback=stage_writer(sim, args))
+        else:
+            sim.run()
         h = sim.history_arrays()
         nu = scene.fluid.kinematic_viscosity
         k = 2.0 * math.pi
@@ -61,7 +91,8 @@ def main():
     p.add_argument("--remesh", default="m4p", choices=["m4p", "m4p-eq17"])
     p.add_argument("--kernel-width", type=float, default=1.0)
     p.add_argument("--precision", default=None, choices=["float32", "float64"])
-    p.add_argument("--stage-path", default=None, help="(no USD output yet for this example)")
+    p.add_argument("--stage-path", default=None, help="USD stage of the finest run (default None: no USD)")
+    p.add_argument("--frame-every", type=int, default=10, help="steps between USD frames and diagnostics records")
     p.add_argument("--headless", action="store_true")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING

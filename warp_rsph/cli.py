@@ -1,61 +1,125 @@
-"""Command line: ``warp-rsph run | scenes | bench | info``.
+"""Command line: ``warp-rsph run | scenes | plot | bench | info``.
 
     warp-rsph run                                  # built-in 2D Taylor-Green vortex, error vs exact
     warp-rsph run taylor-green-3d --device cuda:0 --out runs/tg3d --t-end 0.5
     warp-rsph run my_scene.toml --set domain.cells=[128,128] --set time.integrator=rk4
+    warp-rsph run --restart runs/tg3d --t-end 1.0  # continue a run from its latest checkpoint
+    warp-rsph plot runs/tg3d                       # PNGs of the diagnostics and the last vorticity frame
 """
 
 import argparse
 import json
+import shutil
 import sys
 from pathlib import Path
 
 from .scene import SceneError, builtin_scenes, load_scene, parse_override
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
+class CliError(Exception):
+    """Bad command-line input; printed as one line, exit status 2."""
 
-    from .io.hdf5 import write_diagnostics
+
+def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False) -> None:
+    """An output folder that is new, empty, the run being continued, or whose outputs --overwrite replaces."""
+    from .outputs import OUTPUT_NAMES
+
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out} exists and is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not continuing:
+        if not overwrite:
+            raise CliError(f"output folder {out} exists and is not empty; pass --overwrite to replace its outputs "
+                           f"or choose another --out")  # fmt: skip
+        for name in OUTPUT_NAMES:
+            p = out / name
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.exists():
+                p.unlink()
+    out.mkdir(parents=True, exist_ok=True)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from .outputs import Outputs, StopOnInterrupt
     from .simulation import Simulation, taylor_green_error
 
-    scene = load_scene(args.scene)
     overrides = dict(parse_override(s) for s in args.set or [])
     if args.precision:
         overrides["numerics.precision"] = args.precision
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
-    if overrides:
-        scene = scene.replace(**overrides)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise SceneError(f"--out {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    restart_step = None
+    if args.restart is not None:
+        from .io.checkpoint import load_checkpoint, restore_simulation
 
-    sim = Simulation(scene, device=args.device)
+        if args.scene is not None:
+            raise CliError("give a scene or --restart, not both (a continued run keeps the scene of its checkpoint)")
+        ck = load_checkpoint(args.restart)
+        if args.precision and args.precision != ck.precision:
+            raise CliError(f"--precision {args.precision}: the checkpoint {ck.path} holds a {ck.precision} run")
+        overrides.pop("numerics.precision", None)
+        run_dir = ck.path.parent.parent if ck.path.parent.name == "checkpoints" else ck.path.parent
+        out = Path(args.out) if args.out else run_dir
+        continuing = out.resolve() == run_dir.resolve()
+        sim = restore_simulation(ck, device=args.device, overrides=overrides)
+        scene = sim.scene
+        _prepare_out(out, args.overwrite, continuing=continuing)
+        restart_step = sim.step_count if continuing else None
+    else:
+        scene = load_scene(args.scene or "taylor-green")
+        if overrides:
+            scene = scene.replace(**overrides)
+        out = Path(args.out or "warp-rsph-out")
+        sim = Simulation(scene, device=args.device)
+        _prepare_out(out, args.overwrite)
+
     t_end = scene.time.t_end
-    say = (lambda *a: None) if args.quiet else print
-    steps = max(0, round(t_end / sim.dt))
+    say = (lambda *a, **k: None) if args.quiet else print
+    steps = max(0, round(t_end / sim.dt) - sim.step_count)
+    start = f"from step {sim.step_count} (t = {sim.time:.6g}) " if args.restart else ""
     say(f"scene {scene.name}: {scene.domain.dim}D, {scene.domain.particle_count:,} particles, dt = {sim.dt:.4g}, "
-        f"{steps} steps to t = {t_end:g} on {sim.device} ({sim.precision}, {scene.time.integrator})")  # fmt: skip
-    sim.run(t_end, progress=not args.quiet and sys.stderr.isatty())
+        f"{start}{steps} steps to t = {t_end:g} on {sim.device} "
+        f"({sim.precision}, {scene.time.integrator})")  # fmt: skip
+    show_bar = not args.quiet and sys.stderr.isatty()
+    try:
+        with StopOnInterrupt(lambda msg: print(msg, file=sys.stderr)) as interrupt:
+            # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
+            outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
+            sim.run(t_end, outputs=outputs)
+    except RuntimeError as err:  # a blow-up: keep the diagnostics and the last good checkpoint
+        outputs.finish(sim, checkpoint=False)
+        print(f"warp-rsph: error: {err}; last good checkpoint: {outputs.checkpoints.latest}", file=sys.stderr)
+        return 1
+    if outputs.stop_requested:
+        path = outputs.finish(sim)
+        print(f"warp-rsph: stopped at step {sim.step_count} (t = {sim.time:.6g}); checkpoint {path}; continue with "
+              f"warp-rsph run --restart {out}", file=sys.stderr)  # fmt: skip
+        return 130
+    path = outputs.finish(sim)
     hist = sim.history_arrays()
-    attrs = {
-        "scene": scene.model_dump(mode="json"),
-        "warp_rsph_version": __import__("warp_rsph").__version__,
-        "device": str(sim.device),
-        "precision": sim.precision,
-        "dt": sim.dt,
-    }
-    path = write_diagnostics(out / "diagnostics.h5", hist, attrs=attrs)
     rate = scene.domain.particle_count * sim.step_count / max(sim.wall_time, 1e-12)
     m0, m1 = hist["mass"][0], hist["mass"][-1]
-    say(f"t = {sim.time:.6g} after {sim.step_count} steps in {sim.wall_time:.2f} s ({rate:.3e} particle-updates/s)")
+    say(f"t = {sim.time:.6g} after {sim.step_count} steps in {sim.wall_time:.2f} s ({rate:.3e} particle-updates/s); "
+        f"outputs {outputs.output_time:.2f} s")  # fmt: skip
     say(f"mass drift {(m1 - m0) / m0:.3e}; kinetic energy {hist['kinetic_energy'][0]:.6g} -> "
         f"{hist['kinetic_energy'][-1]:.6g}; max |u| {hist['max_speed'][-1]:.6g}")  # fmt: skip
-    if scene.initial.kind == "taylor-green":
+    if scene.initial.kind == "taylor-green" and not scene.bodies and scene.boundaries.x == "periodic":
         err = taylor_green_error(sim)
         print(f"Taylor-Green L1 error of |u| against the exact solution: {err:.4e}")
-    say(f"wrote {path}")
+    say(f"wrote {out / 'diagnostics.h5'}" + (f", {out / 'fields.h5'}" if outputs.fields else "")
+        + (f", {out / 'stage.usda'}" if outputs.usd else "") + f"; checkpoint {path}")  # fmt: skip
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    from .plot import PlotError, plot_run
+
+    try:
+        written = plot_run(Path(args.out), Path(args.to) if args.to else None)
+    except PlotError as err:
+        raise CliError(str(err)) from None
+    for p in written:
+        print(f"wrote {p}")
     return 0
 
 
@@ -65,9 +129,23 @@ def _cmd_scenes(args: argparse.Namespace) -> int:
         d = s.domain
         print(f"{name:20s} {d.dim}D {'x'.join(map(str, d.cells))}  Re={s.fluid.reynolds:g} Mach={s.fluid.mach:g} "
               f"t_end={s.time.t_end:g} {s.time.integrator}")  # fmt: skip
+        for line in _scene_description(name):
+            print(f"    {line}")
         if args.verbose:
             print(json.dumps(s.model_dump(mode="json"), indent=2))
     return 0
+
+
+def _scene_description(name: str) -> list[str]:
+    """The leading comment lines of a built-in scene's TOML file."""
+    from .scene import _builtin_text
+
+    lines = []
+    for line in _builtin_text(name).splitlines():
+        if not line.startswith("#"):
+            break
+        lines.append(line.lstrip("#").strip())
+    return lines
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -92,16 +170,26 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run a scene (default: the built-in 2D Taylor-Green vortex)")
-    r.add_argument("scene", nargs="?", default="taylor-green", help="a scene TOML file or a built-in scene name")
+    r.add_argument("scene", nargs="?", default=None,
+                   help="a scene TOML file or a built-in scene name (default: taylor-green)")  # fmt: skip
     r.add_argument("--device", default=None, help="cpu or cuda:N (default: Warp's preferred device)")
-    r.add_argument("--out", default="warp-rsph-out", help="output folder (diagnostics.h5); default ./warp-rsph-out")
+    r.add_argument("--out", default=None,
+                   help="output folder (default: ./warp-rsph-out, or the run folder of --restart)")  # fmt: skip
+    r.add_argument("--overwrite", action="store_true", help="replace the outputs in an existing output folder")
+    r.add_argument("--restart", metavar="CHECKPOINT", default=None,
+                   help="continue from a checkpoint file, or the latest one of a run folder")  # fmt: skip
     r.add_argument("--t-end", type=float, default=None, help="end time (default: the scene's time.t_end)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field (TOML value)")
     r.add_argument("--precision", choices=["float32", "float64"], default=None)
-    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--quiet", action="store_true", help="no progress bar and no report (errors still print)")
     r.set_defaults(func=_cmd_run)
 
-    s = sub.add_parser("scenes", help="list the built-in scenes")
+    pl = sub.add_parser("plot", help="PNGs of energy, mass, force coefficients and the last vorticity frame")
+    pl.add_argument("out", help="a run's output folder")
+    pl.add_argument("--to", default=None, help="folder for the PNGs (default: OUT/plots)")
+    pl.set_defaults(func=_cmd_plot)
+
+    s = sub.add_parser("scenes", help="list and describe the built-in scenes")
     s.add_argument("--verbose", "-v", action="store_true", help="print every field")
     s.set_defaults(func=_cmd_scenes)
 
@@ -121,11 +209,16 @@ def main(argv: list[str] | None = None) -> int:
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no per-module compile lines on the terminal
+    from .io.checkpoint import CheckpointError
+
     try:
         return args.func(args)
-    except SceneError as err:
+    except (SceneError, CliError, CheckpointError) as err:
         print(f"warp-rsph: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"warp-rsph: error: {err}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("warp-rsph: interrupted", file=sys.stderr)
         return 130

@@ -1,4 +1,4 @@
-"""HDF5 output (h5py is imported here only).
+"""HDF5 output (h5py is imported here only): the diagnostics time series, and field frames with an XDMF sidecar.
 
 ``diagnostics.h5`` layout::
 
@@ -12,13 +12,35 @@
     /diagnostics/max_speed  (n,) float64   max |u| [length/time]
     /diagnostics/nonfinite  (n,) int64     count of non-finite particle values
     /diagnostics/wall_time  (n,) float64   wall-clock seconds spent stepping
+
+``fields.h5`` layout (one group per output frame, in the run's precision; N particles in lattice order,
+p = i + n_x (j + n_y k))::
+
+    /                       attrs: format = "warp-rsph fields", format_version, scene (JSON), warp_rsph_version,
+                            device, precision, dt, dim, cells, h, [restarts: steps a restarted run went on from]
+    /fields/step_<8 digits> one frame; attrs time, step
+        position            (N, 3)  x = X + d wrapped into the box [length] (z = 0 in 2D)
+        velocity            (N, 3)  u [length/time] (z = 0 in 2D)
+        density             (N,)    rho = m / v [mass/length^dim]
+        volume              (N,)    v [length^dim]
+        vorticity           (N,)    omega_z = dv/dx - du/dy in 2D; (N, 3) curl u in 3D [1/time]
+        phi                 (N,)    level set [length], only when the state has one
+    /diagnostics/...        the time series as in diagnostics.h5, rewritten with every frame
+
+``fields.xdmf`` beside it (XDMF 3, a temporal collection of Polyvertex grids pointing into ``fields.h5``) lets
+ParaView open the frames: File > Open > fields.xdmf (the "Xdmf3 Reader").
 """
 
 import json
 import os
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+
+FIELDS_FORMAT = "warp-rsph fields"
+FIELDS_FORMAT_VERSION = 1
+FIELD_NAMES = ("position", "velocity", "density", "volume", "vorticity", "phi")
 
 
 def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | None = None) -> Path:
@@ -28,16 +50,26 @@ def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | N
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
     with h5py.File(tmp, "w") as f:
-        for key, value in (attrs or {}).items():
-            f.attrs[key] = value if not isinstance(value, dict) else json.dumps(value)
-        g = f.create_group("diagnostics")
-        for key, values in history.items():
-            arr = np.asarray(values)
-            if arr.dtype == object:
-                arr = arr.astype(np.float64)
-            g.create_dataset(key, data=arr)
+        _write_attrs(f, attrs or {})
+        _write_history(f, history)
     os.replace(tmp, path)
     return path
+
+
+def _write_attrs(f, attrs: dict) -> None:
+    for key, value in attrs.items():
+        f.attrs[key] = json.dumps(value) if isinstance(value, dict) else value
+
+
+def _write_history(f, history: dict) -> None:
+    if "diagnostics" in f:
+        del f["diagnostics"]
+    g = f.create_group("diagnostics")
+    for key, values in history.items():
+        arr = np.asarray(values)
+        if arr.dtype == object:
+            arr = arr.astype(np.float64)
+        g.create_dataset(key, data=arr)
 
 
 def read_diagnostics(path: str | os.PathLike) -> tuple[dict, dict]:
@@ -48,3 +80,143 @@ def read_diagnostics(path: str | os.PathLike) -> tuple[dict, dict]:
         series = {k: f["diagnostics"][k][()] for k in f["diagnostics"]}
         attrs = dict(f.attrs)
     return series, attrs
+
+
+def frame_name(step: int) -> str:
+    return f"step_{int(step):08d}"
+
+
+class FieldsWriter:
+    """Appends field frames to ``fields.h5`` and keeps ``fields.xdmf`` beside it up to date.
+
+    The file is opened for each frame and closed after it, so between frames it is complete on disk; the XDMF
+    sidecar is rewritten (temporary name, then renamed) after every frame.
+
+    Args:
+        path: the HDF5 file.
+        attrs: attributes of ``/`` (dict values are stored as JSON).
+        truncate_after: continue an existing file (restart): drop the frames after this step and keep the rest.
+            None: start a new file.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, attrs: dict | None = None, truncate_after: int | None = None):
+        import h5py
+
+        self.path = Path(path)
+        self.xdmf_path = self.path.with_suffix(".xdmf")
+        attrs = {"format": FIELDS_FORMAT, "format_version": FIELDS_FORMAT_VERSION, **(attrs or {})}
+        if truncate_after is not None and self.path.exists():
+            try:
+                with h5py.File(self.path, "a") as f:
+                    for name in list(f.get("fields", {})):
+                        if f["fields"][name].attrs["step"] > truncate_after:
+                            del f["fields"][name]
+                    restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
+                    _write_attrs(f, attrs)
+                    f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
+            except OSError:  # a run killed while writing a frame can leave a broken file: keep it aside
+                os.replace(self.path, self.path.with_name(self.path.name + ".broken"))
+                truncate_after = None
+        if truncate_after is None or not self.path.exists():
+            with h5py.File(self.path, "w") as f:
+                _write_attrs(f, attrs)
+                f.create_group("fields")
+        self.frames = frame_index(self.path)  # kept in memory, so the sidecar costs no re-read of the file
+        self.write_xdmf()
+
+    def write_frame(self, step: int, time: float, fields: dict, history: dict | None = None) -> str:
+        """Write one frame (``fields``: name -> array, see the layout) and the diagnostics; returns its group."""
+        import h5py
+
+        name = frame_name(step)
+        with h5py.File(self.path, "a") as f:
+            frames = f.require_group("fields")
+            if name in frames:
+                del frames[name]
+            g = frames.create_group(name)
+            g.attrs["step"] = int(step)
+            g.attrs["time"] = float(time)
+            for key, value in fields.items():
+                g.create_dataset(key, data=np.asarray(value))
+            if history is not None:
+                _write_history(f, history)
+            entry = _frame_entry(g)
+        self.frames = [fr for fr in self.frames if fr["name"] != name] + [entry]
+        self.write_xdmf()
+        return f"/fields/{name}"
+
+    def write_history(self, history: dict) -> None:
+        import h5py
+
+        with h5py.File(self.path, "a") as f:
+            _write_history(f, history)
+
+    def write_xdmf(self) -> Path:
+        return write_xdmf(self.path, self.xdmf_path, frames=self.frames)
+
+
+def _frame_entry(g) -> dict:
+    return {"name": g.name.rsplit("/", 1)[-1], "step": int(g.attrs["step"]), "time": float(g.attrs["time"]),
+            "datasets": {k: (g[k].shape, g[k].dtype) for k in g}}  # fmt: skip
+
+
+def frame_index(path: str | os.PathLike) -> list[dict]:
+    """The frames of ``fields.h5`` in step order: name, step, time and the shape and dtype of each dataset."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return sorted((_frame_entry(g) for g in f.get("fields", {}).values()), key=lambda e: e["step"])
+
+
+def read_fields(path: str | os.PathLike, step: int | None = None) -> tuple[dict, dict]:
+    """(fields, frame attrs) of one frame of ``fields.h5`` (default: the last one)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        frames = sorted(f.get("fields", {}), key=lambda n: f["fields"][n].attrs["step"])
+        if not frames:
+            raise ValueError(f"{path} has no field frames")
+        name = frames[-1] if step is None else frame_name(step)
+        g = f["fields"][name]
+        return {k: g[k][()] for k in g}, dict(g.attrs)
+
+
+def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike, frames: list[dict] | None = None) -> Path:
+    """An XDMF 3 temporal collection of the frames of ``fields.h5`` (Polyvertex grids), for ParaView.
+
+    ``frames``: the file's :func:`frame_index`, if the caller keeps it (else it is read from the file).
+    """
+    h5_path, xdmf_path = Path(h5_path), Path(xdmf_path)
+    frames = frame_index(h5_path) if frames is None else sorted(frames, key=lambda e: e["step"])
+    root = ET.Element("Xdmf", Version="3.0")
+    domain = ET.SubElement(root, "Domain")
+    series = ET.SubElement(domain, "Grid", Name="particles", GridType="Collection", CollectionType="Temporal")
+    ref = os.path.relpath(h5_path, xdmf_path.parent)
+
+    def item(parent, path, shape, dtype):
+        kind = "Int" if dtype.kind in "iu" else "Float"
+        el = ET.SubElement(parent, "DataItem", Dimensions=" ".join(map(str, shape)), NumberType=kind,
+                           Precision=str(dtype.itemsize), Format="HDF")  # fmt: skip
+        el.text = f"{ref}:{path}"
+
+    for fr in frames:
+        data = fr["datasets"]
+        base = f"/fields/{fr['name']}"
+        n = data["position"][0][0]
+        grid = ET.SubElement(series, "Grid", Name=fr["name"], GridType="Uniform")
+        ET.SubElement(grid, "Time", Value=repr(fr["time"]))
+        ET.SubElement(grid, "Topology", TopologyType="Polyvertex", NumberOfElements=str(n), NodesPerElement="1")
+        geom = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
+        item(geom, f"{base}/position", *data["position"])
+        for key, (shape, dtype) in data.items():
+            if key == "position":
+                continue
+            kind = "Vector" if len(shape) == 2 and shape[1] == 3 else "Scalar"
+            attr = ET.SubElement(grid, "Attribute", Name=key, AttributeType=kind, Center="Node")
+            item(attr, f"{base}/{key}", shape, dtype)
+    ET.indent(root)
+    tmp = xdmf_path.with_name(xdmf_path.name + ".tmp")
+    header = '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
+    tmp.write_text(header + ET.tostring(root, "unicode") + "\n")
+    os.replace(tmp, xdmf_path)
+    return xdmf_path

@@ -1,0 +1,255 @@
+"""Checkpoint and restart (warp_rsph/io/checkpoint.py): bit-exact continuation on CPU, crash-safe writes."""
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+
+import h5py
+import numpy as np
+import pytest
+
+import warp_rsph as wr
+from warp_rsph.io import checkpoint as ckpt
+from warp_rsph.io.checkpoint import (
+    CheckpointError,
+    CheckpointSeries,
+    load_checkpoint,
+    restore_simulation,
+    save_checkpoint,
+)
+from warp_rsph.outputs import Outputs
+
+STATE = ("d", "u", "drho0", "eps_v")
+
+
+def tg(**overrides) -> wr.Scene:
+    return wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "output.diagnostics_every": 5,
+                                                    **overrides})  # fmt: skip
+
+
+def assert_same_state(a, b):
+    for name in STATE:
+        x, y = getattr(a.state, name).numpy(), getattr(b.state, name).numpy()
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), f"{name} differs"
+    assert (a.step_count, a.time, a.dt) == (b.step_count, b.time, b.dt)
+
+
+def assert_same_history(a, b):
+    ha, hb = a.history_arrays(), b.history_arrays()
+    assert set(ha) == set(hb)
+    for key in ha:
+        if key != "wall_time":
+            assert ha[key].tobytes() == hb[key].tobytes(), key
+
+
+@pytest.mark.parametrize("precision, integrator", [("float64", "rk2"), ("float32", "rk2"), ("float64", "rk4")])
+def test_restart_is_bit_exact(tmp_path, precision, integrator):
+    """N steps in one go equal N/2 steps, a checkpoint, a fresh process-like restore and N/2 more: bit for bit."""
+    scene = tg(**{"time.integrator": integrator, "numerics.precision": precision})
+    whole = wr.Simulation(scene, device="cpu")
+    whole.run(t_end=20 * whole.dt)
+    first = wr.Simulation(scene, device="cpu")
+    first.run(t_end=10 * first.dt)
+    path = save_checkpoint(tmp_path / "c.h5", first)
+    second = restore_simulation(path, device="cpu")
+    assert second.step_count == 10 and second.precision == precision
+    second.run(t_end=20 * second.dt)
+    assert whole.step_count == second.step_count == 20
+    assert_same_state(whole, second)
+    assert_same_history(whole, second)
+    assert np.any(whole.state.u.numpy() != first.state.u.numpy())  # the second half did something
+
+
+def test_checkpoint_content(tmp_path):
+    sim = wr.Simulation(tg(), device="cpu")
+    sim.step(7)
+    path = save_checkpoint(tmp_path / "c.h5", sim)
+    with h5py.File(path) as f:
+        assert f.attrs["format"] == "warp-rsph checkpoint" and f.attrs["step_count"] == 7
+        assert f.attrs["dt"] == sim.dt and f.attrs["precision"] == "float64"
+        assert set(f["state"]) == set(STATE) and f["state/u"].shape == (256, 2)
+        np.testing.assert_array_equal(f["state/drho0"][()], sim.state.drho0.numpy())
+    ck = load_checkpoint(path)
+    assert wr.scene_from_dict(ck.scene) == sim.scene
+    assert ck.time == sim.time and ck.history["step"].tolist() == [0]
+    assert not (tmp_path / "c.h5.tmp").exists()
+
+
+def test_restart_keeps_dt_and_refuses_other_physics(tmp_path):
+    sim = wr.Simulation(tg(), device="cpu")
+    sim.step(3)
+    path = save_checkpoint(tmp_path / "c.h5", sim)
+    longer = restore_simulation(path, overrides={"time.t_end": 0.5, "output.fields_every": 7})
+    assert longer.dt == sim.dt and longer.scene.time.t_end == 0.5  # a new t_end would give another dt
+    with pytest.raises(wr.SceneError, match="'fluid.reynolds' cannot change"):
+        restore_simulation(path, overrides={"fluid.reynolds": 10.0})
+    with pytest.raises(CheckpointError, match="float64 run"):
+        ckpt.apply_checkpoint(wr.Simulation(tg(), device="cpu", precision="float32"), load_checkpoint(path))
+
+
+def test_bad_checkpoints_name_the_file(tmp_path):
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5 at all")
+    with pytest.raises(CheckpointError, match="junk.h5 is not a readable checkpoint"):
+        load_checkpoint(junk)
+    with h5py.File(tmp_path / "other.h5", "w") as f:
+        f.attrs["format"] = "something else"
+    with pytest.raises(CheckpointError, match="not a warp-rsph checkpoint"):
+        load_checkpoint(tmp_path / "other.h5")
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.h5")
+    with pytest.raises(CheckpointError, match="no checkpoint in"):
+        load_checkpoint(tmp_path)
+
+
+def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
+    """A write that dies midway leaves ``latest`` on the previous checkpoint, which restarts the run exactly."""
+    series = CheckpointSeries(tmp_path / "checkpoints", keep=1)
+    sim = wr.Simulation(tg(), device="cpu")
+    sim.step(5)
+    good = series.write(sim)
+    sim.step(5)
+
+    real = ckpt._write_arrays
+
+    def dies_midway(f, s):
+        f.create_group("state").create_dataset("d", data=s.state.d.numpy())
+        f.flush()
+        assert (tmp_path / "checkpoints" / "step_00000010.h5.tmp").exists()
+        raise OSError("No space left on device")
+
+    monkeypatch.setattr(ckpt, "_write_arrays", dies_midway)
+    with pytest.raises(OSError, match="No space left"):
+        series.write(sim)
+    monkeypatch.setattr(ckpt, "_write_arrays", real)
+
+    assert series.latest == good and good.exists()
+    assert sorted(p.name for p in series.folder.iterdir()) == ["latest", "step_00000005.h5"]  # no partial file left
+    resumed = restore_simulation(tmp_path)  # the run folder, through checkpoints/latest
+    assert resumed.step_count == 5
+    resumed.step(5)
+    assert_same_state(sim, resumed)
+
+
+KILLED_WRITER = textwrap.dedent(
+    """
+    import sys, time
+    import warp as wp
+    wp.config.log_level = wp.LOG_WARNING
+    import warp_rsph as wr
+    from warp_rsph.io import checkpoint as ckpt
+    scene = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
+    sim = wr.Simulation(scene, device="cpu")
+    series = ckpt.CheckpointSeries(sys.argv[1], keep=2)
+    sim.step(3)
+    series.write(sim)
+    sim.step(3)
+    def slow(f, s):
+        f.create_group("state").create_dataset("d", data=s.state.d.numpy())
+        f.flush()
+        print("WRITING", flush=True)
+        time.sleep(120)
+    ckpt._write_arrays = slow
+    series.write(sim)
+    """
+)
+
+
+def test_killed_during_write_restarts_from_previous(tmp_path):
+    """SIGKILL while a checkpoint is being written: the partial file is a .tmp that nothing reads."""
+    folder = tmp_path / "checkpoints"
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(folder)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert proc.stdout.readline().strip() == "WRITING"
+        os.kill(proc.pid, signal.SIGKILL)
+    finally:
+        proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL
+    assert (folder / "step_00000006.h5.tmp").exists() and not (folder / "step_00000006.h5").exists()
+    assert (folder / "latest").read_text().strip() == "step_00000003.h5"
+    resumed = restore_simulation(folder)
+    assert resumed.step_count == 3
+    resumed.step(3)
+    fresh = wr.Simulation(resumed.scene, device="cpu")
+    fresh.step(6)
+    assert_same_state(fresh, resumed)
+    # the next checkpoint of the continued run replaces the stale partial file
+    CheckpointSeries(folder).write(resumed)
+    assert not (folder / "step_00000006.h5.tmp").exists()
+    assert load_checkpoint(folder).step_count == 6
+
+
+def read_frames(path):
+    with h5py.File(path) as f:
+        return {name: {k: g[k][()] for k in g} for name, g in f["fields"].items()}
+
+
+def test_continuing_in_place_rewrites_the_same_files(tmp_path):
+    """Restart a finished run in its own folder from an older checkpoint: the later field and USD frames are
+    dropped and written again, identical to those of the uninterrupted run."""
+    from warp_rsph.io.usd import read_stage_summary
+
+    scene = tg(**{"output.fields_every": 5, "output.usd_every": 5, "output.checkpoint_every": 8,
+                  "output.checkpoint_keep": 5, "time.t_end": 23 * 0.2 / 269})  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu")
+    outputs = Outputs(sim, tmp_path)
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    before = read_frames(tmp_path / "fields.h5")
+    usd_before = read_stage_summary(tmp_path / "stage.usda")
+    assert sorted(p.name for p in (tmp_path / "checkpoints").glob("*.h5")) == [
+        "step_00000008.h5", "step_00000016.h5", "step_00000023.h5"]  # fmt: skip
+
+    again = restore_simulation(tmp_path / "checkpoints" / "step_00000008.h5")
+    outputs = Outputs(again, tmp_path, restart_step=again.step_count)
+    assert sorted(read_frames(tmp_path / "fields.h5")) == ["step_00000000", "step_00000005"]  # later ones dropped
+    assert load_checkpoint(tmp_path).step_count == 8  # latest no longer names a dropped checkpoint
+    assert read_stage_summary(tmp_path / "stage.usda")["/World/Particles"]["codes"] == [0.0, 1.0]
+    again.run(outputs=outputs)
+    outputs.finish(again)
+
+    after = read_frames(tmp_path / "fields.h5")
+    assert sorted(after) == sorted(before) == ["step_00000000", "step_00000005", "step_00000010", "step_00000015",
+                                               "step_00000020", "step_00000023"]  # fmt: skip
+    for name in before:
+        for key in before[name]:
+            assert before[name][key].tobytes() == after[name][key].tobytes(), (name, key)
+    assert read_stage_summary(tmp_path / "stage.usda") == usd_before
+    assert_same_state(sim, again)
+    assert_same_history(sim, again)
+    with h5py.File(tmp_path / "fields.h5") as f:
+        assert list(f.attrs["restarts"]) == [8]
+
+
+def body_channel() -> wr.Scene:
+    """A cylinder in an inflow-outflow channel (ramped inflow, filter every 4 steps): state beyond the particles."""
+    return wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [32, 16], "length": [4.0, 2.0]},
+        "fluid": {"reynolds": 50.0, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "boundaries": {"x": "inflow-outflow", "ramp_time": 0.5},
+        "bodies": [{"kind": "cylinder", "center": [1.5, 1.0], "diameter": 0.5}],
+        "effects": {"filter_every": 4},
+        "output": {"diagnostics_every": 5},
+    })  # fmt: skip
+
+
+def test_restart_with_bodies_and_open_boundaries_is_bit_exact(tmp_path):
+    """The open-boundary clock and the bodies' accumulated force travel in the checkpoint; without them the
+    continued run would differ (the inflow ramp reads the clock)."""
+    scene = body_channel()
+    whole = wr.Simulation(scene, device="cpu")
+    whole.run(t_end=20 * whole.dt)
+    first = wr.Simulation(scene, device="cpu")
+    first.run(t_end=10 * first.dt)
+    path = save_checkpoint(tmp_path / "c.h5", first)
+    with h5py.File(path) as f:
+        assert set(f["solver"]) == {"open_x.clock", "bodies.force_acc"}
+        assert f["solver/open_x.clock"][0] == pytest.approx(10 * first.dt)
+    second = restore_simulation(path)
+    second.run(t_end=20 * second.dt)
+    assert_same_state(whole, second)
+    assert_same_history(whole, second)
+    assert "drag_coefficient" in whole.history

@@ -1,0 +1,126 @@
+"""USD writer (warp_rsph/io/usd.py): frames on disk as they come, bodies as meshes or transforms, restart."""
+
+import math
+
+import numpy as np
+import pytest
+from pxr import Gf, Usd, UsdGeom
+
+from warp_rsph.io.usd import UsdWriter, colormap, transform_matrix
+
+FACES = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
+TET = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def open_stage(path):
+    return Usd.Stage.Open(str(path))
+
+
+def read_particles(path) -> tuple[list, list]:
+    """(time codes, points per code) of /World/Particles, read from disk; nothing USD outlives the call, so the
+    next call opens the files afresh instead of the layers USD caches while a stage holds them."""
+    stage = open_stage(path)
+    attr = UsdGeom.Points(stage.GetPrimAtPath("/World/Particles")).GetPointsAttr()
+    codes = attr.GetTimeSamples()
+    return codes, [np.array(attr.Get(c)) for c in codes]
+
+
+def test_frames_are_on_disk_as_they_come(tmp_path):
+    """After each frame the stage on disk opens with every frame so far (nothing is held until the end)."""
+    w = UsdWriter(tmp_path / "stage.usda", time_scale=10.0)
+    rng = np.random.default_rng(0)
+    frames = []
+    for k in range(3):
+        x = rng.random((5 + k, 2))
+        frames.append(x)
+        assert w.write_particle_frame(0.1 * k, x, ids=np.arange(5 + k)) == float(k)
+        codes, points = read_particles(tmp_path / "stage.usda")
+        assert codes == [float(i) for i in range(k + 1)]
+        for i, got in enumerate(points):  # variable point counts, z padded with 0
+            np.testing.assert_allclose(got[:, :2], frames[i], rtol=1e-7)
+            assert got.shape == (5 + i, 3) and np.all(got[:, 2] == 0)
+    assert w.frame_count == 3
+    stage = open_stage(tmp_path / "stage.usda")
+    assert stage.GetStartTimeCode() == 0.0 and stage.GetEndTimeCode() == 2.0
+    assert stage.GetRootLayer().customLayerData["warp_rsph:time_scale"] == 10.0
+    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
+    with pytest.raises(ValueError, match="not after the last one"):
+        w.write_particle_frame(0.1, frames[0])
+
+
+def test_body_frames_deforming_and_rigid(tmp_path):
+    """A synthetic deforming mesh (points time-sampled) and a rigid one (rest points + time-sampled transform)."""
+    w = UsdWriter(tmp_path / "stage.usda", time_scale=1.0)
+    angles = [0.0, 0.5, 1.0]
+    for k, a in enumerate(angles):
+        w.write_particle_frame(k, np.zeros((2, 3)))
+        w.write_body_frame("fin", k, points=TET * (1.0 + k), faces=FACES if k == 0 else None)
+        quat = (0.0, 0.0, math.sin(a / 2), math.cos(a / 2))  # rotation by a about z, Warp's xyzw order
+        w.write_body_frame("disc", k, points=TET if k == 0 else None, faces=FACES if k == 0 else None,
+                           transform=((k, 2.0 * k, 0.0), quat))  # fmt: skip
+
+    stage = open_stage(tmp_path / "stage.usda")
+    fin = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Bodies/fin"))
+    assert fin and list(fin.GetFaceVertexCountsAttr().Get()) == [3, 3, 3, 3]
+    assert list(fin.GetFaceVertexIndicesAttr().Get()) == FACES.reshape(-1).tolist()
+    assert fin.GetPointsAttr().GetTimeSamples() == [0.0, 1.0, 2.0]
+    for k in range(3):
+        np.testing.assert_allclose(np.array(fin.GetPointsAttr().Get(k)), TET * (1.0 + k))
+
+    disc = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Bodies/disc"))
+    assert disc.GetPointsAttr().GetTimeSamples() == []  # rest geometry, stored once
+    np.testing.assert_allclose(np.array(disc.GetPointsAttr().Get()), TET)
+    assert disc.GetXformOpOrderAttr().Get() == ["xformOp:transform"]
+    op = disc.GetOrderedXformOps()[0]
+    assert op.GetTimeSamples() == [0.0, 1.0, 2.0]
+    for k, a in enumerate(angles):
+        m = disc.ComputeLocalToWorldTransform(k)
+        np.testing.assert_allclose(np.array(m.ExtractTranslation()), [k, 2.0 * k, 0.0], atol=1e-12)
+        # the body-frame x axis ends up at (cos a, sin a, 0)
+        x_axis = np.array(m.TransformDir(Gf.Vec3d(1, 0, 0)))
+        np.testing.assert_allclose(x_axis, [math.cos(a), math.sin(a), 0], atol=1e-12)
+
+    with pytest.raises(ValueError, match="rigid"):
+        w.write_body_frame("disc", 3.0, points=TET)
+    with pytest.raises(ValueError, match="needs faces"):
+        w.write_body_frame("blob", 3.0, points=TET)
+    with pytest.raises(ValueError, match="topology is fixed"):
+        w.write_body_frame("fin", 3.0, points=TET, faces=FACES[::-1])
+
+
+def test_transform_conventions_agree():
+    """A wp.transform-style 7-vector and the equivalent column-vector 4x4 matrix give the same USD matrix."""
+    a = 0.3
+    p, q = (1.0, -2.0, 0.5), (math.sin(a / 2), 0.0, 0.0, math.cos(a / 2))  # about x
+    col = np.eye(4)
+    col[:3, :3] = [[1, 0, 0], [0, math.cos(a), -math.sin(a)], [0, math.sin(a), math.cos(a)]]
+    col[:3, 3] = p
+    np.testing.assert_allclose(transform_matrix([*p, *q]), transform_matrix(col), atol=1e-15)
+    np.testing.assert_allclose(transform_matrix((p, q)), transform_matrix(col), atol=1e-15)
+
+
+def test_restart_drops_later_frames(tmp_path):
+    w = UsdWriter(tmp_path / "stage.usda", time_scale=1.0)
+    for k in range(4):
+        w.write_particle_frame(k, np.full((3, 3), k, dtype=float))
+        w.write_body_frame("fin", k, points=TET + k, faces=FACES if k == 0 else None)
+    w2 = UsdWriter(tmp_path / "stage.usda", time_scale=123.0, truncate_after=1.0)  # keeps its own time scale
+    assert w2.time_scale == 1.0
+    w2.write_particle_frame(2, np.full((7, 3), 9.0))
+    stage = open_stage(tmp_path / "stage.usda")
+    pts = UsdGeom.Points(stage.GetPrimAtPath("/World/Particles")).GetPointsAttr()
+    assert pts.GetTimeSamples() == [0.0, 1.0, 2.0]
+    assert len(pts.Get(2.0)) == 7 and np.all(np.array(pts.Get(1.0)) == 1.0)
+    fin = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Bodies/fin")).GetPointsAttr()
+    assert fin.GetTimeSamples() == [0.0, 1.0]
+    clips = sorted(p.name for p in (tmp_path / "stage_clips").glob("*.usdc"))
+    assert clips == ["Bodies_fin.000000.usdc", "Bodies_fin.000001.usdc", "Particles.000000.usdc",
+                     "Particles.000001.usdc", "Particles.000002.usdc"]  # fmt: skip
+
+
+def test_colormap_ends():
+    c = colormap(np.array([-1.0, 0.0, 0.5, 1.0, 2.0, np.nan]), 0.0, 1.0)
+    assert c.shape == (6, 3) and c.dtype == np.float32
+    np.testing.assert_allclose(c[0], c[1])  # clipped below
+    np.testing.assert_allclose(c[3], c[4])  # clipped above
+    assert not np.allclose(c[1], c[3]) and np.all((c >= 0) & (c <= 1))

@@ -1,0 +1,310 @@
+"""Outputs of a run, written at their own cadences (``scene.output``): HDF5 fields, USD frames, checkpoints.
+
+    OUT/diagnostics.h5     the diagnostics time series (rewritten with every field frame, checkpoint and at the end)
+    OUT/fields.h5          field frames + the time series (layout: warp_rsph/io/hdf5.py), every fields_every steps
+    OUT/fields.xdmf        XDMF sidecar of fields.h5 for ParaView
+    OUT/stage.usda         USD stage (+ OUT/stage_clips/), every usd_every steps (layout: warp_rsph/io/usd.py)
+    OUT/checkpoints/       step_<n>.h5 and the pointer ``latest``, every checkpoint_every steps and at the end
+
+    sim = Simulation(scene)
+    outputs = Outputs(sim, "out")
+    sim.run(outputs=outputs)       # outputs(sim, final) at every cadence boundary
+    outputs.finish(sim)
+
+A continued run (``restart_step``) writes into the same folder: it drops what the interrupted run wrote after
+that step (field frames, USD frames, newer checkpoints) and appends from there, so the files end up as those of
+an uninterrupted run.
+"""
+
+import math
+import os
+import signal
+import sys
+import time as _time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from .scene import SceneError
+
+OUTPUT_NAMES = ("diagnostics.h5", "fields.h5", "fields.xdmf", "stage.usda", "stage_clips", "checkpoints", "plots")
+
+
+def vorticity(sim) -> np.ndarray:
+    """Vorticity of the current state [1/time] from the solver's corrected SPH gradient of each velocity component.
+
+    2D: omega_z = dv/dx - du/dy, shape (N,); 3D: curl u, shape (N, 3). One ``eval_operators`` launch per
+    velocity component (``Solver.apply_operators``).
+    """
+    u = sim.state.u.numpy()
+    dim = u.shape[1]
+    grads = [sim.solver.apply_operators(u[:, c], u)[0].astype(np.float64) for c in range(dim)]  # grads[c][:, a]
+    if dim == 2:
+        return grads[1][:, 0] - grads[0][:, 1]
+    return np.stack([grads[2][:, 1] - grads[1][:, 2], grads[0][:, 2] - grads[2][:, 0],
+                     grads[1][:, 0] - grads[0][:, 1]], axis=1)  # fmt: skip
+
+
+def level_set(sim) -> np.ndarray | None:
+    """The level set phi [length] of the state, when the scene has one (immersed bodies), else None."""
+    phi = getattr(sim.state, "phi", None)
+    if phi is None:
+        phi = getattr(getattr(sim.solver, "bodies", None), "phi", None)
+    return None if phi is None else phi.numpy()
+
+
+def _pad3(a: np.ndarray) -> np.ndarray:
+    if a.shape[1] == 3:
+        return a
+    return np.concatenate([a, np.zeros((len(a), 3 - a.shape[1]), dtype=a.dtype)], axis=1)
+
+
+def field_arrays(sim, omega: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    """The fields of one HDF5 frame (see warp_rsph/io/hdf5.py), in the run's precision."""
+    import warp as wp
+
+    np_dtype = wp.dtype_to_numpy(sim.dtype)
+    s = sim.state
+    rho0 = sim.scene.fluid.density
+    omega = vorticity(sim) if omega is None else omega
+    fields = {
+        "position": _pad3(s.positions()).astype(np_dtype),
+        "velocity": _pad3(s.velocities()).astype(np_dtype),
+        "density": s.densities(rho0).astype(np_dtype),
+        "volume": s.volumes().astype(np_dtype),
+        "vorticity": omega.astype(np_dtype),
+    }
+    phi = level_set(sim)
+    if phi is not None:
+        fields["phi"] = phi.astype(np_dtype)
+    return fields
+
+
+def usd_selection(sim, stride: int = 1, region=None) -> np.ndarray:
+    """Indices of the particles a USD frame shows: every ``stride``-th in lattice order inside ``region``."""
+    x = sim.state.positions()
+    idx = np.arange(0, len(x), stride)
+    if region is not None:
+        lo, hi = (np.asarray(c, dtype=np.float64) for c in region)
+        if len(lo) != x.shape[1]:
+            raise SceneError(f"output.usd_region has {len(lo)} components but domain.dim = {x.shape[1]}")
+        xs = x[idx]
+        idx = idx[np.all((xs >= lo) & (xs <= hi), axis=1)]
+    return idx
+
+
+def run_attrs(sim) -> dict:
+    """File attributes that say how a run was made."""
+    lat = sim.state.lattice
+    return {
+        "scene": sim.scene.model_dump(mode="json"),
+        "warp_rsph_version": __import__("warp_rsph").__version__,
+        "device": str(sim.device),
+        "precision": sim.precision,
+        "dt": sim.dt,
+        "dim": lat.dim,
+        "cells": np.asarray(lat.cells, dtype=np.int64),
+        "h": lat.h,
+    }
+
+
+class Progress:
+    """A tqdm bar over steps with the simulated time, steps per second and the ETA."""
+
+    def __init__(self, sim, total: int, file=None, **kwargs):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, unit="step", file=file or sys.stderr, dynamic_ncols=True,
+                        bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} steps [{elapsed}<{remaining}, "
+                                   "{rate_fmt}{postfix}]", **kwargs)  # fmt: skip
+        self.start = sim.step_count
+        self.t_end = sim.dt * (sim.step_count + total)
+
+    def update(self, sim) -> None:
+        self.bar.n = sim.step_count - self.start
+        self.bar.set_postfix_str(f"t={sim.time:.5g}/{self.t_end:.5g}", refresh=False)
+        self.bar.refresh()
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+class Outputs:
+    """Writes the outputs of ``sim`` into ``out`` at the cadences of ``sim.scene.output``.
+
+    Args:
+        sim: the simulation (already restored from its checkpoint when ``restart_step`` is given).
+        out: the output folder (created if needed).
+        restart_step: continue the outputs of an interrupted run in ``out`` from this step (see the module doc).
+        progress: show a progress bar (tqdm) on stderr.
+        interrupt: a :class:`StopOnInterrupt` whose Ctrl-C stops the run.
+
+    ``usd_frame_hooks``: callables ``hook(sim, usd_writer)`` run after the particles of each USD frame, e.g. to
+    write bodies with ``usd_writer.write_body_frame(name, sim.time, ...)``.
+    """
+
+    def __init__(self, sim, out: str | os.PathLike, *, restart_step: int | None = None, progress: bool = False,
+                 interrupt: "StopOnInterrupt | None" = None):  # fmt: skip
+        from .io.checkpoint import CheckpointSeries
+        from .io.hdf5 import FieldsWriter
+
+        self.sim = sim
+        self.out = Path(out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        o = sim.scene.output
+        self.cfg = o
+        self.cadences = tuple(c for c in (o.fields_every, o.usd_every, o.checkpoint_every) if c)
+        self.attrs = run_attrs(sim)
+        self.usd_frame_hooks: list[Callable] = []
+        self._stop = False
+        self.interrupt = interrupt
+        self.output_time = 0.0  # wall seconds spent writing outputs (the initial frames, the run, finish)
+        self._omega_step = None
+        self._omega = None
+        self._color_range = o.usd_color_range
+        self._last = {"fields": None, "usd": None, "checkpoint": None}
+        self.usd_selection = usd_selection(sim, o.usd_stride, o.usd_region) if o.usd_every else None
+        self.checkpoints = CheckpointSeries(self.out / "checkpoints", keep=o.checkpoint_keep)
+        if restart_step is not None:
+            self.checkpoints.drop_after(restart_step)
+            self._last["checkpoint"] = restart_step
+        self.fields = None
+        if o.fields_every:
+            self.fields = FieldsWriter(self.out / "fields.h5", attrs=self.attrs, truncate_after=restart_step)
+        self.usd = None
+        if o.usd_every:
+            from .io.usd import UsdWriter
+
+            scale = 1.0 / (sim.dt * o.usd_every)
+            truncate = None if restart_step is None else restart_step / o.usd_every + 1e-6
+            self.usd = UsdWriter(self.out / "stage.usda", time_scale=scale, truncate_after=truncate)
+        self.progress = None
+        if progress:
+            total = max(0, int(math.ceil(sim.scene.time.t_end / sim.dt - 1e-9)) - sim.step_count)
+            self.progress = Progress(sim, total)
+        if restart_step is None:  # the initial frames
+            self._write(sim, step0=True)
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop or (self.interrupt is not None and self.interrupt.requested)
+
+    def request_stop(self) -> None:
+        """Stop the run at the next batch boundary (as Ctrl-C does)."""
+        self._stop = True
+
+    # --- the run hook -----------------------------------------------------------------------------------------
+    def __call__(self, sim, final: bool = False) -> bool:
+        """Write what is due at this step (everything at ``final``); True when the run should stop."""
+        self._write(sim, final=final)
+        if self.progress is not None:
+            self.progress.update(sim)
+        return self.stop_requested
+
+    def _due(self, kind: str, every: int | None, step: int, final: bool) -> bool:
+        return bool(every) and self._last[kind] != step and (step % every == 0 or final)
+
+    def _write(self, sim, *, final: bool = False, step0: bool = False) -> None:
+        t0 = _time.perf_counter()
+        o = self.cfg
+        step = sim.step_count
+        if self._due("fields", o.fields_every, step, final or step0):
+            self.write_fields(sim)
+        if self._due("usd", o.usd_every, step, final or step0):
+            self.write_usd(sim)
+        if o.checkpoint_every and not step0 and self._last["checkpoint"] != step and step % o.checkpoint_every == 0:
+            self.write_checkpoint(sim)
+        self.output_time += _time.perf_counter() - t0
+
+    # --- writers --------------------------------------------------------------------------------------------
+    def _vorticity(self, sim) -> np.ndarray:
+        if self._omega_step != sim.step_count:
+            self._omega, self._omega_step = vorticity(sim), sim.step_count
+        return self._omega
+
+    def write_fields(self, sim) -> None:
+        from .io.hdf5 import write_diagnostics
+
+        self.fields.write_frame(sim.step_count, sim.time, field_arrays(sim, self._vorticity(sim)),
+                                sim.history_arrays())  # fmt: skip
+        write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
+        self._last["fields"] = sim.step_count
+
+    def write_usd(self, sim) -> None:
+        from .io.usd import colormap
+
+        o = self.cfg
+        idx = self.usd_selection
+        x = sim.state.positions()[idx]
+        if o.usd_color == "speed":
+            values = np.linalg.norm(sim.state.velocities()[idx], axis=1)
+        else:
+            w = self._vorticity(sim)[idx]
+            values = w if w.ndim == 1 else np.linalg.norm(w, axis=1)
+        if self._color_range is None:
+            self._color_range = float(np.max(np.abs(values))) if len(values) and np.any(values) else 1.0
+        r = self._color_range
+        colors = colormap(values, 0.0, r, "viridis") if o.usd_color == "speed" else colormap(values, -r, r, "coolwarm")
+        h = sim.state.lattice.h
+        width = h * o.usd_stride ** (1.0 / sim.state.lattice.dim)
+        self.usd.write_particle_frame(sim.time, x, ids=idx, colors=colors, values=values, value_name=o.usd_color,
+                                      width=width)  # fmt: skip
+        for hook in self.usd_frame_hooks:
+            hook(sim, self.usd)
+        self._last["usd"] = sim.step_count
+
+    def write_checkpoint(self, sim) -> Path:
+        from .io.hdf5 import write_diagnostics
+
+        path = self.checkpoints.write(sim)
+        write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
+        if self.fields is not None:
+            self.fields.write_history(sim.history_arrays())
+        self._last["checkpoint"] = sim.step_count
+        return path
+
+    # --- the end ------------------------------------------------------------------------------------------
+    def finish(self, sim, *, checkpoint: bool = True) -> Path | None:
+        """Write the last checkpoint (unless one is already there for this step) and the diagnostics."""
+        from .io.hdf5 import write_diagnostics
+
+        t0 = _time.perf_counter()
+        if self.progress is not None:
+            self.progress.close()
+            self.progress = None
+        path = None
+        if checkpoint:
+            path = self.checkpoints.latest if self._last["checkpoint"] == sim.step_count else None
+            if path is None or not path.exists():
+                path = self.write_checkpoint(sim)
+        write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
+        if self.fields is not None:
+            self.fields.write_history(sim.history_arrays())
+        if self.usd is not None:
+            self.usd.close()
+        self.output_time += _time.perf_counter() - t0
+        return path
+
+
+class StopOnInterrupt:
+    """A context manager for a run's Ctrl-C: the first SIGINT sets ``requested`` (the run stops at the next batch
+    boundary, never mid-step, and writes a checkpoint); a second one raises KeyboardInterrupt at once."""
+
+    def __init__(self, say: Callable[[str], None] = print):
+        self.say = say
+        self.requested = False
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        self.say("warp-rsph: interrupted: stopping after this step and writing a checkpoint "
+                 "(Ctrl-C again to quit without one)")  # fmt: skip
+
+    def __enter__(self):
+        self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        signal.signal(signal.SIGINT, self._previous)
