@@ -10,6 +10,7 @@ import statistics
 import time
 
 import warp as wp
+
 import warp_rsph as wr
 
 

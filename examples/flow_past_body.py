@@ -15,8 +15,8 @@ import json
 import math
 
 import numpy as np
-
 import warp as wp
+
 import warp_rsph as wr
 
 
