@@ -84,7 +84,8 @@ def main():
     print(json.dumps({k: v for k, v in res.items() if k != "history"}))
     print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "
           f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
-          f"{res['particles']:,} particles, {res['steps']} steps, {res['wall_s']:.1f} s on {res['device']}")  # fmt: skip
+          f"{res['particles']:,} particles, {res['steps']} steps, "
+          f"{res['wall_s']:.1f} s on {res['device']}")  # fmt: skip
     if args.json:
         with open(args.json, "a") as f:
             f.write(json.dumps(res) + "\n")
