@@ -124,3 +124,31 @@ def test_colormap_ends():
     np.testing.assert_allclose(c[0], c[1])  # clipped below
     np.testing.assert_allclose(c[3], c[4])  # clipped above
     assert not np.allclose(c[1], c[3]) and np.all((c >= 0) & (c <= 1))
+
+
+def test_run_writes_body_prims(tmp_path):
+    """A scene with a body writes it at /World/Bodies/<name> as a mesh with a transform per USD frame."""
+    from pxr import Usd, UsdGeom
+
+    import warp_rsph as wr
+    from warp_rsph.outputs import Outputs
+
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [24, 24]}, "initial": {"kind": "rest"},
+        "bodies": [{"kind": "cylinder", "name": "cyl", "center": [0.5, 0.5], "diameter": 0.3}],
+        "time": {"t_end": 0.004}, "output": {"usd_every": 2, "diagnostics_every": 2},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu")
+    outputs = Outputs(sim, tmp_path)
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    stage = Usd.Stage.Open(str(tmp_path / "stage.usda"))
+    prim = stage.GetPrimAtPath("/World/Bodies/cyl")
+    assert prim and prim.IsA(UsdGeom.Mesh)
+    pts = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get())
+    np.testing.assert_allclose(np.linalg.norm(pts[:, :2] - 0.5, axis=1), 0.15, atol=1e-6)
+    times = prim.GetAttribute("xformOp:transform").GetTimeSamples()
+    particles = [p for p in stage.Traverse() if p.IsA(UsdGeom.Points)]
+    assert len(particles) == 1
+    assert times == particles[0].GetAttribute("points").GetTimeSamples()  # one body pose per particle frame
+    assert len(times) >= 3

@@ -84,6 +84,41 @@ def boundary_points(scene: Scene) -> BoundaryPoints:
     return BoundaryPoints(*cat)
 
 
+def body_mesh(body: Body, domain, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """A surface mesh for display (scene coordinates): (points (n, 3), faces (m, k) vertex indices).
+
+    Cylinder: a polygon disk in z = 0; sphere: a latitude-longitude sphere; wall: a quad over the domain.
+    """
+    if body.kind == "cylinder":
+        count = max(16, int(round(math.pi * body.diameter / h)))
+        theta = 2.0 * math.pi * np.arange(count) / count
+        pts = np.zeros((count, 3))
+        pts[:, 0] = body.center[0] + 0.5 * body.diameter * np.cos(theta)
+        pts[:, 1] = body.center[1] + 0.5 * body.diameter * np.sin(theta)
+        return pts, np.arange(count)[None, :]
+    if body.kind == "sphere":
+        n_lat, n_lon = 16, 32
+        lat = np.linspace(0.0, math.pi, n_lat + 1)
+        lon = np.linspace(0.0, 2.0 * math.pi, n_lon, endpoint=False)
+        la, lo = np.meshgrid(lat, lon, indexing="ij")
+        unit = np.stack([np.sin(la) * np.cos(lo), np.sin(la) * np.sin(lo), np.cos(la)], axis=-1).reshape(-1, 3)
+        pts = np.asarray(body.center) + 0.5 * body.diameter * unit
+        faces = []
+        for i in range(n_lat):
+            for j in range(n_lon):
+                a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
+                faces.append([a, b, b + n_lon, a + n_lon])
+        return pts, np.asarray(faces)
+    lengths = list(domain.lengths) + [0.0] * (3 - domain.dim)
+    corners = np.zeros((4, 3))
+    others = [a for a in range(3) if a != body.axis][:2]
+    for k, (s0, s1) in enumerate([(0, 0), (1, 0), (1, 1), (0, 1)]):
+        corners[k, body.axis] = body.position
+        corners[k, others[0]] = s0 * lengths[others[0]]
+        corners[k, others[1]] = s1 * lengths[others[1]]
+    return corners, np.arange(4)[None, :]
+
+
 def reference_area(body: Body, dim: int) -> float:
     """Frontal area (3D) or length (2D) that force coefficients are normalised with."""
     if body.kind == "wall":

@@ -94,6 +94,20 @@ def usd_selection(sim, stride: int = 1, region=None) -> np.ndarray:
     return idx
 
 
+def write_bodies_usd(sim, usd) -> None:
+    """Each body as a mesh at /World/Bodies/<name>: geometry once, a rigid transform per frame (identity while
+    bodies are fixed; moving bodies will pass their pose here)."""
+    from .bodies import body_mesh
+
+    for i, body in enumerate(sim.scene.bodies):
+        name = body.name or f"{body.kind}{i}"
+        if usd.has_body(name):
+            usd.write_body_frame(name, sim.time, transform=np.eye(4))
+        else:
+            points, faces = body_mesh(body, sim.scene.domain, sim.scene.domain.h)
+            usd.write_body_frame(name, sim.time, points=points, faces=faces, transform=np.eye(4))
+
+
 def run_attrs(sim) -> dict:
     """File attributes that say how a run was made."""
     lat = sim.state.lattice
@@ -157,6 +171,8 @@ class Outputs:
         self.cadences = tuple(c for c in (o.fields_every, o.usd_every, o.checkpoint_every) if c)
         self.attrs = run_attrs(sim)
         self.usd_frame_hooks: list[Callable] = []
+        if sim.scene.bodies and o.usd_every:
+            self.usd_frame_hooks.append(write_bodies_usd)
         self._stop = False
         self.interrupt = interrupt
         self.output_time = 0.0  # wall seconds spent writing outputs (the initial frames, the run, finish)

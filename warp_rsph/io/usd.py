@@ -185,6 +185,10 @@ class UsdWriter:
             self._new_prim(path, "points", {k: t for k, (t, _) in attrs.items()})
         return self._write_clip(path, time, {k: v for k, (_, v) in attrs.items()})
 
+    def has_body(self, name: str) -> bool:
+        """Whether body ``name`` has been written (its first frame fixes its geometry)."""
+        return f"/World/Bodies/{name}" in self._prims
+
     def write_body_frame(self, name: str, time: float, *, points=None, faces=None, transform=None) -> float:
         """One frame of body ``name`` at ``/World/Bodies/<name>``; returns its time code.
 
