@@ -196,3 +196,16 @@ def test_bench_smoke():
     assert len(rows) == 2
     rates = [float(r.split("|")[-2]) for r in rows]
     assert all(r > 0 for r in rates)
+
+
+def test_bench_kernels_smoke():
+    """The per-kernel benchmark reports every kernel of the step with a positive rate and the copy bandwidth."""
+    res = run_cli("bench", "--device", "cpu", "--kernels", "--dim", "2", "--cells", "16", "--repeats", "1")
+    assert res.returncode == 0, res.stderr
+    assert "copy bandwidth" in res.stdout
+    rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and not ln.startswith("| kernel")]
+    names = [r.split("|")[1].strip() for r in rows]
+    for expected in ("eval_divergence (lattice)", "eval_momentum_rhs (lattice)", "remesh (scatter + finalize)",
+                     "hash_grid_build", "reset_levelset + ghost_density"):  # fmt: skip
+        assert expected in names, names
+    assert all(float(r.split("|")[4]) > 0 for r in rows)

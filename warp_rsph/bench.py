@@ -77,12 +77,104 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--integrator", default="rk2", choices=["euler", "rk2", "rk4"])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
+    p.add_argument("--kernels", action="store_true",
+                   help="time each kernel of the step (and the IB on a sphere/cylinder scene) instead of whole steps")
+
+
+def copy_bandwidth(device, nbytes: int = 1 << 28, repeats: int = 5) -> float:
+    """Measured device copy bandwidth [bytes/s], counting the bytes read and written."""
+    n = nbytes // 4
+    a = wp.zeros(n, dtype=wp.float32, device=device)
+    b = wp.zeros(n, dtype=wp.float32, device=device)
+    wp.copy(b, a)
+    wp.synchronize_device(device)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        wp.copy(b, a)
+        wp.synchronize_device(device)
+        samples.append(time.perf_counter() - t0)
+    return 2.0 * n * 4 / statistics.median(samples)
+
+
+def _time_call(fn, device, repeats: int) -> float:
+    fn()
+    wp.synchronize_device(device)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        samples.append(time.perf_counter() - t0)
+    return statistics.median(samples)
+
+
+def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, repeats: int, bandwidth: float) -> list:
+    """Median time of each kernel of a step on a periodic Taylor-Green lattice and of the IB on a body scene.
+
+    Bytes are the compulsory traffic (each particle's own fields read or written once; the neighbour reads
+    that a cache serves are not counted; an atomic add counts as a read and a write).
+    """
+    base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
+    scene = base.replace(**{"domain.cells": [cells] * dim, "numerics.precision": precision})
+    sim = Simulation(scene, device=device, graph=False)
+    sv, st = sim.solver, sim.state
+    s = wp.types.type_size_in_bytes(sim.dtype)
+    n = st.count
+    nodes = 4**dim
+    rows = []
+
+    def row(name, fn, nbytes, count=n):
+        t = _time_call(fn, sim.device, repeats)
+        rows.append({"kernel": name, "items": count, "ms": 1e3 * t, "per_s": count / t, "bytes": nbytes,
+                     "gbs": nbytes / t / 1e9, "of_copy": nbytes / t / bandwidth})  # fmt: skip
+
+    row("eval_divergence (lattice)", sv.eval_divergence, n * s * (2 * dim + 2))
+    row("eval_momentum_rhs (lattice)", sv.eval_momentum_rhs, n * s * (3 * dim + 3))
+    row("rk_stage_update", lambda: sv.rk_stage_update(0, 0.0), n * s * (5 * dim + 3))
+    row("remesh (scatter + finalize)", sv.remesh, n * s * (2 * dim + 2 + 2 * nodes * (dim + 1) + 4 * dim + 4))
+    hs = Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device=device, graph=False)
+    row("hash_grid_build", hs.solver.build_neighbours, n * s * 3 * 4)
+    row("eval_divergence (hashgrid)", hs.solver.eval_divergence, n * s * (2 * dim + 2))
+    if dim == 2:
+        body = {"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.25}
+    else:
+        body = {"kind": "sphere", "center": [0.5, 0.5, 0.5], "diameter": 0.25}
+    bsim = Simulation(scene.replace(**{"bodies": [body], "initial.kind": "rest"}), device=device, graph=False)
+    ib = bsim.solver.bodies
+    nb = ib.points.count
+    row("ib forcing (1 stage: interior + 2 x interpolate/spread)", lambda: ib.apply(0, bsim.dt),
+        nb * s * 5**dim * (dim + 1) * 2 * 2 + 2 * n * 4, count=nb)  # fmt: skip
+    row("reset_levelset + ghost_density", ib.reset_levelset, n * (s + 4 + s))
+    return rows
+
+
+def format_kernel_table(rows: list, *, device, bandwidth: float) -> str:
+    lines = [f"device {device.alias} ({device.name}); measured copy bandwidth {bandwidth / 1e9:.1f} GB/s",
+             "| kernel | items | ms | items/s | compulsory bytes | GB/s | of copy bandwidth |",
+             "|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['kernel']} | {r['items']:,} | {r['ms']:.3f} | {r['per_s']:.3e} | {r['bytes']:,} "
+                     f"| {r['gbs']:.2f} | {100 * r['of_copy']:.1f}% |")  # fmt: skip
+    return "\n".join(lines)
 
 
 def main(args: argparse.Namespace) -> list[dict]:
     wp.init()
     device = wp.get_device(args.device)
     rows = []
+    if getattr(args, "kernels", False):
+        bw = copy_bandwidth(device, nbytes=(1 << 28) if device.is_cuda else (1 << 26))
+        for dim in args.dim:
+            cells = (args.cells or ([1024] if device.is_cuda else [64]) if dim == 2
+                     else (args.cells or ([128] if device.is_cuda else [16])))  # fmt: skip
+            for n in cells:
+                kr = kernel_table(dim=dim, cells=n, device=str(device), precision=args.precision,
+                                  repeats=args.repeats, bandwidth=bw)  # fmt: skip
+                print(f"{dim}D {n}^{dim}")
+                print(format_kernel_table(kr, device=device, bandwidth=bw))
+                rows += kr
+        return rows
     for dim in args.dim:
         cells = args.cells
         if cells is None:
