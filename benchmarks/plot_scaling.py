@@ -17,7 +17,10 @@ from warp_rsph.bench import time_step
 
 def read_log(path):
     rows = []
-    pat = re.compile(r"^\|\s*cuda:\d+ \((.+?)\)\s*\|\s*(\d)\s*\|\s*[\dx]+\s*\|\s*([\d,]+)\s*\|\s*lattice\s*\|.*?\|\s*([\d.]+)\s*\|\s*[\d.e+]+\s*\|$")
+    pat = re.compile(
+        r"^\|\s*cuda:\d+ \((.+?)\)\s*\|\s*(\d)\s*\|\s*[\dx]+\s*\|\s*([\d,]+)\s*\|\s*lattice\s*\|"
+        r".*?\|\s*([\d.]+)\s*\|\s*[\d.e+]+\s*\|$"
+    )
     for line in open(path):
         m = pat.match(line.strip())
         if m:
