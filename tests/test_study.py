@@ -1,0 +1,84 @@
+"""``warp-rsph study accuracy-cost``: the quick Taylor-Green sweep on the CPU, its table, plot and reuse."""
+
+import json
+import math
+import subprocess
+import sys
+
+import pytest
+
+from warp_rsph import study
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "warp_rsph.cli", *args], capture_output=True, text=True, cwd=cwd,
+                          timeout=300)  # fmt: skip
+
+
+def table(path):
+    """(header, rows) of the markdown table in ``path``."""
+    lines = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in path.read_text().splitlines()
+             if ln.startswith("| ")]  # fmt: skip
+    return lines[0], lines[1:]
+
+
+def test_quick_taylor_green_study(tmp_path):
+    out = tmp_path / "ac"
+    res = run_cli("study", "accuracy-cost", "--device", "cpu", "--quick", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    configs = study.taylor_green_configs(quick=True)
+    assert len({c.key for c in configs}) == len(configs) >= 5  # the baseline is run once, not once per sweep
+
+    head, rows = table(out / "accuracy-cost.md")
+    assert len(rows) == len(configs)
+    errors = [float(r[head.index("error")]) for r in rows]  # "unstable" would not parse: the quick sweep is stable
+    walls = [float(r[head.index("wall s")]) for r in rows]
+    assert all(math.isfinite(e) and e > 0 for e in errors), errors
+    assert all(w >= 0 for w in walls)
+    assert any(r[-1] == "yes" for r in rows)  # a Pareto front
+
+    results = [json.loads(ln) for ln in (out / "results.jsonl").read_text().splitlines()]
+    assert len(results) == len(configs)
+    assert all(r["wall_s"] > 0 and r["steps"] > 1 for r in results)
+    by_key = {r["key"]: r for r in results}
+    res_sweep = sorted((by_key[c.key]["particles"], by_key[c.key]["error"]) for c in configs
+                       if "resolution" in c.sweeps)  # fmt: skip
+    assert len(res_sweep) >= 3
+    errs = [e for _, e in res_sweep]
+    assert all(a > b for a, b in zip(errs, errs[1:], strict=False)), f"error must fall as h falls: {res_sweep}"
+    assert (out / "accuracy-cost.png").stat().st_size > 10_000
+
+    # a second call reuses the stored runs and rebuilds the same table
+    again = run_cli("study", "accuracy-cost", "--device", "cpu", "--quick", "--out", str(out))
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.count("reused") == len(configs)
+    assert table(out / "accuracy-cost.md")[1] == rows
+
+
+def test_pareto_front():
+    pts = [(1.0, 1.0), (2.0, 0.5), (3.0, 0.7), (0.5, 2.0), (4.0, 0.1), (5.0, float("nan"))]
+    assert study.pareto_front(pts) == [3, 0, 1, 4]
+
+
+def test_cylinder_sweep_scenes_are_valid():
+    """The cylinder sweep (owed to a GPU session) builds scenes that pass validation and the time-step limits."""
+    import warp_rsph as wr
+
+    configs = study.cylinder_configs()
+    assert {s for c in configs for s in c.sweeps} >= {"resolution", "time-step", "mach", "integrator", "kernel-width"}
+    base = wr.load_scene("cylinder")
+    for cfg in configs:
+        scene = base.replace(**cfg.overrides)
+        assert scene.time_step() == pytest.approx(cfg.overrides["time.dt"])  # no dt above its stable limit
+
+
+def test_cylinder_runner_smoke():
+    """A few steps of the cylinder runner on the CPU: timed, Cd read, no St from so short a run (no shedding)."""
+    cfg = study.Config({"domain.cells": [192, 96], "fluid.mach": 0.05, "time.integrator": "rk4", "time.dt": 2e-3,
+                        "numerics.kernel_width": 1.0, "time.t_end": 0.008, "output.diagnostics_every": 2})  # fmt: skip
+    row = study.run_cylinder(cfg, "cpu")
+    assert row["steps"] == 4 and row["wall_s"] > 0 and math.isfinite(row["cd"])
+    assert row["status"] == "no shedding" and math.isnan(row["error"])  # never a made-up error
+    row.update(sweeps=["baseline"], values={"baseline": "baseline"}, cost_s=row["wall_s"])
+    text = study.format_table("cylinder", [row])
+    assert "| Cd | St |" in text and "no shedding" in text
