@@ -29,11 +29,20 @@ from .smoothing import smoothing_funcs
 
 
 @cache
-def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
-    """ib_interpolate / ib_spread for one place in the RK scheme (cached)."""
+def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving: bool = False,
+               couple: bool = False):  # fmt: skip
+    """ib_interpolate / ib_spread / ib_interior for one place in the RK scheme (cached).
+
+    ``moving``: the variants for bodies that move (warp_rsph/rigid.py): the interior forcing drives the enclosed
+    particles to u + w x r and also accumulates the rate of change of the enclosed momentum (``interior_dp``,
+    weighted like the force), and ib_interpolate / ib_interior take extra trailing arguments. ``couple`` (free
+    bodies): they also write the unweighted force of the stage (``stage_acc`` per boundary point; ``stage_sum``
+    per body: interior force, torque, rate of change of enclosed momentum and angular momentum) for the body
+    equations. Without ``moving`` the kernels and their arguments are those of fixed bodies."""
     lf = lattice_funcs(dim, dtype)
     sf = smoothing_funcs(dtype)
     vec = lf.vec
+    vec3 = wp.types.vector(3, dtype)
     nz = 5 if dim == 3 else 1
     hd_dim = dim
 
@@ -53,8 +62,9 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
             w = w * sf.m4p(r[a] * inv_h)
         return w
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_interpolate(
+    @wp.func
+    def interpolate_forcing(
+        b: int,
         n: wp.vec3i,
         h: dtype,
         inv_h: dtype,
@@ -74,9 +84,9 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
         dudt: wp.array(dtype=vec),
         strength: wp.array(dtype=vec),
         force_acc: wp.array(dtype=vec),
-    ):
-        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b, and the body force accumulator."""
-        b = wp.tid()
+    ) -> vec:
+        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b and the body force accumulator; returns
+        the unweighted force of the fluid on the body from this point, -rho0 dV_b f_b."""
         x = xb[b]
         base = stencil_base(x, inv_h)
         vol = dtype(0.0)
@@ -106,6 +116,67 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
                 force_acc[b] = force_acc[b] + contribution
         else:
             force_acc[b] = force_acc[b] + contribution
+        return (-rho0 * dvb[b]) * f
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ib_interpolate(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        rho0: dtype,
+        c: dtype,
+        b_weight: dtype,
+        dt: dtype,
+        first_pass: int,
+        xb: wp.array(dtype=vec),
+        ub: wp.array(dtype=vec),
+        dvb: wp.array(dtype=dtype),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u0: wp.array(dtype=vec),
+        acc_u: wp.array(dtype=vec),
+        eps_v: wp.array(dtype=dtype),
+        dudt: wp.array(dtype=vec),
+        strength: wp.array(dtype=vec),
+        force_acc: wp.array(dtype=vec),
+    ):
+        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b, and the body force accumulator."""
+        b = wp.tid()
+        interpolate_forcing(b, n, h, inv_h, rho0, c, b_weight, dt, first_pass, xb, ub, dvb, d, u, u0, acc_u, eps_v,
+                            dudt, strength, force_acc)  # fmt: skip
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ib_interpolate_moving(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        rho0: dtype,
+        c: dtype,
+        b_weight: dtype,
+        dt: dtype,
+        first_pass: int,
+        xb: wp.array(dtype=vec),
+        ub: wp.array(dtype=vec),
+        dvb: wp.array(dtype=dtype),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u0: wp.array(dtype=vec),
+        acc_u: wp.array(dtype=vec),
+        eps_v: wp.array(dtype=dtype),
+        dudt: wp.array(dtype=vec),
+        strength: wp.array(dtype=vec),
+        force_acc: wp.array(dtype=vec),
+        stage_acc: wp.array(dtype=vec),
+    ):
+        """ib_interpolate, and (couple) the unweighted force of the stage at the point, summed over the passes."""
+        b = wp.tid()
+        fb = interpolate_forcing(b, n, h, inv_h, rho0, c, b_weight, dt, first_pass, xb, ub, dvb, d, u, u0, acc_u,
+                                 eps_v, dudt, strength, force_acc)  # fmt: skip
+        if wp.static(couple):
+            if first_pass == 1:
+                stage_acc[b] = fb
+            else:
+                stage_acc[b] = stage_acc[b] + fb
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
     def ib_spread(
@@ -165,11 +236,82 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
         vol = wp.pow(h, dtype(hd_dim)) * (dtype(1.0) + eps_v[p])
         wp.atomic_add(interior_force, bid, (-rho0 * b_weight * vol) * f)
 
+    @wp.func
+    def to3d(v: vec) -> wp.vec3d:
+        if wp.static(dim == 2):
+            return wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(0.0))
+        else:
+            return wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def ib_interior_moving(
+        h: dtype,
+        rho0: dtype,
+        c: dtype,
+        b_weight: dtype,
+        dt: dtype,
+        inside: wp.array(dtype=int),
+        body_u: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u0: wp.array(dtype=vec),
+        acc_u: wp.array(dtype=vec),
+        eps_v: wp.array(dtype=dtype),
+        dudt: wp.array(dtype=vec),
+        interior_force: wp.array(dtype=vec),
+        n: wp.vec3i,
+        box: vec,
+        first_call: int,
+        body_x: wp.array(dtype=vec),
+        body_w: wp.array(dtype=vec3),
+        d: wp.array(dtype=vec),
+        interior_dp: wp.array(dtype=vec),
+        stage_sum: wp.array2d(dtype=wp.vec3d),
+    ):
+        """ib_interior for moving bodies: the enclosed particle p is forced to u_b = u + w x r (r from the body
+        centre). The first of the two calls of a stage also accumulates the rate of change of the enclosed
+        momentum, rho0 v (u_b - u_n) / c: the force on the body is the forcing plus that rate (paper Sec. 3.3)."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0:
+            return
+        un = u[p]
+        if wp.static(not first):
+            un = u0[p]
+        if wp.static(last and accumulate):
+            un = un + dt * acc_u[p]
+        r = lf.min_image(lf.node_position(lf.lattice_coords(p, n), h) + d[p] - body_x[bid], box)
+        w = body_w[bid]
+        ub = body_u[bid]
+        if wp.static(dim == 2):
+            ub = ub + vec(-w[2] * r[1], w[2] * r[0])
+        else:
+            ub = ub + wp.cross(w, r)
+        f = (ub - (un + c * dudt[p])) / c
+        dudt[p] = dudt[p] + f
+        vol = wp.pow(h, dtype(hd_dim)) * (dtype(1.0) + eps_v[p])
+        wp.atomic_add(interior_force, bid, (-rho0 * b_weight * vol) * f)
+        dp = vec()
+        if first_call == 1:
+            dp = (rho0 * vol / c) * (ub - un)
+            wp.atomic_add(interior_dp, bid, b_weight * dp)
+        if wp.static(couple):
+            fp = to3d((-rho0 * vol) * f)
+            r3 = to3d(r)
+            wp.atomic_add(stage_sum, bid, 0, fp)
+            wp.atomic_add(stage_sum, bid, 1, wp.cross(r3, fp))
+            if first_call == 1:
+                dp3 = to3d(dp)
+                wp.atomic_add(stage_sum, bid, 2, dp3)
+                wp.atomic_add(stage_sum, bid, 3, wp.cross(r3, dp3))
+
     class Kernels:
         pass
 
     k = Kernels()
-    k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate, ib_spread, ib_interior
+    if moving:
+        k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate_moving, ib_spread, ib_interior_moving
+    else:
+        k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate, ib_spread, ib_interior
     return k
 
 

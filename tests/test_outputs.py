@@ -158,11 +158,10 @@ def test_usd_frames_of_a_run(tmp_path):
     assert pts.GetDisplayColorPrimvar().GetInterpolation() == UsdGeom.Tokens.vertex
 
 
-def test_usd_region_must_match_dim(tmp_path):
-    scene = tg(16, **{"output.usd_every": 2, "output.usd_region": [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]})
-    sim = wr.Simulation(scene, device="cpu")
+def test_usd_region_must_match_dim():
+    """Refused with the scene (before any output folder exists), not only when the USD writer starts."""
     with pytest.raises(wr.SceneError, match="output.usd_region has 3 components but domain.dim = 2"):
-        Outputs(sim, tmp_path)
+        tg(16, **{"output.usd_every": 2, "output.usd_region": [[0.0, 0.0, 0.0], [1.0, 1.0, 1.0]]})
 
 
 def test_output_options_validated():

@@ -130,6 +130,11 @@ class ImmersedBodies:
     """Direct-forcing immersed boundary and level set of a scene's bodies (allocated only when it has some)."""
 
     def __init__(self, scene: Scene, solver):
+        if any(b.kind == "swimmer" for b in scene.bodies):
+            from .scene import SceneError
+
+            raise SceneError("bodies: a swimmer's kinematics exist (warp_rsph/swimmer.py) but its coupling to the "
+                             "solver does not yet (issue 4)")  # fmt: skip
         self.scene = scene
         self.solver = solver
         s = solver.state
@@ -150,8 +155,12 @@ class ImmersedBodies:
         self.iterations = scene.numerics.ib_iterations
 
         tab = solver.tableau
+        # moving bodies (prescribed or free, issue 4) use the IB kernels' moving variants; fixed ones the plain
+        self.moving = any(b.motion != "fixed" for b in scene.bodies)
+        moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         self.stage_kernels = [
-            ib_kernels(dim, dtype, first=(st == 0), last=(st == tab.stages - 1), accumulate=tab.needs_accumulator)
+            ib_kernels(dim, dtype, first=(st == 0), last=(st == tab.stages - 1), accumulate=tab.needs_accumulator,
+                       **moving_flags)
             for st in range(tab.stages)
         ]
         self.force_kernel = body_force_kernel(dim, dtype)
@@ -185,6 +194,11 @@ class ImmersedBodies:
         self.ls = levelset_kernels(dim, dtype)
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
+        self.motion = None
+        if self.moving:
+            from .rigid import BodyMotion
+
+            self.motion = BodyMotion(scene, self)
 
     # --- per stage ------------------------------------------------------------------------------------
     def apply(self, stage: int, dt: float) -> None:
@@ -197,25 +211,31 @@ class ImmersedBodies:
         if self.interior_forcing:
             if stage == 0:
                 self.interior_force.zero_()
-            self._interior(k, c, stage, dt)
+                if self.motion is not None:
+                    self.motion.interior_dp.zero_()
+            self._interior(k, c, stage, dt, first_call=True)
+        extra = self.motion.interpolate_outputs() if self.motion is not None else []
         for it in range(self.iterations):
             sv.launch(k.ib_interpolate, dim=self.points.count,
                       inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt),
                               1 if it == 0 else 0, self.xb, self.ub, self.dvb, s.d, s.u, sv.u0, sv.acc_u, s.eps_v,
                               sv.dudt],
-                      outputs=[self.strength, self.force_acc])  # fmt: skip
+                      outputs=[self.strength, self.force_acc, *extra])  # fmt: skip
             sv.launch(k.ib_spread, dim=self.points.count,
                       inputs=[sv.n, sv.h, sv.inv_h, self.xb, s.d, self.strength], outputs=[sv.dudt])  # fmt: skip
         if self.interior_forcing:
             # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
-            self._interior(k, c, stage, dt)
+            self._interior(k, c, stage, dt, first_call=False)
+        if self.motion is not None:
+            self.motion.after_stage(stage, dt)  # body equations (free), new boundary velocity / positions
 
-    def _interior(self, k, c: float, stage: int, dt: float) -> None:
+    def _interior(self, k, c: float, stage: int, dt: float, first_call: bool = True) -> None:
         sv, s, tab = self.solver, self.solver.state, self.solver.tableau
+        extra = self.motion.interior_args(first_call) if self.motion is not None else []
         sv.launch(k.ib_interior, dim=s.count,
                   inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
                           self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
-                  outputs=[sv.dudt, self.interior_force])  # fmt: skip
+                  outputs=[sv.dudt, self.interior_force, *extra])  # fmt: skip
 
     # --- after remeshing ----------------------------------------------------------------------------------
     def reset_levelset(self) -> None:
@@ -228,6 +248,14 @@ class ImmersedBodies:
                       inputs=[sv.n, sv.h, sv.inv_eps, self.ghost_band, sv.lattice_offsets, self.phi],
                       outputs=[sv.state.drho0])  # fmt: skip
 
+    def carried_arrays(self) -> list:
+        """Device arrays that carry state from one step to the next (snapshots, warm-up before graph capture,
+        checkpoints): the step's force and, for moving bodies, the body state and the moved geometry."""
+        arrays = [self.force_acc]
+        if self.motion is not None:
+            arrays += self.motion.carried_arrays()
+        return arrays
+
     # --- diagnostics ----------------------------------------------------------------------------------------
     def forces(self) -> np.ndarray:
         """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]."""
@@ -237,11 +265,15 @@ class ImmersedBodies:
         forces = self.forces_buf.numpy()
         if self.interior_forcing:
             forces = forces + self.interior_force.numpy().astype(np.float64)
+            if self.motion is not None:  # plus the rate of change of the momentum enclosed by a moving body
+                forces = forces + self.motion.interior_dp.numpy().astype(np.float64)
         return forces
 
     def interpolate_velocity(self) -> np.ndarray:
         """Velocity of the fluid at the boundary points now (M4', volume-weighted), host (count, dim)."""
         x = self.points.x - np.asarray(self.solver.state.lattice.origin[: self.dim])
+        if self.motion is not None:
+            x = self.xb.numpy().astype(np.float64)  # the points' current (lattice-relative) positions
         return interpolate_at(self.solver.state, x)
 
 

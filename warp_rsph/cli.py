@@ -11,9 +11,10 @@ import argparse
 import json
 import shutil
 import sys
+import warnings
 from pathlib import Path
 
-from .scene import SceneError, builtin_scenes, load_scene, parse_override
+from .scene import SceneError, StabilityWarning, UnsafeSceneWarning, builtin_scenes, load_scene, parse_override
 
 
 class CliError(Exception):
@@ -40,6 +41,23 @@ def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False) -> Non
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, (UnsafeSceneWarning, StabilityWarning)):  # one line per limit the scene exceeds
+            print(f"warp-rsph: warning: {message}", file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", UnsafeSceneWarning)
+        warnings.simplefilter("always", StabilityWarning)
+        warnings.showwarning = show
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .guard import BlowUpError
     from .outputs import Outputs, StopOnInterrupt
     from .simulation import Simulation, taylor_green_error
 
@@ -61,7 +79,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         run_dir = ck.path.parent.parent if ck.path.parent.name == "checkpoints" else ck.path.parent
         out = Path(args.out) if args.out else run_dir
         continuing = out.resolve() == run_dir.resolve()
-        sim = restore_simulation(ck, device=args.device, overrides=overrides)
+        sim = restore_simulation(ck, device=args.device, overrides=overrides, unsafe=args.unsafe)
         scene = sim.scene
         _prepare_out(out, args.overwrite, continuing=continuing)
         restart_step = sim.step_count if continuing else None
@@ -70,7 +88,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if overrides:
             scene = scene.replace(**overrides)
         out = Path(args.out or "warp-rsph-out")
-        sim = Simulation(scene, device=args.device)
+        sim = Simulation(scene, device=args.device, unsafe=args.unsafe)
         _prepare_out(out, args.overwrite)
 
     t_end = scene.time.t_end
@@ -86,10 +104,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
             # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
             outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
             sim.run(t_end, outputs=outputs)
-    except RuntimeError as err:  # a blow-up: keep the diagnostics and the last good checkpoint
-        outputs.finish(sim, checkpoint=False)
-        print(f"warp-rsph: error: {err}; last good checkpoint: {outputs.checkpoints.latest}", file=sys.stderr)
-        return 1
+    except BlowUpError as err:  # the simulation holds the last good state: write it as a checkpoint
+        err.checkpoint = outputs.finish(sim, checkpoint=err.last_good_step is not None)
+        if err.checkpoint is None:
+            latest = outputs.checkpoints.latest
+            print(f"warp-rsph: error: {err}; latest checkpoint (not checked): {latest}", file=sys.stderr)
+        else:
+            print(f"warp-rsph: error: {err}", file=sys.stderr)
+        return 3
     if outputs.stop_requested:
         path = outputs.finish(sim)
         print(f"warp-rsph: stopped at step {sim.step_count} (t = {sim.time:.6g}); checkpoint {path}; continue with "
@@ -155,6 +177,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_study(args: argparse.Namespace) -> int:
+    from . import study
+
+    return study.main(args)
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     import warp as wp
 
@@ -182,6 +210,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field (TOML value)")
     r.add_argument("--precision", choices=["float32", "float64"], default=None)
     r.add_argument("--quiet", action="store_true", help="no progress bar and no report (errors still print)")
+    r.add_argument("--unsafe", action="store_true",
+                   help="run a scene beyond its stability or model limits (Mach > 0.5, dt above the stable limit, "
+                        "...) with a warning for each, instead of refusing it")  # fmt: skip
     r.set_defaults(func=_cmd_run)
 
     pl = sub.add_parser("plot", help="PNGs of energy, mass, force coefficients and the last vorticity frame")
@@ -198,6 +229,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_arguments(b)
     b.set_defaults(func=_cmd_bench)
+
+    st = sub.add_parser("study", help="accuracy against cost: error and wall time of sweeps of the accuracy knobs")
+    from .study import add_arguments as add_study_arguments
+
+    add_study_arguments(st)
+    st.set_defaults(func=_cmd_study)
 
     i = sub.add_parser("info", help="versions and devices")
     i.set_defaults(func=_cmd_info)

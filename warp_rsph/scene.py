@@ -36,6 +36,20 @@ class SceneError(ValueError):
     """A scene that cannot run; the message names the field and the limit."""
 
 
+class UnsafeSceneWarning(UserWarning):
+    """A scene beyond a stability or model limit that runs anyway because it was asked to (``--unsafe``)."""
+
+
+MAX_CELLS_PER_AXIS = 1 << 20
+MAX_PARTICLES = (1 << 31) - 1  # kernels index particles with 32-bit ints
+MAX_MACH = 0.5  # flow Mach number (largest prescribed speed / c0) of the weakly compressible model
+M4P_MAX_ACOUSTIC_CELL_RE = 62.5  # c0 h / nu: plain M4' remeshing stayed stable up to here (docs/stability.md)
+
+
+class StabilityWarning(UserWarning):
+    """A scene that runs but is known to become unstable in long runs (``Scene.stability_warnings``)."""
+
+
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
 
@@ -52,6 +66,8 @@ class Domain(_Model):
     def _cells_positive(cls, v):
         if any(c < 4 for c in v):
             raise ValueError(f"every entry must be >= 4 lattice nodes, got {list(v)}")
+        if any(c > MAX_CELLS_PER_AXIS for c in v):
+            raise ValueError(f"every entry must be <= {MAX_CELLS_PER_AXIS} lattice nodes, got {list(v)}")
         return v
 
     @field_validator("length")
@@ -132,6 +148,9 @@ class Effects(_Model):
     filter_every: int | None = Field(None, ge=1)  # steps between (1/4, 1/2, 1/4) filters of mass and momentum
     filter_momentum: bool = True  # false: the filter smooths the density (pressure) only
     filter_order: Literal[2, 4] = 2  # 2: (1/4, 1/2, 1/4) as in the paper; 4: (-1, 4, 10, 4, -1)/16
+    # acceleration of gravity [length/time^2] on free bodies, with buoyancy: a body feels (rho_s - rho_f) V g; the
+    # fluid gets the opposite of the bodies' net weight spread uniformly, so a periodic box has no net flow
+    gravity: tuple[float, ...] | None = None
 
 
 class Body(_Model):
@@ -141,18 +160,40 @@ class Body(_Model):
     an infinitely thin no-slip wall (fluid on both sides). ``velocity``: prescribed translation (default: at rest).
     """
 
-    kind: Literal["cylinder", "sphere", "wall"]
+    kind: Literal["cylinder", "sphere", "wall", "swimmer"]
     name: str | None = None
     center: tuple[float, ...] | None = None
     diameter: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     axis: int = Field(1, ge=0, le=2)  # wall normal axis
     position: float = Field(0.0, allow_inf_nan=False)  # wall coordinate along its axis
     velocity: tuple[float, ...] | None = None
+    # motion (issue 4): "fixed" keeps the geometry in place (``velocity`` is then a surface velocity, e.g. a sliding
+    # wall); "prescribed" moves it with ``velocity`` and ``angular_velocity``; "free" starts from them and follows
+    # Newton's equations with the fluid force, gravity and buoyancy (see warp_rsph/rigid.py)
+    motion: Literal["fixed", "prescribed", "free"] = "fixed"
+    angular_velocity: tuple[float, ...] | None = None  # [rad/time]: one entry (about z) in 2D, three in 3D
+    density: float | None = Field(None, gt=0.0, allow_inf_nan=False)  # free body [mass/length^dim]; None: fluid's
+    # swimmer (issue 4, warp_rsph/swimmer.py): anguilliform body of ``length`` L undulating with ``period`` T (paper
+    # Eq. 34), head towards -x, centre of mass at ``center``; its coupling to the solver is not implemented yet
+    length: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    period: float | None = Field(None, gt=0.0, allow_inf_nan=False)
 
     @model_validator(mode="after")
     def _geometry_given(self):
         if self.kind in ("cylinder", "sphere") and (self.center is None or self.diameter is None):
             raise ValueError(f"a {self.kind} needs center and diameter")
+        if self.kind == "swimmer" and (self.center is None or self.length is None or self.period is None):
+            raise ValueError("a swimmer needs center, length and period")
+        return self
+
+    @model_validator(mode="after")
+    def _motion_consistent(self):
+        if self.kind == "wall" and self.motion == "free":
+            raise ValueError("a wall cannot be free (it has no finite mass); use motion = 'prescribed'")
+        if self.kind == "wall" and self.angular_velocity is not None and any(w != 0.0 for w in self.angular_velocity):
+            raise ValueError("a wall cannot rotate (angular_velocity must be absent or zero)")
+        if self.motion == "fixed" and self.angular_velocity is not None:
+            raise ValueError("angular_velocity needs motion = 'prescribed' or 'free'")
         return self
 
 
@@ -210,6 +251,9 @@ class Output(_Model):
     mapped onto [0, ``usd_color_range``] (speed) or [-range, range] (vorticity); None: the first frame's max.
     ``checkpoint_every``: checkpoints (``checkpoints/``); one is always written at the end and on Ctrl-C, and
     the newest ``checkpoint_keep`` are kept.
+    ``guard_every``: the blow-up guard checks every so many steps, and at every record and output; ``guard_energy``:
+    it stops a run whose kinetic + acoustic energy exceeds this factor times max(E(0), 1/2 rho0 U^2 V) plus the work
+    of the body force (None: no energy check). A run that fails a check stops with the last good state.
     """
 
     diagnostics_every: int = Field(10, ge=1)  # steps
@@ -221,6 +265,10 @@ class Output(_Model):
     usd_color_range: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     checkpoint_every: int | None = Field(None, ge=1)  # steps between checkpoints; None: at the end only
     checkpoint_keep: int = Field(2, ge=1)  # newest checkpoints kept on disk
+    # blow-up guard (warp_rsph/guard.py): steps between device-side checks for non-finite values and runaway energy,
+    # keeping the last good state; None: off (no copy of the state; a non-finite diagnostics record still stops)
+    guard_every: int | None = Field(100, ge=1)
+    guard_energy: float | None = Field(10.0, gt=1.0, allow_inf_nan=False)  # stop above this x the reference energy
 
     @field_validator("usd_region")
     @classmethod
@@ -248,6 +296,10 @@ class Scene(_Model):
         vectors = [("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity)]
         for i, b in enumerate(self.bodies):
             vectors += [(f"bodies.{i}.center", b.center), (f"bodies.{i}.velocity", b.velocity)]
+            if b.angular_velocity is not None and len(b.angular_velocity) != (1 if dim == 2 else 3):
+                raise ValueError(f"bodies.{i}.angular_velocity has {len(b.angular_velocity)} components; "
+                                 f"domain.dim = {dim} needs {1 if dim == 2 else 3}")  # fmt: skip
+        vectors.append(("effects.gravity", self.effects.gravity))
         for field, value in vectors:
             if value is not None and len(value) != dim:
                 raise ValueError(f"{field} has {len(value)} components but domain.dim = {dim}")
@@ -270,6 +322,10 @@ class Scene(_Model):
                 if not (0.0 <= b.position <= lengths[b.axis]):
                     raise ValueError(f"{where}: position {b.position} is outside [0, {lengths[b.axis]}]")
                 continue
+            if b.kind == "swimmer":
+                if b.length > lengths[0] or 0.08 * b.length > lengths[1]:
+                    raise ValueError(f"{where}: length {b.length} does not fit the domain {list(lengths)}")
+                continue
             r = 0.5 * b.diameter
             if b.diameter < 4.0 * h:
                 raise ValueError(f"{where}: diameter {b.diameter} is under 4 lattice spacings (h = {h:.4g}); "
@@ -285,6 +341,51 @@ class Scene(_Model):
                         f"{where}: the body is cut by the domain along axis {a} (center {b.center[a]}, radius {r}, "
                         f"domain [0, {lengths[a]}], margin {margin:.3g})"
                     )
+        return self
+
+    @model_validator(mode="after")
+    def _values_usable(self):
+        """Finite vectors inside the domain, a lattice the kernels can index, finite derived quantities."""
+        dim, lengths = self.domain.dim, self.domain.lengths
+        vectors = [("effects.body_force", self.effects.body_force), ("initial.velocity", self.initial.velocity),
+                   ("effects.gravity", getattr(self.effects, "gravity", None))]  # fmt: skip
+        region = self.output.usd_region
+        if region is not None:
+            vectors += [("output.usd_region", region[0] + region[1])]
+            if len(region[0]) != dim:
+                raise ValueError(f"output.usd_region has {len(region[0])} components but domain.dim = {dim}")
+        names = {}
+        for i, b in enumerate(self.bodies):
+            vectors += [(f"bodies.{i}.{k}", getattr(b, k, None)) for k in ("center", "velocity", "angular_velocity")]
+            if b.center is not None and b.kind != "wall":
+                for a in range(dim):
+                    if not (0.0 <= b.center[a] <= lengths[a]):
+                        raise ValueError(f"bodies.{i}.center[{a}] = {b.center[a]} is outside the domain "
+                                         f"[0, {lengths[a]}]")  # fmt: skip
+            if b.name is not None:
+                if b.name in names:
+                    raise ValueError(f"bodies.{i}.name = {b.name!r} is already the name of bodies.{names[b.name]}")
+                names[b.name] = i
+        for field, value in vectors:
+            if value is not None and not all(math.isfinite(c) for c in value):
+                raise ValueError(f"{field} must be finite, got {list(value)}")
+        if self.boundaries.x == "inflow-outflow":
+            b = self.boundaries
+            if not b.inflow_velocity > 0.0:
+                raise ValueError(f"boundaries.inflow_velocity = {b.inflow_velocity} must be > 0 (flow enters at x = 0)")
+            if b.sponge_length >= lengths[0]:
+                raise ValueError(f"boundaries.sponge_length = {b.sponge_length} must be shorter than the domain "
+                                 f"length {lengths[0]} along x")  # fmt: skip
+        count = (self.domain.cells[0] + 2 * self.image_layers) * math.prod(self.domain.cells[1:])
+        if count > MAX_PARTICLES:
+            raise ValueError(f"domain.cells = {list(self.domain.cells)} gives {count} particles (with image layers), "
+                             f"more than the {MAX_PARTICLES} that 32-bit particle indices reach")  # fmt: skip
+        derived = {"fluid.velocity / fluid.mach (speed of sound)": self.fluid.sound_speed,
+                   "fluid.velocity * fluid.length / fluid.reynolds (viscosity)": self.fluid.kinematic_viscosity,
+                   **{f"the {k} time step limit": v for k, v in self.time_step_limits().items()}}  # fmt: skip
+        for what, value in derived.items():
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{what} = {value} is not a positive finite number; choose fields of sensible size")
         return self
 
     # --- derived ---------------------------------------------------------------------------------
@@ -312,9 +413,7 @@ class Scene(_Model):
     def time_step_limits(self) -> dict[str, float]:
         """Stable time steps [time] of each limit that applies to this scene."""
         h = self.domain.h
-        u_max = self.fluid.velocity
-        if self.initial.kind == "uniform":
-            u_max = max(u_max, math.sqrt(sum(c * c for c in self.initial.velocity)))
+        u_max = self.max_speed
         cfl_acoustic = self.time.cfl_acoustic or DEFAULT_CFL_ACOUSTIC[self.time.integrator]
         limits = {
             "acoustic": cfl_acoustic * h / (self.fluid.sound_speed + u_max),
@@ -324,18 +423,98 @@ class Scene(_Model):
             limits["viscous"] = self.time.cfl_viscous * h * h / self.fluid.kinematic_viscosity
         return limits
 
-    def time_step(self) -> float:
-        """The time step: ``time.dt`` if set and stable, else the smallest limit."""
+    def time_step(self, *, unsafe: bool = False) -> float:
+        """The time step: ``time.dt`` if set and stable (or ``unsafe``), else the smallest limit."""
         limits = self.time_step_limits()
-        name, dt_max = min(limits.items(), key=lambda kv: kv[1])
         if self.time.dt is None:
-            return dt_max
-        if self.time.dt > dt_max * (1.0 + 1e-12):
-            raise SceneError(
-                f"time.dt = {self.time.dt:.6g} exceeds the {name} limit {dt_max:.6g} "
-                f"({_LIMIT_FORMULAS[name]}); lower time.dt or remove it to use the limit"
-            )
+            return min(limits.values())
+        excess = self._dt_excess()
+        if excess is not None and not unsafe:
+            raise SceneError(f"{excess}; lower time.dt or remove it to use the limit")
         return self.time.dt
+
+    def _dt_excess(self) -> str | None:
+        """What a fixed ``time.dt`` above the stable limit exceeds, or None."""
+        if self.time.dt is None:
+            return None
+        name, dt_max = min(self.time_step_limits().items(), key=lambda kv: kv[1])
+        if self.time.dt <= dt_max * (1.0 + 1e-12):
+            return None
+        return f"time.dt = {self.time.dt:.6g} exceeds the {name} limit {dt_max:.6g} ({_LIMIT_FORMULAS[name]})"
+
+    def prescribed_speeds(self) -> dict[str, float]:
+        """Speeds [length/time] the scene sets, by the field that sets them: the reference velocity U, a uniform
+        initial flow, the inflow, and each body's surface speed (translation plus rotation times radius)."""
+        speeds = {"fluid.velocity": self.fluid.velocity}
+        if self.initial.kind == "uniform" and self.initial.velocity is not None:
+            speeds["initial.velocity"] = _norm(self.initial.velocity)
+        if self.boundaries.x == "inflow-outflow":
+            speeds["boundaries.inflow_velocity"] = abs(self.boundaries.inflow_velocity)
+        for i, b in enumerate(self.bodies):
+            speed = _norm(b.velocity) if b.velocity is not None else 0.0
+            omega = getattr(b, "angular_velocity", None)
+            if omega is not None and b.diameter is not None:
+                speed += _norm(omega) * 0.5 * b.diameter
+            if speed > 0.0:
+                speeds[f"bodies.{i}.velocity"] = speed
+        return speeds
+
+    @property
+    def max_speed(self) -> float:
+        """The largest prescribed speed [length/time] (``prescribed_speeds``): it sets the advective and acoustic
+        time step limits and the flow Mach number."""
+        return max(self.prescribed_speeds().values())
+
+    def unsafe_reasons(self) -> list[str]:
+        """The stability and model limits this scene exceeds, each naming the field and the limit.
+
+        A :class:`warp_rsph.Simulation` refuses such a scene before the first step unless ``unsafe=True``
+        (``warp-rsph run --unsafe``), which runs it with a warning per reason. The limits:
+
+        * flow Mach number (largest prescribed speed / c0) <= MAX_MACH = 0.5: the weakly compressible model's
+          density error grows as Mach^2 and its pressure waves steepen;
+        * a fixed ``time.dt`` within the acoustic, advective and viscous limits.
+
+        Limits that only show in long runs are warnings instead (``stability_warnings``).
+        """
+        reasons = []
+        field, speed = max(self.prescribed_speeds().items(), key=lambda kv: kv[1])
+        c0 = self.fluid.sound_speed
+        if speed / c0 > MAX_MACH:
+            if field == "fluid.velocity":
+                reasons.append(f"fluid.mach = {self.fluid.mach:g} exceeds {MAX_MACH}, the limit of the weakly "
+                               f"compressible model")  # fmt: skip
+            else:
+                reasons.append(f"{field}: speed {speed:.4g} / c0 {c0:.4g} is a flow Mach number of {speed / c0:.3g}, "
+                               f"above {MAX_MACH}, the limit of the weakly compressible model (c0 = fluid.velocity "
+                               f"/ fluid.mach: raise fluid.velocity or lower fluid.mach)")  # fmt: skip
+        excess = self._dt_excess()
+        if excess is not None:
+            reasons.append(excess)
+        return reasons
+
+    def stability_warnings(self) -> list[str]:
+        """Known instabilities that grow over long runs (a Simulation warns with a StabilityWarning, and runs).
+
+        Plain M4' remeshing (``numerics.remesh = "m4p"``) amplifies acoustic modes unless viscosity damps them:
+        2D Taylor-Green runs blew up where the acoustic cell Reynolds number c0 h / nu was 90-125 (16^2 and 32^2,
+        after 1.5-12 time units) or infinite (inviscid, t ~ 1) and stayed bounded for 2e4 steps where it was at most
+        M4P_MAX_ACOUSTIC_CELL_RE = 62.5. Without viscosity the Eq. 17 variant lasts longer but blew up too (16^2,
+        t ~ 10). See docs/stability.md.
+        """
+        found = []
+        if not self.effects.viscosity and self.numerics.remesh != "m4p":
+            found.append("effects.viscosity = false: nothing damps the acoustic modes of remeshing; an inviscid "
+                         "Taylor-Green vortex gains energy (5e-4 per unit time at 32^2, numerics.remesh = 'm4p-eq17') "
+                         "and blew up at t ~ 10 at 16^2")  # fmt: skip
+        if self.numerics.remesh == "m4p":
+            nu = self.fluid.kinematic_viscosity if self.effects.viscosity else 0.0
+            re_c = self.fluid.sound_speed * self.domain.h / nu if nu > 0.0 else math.inf
+            if re_c > M4P_MAX_ACOUSTIC_CELL_RE:
+                found.append(f"numerics.remesh = 'm4p' at an acoustic cell Reynolds number c0 h / nu = {re_c:.4g} "
+                             f"(above {M4P_MAX_ACOUSTIC_CELL_RE}) amplifies acoustic modes and blows up in long "
+                             f"runs; use numerics.remesh = 'm4p-eq17', a finer lattice or more viscosity")  # fmt: skip
+        return found
 
     def replace(self, **overrides: Any) -> "Scene":
         """A copy with dotted-key overrides, e.g. ``scene.replace(**{"domain.cells": [32, 32]})``."""
@@ -350,6 +529,10 @@ _LIMIT_FORMULAS = {
     "advective": "time.cfl_advective h / U",
     "viscous": "time.cfl_viscous h^2 / nu",
 }
+
+
+def _norm(v) -> float:
+    return math.sqrt(sum(float(c) * float(c) for c in v))
 
 
 def _set_dotted(data: dict, key: str, value: Any) -> None:
@@ -386,14 +569,22 @@ def scene_from_dict(data: dict) -> Scene:
 def load_scene(source: str | Path) -> Scene:
     """Load a scene from a TOML file, or a built-in scene by name (see ``builtin_scenes()``)."""
     path = Path(source)
-    if not path.exists():
+    try:
+        exists = path.exists()
+    except (OSError, ValueError):  # e.g. a name with a NUL byte, or too long for the file system
+        exists = False
+    if not exists:
         if str(source) in builtin_scenes():
             return scene_from_dict(tomllib.loads(_builtin_text(str(source))))
         raise SceneError(f"scene '{source}' is neither a file nor a built-in scene ({', '.join(builtin_scenes())})")
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: not valid TOML: {err}") from None
+    except UnicodeDecodeError as err:
+        raise SceneError(f"{path}: not valid TOML: not UTF-8 text ({err.reason} at byte {err.start})") from None
+    except RecursionError:
+        raise SceneError(f"{path}: not valid TOML: nested too deeply") from None
     return scene_from_dict(data)
 
 

@@ -9,13 +9,15 @@
 
 import math
 import time as _time
+import warnings
 from collections.abc import Callable
 
 import numpy as np
 import warp as wp
 
+from .guard import BlowUpError, Guard
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
 from .solver import Solver
 from .state import Lattice, ParticleState
 
@@ -78,11 +80,21 @@ class Simulation:
         device: "cpu", "cuda:0", ... (default: Warp's preferred device).
         precision: "float32" or "float64"; default from the scene, else float64 on CPU and float32 on CUDA.
         graph: capture the step as a CUDA graph (default: on for CUDA devices).
+        unsafe: run a scene beyond its stability or model limits (``Scene.unsafe_reasons()``: Mach number, fixed
+            dt, ...), with an :class:`UnsafeSceneWarning` for each; without it such a scene is a SceneError.
     """
 
     def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
-                 graph: bool | None = None):  # fmt: skip
+                 graph: bool | None = None, unsafe: bool = False):  # fmt: skip
         wp.init()
+        reasons = scene.unsafe_reasons()
+        if reasons and not unsafe:
+            raise SceneError(f"{reasons[0]}; pass --unsafe (Simulation(unsafe=True)) to run anyway")
+        for reason in reasons:
+            warnings.warn(f"unsafe: {reason}", UnsafeSceneWarning, stacklevel=2)
+        for reason in scene.stability_warnings():
+            warnings.warn(reason, StabilityWarning, stacklevel=2)
+        self.unsafe = bool(unsafe)
         self.scene = scene
         self.device = wp.get_device(device)
         precision = precision or scene.numerics.precision or ("float64" if self.device.is_cpu else "float32")
@@ -95,7 +107,7 @@ class Simulation:
                 f"time.cfl_advective = {scene.time.cfl_advective} exceeds numerics.max_displacement = "
                 f"{scene.numerics.max_displacement}: particles could move beyond the neighbour table in a step"
             )
-        self.dt = scene.time_step()
+        self.dt = scene.time_step(unsafe=unsafe)
         if scene.time.dt is None:  # land on t_end exactly
             self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
         with wp.ScopedDevice(self.device):
@@ -112,8 +124,11 @@ class Simulation:
         keys = list(_HISTORY_KEYS)
         if scene.bodies:
             keys += ["body_force", "drag_coefficient", "lift_coefficient"]
+            if any(b.motion != "fixed" for b in scene.bodies):  # (bodies, 3) each; angle: int w dt (2D: about z)
+                keys += ["body_position", "body_velocity", "body_angular_velocity", "body_angle"]
         self.history: dict[str, list] = {k: [] for k in keys}
         self.record()
+        self.guard = Guard(self) if scene.output.guard_every else None  # allocates its copy at the first check
 
     # --- stepping --------------------------------------------------------------------------------------
     def _capture(self, filtered: bool):
@@ -158,7 +173,7 @@ class Simulation:
         if self.solver.open_x is not None:
             arrays.append(self.solver.open_x.clock)
         if self.solver.bodies is not None:
-            arrays.append(self.solver.bodies.force_acc)
+            arrays += self.solver.bodies.carried_arrays()  # force_acc, and the state of moving bodies
         return [(a, wp.clone(a)) for a in arrays]
 
     @staticmethod
@@ -170,40 +185,57 @@ class Simulation:
             progress: bool = False, outputs=None) -> None:  # fmt: skip
         """Run to ``t_end`` (default: the scene's), recording diagnostics every ``output.diagnostics_every`` steps.
 
-        ``callback(sim)`` is called after each recording. Stops with RuntimeError if a non-finite value appears.
-        ``outputs`` (e.g. :class:`warp_rsph.outputs.Outputs`) is called as ``outputs(sim, final)`` whenever the
-        step count reaches a multiple of ``diagnostics_every`` or of one of ``outputs.cadences``, and at the end
-        (``final`` True); if it returns True the run stops there.
+        ``callback(sim)`` is called after each recording. ``outputs`` (e.g. :class:`warp_rsph.outputs.Outputs`) is
+        called as ``outputs(sim, final)`` whenever the step count reaches a multiple of ``diagnostics_every`` or of
+        one of ``outputs.cadences``, and at the end (``final`` True); if it returns True the run stops there.
+
+        The blow-up guard (:mod:`warp_rsph.guard`, ``output.guard_every``) checks the state at the start, at every
+        multiple of ``guard_every`` and before each record and output. A failed check raises
+        :class:`warp_rsph.guard.BlowUpError` (a RuntimeError) with the simulation put back to the last good state;
+        with the guard off, a non-finite value in a diagnostics record raises it with the failed state left in place.
         """
         t_end = self.scene.time.t_end if t_end is None else float(t_end)
         total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
         every = self.scene.output.diagnostics_every
-        cadences = (every, *(outputs.cadences if outputs is not None else ()))
+        guard = self.guard
+        cadences = (every, *((guard.every,) if guard is not None else ()),
+                    *(outputs.cadences if outputs is not None else ()))  # fmt: skip
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=total, unit="step", leave=False)
-        done = 0
-        while done < total:
-            n = min(min(c - self.step_count % c for c in cadences), total - done)
-            self.step(n)
-            done += n
+        try:
+            if guard is not None:
+                guard.check()  # the state this run starts from (fresh, or restored from a checkpoint)
+            done = 0
+            while done < total:
+                n = min(min(c - self.step_count % c for c in cadences), total - done)
+                self.step(n)
+                done += n
+                if bar is not None:
+                    bar.update(n)
+                tot = None
+                if guard is not None:  # every stop of this loop is a guard, record or output cadence
+                    tot = self.totals()
+                    guard.check(tot)
+                if self.step_count % every == 0 or done == total:
+                    self.record(tot)
+                    if guard is None and self.history["nonfinite"][-1] > 0:
+                        from .guard import locate_blow_up
+
+                        what, p, pos, where = locate_blow_up(self)
+                        raise BlowUpError(step=self.step_count, time=self.time, quantity="non-finite",
+                                          detail=f"non-finite {what} ({int(self.history['nonfinite'][-1])} values, "
+                                                 f"{where})", particle=p, position=pos, last_good_step=None,
+                                          last_good_time=None)  # fmt: skip
+                    if callback is not None:
+                        callback(self)
+                if outputs is not None and outputs(self, done == total):
+                    break
+        finally:
             if bar is not None:
-                bar.update(n)
-            if self.step_count % every == 0 or done == total:
-                self.record()
-                if self.history["nonfinite"][-1] > 0:
-                    raise RuntimeError(
-                        f"non-finite values in {int(self.history['nonfinite'][-1])} particle fields at step "
-                        f"{self.step_count}, t = {self.time:.6g}"
-                    )
-                if callback is not None:
-                    callback(self)
-            if outputs is not None and outputs(self, done == total):
-                break
-        if bar is not None:
-            bar.close()
+                bar.close()
 
     # --- diagnostics -----------------------------------------------------------------------------------
     def totals(self) -> dict:
@@ -225,8 +257,9 @@ class Simulation:
             "nonfinite": int(t[6]),
         }
 
-    def record(self) -> None:
-        tot = self.totals()
+    def record(self, totals: dict | None = None) -> None:
+        """Append a row of diagnostics (``totals``: ``self.totals()`` of the current state, if already computed)."""
+        tot = self.totals() if totals is None else totals
         mom = np.zeros(3)
         mom[: len(tot["momentum"])] = tot["momentum"]
         row = {"time": self.time, "step": self.step_count, "mass": tot["mass"], "momentum": mom,
@@ -239,6 +272,10 @@ class Simulation:
             padded[:, : forces.shape[1]] = forces
             coef = self.force_coefficients(forces)
             row.update(body_force=padded, drag_coefficient=coef[:, 0], lift_coefficient=coef[:, 1])
+            if self.solver.bodies.motion is not None:
+                st = self.solver.bodies.motion.state_numpy()
+                row.update(body_position=st["x"], body_velocity=st["u"], body_angular_velocity=st["w"],
+                           body_angle=st["ang"])  # fmt: skip
         for k, v in row.items():
             self.history[k].append(v)
 

@@ -48,10 +48,17 @@ class Solver:
         self.rho0 = dtype(fluid.density)
         self.c0_sq = dtype(fluid.sound_speed**2)
         self.mu = dtype(fluid.density * fluid.kinematic_viscosity if scene.effects.viscosity else 0.0)
-        self.body_force = vec(*(scene.effects.body_force or [0.0] * dim))
+        body_force = scene.effects.body_force
+        if scene.effects.gravity is not None and any(bd.motion == "free" for bd in scene.bodies):
+            from .rigid import fluid_counterweight  # the fluid balances the free bodies' net weight (issue 4)
+
+            counter = fluid_counterweight(scene)
+            if counter is not None:
+                body_force = [f + c for f, c in zip(body_force or [0.0] * dim, counter, strict=True)]
+        self.body_force = vec(*(body_force or [0.0] * dim))
         b = scene.boundaries
         sponge_on = b.x == "inflow-outflow" and b.sponge_length > 0.0
-        self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=scene.effects.body_force is not None,
+        self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=body_force is not None,
                                    sponge=sponge_on)  # fmt: skip
         x_start = scene.domain.lengths[0] - b.sponge_length + scene.image_layers * lat.h  # lattice-relative
         self.sponge = wp.types.vector(4, dtype)(
@@ -134,6 +141,18 @@ class Solver:
         self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=device)
 
     # --- plumbing ----------------------------------------------------------------------------------
+    def checkpoint_arrays(self) -> dict:
+        """Arrays other than the particle state carried from step to step (io/checkpoint.py): the open-boundary
+        clock, the bodies' accumulated force and, for moving bodies, their state and moved geometry."""
+        found = {}
+        if self.open_x is not None:
+            found["open_x.clock"] = self.open_x.clock
+        if self.bodies is not None:
+            found["bodies.force_acc"] = self.bodies.force_acc
+            if self.bodies.motion is not None:
+                found.update(self.bodies.motion.checkpoint_arrays())
+        return found
+
     def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
         self.launch_counts[_kernel_name(kernel)] += 1
         wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs or [], device=self.device)

@@ -216,10 +216,11 @@ RESTART_OVERRIDABLE = ("name", "time.t_end", "output.")
 
 
 def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: str | None = None,
-                       overrides: dict | None = None):  # fmt: skip
+                       overrides: dict | None = None, unsafe: bool = False):  # fmt: skip
     """A :class:`warp_rsph.Simulation` that continues the run of ``checkpoint`` (it keeps the checkpoint's dt).
 
-    ``overrides`` (dotted scene keys) may change only the name, ``time.t_end`` and ``output.*``.
+    ``overrides`` (dotted scene keys) may change only the name, ``time.t_end`` and ``output.*``; ``unsafe`` as for
+    the Simulation (a run started with ``--unsafe`` continues only with it).
     """
     from ..scene import SceneError, scene_from_dict
     from ..simulation import Simulation
@@ -234,7 +235,7 @@ def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: st
                     f"(only name, time.t_end and output.* can)"
                 )
         scene = scene.replace(**overrides)
-    sim = Simulation(scene, device=device, precision=ck.precision)
+    sim = Simulation(scene, device=device, precision=ck.precision, unsafe=unsafe)
     apply_checkpoint(sim, ck)
     return sim
 

@@ -1,0 +1,200 @@
+"""Blow-up guard: a device-side check of a running simulation, and the last good state it keeps.
+
+``Simulation.run`` calls :meth:`Guard.check` at every multiple of ``output.guard_every`` steps and at every other
+stop of its loop (each diagnostics record and output), so no output is written from a state that has not passed.
+A check is one launch of the totals reduction and one read of its eight float64: there is no host synchronisation
+between checks. It fails on
+
+* a non-finite particle value (displacement, velocity, density or volume), or
+* runaway energy: kinetic + acoustic energy above ``output.guard_energy`` times the reference energy
+
+      E_ref = max(E(0), 1/2 rho0 U^2 V) + max(W, 0),
+
+  with U the scene's largest prescribed speed (``Scene.max_speed``), V the volume of all particles and W the work
+  of the constant body force so far, the integral of g . P dt over the momentum P seen by the checks (trapezoidal).
+  A physical run stays near or below E_ref (viscosity, remeshing and the sponge remove energy; the inflow holds
+  the flow near U); a numerical instability grows through any multiple of it.
+
+After each check that passes the guard copies the state, and the solver arrays a checkpoint holds
+(``io.checkpoint.solver_arrays``), into device buffers: the last good state. On failure it finds where (the first
+non-finite particle in lattice order, or the fastest one), puts the last good state back into the simulation
+(state, step, time and the diagnostics recorded up to it) and raises :class:`BlowUpError`, which names the step,
+time, quantity and location. ``warp-rsph run`` then writes that state as a checkpoint and exits with status 3.
+"""
+
+import numpy as np
+import warp as wp
+
+
+class BlowUpError(RuntimeError):
+    """A run that blew up: where and when, and the last good state (restored into the simulation).
+
+    Attributes: ``step``, ``time`` (of the failed check), ``quantity`` ("non-finite" or "energy"), ``detail`` (what
+    was found), ``particle`` (lattice index), ``position`` (its position, or its lattice node if that is not
+    finite), ``last_good_step`` and ``last_good_time`` (None when the guard was off), and ``checkpoint`` (the path
+    of the last good checkpoint, once a writer has set it).
+    """
+
+    def __init__(self, *, step: int, time: float, quantity: str, detail: str, particle: int, position,
+                 last_good_step: int | None, last_good_time: float | None):  # fmt: skip
+        self.step, self.time, self.quantity, self.detail = step, time, quantity, detail
+        self.particle, self.position = particle, tuple(float(c) for c in position)
+        self.last_good_step, self.last_good_time = last_good_step, last_good_time
+        self.checkpoint = None
+        super().__init__(self._message())
+
+    def _message(self) -> str:
+        pos = ", ".join(f"{c:.6g}" for c in self.position)
+        msg = (f"blow-up at step {self.step} (t = {self.time:.6g}): {self.detail}, at particle {self.particle} "
+               f"near x = ({pos})")  # fmt: skip
+        if self.last_good_step is None:
+            return msg + "; no last good state was kept (output.guard_every is off)"
+        return msg + f"; last good state: step {self.last_good_step} (t = {self.last_good_time:.6g})"
+
+    def __str__(self) -> str:
+        if self.checkpoint is None:
+            return self._message()
+        return f"{self._message()}, checkpoint {self.checkpoint}"
+
+
+def state_arrays(sim) -> dict:
+    """The device arrays that define the state of a run: the particle state and the solver arrays a checkpoint
+    holds (``warp_rsph.io.checkpoint.solver_arrays``)."""
+    from .io.checkpoint import STATE_ARRAYS, solver_arrays
+
+    arrays = {name: getattr(sim.state, name) for name in STATE_ARRAYS}
+    arrays.update({f"solver.{k}": v for k, v in solver_arrays(sim).items()})
+    return arrays
+
+
+def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
+    """Host search, once a check failed: (what is non-finite or "", particle index, position, details).
+
+    The particle is the first (in lattice order) with a non-finite value, or else the fastest one; its position is
+    x = X + d, or its lattice node X when d is not finite.
+    """
+    s = sim.state
+    d = s.d.numpy().astype(np.float64)
+    u = s.u.numpy().astype(np.float64)
+    fields = {"displacement": ~np.isfinite(d).all(axis=1), "velocity": ~np.isfinite(u).all(axis=1),
+              "density": ~np.isfinite(s.drho0.numpy()), "volume": ~np.isfinite(s.eps_v.numpy())}  # fmt: skip
+    bad = np.zeros(s.count, dtype=bool)
+    for mask in fields.values():
+        bad |= mask
+    node = s.lattice.node_positions()
+    if bad.any():
+        p = int(np.argmax(bad))
+        what = " and ".join(name for name, mask in fields.items() if mask[p])
+        pos = node[p] + d[p] if np.isfinite(d[p]).all() else node[p]
+        return what, p, pos, f"{int(bad.sum())} of {s.count} particles"
+    speed = np.linalg.norm(u, axis=1)
+    p = int(np.argmax(speed))
+    return "", p, node[p] + d[p], f"fastest particle |u| = {speed[p]:.4g}"
+
+
+class Guard:
+    """The blow-up check of one :class:`warp_rsph.Simulation` and its last good state (see the module doc)."""
+
+    def __init__(self, sim):
+        self.sim = sim
+        o = sim.scene.output
+        self.every = o.guard_every
+        self.energy_factor = o.guard_energy
+        fl = sim.scene.fluid
+        lat = sim.state.lattice
+        volume = lat.count * lat.h**lat.dim
+        self.flow_energy = 0.5 * fl.density * sim.scene.max_speed**2 * volume  # 1/2 rho0 U^2 V
+        g = sim.scene.effects.body_force
+        self.body_force = None if g is None else np.asarray(g, dtype=np.float64)
+        self.work = None  # work of the body force so far; None until the first check
+        self._last = None  # (time, g . P) of the previous check
+        self._copies = None  # {name: (live array, device copy)}
+        self.good_step = None
+        self.good_time = None
+        self._good_work = None
+
+    # --- the reference --------------------------------------------------------------------------------------
+    def initial_energy(self) -> float:
+        h = self.sim.history
+        if h.get("kinetic_energy"):
+            return float(h["kinetic_energy"][0]) + float(h["acoustic_energy"][0])
+        tot = self.sim.totals()
+        return tot["kinetic_energy"] + tot["acoustic_energy"]
+
+    def reference_energy(self) -> float:
+        """E_ref = max(E(0), 1/2 rho0 U^2 V) + max(W, 0) (module doc)."""
+        return max(self.initial_energy(), self.flow_energy) + max(self.work or 0.0, 0.0)
+
+    def _power(self, momentum) -> float:
+        mom = np.zeros(len(self.body_force))
+        mom[: len(momentum)] = np.asarray(momentum, dtype=np.float64)[: len(self.body_force)]
+        return float(self.body_force @ mom)
+
+    def _update_work(self, t: float, momentum) -> None:
+        if self.body_force is None:
+            self.work = 0.0
+            return
+        p = self._power(momentum)
+        if self.work is None:  # a fresh run, or one continued from a checkpoint: integrate what was recorded
+            h = self.sim.history
+            recorded = zip(h.get("time", []), h.get("momentum", []), strict=True)
+            rows = [(float(x), self._power(m)) for x, m in recorded if x < t]
+            rows.append((t, p))
+            self.work = sum(0.5 * (p0 + p1) * (t1 - t0) for (t0, p0), (t1, p1) in zip(rows, rows[1:], strict=False))
+        else:
+            t0, p0 = self._last
+            self.work += 0.5 * (p0 + p) * (t - t0)
+        self._last = (t, p)
+
+    # --- the check --------------------------------------------------------------------------------------------
+    def check(self, totals: dict | None = None) -> None:
+        """Check the current state (``totals``: ``Simulation.totals()`` of it, if already computed); on success keep
+        it as the last good state, on failure restore the last good state and raise :class:`BlowUpError`."""
+        sim = self.sim
+        tot = sim.totals() if totals is None else totals
+        self._update_work(sim.time, tot["momentum"])
+        energy = tot["kinetic_energy"] + tot["acoustic_energy"]
+        if tot["nonfinite"] > 0:
+            what, p, pos, where = locate_blow_up(sim)
+            self._fail("non-finite", f"non-finite {what or 'values'} ({tot['nonfinite']} values, {where})", p, pos)
+        if self.energy_factor is not None:
+            limit = self.energy_factor * self.reference_energy()
+            if not energy <= limit:
+                _, p, pos, where = locate_blow_up(sim)
+                self._fail("energy", f"runaway energy: kinetic + acoustic {energy:.4g} exceeds output.guard_energy = "
+                                     f"{self.energy_factor:g} x the reference {limit / self.energy_factor:.4g} "
+                                     f"({where})", p, pos)  # fmt: skip
+        self._keep()
+
+    def _keep(self) -> None:
+        sim = self.sim
+        if self._copies is None:
+            self._copies = {k: (a, wp.clone(a)) for k, a in state_arrays(sim).items()}
+        else:
+            for a, copy in self._copies.values():
+                wp.copy(copy, a)
+        self.good_step, self.good_time = sim.step_count, sim.time
+        self._good_work = (self.work, self._last)
+
+    def _fail(self, quantity: str, detail: str, particle: int, position) -> None:
+        sim = self.sim
+        err = BlowUpError(step=sim.step_count, time=sim.time, quantity=quantity, detail=detail, particle=particle,
+                          position=position, last_good_step=self.good_step, last_good_time=self.good_time)  # fmt: skip
+        if self.good_step is not None:
+            self.restore()
+        raise err
+
+    def restore(self) -> None:
+        """Put the last good state back: arrays, step, time, and the diagnostics recorded up to that step."""
+        sim = self.sim
+        if self._copies is None:
+            raise RuntimeError("the guard has not kept a state yet")
+        for a, copy in self._copies.values():
+            wp.copy(a, copy)
+        sim.step_count, sim.time = self.good_step, self.good_time
+        steps = sim.history.get("step", [])
+        keep = sum(1 for s in steps if s <= self.good_step)
+        for k in sim.history:
+            del sim.history[k][keep:]
+        self.work, self._last = self._good_work
+
