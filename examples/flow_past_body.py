@@ -18,17 +18,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-
-
-def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) -> float:
-    """Dominant frequency of the lift coefficient times d / U (FFT of the detrended, windowed signal)."""
-    if len(t) < 16 or np.ptp(lift) < 1e-6:
-        return float("nan")
-    dt = np.median(np.diff(t))
-    sig = (lift - lift.mean()) * np.hanning(len(lift))
-    spec = np.abs(np.fft.rfft(sig, n=8 * len(sig)))
-    freq = np.fft.rfftfreq(8 * len(sig), dt)
-    return float(freq[1:][np.argmax(spec[1:])] * diameter / velocity)
+from warp_rsph.diagnostics import strouhal
 
 
 def summarise(sim: wr.Simulation, average_from: float) -> dict:

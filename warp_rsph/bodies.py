@@ -277,17 +277,21 @@ class ImmersedBodies:
         return interpolate_at(self.solver.state, x)
 
 
-def interpolate_at(state, x: np.ndarray) -> np.ndarray:
-    """Host M4' interpolation of the particle velocity at lattice-relative points x (tests, diagnostics)."""
+def interpolate_at(state, x: np.ndarray, values: np.ndarray | None = None) -> np.ndarray:
+    """Host M4' interpolation, volume-weighted as the IB's, of particle ``values`` (default: the velocity) at
+    lattice-relative points x (tests, diagnostics). ``values`` has shape (count,) or (count, k)."""
     from .kernels.smoothing import m4p_numpy
 
     lat = state.lattice
     h, dim = lat.h, lat.dim
     d = state.d.numpy().astype(np.float64)
-    u = state.velocities()
+    u = state.velocities() if values is None else np.asarray(values, dtype=np.float64)
+    scalar = u.ndim == 1
+    if scalar:
+        u = u[:, None]
     w_vol = 1.0 + state.eps_v.numpy().astype(np.float64)
     cells = np.asarray(lat.cells)
-    out = np.zeros((len(x), dim))
+    out = np.zeros((len(x), u.shape[1]))
     offs = np.stack(np.meshgrid(*[np.arange(-2, 3)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
     for i, xb in enumerate(x):
         base = np.floor(xb / h).astype(int)
@@ -297,4 +301,4 @@ def interpolate_at(state, x: np.ndarray) -> np.ndarray:
         r = xb - nodes * h - d[idx]
         w = np.prod(m4p_numpy(r / h), axis=1) * w_vol[idx]
         out[i] = (w[:, None] * u[idx]).sum(axis=0) / w.sum()
-    return out
+    return out[:, 0] if scalar else out

@@ -294,7 +294,12 @@ class Outputs:
             path = self.checkpoints.latest if self._last["checkpoint"] == sim.step_count else None
             if path is None or not path.exists():
                 path = self.write_checkpoint(sim)
-        write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
+        surface = None
+        if sim.solver.bodies is not None and np.all(np.isfinite(sim.state.u.numpy())):
+            from .diagnostics import surface_fields
+
+            surface = surface_fields(sim)
+        write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs, surface=surface)
         if self.fields is not None:
             self.fields.write_history(sim.history_arrays())
         if self.usd is not None:

@@ -43,8 +43,10 @@ FIELDS_FORMAT_VERSION = 1
 FIELD_NAMES = ("position", "velocity", "density", "volume", "vorticity", "phi")
 
 
-def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | None = None) -> Path:
-    """Write the diagnostics time series to ``path`` (through a temporary file, then renamed)."""
+def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | None = None,
+                      surface: dict | None = None) -> Path:  # fmt: skip
+    """Write the diagnostics time series to ``path`` (through a temporary file, then renamed); with bodies,
+    ``surface`` (warp_rsph.diagnostics.surface_fields of the last state) goes to the group /surface."""
     import h5py
 
     path = Path(path)
@@ -52,6 +54,10 @@ def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | N
     with h5py.File(tmp, "w") as f:
         _write_attrs(f, attrs or {})
         _write_history(f, history)
+        if surface:
+            g = f.create_group("surface")
+            for key, value in surface.items():
+                g.create_dataset(key, data=np.asarray(value))
     os.replace(tmp, path)
     return path
 

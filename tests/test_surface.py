@@ -1,0 +1,59 @@
+"""Surface diagnostics of bodies: pressure coefficient, wall vorticity, Strouhal number."""
+
+import h5py
+import numpy as np
+
+import warp_rsph as wr
+from warp_rsph.diagnostics import strouhal, surface_fields
+
+
+def cylinder_sim():
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [32, 32]}, "initial": {"kind": "rest"}, "effects": {"ghost_density": False},
+        "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3}],
+        "time": {"t_end": 0.002}, "output": {"diagnostics_every": 2},
+    })  # fmt: skip
+    return wr.Simulation(scene, device="cpu", precision="float64")
+
+
+def test_pressure_coefficient_of_a_linear_pressure_field():
+    """rho - rho0 = a (x - x_c): C_p at the boundary points is c0^2 a (x_b - x_c) / (rho0 U^2 / 2) exactly."""
+    sim = cylinder_sim()
+    x = sim.state.lattice.node_positions()
+    a = 1e-3
+    sim.state.set(drho0=a * (x[:, 0] - 0.5))
+    surf = surface_fields(sim)
+    fl = sim.scene.fluid
+    expected = fl.sound_speed**2 * a * (surf["x"][:, 0] - 0.5) / (0.5 * fl.density * fl.velocity**2)
+    np.testing.assert_allclose(surf["cp"], expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+
+
+def test_wall_vorticity_of_a_solid_body_rotation():
+    """u = Omega (-(y - y_c), x - x_c) has vorticity 2 Omega everywhere; the corrected gradient is exact for it."""
+    sim = cylinder_sim()
+    x = sim.state.lattice.node_positions()
+    omega = 0.7
+    sim.state.set(u=np.stack([-omega * (x[:, 1] - 0.5), omega * (x[:, 0] - 0.5)], axis=1))
+    surf = surface_fields(sim)
+    np.testing.assert_allclose(surf["vorticity"], 2.0 * omega, rtol=1e-10)
+
+
+def test_strouhal_of_a_sine():
+    t = np.linspace(0.0, 60.0, 3001)
+    f = 0.165  # with d = U = 1, St = f
+    assert abs(strouhal(t, 0.3 * np.sin(2 * np.pi * f * t) + 0.01, 1.0, 1.0) - f) / f < 0.01
+    assert np.isnan(strouhal(t, np.zeros_like(t), 1.0, 1.0))
+
+
+def test_surface_fields_written_to_diagnostics(tmp_path):
+    from warp_rsph.outputs import Outputs
+
+    sim = cylinder_sim()
+    outputs = Outputs(sim, tmp_path)
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    with h5py.File(tmp_path / "diagnostics.h5") as f:
+        g = f["surface"]
+        n = sim.solver.bodies.points.count
+        assert g["cp"].shape == (n,) and g["vorticity"].shape == (n,) and g["x"].shape == (n, 2)
+        np.testing.assert_allclose(g["cp"][()], surface_fields(sim)["cp"])
