@@ -35,6 +35,7 @@ def main():
     p.add_argument("--integrator", default=None)
     p.add_argument("--steps", type=int, default=10)
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override, repeatable")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     scene = wr.load_scene(args.scene)
@@ -42,6 +43,8 @@ def main():
         scene = scene.replace(**{"domain.cells": args.cells})
     if args.integrator:
         scene = scene.replace(**{"time.integrator": args.integrator})
+    if args.set:
+        scene = scene.replace(**dict(wr.parse_override(s) for s in args.set))
     t_body, sim = step_time(scene, args.device, args.steps, args.repeats)
     t_none, _ = step_time(scene.replace(**{"bodies": []}), args.device, args.steps, args.repeats)
     n = sim.state.count

@@ -18,7 +18,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-from warp_rsph.diagnostics import strouhal
+from warp_rsph.diagnostics import strouhal, surface_fields, surface_rms
 
 
 def summarise(sim: wr.Simulation, average_from: float) -> dict:
@@ -28,7 +28,7 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
     cd = h["drag_coefficient"][:, 0]
     cl = h["lift_coefficient"][:, 0]
     body = sim.scene.bodies[0]
-    return {
+    out = {
         "scene": sim.scene.name,
         "reynolds": sim.scene.fluid.reynolds,
         "mach": sim.scene.fluid.mach,
@@ -46,6 +46,12 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,
     }
+    if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
+        surf = surface_fields(sim)
+        order = np.argsort(surf["angle_deg"])
+        out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
+        out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
+    return out
 
 
 def main():
@@ -71,7 +77,7 @@ def main():
         sim.run()
     avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
     res = summarise(sim, avg)
-    print(json.dumps({k: v for k, v in res.items() if k != "history"}))
+    print(json.dumps({k: v for k, v in res.items() if k not in ("history", "surface")}))
     print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "
           f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
           f"{res['particles']:,} particles, {res['steps']} steps, "

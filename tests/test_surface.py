@@ -57,3 +57,22 @@ def test_surface_fields_written_to_diagnostics(tmp_path):
         n = sim.solver.bodies.points.count
         assert g["cp"].shape == (n,) and g["vorticity"].shape == (n,) and g["x"].shape == (n, 2)
         np.testing.assert_allclose(g["cp"][()], surface_fields(sim)["cp"])
+
+
+def test_richardson_order_recovers_a_known_order():
+    from warp_rsph.diagnostics import richardson_extrapolate, richardson_order
+
+    exact, c = 2.5, 0.7
+    for p in (1.0, 1.82, 2.0):
+        q = [exact + c * (0.1 / 1.5**k) ** p for k in range(3)]
+        assert abs(richardson_order(*q, ratio=1.5) - p) < 1e-9
+        assert abs(richardson_extrapolate(q[1], q[2], 1.5, p) - exact) < 1e-12
+    assert np.isnan(richardson_order(1.0, 0.5, 0.7, ratio=2.0))  # not monotone
+
+
+def test_surface_rms_is_independent_of_point_count():
+    from warp_rsph.diagnostics import surface_rms
+
+    for n in (64, 256):
+        theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        assert abs(surface_rms(3.0 * np.sin(theta)) - 3.0 / np.sqrt(2.0)) < 1e-12

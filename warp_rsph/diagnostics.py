@@ -44,3 +44,27 @@ def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) 
     spec = np.abs(np.fft.rfft(sig, n=8 * len(sig)))
     freq = np.fft.rfftfreq(8 * len(sig), dt)
     return float(freq[1:][np.argmax(spec[1:])] * diameter / velocity)
+
+
+def surface_rms(values: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """Root-mean-square of a surface quantity over the boundary points, sqrt(sum w v^2 / sum w) (w: surface
+    elements; uniform by default): a norm that does not depend on how many points the surface carries, so
+    it can be compared across resolutions."""
+    v = np.asarray(values, dtype=np.float64)
+    w = np.ones_like(v) if weights is None else np.asarray(weights, dtype=np.float64)
+    return float(np.sqrt(np.sum(w * v * v) / np.sum(w)))
+
+
+def richardson_order(coarse: float, medium: float, fine: float, ratio: float) -> float:
+    """Observed order p of a quantity computed at h, h / r, h / r^2 (Richardson):
+    p = log(|q_h - q_{h/r}| / |q_{h/r} - q_{h/r^2}|) / log r. NaN when the differences do not shrink
+    monotonically (no asymptotic range)."""
+    d1, d2 = coarse - medium, medium - fine
+    if d2 == 0.0 or d1 * d2 <= 0.0:
+        return float("nan")
+    return float(np.log(abs(d1) / abs(d2)) / np.log(ratio))
+
+
+def richardson_extrapolate(medium: float, fine: float, ratio: float, order: float) -> float:
+    """The h -> 0 estimate q_{h/r^2} + (q_{h/r^2} - q_{h/r}) / (r^p - 1)."""
+    return float(fine + (fine - medium) / (ratio**order - 1.0))

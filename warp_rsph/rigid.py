@@ -182,7 +182,7 @@ class RigidBodies:
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copy of the state: x, u, w, ang (bodies, 3) and q (bodies, 4: x y z w)."""
         s = self.state.numpy()
-        return {k: np.asarray(s[k], dtype=np.float64) for k in ("x", "u", "w", "ang", "q")}
+        return {k: np.array(s[k], dtype=np.float64, copy=True) for k in ("x", "u", "w", "ang", "q")}
 
 
 class BodyMotion:

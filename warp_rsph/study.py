@@ -13,7 +13,7 @@ of its stepping:
                     at two Mach numbers (Taylor-Green only; the cylinder scene uses Eq. 17 already)
 
 Cases: ``taylor-green`` (2D, Re = 100, t = 0.2; error: relative L1 error of |u| against the exact solution,
-:func:`warp_rsph.taylor_green_error`) and ``cylinder`` (2D, Re = 100, t = 150; error: the larger of
+:func:`warp_rsph.taylor_green_error`) and ``cylinder`` (2D, Re = 100, t = 60; error: the larger of
 |Cd - 1.37| / 1.37 and |St - 0.165| / 0.165, with Cd and St from ``examples/flow_past_body.py``'s summarise).
 
 Wall time is ``Simulation.wall_time`` of the steps after the first: the first step of every run compiles or
@@ -121,9 +121,10 @@ def taylor_green_configs(*, quick: bool = False, cells: int | None = None, sweep
 
 def cylinder_configs(*, quick: bool = False, sweeps=None) -> list[Config]:
     """The cylinder sweeps (the built-in ``cylinder`` scene: Re = 100, 384 x 192, h = 0.078 d, Mach 0.05, RK4,
-    dt = 1e-3, t = 150, Cd and St averaged over t >= 100). The time step follows h and Mach (constant acoustic
-    CFL) in the resolution and Mach sweeps. Quick: a 192 x 96 lattice to t = 3 (a smoke run; its Cd and St mean
-    nothing)."""
+    dt = 1e-3, t = 60, Cd and St over the last third, t >= 40: about three and a half shedding periods once the
+    wake has settled; the validation runs of docs/validation.md go to t = 150). The time step follows h and
+    Mach (constant acoustic CFL) in the resolution and Mach sweeps. Quick: a 192 x 96 lattice to t = 3 (a smoke
+    run; its Cd and St mean nothing)."""
     if quick:
         base = {"domain.cells": [192, 96], "fluid.mach": 0.05, "time.integrator": "rk4", "time.dt": 2e-3,
                 "numerics.kernel_width": 1.0, "time.t_end": 3.0}  # fmt: skip
@@ -131,14 +132,14 @@ def cylinder_configs(*, quick: bool = False, sweeps=None) -> list[Config]:
                ("resolution", "192x96", {})]  # fmt: skip
         return _select(_collect(base, var), sweeps)
     base = {"domain.cells": [384, 192], "fluid.mach": 0.05, "time.integrator": "rk4", "time.dt": 1e-3,
-            "numerics.kernel_width": 1.0, "time.t_end": 150.0}  # fmt: skip
+            "numerics.kernel_width": 1.0, "time.t_end": 60.0}  # fmt: skip
     var = [("resolution", f"{nx}x{nx // 2}", {"domain.cells": [nx, nx // 2], "time.dt": 1e-3 * 384 / nx})
            for nx in (256, 384, 576)]  # fmt: skip
-    var += [("time-step", f"dt={dt:g}", {"time.dt": dt}) for dt in (5e-4, 1e-3, 1.4e-3)]
+    var += [("time-step", f"dt={dt:g}", {"time.dt": dt}) for dt in (7e-4, 1e-3, 1.4e-3)]
     var += [("mach", f"M={m:g}", {"fluid.mach": m, "time.dt": 1e-3 * m / 0.05}) for m in (0.025, 0.05, 0.1)]
     var += [("integrator", f"{rk} (dt {dt:g})", {"time.integrator": rk, "time.dt": dt})
             for rk, dt in (("euler", 3.5e-4), ("rk2", 9e-4), ("rk4", 1e-3))]  # fmt: skip
-    var += [("kernel-width", f"eps/h={w:g}", {"numerics.kernel_width": w}) for w in (1.0, 1.5)]
+    var += [("kernel-width", f"eps/h={w:g}", {"numerics.kernel_width": w}) for w in (0.75, 1.0, 1.5)]
     return _select(_collect(base, var), sweeps)
 
 
