@@ -12,15 +12,22 @@ import json
 
 REFERENCE_STEADY = {10: 2.846, 20: 2.045, 40: 1.522}
 REFERENCE_BAND_RE100 = (1.33, 1.41)
+REFERENCE_UNSTEADY = {200: 1.34}
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("jsonl")
+    p.add_argument("jsonl", nargs="+")
     p.add_argument("--out", default="docs/images/cd-re.png")
     args = p.parse_args()
-    runs = [json.loads(line) for line in open(args.jsonl) if line.strip()]
-    runs = [r for r in runs if r["scene"] == "cylinder"]
+    runs = [json.loads(line) for path in args.jsonl for line in open(path) if line.strip()]
+    # the Cd(Re) curve: the paper's resolution and the full averaging windows (t >= 40), one run per Re
+    coarse = {}
+    for r in runs:
+        if r["scene"] == "cylinder" and abs(r["h_over_d"] - 0.078125) < 1e-3 and r["t_end"] >= 50:
+            coarse[r["reynolds"]] = r
+    fine = [r for r in runs if r["scene"] == "cylinder" and r["h_over_d"] < 0.07 and r["reynolds"] >= 100]
+    runs = list(coarse.values())
     import matplotlib
 
     matplotlib.use("Agg")
@@ -34,6 +41,11 @@ def main():
     ax.errorbar([100], [sum(REFERENCE_BAND_RE100) / 2], yerr=[(REFERENCE_BAND_RE100[1] - REFERENCE_BAND_RE100[0]) / 2],
                 fmt="k_", capsize=6, label="references at Re = 100 (paper's Table 1)")  # fmt: skip
     ax.semilogx([100], [1.38], "r^", mfc="none", label="Hieber & Koumoutsakos (2008)")
+    ax.semilogx(list(REFERENCE_UNSTEADY), list(REFERENCE_UNSTEADY.values()), "kD", mfc="none",
+                label="Henderson (1995), Re = 200")  # fmt: skip
+    if fine:
+        ax.semilogx([r["reynolds"] for r in fine], [r["cd_mean"] for r in fine], "bs",
+                    label="warp-rsph, h = 0.052 d")  # fmt: skip
     for re_, cd, _ in pts:
         ax.annotate(f"{cd:.2f}", (re_, cd), textcoords="offset points", xytext=(6, 4), fontsize=8)
     ax.set_xlabel("Reynolds number U d / nu")

@@ -39,7 +39,7 @@ def main():
     h = sim.history_arrays()
     t = h["time"]
     g = np.asarray(scene.effects.gravity, dtype=np.float64)
-    down = -g / np.linalg.norm(g)
+    down = g / np.linalg.norm(g)
     v = h["body_velocity"][:, 0, :3] @ down  # falling speed of body 0
     mass = h["mass"]
     res = {
