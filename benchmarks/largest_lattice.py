@@ -1,7 +1,8 @@
-"""Largest 3D periodic lattice that runs on one device: builds the default 3D Taylor-Green scene (RK2, Eq. 17
-not used: plain M4', lattice neighbours) at each size asked for, in a fresh process each (an out-of-memory
-failure must not poison the next try), runs two timed steps and prints particles, device memory in use
-(Warp's memory pool high-water mark), bytes per particle and the step time.
+"""Largest 3D periodic lattice that runs on one device: builds the default 3D Taylor-Green scene (RK2, plain
+M4', lattice neighbours; the fluid at rest, so that no host arrays are built: the step does the same work) at
+each size asked for, in a fresh process each (an out-of-memory failure must not poison the next try), runs two
+timed steps and prints particles, device memory in use (Warp's memory pool high-water mark), bytes per
+particle and the step time.
 
     python benchmarks/largest_lattice.py --device cuda:0 --cells 640 800 900 960
 """
@@ -21,7 +22,7 @@ cells, device, precision = int(sys.argv[1]), sys.argv[2], sys.argv[3]
 wp.init()
 d = wp.get_device(device)
 scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [cells] * 3, "numerics.precision": precision,
-                                                    "output.fields_every": None})
+                                                    "initial.kind": "rest", "output.fields_every": None})
 t0 = time.perf_counter()
 sim = wr.Simulation(scene, device=device, graph=False)
 build = time.perf_counter() - t0

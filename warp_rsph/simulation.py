@@ -57,8 +57,10 @@ def initial_state(scene: Scene, dtype, device) -> ParticleState:
     origin = (-g * dom.h, 0.0, 0.0)
     lattice = Lattice(dim=dom.dim, cells=cells, h=dom.h, origin=origin, image_layers=g)
     state = ParticleState.zeros(lattice, dtype, device)
-    x = lattice.node_positions()
     kind = scene.initial.kind
+    if kind == "rest":  # zeros already: no host arrays (they cost minutes at a billion particles)
+        return state
+    x = lattice.node_positions()
     if kind == "taylor-green":
         u, p = taylor_green_fields(scene, x, 0.0)
         drho = scene.fluid.density * p / scene.fluid.sound_speed**2
@@ -66,8 +68,7 @@ def initial_state(scene: Scene, dtype, device) -> ParticleState:
         u = np.broadcast_to(np.asarray(scene.initial.velocity, dtype=np.float64), x.shape)
         drho = np.zeros(len(x))
     else:
-        u = np.zeros_like(x)
-        drho = np.zeros(len(x))
+        raise ValueError(f"unknown initial.kind {kind!r}")
     state.set(u=u, drho0=drho)
     return state
 
