@@ -143,6 +143,12 @@ class ImmersedBodies:
         self.dim, self.dtype, self.device = dim, dtype, device
         origin = np.asarray(s.lattice.origin[:dim])
         pts = boundary_points(scene)
+        self.halo = solver.halo
+        self.point_index = None  # several ranks: the global indices of the boundary points this rank owns
+        if self.halo is not None:
+            self.point_index = self.halo.own_points(pts.x)
+            i = self.point_index
+            pts = BoundaryPoints(pts.x[i], pts.normal[i], pts.area[i], pts.body[i], pts.velocity[i])
         self.points = pts
         np_dtype = wp.dtype_to_numpy(dtype)
         self.xb = wp.array((pts.x - origin).astype(np_dtype), dtype=vec, device=device)
@@ -214,6 +220,9 @@ class ImmersedBodies:
                 if self.motion is not None:
                     self.motion.interior_dp.zero_()
             self._interior(k, c, stage, dt, first_call=True)
+        halo = self.halo
+        if halo is not None:  # the stencils of points near a slab face read halo particles' du/dt
+            sv.exchange_halo([sv.dudt])
         extra = self.motion.interpolate_outputs() if self.motion is not None else []
         for it in range(self.iterations):
             sv.launch(k.ib_interpolate, dim=self.points.count,
@@ -221,11 +230,19 @@ class ImmersedBodies:
                               1 if it == 0 else 0, self.xb, self.ub, self.dvb, s.d, s.u, sv.u0, sv.acc_u, s.eps_v,
                               sv.dudt],
                       outputs=[self.strength, self.force_acc, *extra])  # fmt: skip
+            if halo is not None:  # the halo rows collect this rank's spreading only, which goes to their owners
+                halo.zero_halo([sv.dudt])
             sv.launch(k.ib_spread, dim=self.points.count,
                       inputs=[sv.n, sv.h, sv.inv_h, self.xb, s.d, self.strength], outputs=[sv.dudt])  # fmt: skip
+            if halo is not None:
+                sv.launch_counts["halo_reverse_add"] += 1
+                halo.reverse_add([sv.dudt])
+                sv.exchange_halo([sv.dudt])
         if self.interior_forcing:
             # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
             self._interior(k, c, stage, dt, first_call=False)
+            if halo is not None:  # halo du/dt as the owner's (the RK4 accumulator of halo particles reads it)
+                sv.exchange_halo([sv.dudt])
         if self.motion is not None:
             self.motion.after_stage(stage, dt)  # body equations (free), new boundary velocity / positions
 
@@ -244,9 +261,13 @@ class ImmersedBodies:
                   inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
                   outputs=[self.phi, self.inside])  # fmt: skip
         if self.ghost:
+            if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
+                sv.exchange_halo([sv.state.drho0])
             sv.launch(self.ls.ghost_density, dim=sv.state.count,
                       inputs=[sv.n, sv.h, sv.inv_eps, self.ghost_band, sv.lattice_offsets, self.phi],
                       outputs=[sv.state.drho0])  # fmt: skip
+        if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
+            self.halo.fill_halo(self.inside, -1)
 
     def carried_arrays(self) -> list:
         """Device arrays that carry state from one step to the next (snapshots, warm-up before graph capture,
@@ -267,6 +288,8 @@ class ImmersedBodies:
             forces = forces + self.interior_force.numpy().astype(np.float64)
             if self.motion is not None:  # plus the rate of change of the momentum enclosed by a moving body
                 forces = forces + self.motion.interior_dp.numpy().astype(np.float64)
+        if self.halo is not None:  # each rank summed its own boundary points and enclosed particles
+            forces = self.halo.allreduce(forces)
         return forces
 
     def interpolate_velocity(self) -> np.ndarray:

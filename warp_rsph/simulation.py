@@ -49,13 +49,19 @@ def taylor_green_fields(scene: Scene, x: np.ndarray, t: float) -> tuple[np.ndarr
     return u, p
 
 
-def initial_state(scene: Scene, dtype, device) -> ParticleState:
-    """Particles on the lattice with the scene's initial velocity and the matching density."""
+def scene_lattice(scene: Scene) -> Lattice:
+    """The lattice of a scene: its fluid nodes plus the inflow / outflow image layers along x."""
     dom = scene.domain
     g = scene.image_layers
     cells = (dom.cells[0] + 2 * g, *dom.cells[1:])
     origin = (-g * dom.h, 0.0, 0.0)
-    lattice = Lattice(dim=dom.dim, cells=cells, h=dom.h, origin=origin, image_layers=g)
+    return Lattice(dim=dom.dim, cells=cells, h=dom.h, origin=origin, image_layers=g)
+
+
+def initial_state(scene: Scene, dtype, device, lattice: Lattice | None = None) -> ParticleState:
+    """Particles on the lattice (default: the scene's; a rank's slab of it) with the scene's initial velocity and
+    the matching density."""
+    lattice = scene_lattice(scene) if lattice is None else lattice
     state = ParticleState.zeros(lattice, dtype, device)
     x = lattice.node_positions()
     kind = scene.initial.kind
@@ -82,10 +88,13 @@ class Simulation:
         graph: capture the step as a CUDA graph (default: on for CUDA devices).
         unsafe: run a scene beyond its stability or model limits (``Scene.unsafe_reasons()``: Mach number, fixed
             dt, ...), with an :class:`UnsafeSceneWarning` for each; without it such a scene is a SceneError.
+        comm: an MPI communicator (mpi4py) to run this rank's slab of the lattice (:mod:`warp_rsph.distributed`);
+            ``state`` then holds the slab with its halo, and the diagnostics are totals over all ranks. Without it
+            (default) the simulation is the whole lattice on one device.
     """
 
     def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
-                 graph: bool | None = None, unsafe: bool = False):  # fmt: skip
+                 graph: bool | None = None, unsafe: bool = False, comm=None):  # fmt: skip
         wp.init()
         reasons = scene.unsafe_reasons()
         if reasons and not unsafe:
@@ -110,9 +119,15 @@ class Simulation:
         self.dt = scene.time_step(unsafe=unsafe)
         if scene.time.dt is None:  # land on t_end exactly
             self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
+        self.partition = None
+        if comm is not None:
+            from .distributed import Partition
+
+            self.partition = Partition(scene, scene_lattice(scene), comm)
         with wp.ScopedDevice(self.device):
-            self.state = initial_state(scene, self.dtype, self.device)
-            self.solver = Solver(scene, self.state)
+            local = self.partition.local if self.partition is not None else None
+            self.state = initial_state(scene, self.dtype, self.device, local)
+            self.solver = Solver(scene, self.state, halo=self.partition)
             self.solver.prepare(0.0)
             self._totals = wp.zeros(TOTALS_SIZE, dtype=wp.float64, device=self.device)
             self._totals_kernel = totals_kernel(scene.domain.dim, self.dtype)
@@ -120,6 +135,8 @@ class Simulation:
         self.step_count = 0
         self.wall_time = 0.0
         self.use_graph = self.device.is_cuda if graph is None else bool(graph)
+        if self.partition is not None:  # the step holds host MPI exchanges
+            self.use_graph = False
         self._graphs: dict[bool, object] = {}
         keys = list(_HISTORY_KEYS)
         if scene.bodies:
@@ -242,13 +259,22 @@ class Simulation:
         """Conserved and monitored totals of the current state (one device reduction, one host read)."""
         s = self.state
         self._totals.zero_()
-        wp.launch(self._totals_kernel, dim=s.count, inputs=[self.solver.rho0, s.d, s.u, s.drho0, s.eps_v],
+        part = self.partition
+        arrays = [s.d, s.u, s.drho0, s.eps_v]
+        count = s.count
+        if part is not None:  # the own rows of this rank, then the sum over ranks
+            arrays = [a[part.owned.start : part.owned.stop] for a in arrays]
+            count = part.owned.stop - part.owned.start
+        wp.launch(self._totals_kernel, dim=count, inputs=[self.solver.rho0, *arrays],
                   outputs=[self._totals], device=self.device)  # fmt: skip
         t = self._totals.numpy()
+        if part is not None:
+            t = part.allreduce_totals(t)
+            count = part.global_lattice.count
         hd = s.lattice.h**s.lattice.dim
         rho0 = self.scene.fluid.density
         return {
-            "mass": hd * (rho0 * s.count + t[0]),
+            "mass": hd * (rho0 * count + t[0]),
             "mass_perturbation": hd * t[0],
             "momentum": hd * t[1 : 1 + s.lattice.dim],
             "kinetic_energy": hd * t[4],

@@ -35,8 +35,10 @@ def _kernel_name(kernel) -> str:
 class Solver:
     """Advances a :class:`ParticleState` by one time step of rSPH for a :class:`Scene`."""
 
-    def __init__(self, scene: Scene, state: ParticleState):
+    def __init__(self, scene: Scene, state: ParticleState, halo=None):
+        """``halo``: this rank's :class:`warp_rsph.distributed.Partition` in a run over several ranks, else None."""
         self.scene = scene
+        self.halo = halo
         self.state = state
         lat = state.lattice
         dim, dtype, device = lat.dim, state.dtype, state.device
@@ -69,7 +71,7 @@ class Solver:
         self.h = dtype(lat.h)
         self.inv_h = dtype(1.0 / lat.h)
         self.inv_eps = dtype(1.0 / scene.eps)
-        self.box = vec(*lat.lengths)
+        self.box = vec(*(halo.global_lattice if halo is not None else lat).lengths)  # the periodic box
         self.n = lat.n
 
         # neighbours: offsets within support + twice the largest displacement (both particles move)
@@ -225,18 +227,34 @@ class Solver:
         if filtered:  # the filtered finalisation reads neighbours, so it cannot clear as it goes
             self.launch(k.remesh_clear, dim=s.count, inputs=[self.node_drho, self.node_mom, self.node_dvol])
 
+    def exchange_halo(self, arrays) -> None:
+        """Several ranks only: fill the halo rows of ``arrays`` from the ranks that own them."""
+        self.launch_counts["halo_exchange"] += 1
+        self.halo.exchange(arrays)
+
+    def state_arrays(self) -> list:
+        s = self.state
+        return [s.d, s.u, s.drho0, s.eps_v]
+
     def step(self, dt: float, *, filtered: bool = False) -> None:
         """Advance the state by dt: the RK stages, then remeshing onto the lattice (filtered if asked)."""
         tab = self.tableau
+        halo = self.halo
         for stage in range(tab.stages):
+            if halo is not None:
+                self.exchange_halo(self.state_arrays())
             self.build_neighbours()
             self.eval_divergence()
+            if halo is not None:
+                self.exchange_halo([self.div_u])
             self.eval_momentum_rhs()
             if self.bodies is not None:
                 self.bodies.apply(stage, dt)
             self.rk_stage_update(stage, dt)
             if self.open_x is not None:
                 self.open_x.apply((tab.a[stage] if stage < tab.stages - 1 else 1.0) * dt)
+        if halo is not None:  # the halo particles' scatter brings the owned nodes what the neighbours' particles owe
+            self.exchange_halo(self.state_arrays())
         self.remesh(filtered=filtered)
         if self.open_x is not None:
             self.open_x.apply(dt)
