@@ -56,10 +56,44 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return _run(args)
 
 
+def _relaunch(args: argparse.Namespace) -> int:
+    """``--ranks N`` outside MPI: run this same command under this environment's ``mpiexec -n N``."""
+    import subprocess
+
+    from .distributed import mpiexec_path
+
+    cmd = [mpiexec_path(), "-n", str(args.ranks), sys.executable, "-m", "warp_rsph.cli", *args.argv]
+    return subprocess.call(cmd)
+
+
 def _run(args: argparse.Namespace) -> int:
+    from .distributed import launched_size
+
+    size = launched_size()
+    if args.ranks is not None and args.ranks < 1:
+        raise CliError(f"--ranks must be at least 1, got {args.ranks}")
+    if args.ranks is not None and args.ranks > 1 and size == 1:
+        return _relaunch(args)
+    if args.ranks is not None and size > 1 and args.ranks != size:
+        raise CliError(f"--ranks {args.ranks} under an MPI launch of {size} ranks")
+    comm = None
+    if size > 1:
+        from .distributed import rank_device, world
+
+        if args.restart is not None:
+            raise CliError("--restart continues a run on one rank only (a run over several ranks restarts from "
+                           "its checkpoint with warp-rsph run --restart, without --ranks / mpiexec)")  # fmt: skip
+        comm = world()
+        args.device = rank_device(args.device, comm.Get_rank())
+    return _run_ranks(args, comm)
+
+
+def _run_ranks(args: argparse.Namespace, comm) -> int:
     from .guard import BlowUpError
     from .outputs import Outputs, StopOnInterrupt
     from .simulation import Simulation, taylor_green_error
+
+    root = comm is None or comm.Get_rank() == 0
 
     overrides = dict(parse_override(s) for s in args.set or [])
     if args.precision:
@@ -88,26 +122,33 @@ def _run(args: argparse.Namespace) -> int:
         if overrides:
             scene = scene.replace(**overrides)
         out = Path(args.out or "warp-rsph-out")
-        sim = Simulation(scene, device=args.device, unsafe=args.unsafe)
-        _prepare_out(out, args.overwrite)
+        if root:
+            _prepare_out(out, args.overwrite)
+        sim = Simulation(scene, device=args.device, unsafe=args.unsafe, comm=comm)
 
     t_end = scene.time.t_end
-    say = (lambda *a, **k: None) if args.quiet else print
+    say = (lambda *a, **k: None) if args.quiet or not root else print
     steps = max(0, round(t_end / sim.dt) - sim.step_count)
     start = f"from step {sim.step_count} (t = {sim.time:.6g}) " if args.restart else ""
+    where = f"{comm.Get_size()} ranks ({sim.device} on rank 0)" if comm is not None else str(sim.device)
     say(f"scene {scene.name}: {scene.domain.dim}D, {scene.domain.particle_count:,} particles, dt = {sim.dt:.4g}, "
-        f"{start}{steps} steps to t = {t_end:g} on {sim.device} "
+        f"{start}{steps} steps to t = {t_end:g} on {where} "
         f"({sim.precision}, {scene.time.integrator})")  # fmt: skip
-    show_bar = not args.quiet and sys.stderr.isatty()
+    show_bar = not args.quiet and sys.stderr.isatty() and root
     try:
         with StopOnInterrupt(lambda msg: print(msg, file=sys.stderr)) as interrupt:
             # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
-            outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
+            if comm is not None:  # rank 0 writes one set of files from the gathered state
+                from .distributed import GatheredOutputs
+
+                outputs = GatheredOutputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
+            else:
+                outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
             sim.run(t_end, outputs=outputs)
     except BlowUpError as err:  # the simulation holds the last good state: write it as a checkpoint
         err.checkpoint = outputs.finish(sim, checkpoint=err.last_good_step is not None)
         if err.checkpoint is None:
-            latest = outputs.checkpoints.latest
+            latest = outputs.checkpoints.latest if outputs.checkpoints is not None else None
             print(f"warp-rsph: error: {err}; latest checkpoint (not checked): {latest}", file=sys.stderr)
         else:
             print(f"warp-rsph: error: {err}", file=sys.stderr)
@@ -118,6 +159,10 @@ def _run(args: argparse.Namespace) -> int:
               f"warp-rsph run --restart {out}", file=sys.stderr)  # fmt: skip
         return 130
     path = outputs.finish(sim)
+    if not root:
+        return 0
+    if comm is not None:
+        sim = outputs.view  # the whole lattice, gathered on rank 0
     hist = sim.history_arrays()
     rate = scene.domain.particle_count * sim.step_count / max(sim.wall_time, 1e-12)
     m0, m1 = hist["mass"][0], hist["mass"][-1]
@@ -210,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field (TOML value)")
     r.add_argument("--precision", choices=["float32", "float64"], default=None)
     r.add_argument("--quiet", action="store_true", help="no progress bar and no report (errors still print)")
+    r.add_argument("--ranks", type=int, default=None, metavar="N",
+                   help="run over N MPI ranks (slabs of the lattice): re-launches itself under this environment's "
+                        "mpiexec -n N; 'mpiexec -n N warp-rsph run ...' does the same. With --device cuda, rank r "
+                        "uses cuda:{r %% gpu_count}")  # fmt: skip
     r.add_argument("--unsafe", action="store_true",
                    help="run a scene beyond its stability or model limits (Mach > 0.5, dt above the stable limit, "
                         "...) with a warning for each, instead of refusing it")  # fmt: skip
@@ -243,6 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # for --ranks, which re-launches the command
     import warp as wp
 
     wp.config.log_level = wp.LOG_WARNING  # no per-module compile lines on the terminal

@@ -237,11 +237,13 @@ class GatheredOutputs:
         self.outputs = None
         cadences = None
         if self.part.rank == 0:
-            from .outputs import Outputs
             from .simulation import Simulation
 
             self.view = Simulation(sim.scene, device="cpu", precision=sim.precision, unsafe=sim.unsafe, graph=False)
-            self.sync()
+        self.sync()
+        if self.part.rank == 0:
+            from .outputs import Outputs
+
             self.outputs = Outputs(self.view, out, **kwargs)
             cadences = self.outputs.cadences
         self.cadences = self.part.comm.bcast(cadences, root=0)

@@ -1,0 +1,124 @@
+"""Several MPI ranks (warp_rsph/distributed.py): 2 ranks under mpiexec give the diagnostics of one rank.
+
+The two-rank runs are ``warp-rsph run --ranks 2`` subprocesses (the command re-launches itself under the venv's
+mpiexec); the one-rank references run in this process first, which also fills Warp's kernel cache for them.
+"""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from warp_rsph import Simulation, load_scene
+from warp_rsph.scene import SceneError
+
+mpi4py = pytest.importorskip("mpi4py", reason="mpi4py is not installed (pip install '.[mpi]')")
+
+TG = ["--set", "domain.cells=[32,32]", "--set", "time.t_end=0.05", "--set", "output.diagnostics_every=15"]
+# a coarse cylinder (d = 8 h) whose centre row is the face between the two slabs, started impulsively
+CYLINDER = ["--set", "domain.cells=[96,48]", "--set", "domain.length=[12.0,6.0]", "--set",
+            'bodies=[{kind="cylinder",name="cylinder",center=[4.0,3.0],diameter=1.0}]',
+            "--set", "boundaries.sponge_length=3.0", "--set", 'initial.kind="uniform"',
+            "--set", "initial.velocity=[1.0,0.0]", "--set", "boundaries.ramp_time=0.0", "--set", "time.t_end=0.1",
+            "--set", "output.diagnostics_every=20"]  # fmt: skip
+
+
+def _run(out, scene, overrides, ranks=None):
+    args = ["run", scene, "--device", "cpu", "--out", str(out), "--quiet", *overrides]
+    if ranks is None:
+        from warp_rsph.cli import main
+
+        assert main(args) == 0
+        return
+    res = subprocess.run([sys.executable, "-m", "warp_rsph.cli", *args, "--ranks", str(ranks)], capture_output=True,
+                         text=True, timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+
+
+def _results(out):
+    from warp_rsph.io.checkpoint import load_checkpoint
+    from warp_rsph.io.hdf5 import read_diagnostics
+
+    hist, _ = read_diagnostics(out / "diagnostics.h5")
+    return hist, load_checkpoint(out).arrays
+
+
+def test_two_ranks_taylor_green_match_one_rank_to_rounding(tmp_path):
+    _run(tmp_path / "one", "taylor-green", TG)
+    _run(tmp_path / "two", "taylor-green", TG, ranks=2)
+    h1, s1 = _results(tmp_path / "one")
+    h2, s2 = _results(tmp_path / "two")
+    assert len(h1["time"]) == len(h2["time"]) > 3
+    np.testing.assert_array_equal(h1["step"], h2["step"])
+    for key in ("mass", "kinetic_energy", "acoustic_energy", "max_speed"):
+        np.testing.assert_allclose(h2[key], h1[key], rtol=1e-13, atol=0, err_msg=key)
+    # momentum is zero up to rounding: compare against the scale of sum |m u| (~ 0.6)
+    np.testing.assert_allclose(h2["momentum"], h1["momentum"], rtol=0, atol=1e-15)
+    # the gathered state of rank 0's checkpoint is the one-rank state, node by node
+    for name in ("u", "drho0"):
+        np.testing.assert_allclose(s2[name], s1[name], rtol=0, atol=1e-14, err_msg=name)
+    assert (tmp_path / "two" / "fields.h5").exists()
+
+
+def test_two_ranks_cylinder_forces_match_one_rank(tmp_path):
+    """The cylinder's boundary points are split between the ranks (its centre row is the slab face), so the spread
+    forcing of a particle near the face is summed in another order (own points, then the neighbour's added
+    contributions): agreement to float64 rounding amplified over the run. Measured on CPU: relative difference of
+    the force 7e-15 after 200 steps, of the totals 2e-15; the bound allows a factor of ~1000."""
+    _run(tmp_path / "one", "cylinder", CYLINDER)
+    _run(tmp_path / "two", "cylinder", CYLINDER, ranks=2)
+    h1, s1 = _results(tmp_path / "one")
+    h2, s2 = _results(tmp_path / "two")
+    assert len(h1["time"]) == len(h2["time"]) > 3
+    f1, f2 = h1["body_force"], h2["body_force"]
+    scale = np.abs(f1[-1]).max()
+    assert scale > 0.05  # the drag of an impulsively started cylinder: a force to compare, not rounding noise
+    assert np.abs(f2 - f1).max() < 1e-11 * scale, (f1[-1], f2[-1])
+    for key in ("mass", "kinetic_energy", "acoustic_energy", "max_speed"):
+        np.testing.assert_allclose(h2[key], h1[key], rtol=1e-12, atol=0, err_msg=key)
+    np.testing.assert_allclose(s2["u"], s1["u"], rtol=0, atol=1e-11)
+
+
+def test_partition_on_one_rank_is_the_plain_run():
+    """The partitioned path on a single rank (its halo is its own far rows) reproduces the plain run; the plain run
+    has no halo, exchanges nothing and holds no partition."""
+    from mpi4py import MPI
+
+    scene = load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
+    plain = Simulation(scene, device="cpu")
+    part = Simulation(scene, device="cpu", comm=MPI.COMM_SELF)
+    plain.step(10)
+    part.step(10)
+    assert plain.partition is None and plain.solver.halo is None
+    assert "halo_exchange" not in plain.solver.launch_counts
+    assert part.solver.launch_counts["halo_exchange"] == 10 * (2 * 2 + 1)  # RK2: state + div u per stage, + remesh
+    assert part.state.count == 16 * (16 + 2 * part.partition.halo)
+    t1, t2 = plain.totals(), part.totals()
+    for key in ("mass", "kinetic_energy", "acoustic_energy", "max_speed"):
+        assert t2[key] == pytest.approx(t1[key], rel=1e-14, abs=0), key
+    owned = part.partition.owned
+    np.testing.assert_allclose(part.state.u.numpy()[owned], plain.state.u.numpy(), rtol=0, atol=1e-14)
+
+
+def test_partition_refuses_too_many_ranks_and_unsupported_scenes():
+    from mpi4py import MPI
+
+    from warp_rsph.distributed import Partition, halo_width
+    from warp_rsph.simulation import scene_lattice
+
+    scene = load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
+    assert halo_width(scene) == 3  # reach 2.5 * 1.0 + 2 * 0.1 = 2.7 cells; remeshing 3 rows
+    assert halo_width(scene.replace(**{"effects.filter_every": 10})) == 5
+
+    class FakeComm:  # rank 1 of 8: 16 rows are 2 per rank, under the halo width
+        def Get_rank(self):
+            return 1
+
+        def Get_size(self):
+            return 8
+
+    with pytest.raises(SceneError, match="too small for 8 ranks"):
+        Partition(scene, scene_lattice(scene), FakeComm())
+    with pytest.raises(SceneError, match="hashgrid"):
+        Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device="cpu", comm=MPI.COMM_SELF)
