@@ -81,8 +81,8 @@ def _run(args: argparse.Namespace) -> int:
         from .distributed import rank_device, world
 
         if args.restart is not None:
-            raise CliError("--restart continues a run on one rank only (a run over several ranks restarts from "
-                           "its checkpoint with warp-rsph run --restart, without --ranks / mpiexec)")  # fmt: skip
+            raise CliError("--restart continues a run on one rank only: drop --ranks / mpiexec (the checkpoint of "
+                           "a run over several ranks holds the whole lattice)")  # fmt: skip
         comm = world()
         args.device = rank_device(args.device, comm.Get_rank())
     return _run_ranks(args, comm)
