@@ -15,7 +15,8 @@ from warp_rsph.scene import SceneError
 
 mpi4py = pytest.importorskip("mpi4py", reason="mpi4py is not installed (pip install '.[mpi]')")
 
-TG = ["--set", "domain.cells=[32,32]", "--set", "time.t_end=0.05", "--set", "output.diagnostics_every=15"]
+TG = ["--set", "domain.cells=[32,32]", "--set", "time.t_end=0.05", "--set", "output.diagnostics_every=15",
+      "--set", "output.usd_every=45"]
 # a coarse cylinder (d = 8 h) whose centre row is the face between the two slabs, started impulsively
 CYLINDER = ["--set", "domain.cells=[96,48]", "--set", "domain.length=[12.0,6.0]", "--set",
             'bodies=[{kind="cylinder",name="cylinder",center=[4.0,3.0],diameter=1.0}]',
@@ -58,7 +59,17 @@ def test_two_ranks_taylor_green_match_one_rank_to_rounding(tmp_path):
     # the gathered state of rank 0's checkpoint is the one-rank state, node by node
     for name in ("u", "drho0"):
         np.testing.assert_allclose(s2[name], s1[name], rtol=0, atol=1e-14, err_msg=name)
-    assert (tmp_path / "two" / "fields.h5").exists()
+    # one HDF5 field file and one USD stage, written by rank 0 from the gathered state
+    from warp_rsph.io.hdf5 import read_fields
+
+    f1, m1 = read_fields(tmp_path / "one" / "fields.h5")
+    f2, m2 = read_fields(tmp_path / "two" / "fields.h5")
+    assert m2["step"] == m1["step"] > 0
+    for name in ("position", "velocity", "density", "vorticity"):
+        np.testing.assert_allclose(f2[name], f1[name], rtol=0, atol=1e-12, err_msg=name)
+    clips = sorted(p.name for p in (tmp_path / "one" / "stage_clips").iterdir())
+    assert len(clips) > 0 and sorted(p.name for p in (tmp_path / "two" / "stage_clips").iterdir()) == clips
+    assert (tmp_path / "two" / "stage.usda").exists()
 
 
 def test_two_ranks_cylinder_forces_match_one_rank(tmp_path):
