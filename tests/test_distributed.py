@@ -133,3 +133,16 @@ def test_partition_refuses_too_many_ranks_and_unsupported_scenes():
         Partition(scene, scene_lattice(scene), FakeComm())
     with pytest.raises(SceneError, match="hashgrid"):
         Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device="cpu", comm=MPI.COMM_SELF)
+
+
+def test_two_ranks_bad_input_is_one_line_from_rank_0(tmp_path):
+    out = tmp_path / "busy"
+    out.mkdir()
+    (out / "keep.txt").write_text("x")
+    res = subprocess.run([sys.executable, "-m", "warp_rsph.cli", "run", "--ranks", "2", "--device", "cpu", "--out",
+                          str(out), "--set", "domain.cells=[16,16]", "--t-end", "0.001"], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert res.returncode == 2, res.stderr[-2000:]
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("warp-rsph: error")]
+    assert len(lines) == 1 and "not empty" in lines[0], res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]

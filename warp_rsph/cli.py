@@ -122,9 +122,19 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         if overrides:
             scene = scene.replace(**overrides)
         out = Path(args.out or "warp-rsph-out")
-        if root:
-            _prepare_out(out, args.overwrite)
         sim = Simulation(scene, device=args.device, unsafe=args.unsafe, comm=comm)
+        failed = None
+        if root:  # rank 0 writes the outputs; the other ranks learn whether it could prepare the folder
+            try:
+                _prepare_out(out, args.overwrite)
+            except (CliError, OSError) as err:
+                failed = err
+        if comm is not None:
+            message = comm.bcast(None if failed is None else str(failed), root=0)
+            if message is not None and failed is None:
+                failed = CliError(message)
+        if failed is not None:
+            raise failed
 
     t_end = scene.time.t_end
     say = (lambda *a, **k: None) if args.quiet or not root else print
@@ -301,7 +311,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except (SceneError, CliError, CheckpointError) as err:
-        print(f"warp-rsph: error: {err}", file=sys.stderr)
+        from .distributed import launched_rank
+
+        if launched_rank() == 0:  # every rank of an MPI launch finds the same bad input: one line, from rank 0
+            print(f"warp-rsph: error: {err}", file=sys.stderr)
         return 2
     except OSError as err:
         print(f"warp-rsph: error: {err}", file=sys.stderr)

@@ -57,6 +57,15 @@ def launched_size() -> int:
     return 1
 
 
+def launched_rank() -> int:
+    """This process's rank under mpiexec / mpirun (0 when not under MPI), from the environment."""
+    for name in ("PMI_RANK", "OMPI_COMM_WORLD_RANK", "MV2_COMM_WORLD_RANK", "PMIX_RANK"):
+        value = os.environ.get(name)
+        if value and value.isdigit():
+            return int(value)
+    return 0
+
+
 def world():
     """mpi4py's COMM_WORLD (imported only here)."""
     from mpi4py import MPI
