@@ -235,8 +235,10 @@ class GatheredOutputs:
 
     Rank 0 keeps a one-rank :class:`~warp_rsph.simulation.Simulation` of the whole lattice (never stepped) as the
     ``view`` the writers read; before every write each rank sends its own rows (``Partition.gather_owned``) and rank
-    0 copies them, the time, the step and the history into the view. Called by ``Simulation.run`` like
-    :class:`warp_rsph.outputs.Outputs` (collectively: every rank calls it at the same steps).
+    0 copies them, the time, the step and the history into the view (only when a field frame, USD frame or
+    checkpoint is due: rank 0 decides and broadcasts). Called by ``Simulation.run`` like
+    :class:`warp_rsph.outputs.Outputs` (collectively: every rank calls it at the same steps). The view lives on the
+    CPU: rank 0 holds the whole lattice once more, and computes the vorticity of a field frame there.
     """
 
     def __init__(self, sim, out, **kwargs):
@@ -273,9 +275,15 @@ class GatheredOutputs:
     def stop_requested(self) -> bool:
         return bool(self.part.comm.bcast(self.outputs.stop_requested if self.outputs is not None else False, root=0))
 
-    def sync(self) -> None:
-        """Gather the state (and the bodies' step force, the open-boundary clock) into rank 0's view."""
+    def sync(self, state: bool = True) -> None:
+        """Gather the state (and the bodies' step force, the open-boundary clock) into rank 0's view; with ``state``
+        False only the time, step and history (collective either way: every rank passes the same ``state``)."""
         sim, part = self.sim, self.part
+        if not state:
+            if self.view is not None:
+                v = self.view
+                v.time, v.step_count, v.wall_time, v.history = sim.time, sim.step_count, sim.wall_time, sim.history
+            return
         s = sim.state
         for name in ("d", "u", "drho0", "eps_v"):
             full = part.gather_owned(getattr(s, name))
@@ -296,7 +304,8 @@ class GatheredOutputs:
             v.time, v.step_count, v.wall_time, v.history = sim.time, sim.step_count, sim.wall_time, sim.history
 
     def __call__(self, sim, final: bool = False) -> bool:
-        self.sync()
+        due = self.outputs.due(sim.step_count, final) if self.outputs is not None else None
+        self.sync(state=bool(self.part.comm.bcast(bool(due), root=0)))  # gather only for a write
         stop = self.outputs(self.view, final) if self.outputs is not None else None
         return bool(self.part.comm.bcast(stop, root=0))
 

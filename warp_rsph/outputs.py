@@ -221,16 +221,20 @@ class Outputs:
     def _due(self, kind: str, every: int | None, step: int, final: bool) -> bool:
         return bool(every) and self._last[kind] != step and (step % every == 0 or final)
 
+    def due(self, step: int, final: bool = False, step0: bool = False) -> list[str]:
+        """The outputs ("fields", "usd", "checkpoint") that a call at ``step`` writes."""
+        o = self.cfg
+        kinds = [k for k, every in (("fields", o.fields_every), ("usd", o.usd_every))
+                 if self._due(k, every, step, final or step0)]  # fmt: skip
+        if o.checkpoint_every and not step0 and self._last["checkpoint"] != step and step % o.checkpoint_every == 0:
+            kinds.append("checkpoint")
+        return kinds
+
     def _write(self, sim, *, final: bool = False, step0: bool = False) -> None:
         t0 = _time.perf_counter()
-        o = self.cfg
-        step = sim.step_count
-        if self._due("fields", o.fields_every, step, final or step0):
-            self.write_fields(sim)
-        if self._due("usd", o.usd_every, step, final or step0):
-            self.write_usd(sim)
-        if o.checkpoint_every and not step0 and self._last["checkpoint"] != step and step % o.checkpoint_every == 0:
-            self.write_checkpoint(sim)
+        writers = {"fields": self.write_fields, "usd": self.write_usd, "checkpoint": self.write_checkpoint}
+        for kind in self.due(sim.step_count, final, step0):
+            writers[kind](sim)
         self.output_time += _time.perf_counter() - t0
 
     # --- writers --------------------------------------------------------------------------------------------
