@@ -110,6 +110,38 @@ def test_partition_on_one_rank_is_the_plain_run():
         assert t2[key] == pytest.approx(t1[key], rel=1e-14, abs=0), key
     owned = part.partition.owned
     np.testing.assert_allclose(part.state.u.numpy()[owned], plain.state.u.numpy(), rtol=0, atol=1e-14)
+    assert part.guard.flow_energy == plain.guard.flow_energy  # the blow-up guard's reference is the whole lattice's
+
+
+class FakeComm:
+    def __init__(self, rank, size):
+        self.rank, self.size = rank, size
+
+    def Get_rank(self):
+        return self.rank
+
+    def Get_size(self):
+        return self.size
+
+
+def test_slabs_tile_the_lattice_and_split_the_cylinder_points():
+    from warp_rsph.bodies import boundary_points
+    from warp_rsph.distributed import Partition
+    from warp_rsph.simulation import scene_lattice
+
+    scene = load_scene("cylinder").replace(**{"domain.cells": [96, 48], "domain.length": [12.0, 6.0],
+                                              "bodies": [{"kind": "cylinder", "name": "cylinder",
+                                                          "center": [4.0, 3.0], "diameter": 1.0}]})  # fmt: skip
+    lattice = scene_lattice(scene)
+    x = boundary_points(scene).x
+    parts = [Partition(scene, lattice, FakeComm(r, 3)) for r in range(3)]
+    assert [(p.start, p.stop) for p in parts] == [(0, 16), (16, 32), (32, 48)]
+    assert all(p.local.cells == (lattice.cells[0], 16 + 2 * p.halo) for p in parts)
+    assert parts[1].local.origin[1] == pytest.approx((16 - parts[1].halo) * lattice.h)
+    owned = [p.own_points(x) for p in parts]
+    assert sorted(np.concatenate(owned).tolist()) == list(range(len(x)))  # every point has exactly one owner
+    two = [Partition(scene, lattice, FakeComm(r, 2)).own_points(x) for r in range(2)]
+    assert len(two[0]) > 0 and len(two[1]) > 0  # the test scene's cylinder straddles the face of the 2 slabs
 
 
 def test_partition_refuses_too_many_ranks_and_unsupported_scenes():
@@ -122,15 +154,8 @@ def test_partition_refuses_too_many_ranks_and_unsupported_scenes():
     assert halo_width(scene) == 3  # reach 2.5 * 1.0 + 2 * 0.1 = 2.7 cells; remeshing 3 rows
     assert halo_width(scene.replace(**{"effects.filter_every": 10})) == 5
 
-    class FakeComm:  # rank 1 of 8: 16 rows are 2 per rank, under the halo width
-        def Get_rank(self):
-            return 1
-
-        def Get_size(self):
-            return 8
-
-    with pytest.raises(SceneError, match="too small for 8 ranks"):
-        Partition(scene, scene_lattice(scene), FakeComm())
+    with pytest.raises(SceneError, match="too small for 8 ranks"):  # 16 rows are 2 per rank, under the halo width
+        Partition(scene, scene_lattice(scene), FakeComm(1, 8))
     with pytest.raises(SceneError, match="hashgrid"):
         Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device="cpu", comm=MPI.COMM_SELF)
 

@@ -101,7 +101,8 @@ class Guard:
         self.every = o.guard_every
         self.energy_factor = o.guard_energy
         fl = sim.scene.fluid
-        lat = sim.state.lattice
+        part = getattr(sim, "partition", None)  # several ranks: the energies are totals over the whole lattice
+        lat = sim.state.lattice if part is None else part.global_lattice
         volume = lat.count * lat.h**lat.dim
         self.flow_energy = 0.5 * fl.density * sim.scene.max_speed**2 * volume  # 1/2 rho0 U^2 V
         g = sim.scene.effects.body_force
