@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 2 (2026-12-13), in parts that each fit one short call of the lent machine
 # (the machine was taken back mid-call before: keep each under ~5 minutes and write as results come).
-#   bash benchmarks/gpu_batch.sh speed|channel|cylinder|richardson|sphere|accuracy|falling
+#   bash benchmarks/gpu_batch.sh speed|memory|channel|cylinder|cylinder1000|richardson|sphere|falling|accuracy|
+#                                stability|re1000
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Output: logs and JSON lines under $OUT (default /tmp/out).
 set -uo pipefail
@@ -65,6 +66,18 @@ accuracy)
     timeout 280 python3 -m warp_rsph.cli study accuracy-cost --case cylinder --device cuda:0 --out /tmp/ac-cyl \
         2>&1 | tail -25
     cp -r /tmp/ac-cyl "$OUT/"
+    ;;
+stability)  # the quick hard cases first (each under a minute on an H200), then the long cylinder
+    timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
+        --cases long-periodic long-periodic-eq17 tg-mach0.5 pulse-mach0.4-strong disordered translating-body \
+        float32-mach0.05 cylinder-impulsive-symmetric 2>&1 | grep "^|\|^warp"
+    ;;
+re1000)  # also the blockage check: the same Re = 100 cylinder in a box twice as wide (30 d across)
+    fpb 90 --scene cylinder --set domain.length=[30.0,30.0] --set domain.cells=[384,384] \
+        --set bodies.0.center=[8.0,15.0] --t-end 100 --average-from 60
+    fpb 80 --scene cylinder --set fluid.reynolds=1000 --set domain.cells=[576,288] --set time.dt=none \
+        --t-end 60 --average-from 40
+    python3 benchmarks/largest_lattice.py --device cuda:0 --cells 896 960 --timeout 60 --json "$OUT/largest.jsonl"
     ;;
 *) echo "unknown part $1"; exit 2 ;;
 esac

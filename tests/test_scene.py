@@ -96,3 +96,12 @@ def test_domain_too_small_for_kernel():
     scene = load_scene("taylor-green").replace(**{"domain.cells": [4, 4]})
     with pytest.raises(SceneError, match="too small for the kernel"):
         wr.Simulation(scene, device="cpu")
+
+
+def test_override_indexes_the_bodies_list():
+    scene = wr.load_scene("cylinder")
+    moved = scene.replace(**{"bodies.0.center": [8.0, 15.0], "domain.length": [30.0, 30.0], "domain.cells": [384, 384]})
+    assert moved.bodies[0].center == (8.0, 15.0) and scene.bodies[0].center == (8.0, 7.5)
+    for bad in ("bodies.1.center", "bodies.x.center", "bodies.0", "bodies.0.colour", "domain.cells.0"):
+        with pytest.raises(wr.SceneError, match="unknown scene key"):
+            scene.replace(**{bad: 1.0})

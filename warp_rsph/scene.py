@@ -536,13 +536,19 @@ def _norm(v) -> float:
 
 
 def _set_dotted(data: dict, key: str, value: Any) -> None:
+    """Set ``data[a][b]... = value`` for the key ``a.b...``; an integer part indexes a list (``bodies.0.center``)."""
     parts = key.split(".")
     node = data
     for part in parts[:-1]:
-        if not isinstance(node.get(part), dict):
+        if isinstance(node, list | tuple):
+            if not part.isdigit() or int(part) >= len(node):
+                raise SceneError(f"unknown scene key '{key}': no entry {part} in a list of {len(node)}")
+            node = node[int(part)]
+        elif isinstance(node.get(part), dict | list | tuple):
+            node = node[part]
+        else:
             raise SceneError(f"unknown scene key '{key}'")
-        node = node[part]
-    if parts[-1] not in node:
+    if not isinstance(node, dict) or parts[-1] not in node:
         raise SceneError(f"unknown scene key '{key}'")
     node[parts[-1]] = value
 
