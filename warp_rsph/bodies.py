@@ -123,6 +123,8 @@ def reference_area(body: Body, dim: int) -> float:
     """Frontal area (3D) or length (2D) that force coefficients are normalised with."""
     if body.kind == "wall":
         return 1.0
+    if body.kind == "swimmer":  # its length (2D) or length squared (3D)
+        return body.length ** (dim - 1)
     return body.diameter if dim == 2 else math.pi * body.diameter**2 / 4.0
 
 
@@ -130,11 +132,6 @@ class ImmersedBodies:
     """Direct-forcing immersed boundary and level set of a scene's bodies (allocated only when it has some)."""
 
     def __init__(self, scene: Scene, solver):
-        if any(b.kind == "swimmer" for b in scene.bodies):
-            from .scene import SceneError
-
-            raise SceneError("bodies: a swimmer's kinematics exist (warp_rsph/swimmer.py) but its coupling to the "
-                             "solver does not yet (issue 4)")  # fmt: skip
         self.scene = scene
         self.solver = solver
         s = solver.state
@@ -142,8 +139,16 @@ class ImmersedBodies:
         vec = s.vec
         self.dim, self.dtype, self.device = dim, dtype, device
         origin = np.asarray(s.lattice.origin[:dim])
-        pts = boundary_points(scene)
+        self.swimmer_table = None
         self.halo = solver.halo
+        if scene.bodies[0].kind == "swimmer":  # the only body (scene validation)
+            if self.halo is not None:
+                from .scene import SceneError
+
+                raise SceneError("bodies: a swimmer runs on one rank only (its boundary points move between slabs)")
+            pts = self._swimmer_points(scene)
+        else:
+            pts = boundary_points(scene)
         self.point_index = None  # several ranks: the global indices of the boundary points this rank owns
         if self.halo is not None:
             self.point_index = self.halo.own_points(pts.x)
@@ -180,10 +185,10 @@ class ImmersedBodies:
                 radii.append(0.0)
                 axes.append(b.axis)
                 positions.append(b.position - origin[b.axis])
-            else:
+            else:  # (a swimmer's level set comes from its midline: SwimmerMotion.levelset)
                 kinds.append(BODY_BALL)
                 centers.append(np.asarray(b.center) - origin)
-                radii.append(0.5 * b.diameter)
+                radii.append(0.5 * b.diameter if b.diameter is not None else 0.0)
                 axes.append(0)
                 positions.append(0.0)
         self.kind = wp.array(np.asarray(kinds, dtype=np.int32), dtype=int, device=device)
@@ -197,14 +202,32 @@ class ImmersedBodies:
         self.body_u = wp.array(np.asarray(body_u, dtype=np_dtype), dtype=vec, device=device)
         self.interior_force = wp.zeros(len(scene.bodies), dtype=vec, device=device)
         self.interior_forcing = scene.numerics.ib_interior and any(b.kind != "wall" for b in scene.bodies)
+        self.swimmer = None
         self.ls = levelset_kernels(dim, dtype)
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
         self.motion = None
-        if self.moving:
+        if self.swimmer_table is not None:
+            from .swimmer_motion import SwimmerMotion
+
+            self.motion = self.swimmer = SwimmerMotion(scene, self, self.swimmer_table)
+        elif self.moving:
             from .rigid import BodyMotion
 
             self.motion = BodyMotion(scene, self)
+
+    def _swimmer_points(self, scene: Scene) -> BoundaryPoints:
+        """Boundary points of a swimmer at t = 0 (scene coordinates) from its deformation table."""
+        from .swimmer import SwimmerShape, SwimmerTable
+
+        b = scene.bodies[0]
+        dim = scene.domain.dim
+        table = SwimmerTable(SwimmerShape(length=b.length, period=b.period), dim, scene.domain.h)
+        self.swimmer_table = table
+        n = table.point_count
+        x = np.asarray(b.center, dtype=np.float64) + table.x[0, :n, :dim]
+        return BoundaryPoints(x=x, normal=table.normal0[:, :dim], area=table.area, body=np.zeros(n, dtype=np.int32),
+                              velocity=table.v[0, :n, :dim].copy())  # fmt: skip
 
     # --- per stage ------------------------------------------------------------------------------------
     def apply(self, stage: int, dt: float) -> None:
@@ -214,6 +237,8 @@ class ImmersedBodies:
         last = stage == tab.stages - 1
         c = tab.b[stage] * dt if last else tab.a[stage] * dt
         k = self.stage_kernels[stage]
+        if self.swimmer is not None:
+            self.swimmer.before_stage(stage)  # the moving frame's fictitious force, if enabled
         if self.interior_forcing:
             if stage == 0:
                 self.interior_force.zero_()
@@ -248,8 +273,12 @@ class ImmersedBodies:
 
     def _interior(self, k, c: float, stage: int, dt: float, first_call: bool = True) -> None:
         sv, s, tab = self.solver, self.solver.state, self.solver.tableau
-        extra = self.motion.interior_args(first_call) if self.motion is not None else []
-        sv.launch(k.ib_interior, dim=s.count,
+        if self.swimmer is not None:
+            kernel, extra = self.swimmer.interior_kernel(k), self.swimmer.interior_args(first_call, stage)
+        else:
+            kernel = k.ib_interior
+            extra = self.motion.interior_args(first_call) if self.motion is not None else []
+        sv.launch(kernel, dim=s.count,
                   inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
                           self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
                   outputs=[sv.dudt, self.interior_force, *extra])  # fmt: skip
@@ -257,9 +286,12 @@ class ImmersedBodies:
     # --- after remeshing ----------------------------------------------------------------------------------
     def reset_levelset(self) -> None:
         sv = self.solver
-        sv.launch(self.ls.reset_levelset, dim=sv.state.count,
-                  inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
-                  outputs=[self.phi, self.inside])  # fmt: skip
+        if self.swimmer is not None:
+            self.swimmer.levelset()
+        else:
+            sv.launch(self.ls.reset_levelset, dim=sv.state.count,
+                      inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
+                      outputs=[self.phi, self.inside])  # fmt: skip
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])

@@ -151,6 +151,9 @@ class Effects(_Model):
     # acceleration of gravity [length/time^2] on free bodies, with buoyancy: a body feels (rho_s - rho_f) V g; the
     # fluid gets the opposite of the bodies' net weight spread uniformly, so a periodic box has no net flow
     gravity: tuple[float, ...] | None = None
+    # the domain follows a free swimmer along x (paper Sec. 5.3): the fluid gets the fictitious force of the
+    # domain's acceleration and the swimmer keeps its x position (warp_rsph/swimmer_motion.py)
+    moving_frame: bool = False
 
 
 class Body(_Model):
@@ -240,6 +243,9 @@ class Numerics(_Model):
     max_displacement: float = Field(0.1, gt=0.0, le=0.5)  # in h; sizes the lattice offset table
     ib_iterations: int = Field(2, ge=1, le=10)  # direct-forcing passes per stage (multi-direct forcing)
     ib_interior: bool = True  # also force the particles enclosed by a body (phi < 0) to its velocity
+    # added mass of a free swimmer's body equations, in units of rho_f S h (S: its surface); 0: plain explicit
+    # coupling, unstable for a thin neutrally buoyant body (warp_rsph/swimmer_motion.py)
+    swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0)
 
 
 class Output(_Model):
@@ -306,6 +312,14 @@ class Scene(_Model):
         return self
 
     @model_validator(mode="after")
+    def _moving_frame_needs_swimmer(self):
+        if self.effects.moving_frame and not any(b.kind == "swimmer" for b in self.bodies):
+            raise ValueError("effects.moving_frame needs a free swimmer (the domain follows it along x)")
+        if self.effects.moving_frame and self.boundaries.x != "periodic":
+            raise ValueError("effects.moving_frame needs boundaries.x = 'periodic'")
+        return self
+
+    @model_validator(mode="after")
     def _bodies_fit(self):
         dim, lengths, h = self.domain.dim, self.domain.lengths, self.domain.h
         for i, b in enumerate(self.bodies):
@@ -323,6 +337,8 @@ class Scene(_Model):
                     raise ValueError(f"{where}: position {b.position} is outside [0, {lengths[b.axis]}]")
                 continue
             if b.kind == "swimmer":
+                if len(self.bodies) != 1 or b.motion != "free":
+                    raise ValueError(f"{where}: a swimmer must be the scene's only body, with motion = 'free'")
                 if b.length > lengths[0] or 0.08 * b.length > lengths[1]:
                     raise ValueError(f"{where}: length {b.length} does not fit the domain {list(lengths)}")
                 continue

@@ -144,6 +144,8 @@ class Simulation:
             keys += ["body_force", "drag_coefficient", "lift_coefficient"]
             if any(b.motion != "fixed" for b in scene.bodies):  # (bodies, 3) each; angle: int w dt (2D: about z)
                 keys += ["body_position", "body_velocity", "body_angular_velocity", "body_angle"]
+            if scene.bodies[0].kind == "swimmer":  # lab frame (the moving frame's travel added); see swimmer_numpy
+                keys += list(_SWIMMER_KEYS)
         self.history: dict[str, list] = {k: [] for k in keys}
         self.record()
         self.guard = Guard(self) if scene.output.guard_every else None  # allocates its copy at the first check
@@ -303,6 +305,9 @@ class Simulation:
                 st = self.solver.bodies.motion.state_numpy()
                 row.update(body_position=st["x"], body_velocity=st["u"], body_angular_velocity=st["w"],
                            body_angle=st["ang"])  # fmt: skip
+            if self.solver.bodies.swimmer is not None:
+                sw = self.solver.bodies.swimmer.swimmer_numpy()
+                row.update({f"swimmer_{k}": sw[k] for k in _SWIMMER_KEYS_SHORT})
         for k, v in row.items():
             self.history[k].append(v)
 
@@ -328,6 +333,8 @@ class Simulation:
         return self.state.densities(self.scene.fluid.density)
 
 
+_SWIMMER_KEYS_SHORT = ("position", "velocity", "yaw", "yaw_rate", "force", "torque", "tail_tip", "frame_x", "frame_u")
+_SWIMMER_KEYS = tuple(f"swimmer_{k}" for k in _SWIMMER_KEYS_SHORT)
 _HISTORY_KEYS = ("time", "step", "mass", "momentum", "kinetic_energy", "acoustic_energy", "max_speed", "nonfinite",
                  "wall_time")  # fmt: skip
 

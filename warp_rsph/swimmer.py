@@ -319,3 +319,113 @@ def polygon_signed_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndar
             xc = a[i, 0] + (points[:, 1] - a[i, 1]) * ab[i, 0] / ab[i, 1]
         inside ^= crosses & (points[:, 0] < xc)
     return np.where(inside, -1.0, 1.0) * np.sqrt(d2)
+
+
+def surface_parameters(shape: SwimmerShape, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Material coordinates (s, eta, zeta) and area elements of boundary points spaced about h on the 3D body of
+    elliptic sections: stations s_i (spaced about h along the straight outline, ``outline_parameters``), and on each
+    n_i = max(1, round(P_i / h)) points eta = w cos(theta), zeta = h sin(theta), theta_j = 2 pi (j + 1/2) / n_i, with
+    P_i Ramanujan's perimeter of the ellipse (w_i, h_i); area element ds_i P_i / n_i (ds_i: half the distance to the
+    neighbouring stations)."""
+    s_all, eta_all = outline_parameters(shape, h)
+    st = np.unique(s_all)  # the lower side's stations, nose to tail
+    ds = np.gradient(st) if len(st) > 2 else np.full(len(st), shape.length)
+    ds[0], ds[-1] = 0.5 * (st[1] - st[0]), 0.5 * (st[-1] - st[-2])
+    w, hh = shape.half_width(st), shape.half_height(st)
+    out = [], [], [], []
+    for si, dsi, wi, hi in zip(st, ds, w, hh, strict=True):
+        per = math.pi * (3.0 * (wi + hi) - math.sqrt(max((3.0 * wi + hi) * (wi + 3.0 * hi), 0.0)))
+        n = max(1, int(round(per / h)))
+        th = 2.0 * math.pi * (np.arange(n) + 0.5) / n
+        out[0].append(np.full(n, si))
+        out[1].append(wi * np.cos(th))
+        out[2].append(hi * np.sin(th))
+        out[3].append(np.full(n, dsi * per / n))
+    return tuple(np.concatenate(o) for o in out)
+
+
+class SwimmerTable:
+    """The swimmer's deformation in its body frame sampled over one period, for the device (kernels/swimmer.py).
+
+    Points: the boundary points (2D outline / 3D surface, spacing about h) followed by ``mid_count`` midline nodes
+    (eta = 0, s uniform on [0, L]); the level set and the interior forcing are built from the midline and the half
+    axes w(s), h(s) at its nodes. At the K sample times t_k = k T / K the table holds the body-frame positions X'
+    and velocities V' = dX'/dt of every point (``BodyFrame.points`` with the frame angle phi(t_k)), and the yaw
+    inertia I(t_k) = sum m |X'|^2 with its rate dI/dt = sum (dm/dt |X'|^2 + 2 m X'.V'). The device interpolates
+    between samples with cubic Hermite polynomials in (X, V) (error ~ (T/K)^4 |X''''| / 384: 1.5e-10 L at K = 128).
+    The deformation is T-periodic in the body frame: phi_dot(t + T/2) = -phi_dot(t) (the gait's half-period
+    symmetry), so phi(T) = phi(0) = 0 (checked here to 1e-9).
+    """
+
+    def __init__(self, shape: SwimmerShape, dim: int, h: float, samples: int = 128, mid_count: int | None = None):
+        self.shape, self.dim, self.h, self.samples = shape, dim, h, samples
+        quad = MassQuadrature(shape, dim)
+        self.frame = BodyFrame(shape, quad)
+        L, T = shape.length, shape.period
+        if dim == 2:
+            s, eta = outline_parameters(shape, h)
+            zeta = np.zeros(len(s))
+            ol = outline(self.frame, h, 0.0, 0.0, params=(s, eta))
+            area, normal = ol.area, ol.normal
+        else:
+            s, eta, zeta, area = surface_parameters(shape, h)
+            w, hh = np.maximum(shape.half_width(s), 1e-12), np.maximum(shape.half_height(s), 1e-12)
+            nrm = np.stack([np.zeros(len(s)), eta / w**2, zeta / hh**2], axis=-1)  # the section's normal (t = 0)
+            nrm[np.linalg.norm(nrm, axis=1) == 0.0, 0] = -1.0
+            normal = nrm / np.linalg.norm(nrm, axis=1)[:, None]
+        self.point_count = len(s)
+        self.mid_count = mid_count or max(16, int(math.ceil(L / h)) + 1)
+        mid_s = np.linspace(0.0, L, self.mid_count)
+        self.mid_w = shape.half_width(mid_s)
+        self.mid_h = shape.half_height(mid_s) if dim == 3 else np.zeros(self.mid_count)
+        self.s = np.concatenate([s, mid_s])
+        self.eta = np.concatenate([eta, np.zeros(self.mid_count)])
+        self.zeta = np.concatenate([zeta, np.zeros(self.mid_count)])
+        self.area, self.normal0 = area, normal
+        self.mass = quad.total_mass()
+        # frame angle at the sample times: phi_{k+1} = phi_k + int phi_dot (6-point Gauss-Legendre per interval)
+        tk = np.arange(samples + 1) * T / samples
+        phi = np.zeros(samples + 1)
+        for k in range(samples):
+            lo, hi = tk[k], tk[k + 1]
+            phi[k + 1] = phi[k] + sum(w * (hi - lo) * self.frame.spin_rate(lo + (hi - lo) * x)
+                                      for x, w in zip(_GL_X, _GL_W, strict=True))  # fmt: skip
+        self.phi_drift = float(phi[-1])
+        if abs(self.phi_drift) > 1e-9:
+            raise ValueError(f"swimmer frame angle not periodic: phi(T) = {self.phi_drift:.3e}")
+        n_all = len(self.s)
+        self.x = np.zeros((samples, n_all, 3))
+        self.v = np.zeros((samples, n_all, 3))
+        self.inertia = np.zeros((samples, 2))
+        for k in range(samples):
+            X, V = self.frame.points(self.s, self.eta, tk[k], phi[k])
+            self.x[k, :, :2], self.v[k, :, :2] = X, V
+            self.x[k, :, 2] = self.zeta
+            self.inertia[k] = self.yaw_inertia(tk[k], phi[k])
+        self.radius = float(np.linalg.norm(self.x[:, :, :2], axis=2).max())  # farthest point from the centre
+
+    def yaw_inertia(self, t: float, phi: float) -> tuple[float, float]:
+        """I(t) = sum m |X'|^2 about the centre of mass (in-plane) and dI/dt (body frame: invariant under phi)."""
+        q = self.frame.quad
+        m, m_t = q.masses(t)
+        X, V = self.frame.points(q.s, q.eta, t, phi)
+        return float((m * (X * X).sum(1)).sum()), float((m_t * (X * X).sum(1) + 2.0 * m * (X * V).sum(1)).sum())
+
+    def interpolate(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Host version of the device's Hermite interpolation: X', V' (points, 3) at time t."""
+        K, T = self.samples, self.shape.period
+        tau = (t % T) / T * K
+        i = int(math.floor(tau)) % K
+        j = (i + 1) % K
+        f = tau - math.floor(tau)
+        d = T / K
+        h00, h10, h01, h11 = 2 * f**3 - 3 * f**2 + 1, f**3 - 2 * f**2 + f, -2 * f**3 + 3 * f**2, f**3 - f**2
+        g00, g10, g01, g11 = 6 * f**2 - 6 * f, 3 * f**2 - 4 * f + 1, -6 * f**2 + 6 * f, 3 * f**2 - 2 * f
+        x = h00 * self.x[i] + h10 * d * self.v[i] + h01 * self.x[j] + h11 * d * self.v[j]
+        v = (g00 * self.x[i] + g10 * d * self.v[i] + g01 * self.x[j] + g11 * d * self.v[j]) / d
+        return x, v
+
+    @property
+    def tail_index(self) -> int:
+        """Index of the boundary point at the tail tip (s = L, eta = 0 in 2D; the midline's last node in 3D)."""
+        return len(self.s) - 1
