@@ -164,11 +164,10 @@ def test_levelset_of_the_outline(frame):
 
 
 def test_swimmer_scenes_load():
-    """The paper's setups load; a Simulation refuses them until the coupled swimmer exists."""
+    """The paper's setups load (the coupled runs are in test_swimmer_coupled.py)."""
     two, three = wr.load_scene("swimmer-2d"), wr.load_scene("swimmer-3d")
     assert two.domain.lengths == (4.0, 2.0) and two.time.integrator == "rk4" and two.fluid.mach == 0.1
     assert two.fluid.kinematic_viscosity == pytest.approx(1.4e-4, rel=1e-12)
     assert three.domain.lengths == (3.0, 2.0, 2.0) and three.fluid.kinematic_viscosity == pytest.approx(1.4e-4)
     assert two.bodies[0].kind == "swimmer" and two.bodies[0].density == two.fluid.density
-    with pytest.raises(wr.SceneError, match="swimmer"):
-        wr.Simulation(two.replace(**{"domain.cells": [64, 32]}), device="cpu")
+    assert two.effects.moving_frame and three.effects.moving_frame

@@ -68,3 +68,64 @@ def richardson_order(coarse: float, medium: float, fine: float, ratio: float) ->
 def richardson_extrapolate(medium: float, fine: float, ratio: float, order: float) -> float:
     """The h -> 0 estimate q_{h/r^2} + (q_{h/r^2} - q_{h/r}) / (r^p - 1)."""
     return float(fine + (fine - medium) / (ratio**order - 1.0))
+
+# --- the self-propelled swimmer (history keys swimmer_*, lab frame) ------------------------------------------------
+
+
+def _last_cycles(t: np.ndarray, period: float, cycles: float) -> np.ndarray:
+    """Mask of the samples in the last ``cycles`` periods (t >= t_end - cycles T)."""
+    t = np.asarray(t, dtype=np.float64)
+    return t >= t[-1] - cycles * period - 1e-12
+
+
+def mean_forward_velocity(t, velocity, period: float, cycles: float = 2.0, direction=(-1.0, 0.0, 0.0)) -> float:
+    """U = mean over the last ``cycles`` periods of u . e (e: the swimming direction, the head's: -x)."""
+    u = np.asarray(velocity, dtype=np.float64)
+    e = np.asarray(direction, dtype=np.float64)[: u.shape[1]]
+    return float((u[_last_cycles(t, period, cycles)] @ e).mean())
+
+
+def lateral_velocity_amplitude(t, velocity, period: float, cycles: float = 2.0, axis: int = 1) -> float:
+    """Half the peak-to-peak of the lateral velocity u_axis over the last ``cycles`` periods."""
+    u = np.asarray(velocity, dtype=np.float64)[_last_cycles(t, period, cycles), axis]
+    return float(0.5 * np.ptp(u))
+
+
+def tail_beat_amplitude(t, tail_tip, period: float, cycles: float = 2.0, axis: int = 1) -> float:
+    """A = half the peak-to-peak of the tail tip's lateral position over the last ``cycles`` periods, after removing
+    a linear drift of the lateral path: y ~ c0 + c1 t + a sin(2 pi t / T) + b cos(2 pi t / T) by least squares over
+    the window, and c0 + c1 t subtracted (fitting the drift together with the beat keeps the beat out of it)."""
+    sel = _last_cycles(t, period, cycles)
+    tt = np.asarray(t, dtype=np.float64)[sel]
+    y = np.asarray(tail_tip, dtype=np.float64)[sel, axis]
+    if len(tt) > 4:
+        w = 2.0 * np.pi / period
+        basis = np.stack([np.ones_like(tt), tt - tt[0], np.sin(w * tt), np.cos(w * tt)], axis=1)
+        coef = np.linalg.lstsq(basis, y, rcond=None)[0]
+        y = y - basis[:, :2] @ coef[:2]
+    return float(0.5 * np.ptp(y))
+
+
+def swimmer_strouhal(frequency: float, amplitude: float, velocity: float) -> float:
+    """St = f (2 A) / U with A the tail-beat half amplitude (the paper's St = 0.59 = 2 x 0.16 / 0.54)."""
+    return float(2.0 * frequency * amplitude / velocity)
+
+
+def swimmer_slip(velocity: float, frequency: float, wavelength: float) -> float:
+    """Slip = U / (lambda f), the swimming speed over the speed of the body wave (Eq. 34: lambda = L in arc
+    length). Note: the paper's slip values (0.74 at U = 0.54, 0.61 at U = 0.448) imply lambda f = 0.73 L/T."""
+    return float(velocity / (wavelength * frequency))
+
+
+def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: float = 2.0) -> dict:
+    """Mean forward velocity, lateral velocity amplitude, tail-beat amplitude A, Strouhal number and slip from a
+    Simulation's history (``swimmer_velocity``, ``swimmer_tail_tip``), over the last ``cycles`` periods."""
+    t = np.asarray(history["time"], dtype=np.float64)
+    u = np.asarray(history["swimmer_velocity"], dtype=np.float64)
+    tip = np.asarray(history["swimmer_tail_tip"], dtype=np.float64)
+    f = 1.0 / period
+    U = mean_forward_velocity(t, u, period, cycles)
+    A = tail_beat_amplitude(t, tip, period, cycles)
+    return {"forward_velocity": U, "lateral_velocity_amplitude": lateral_velocity_amplitude(t, u, period, cycles),
+            "tail_beat_amplitude": A, "strouhal": swimmer_strouhal(f, A, U) if U != 0.0 else float("nan"),
+            "slip": swimmer_slip(U, f, length), "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip

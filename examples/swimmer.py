@@ -1,0 +1,98 @@
+# Copyright (c) 2026 warp-rsph developers. Apache-2.0.
+"""Self-propelled anguilliform swimmer with rSPH-IB (Hieber & Koumoutsakos, J. Comput. Phys. 227 (2008), Sec. 5).
+
+Runs the ``swimmer-2d`` or ``swimmer-3d`` scene (deforming body, Newton's equations with the fluid force and
+torque, the domain moving with the swimmer along x) and prints the mean forward velocity, the lateral velocity
+amplitude, the tail-beat amplitude A, St = 2 f A / U and slip = U / (lambda f) over the last ``--cycles`` periods
+(warp_rsph.diagnostics.swimmer_summary), with the particle count, steps and wall time.
+
+    python examples/swimmer.py --scene swimmer-2d --device cuda:0 --t-end 8
+    python examples/swimmer.py --scene swimmer-2d --device cpu --set domain.cells=[128,64] \\
+        --set domain.length=[2.0,1.0] --set bodies.0.center=[1.0,0.5] --t-end 0.5
+    python examples/swimmer.py --scene swimmer-3d --set domain.cells=[192,128,128] --t-end 2
+"""
+
+import argparse
+import json
+import math
+
+import numpy as np
+import warp as wp
+
+import warp_rsph as wr
+from warp_rsph.diagnostics import swimmer_summary
+
+
+class WallClock:
+    """``Simulation.run(outputs=...)`` hook: stop once the stepping wall time exceeds ``limit`` seconds."""
+
+    def __init__(self, limit: float, every: int = 100):
+        self.limit, self.cadences = limit, (every,)
+
+    def __call__(self, sim, final: bool) -> bool:
+        return sim.wall_time > self.limit
+
+
+def summarise(sim: wr.Simulation, cycles: float) -> dict:
+    h = sim.history_arrays()
+    body = sim.scene.bodies[0]
+    cyc = min(cycles, sim.time / body.period)
+    res = {"scene": sim.scene.name, "dim": sim.scene.domain.dim, "h": sim.scene.domain.h,
+           "cells": list(sim.scene.domain.cells), "particles": sim.state.count, "steps": sim.step_count,
+           "dt": sim.dt, "t_end": sim.time, "cycles": cyc}  # fmt: skip
+    res.update(swimmer_summary(h, body.period, body.length, cyc))
+    m = h["mass"]
+    res.update({
+        "mass_drift": float((m[-1] - m[0]) / m[0]),
+        "nonfinite": int(h["nonfinite"][-1]),
+        "travel": float(h["swimmer_position"][0, 0] - h["swimmer_position"][-1, 0]),
+        "wall_s": sim.wall_time,
+        "us_per_particle_step": 1e6 * sim.wall_time / max(1, sim.step_count) / sim.state.count,
+        "device": f"{sim.device.alias} ({sim.device.name})",
+        "precision": sim.precision,
+        "history": {"time": h["time"].tolist(), "velocity": h["swimmer_velocity"].tolist(),
+                    "tail_tip": h["swimmer_tail_tip"].tolist(), "force": h["swimmer_force"].tolist(),
+                    "torque": h["swimmer_torque"].tolist(), "yaw": h["swimmer_yaw"].tolist()},
+    })  # fmt: skip
+    return res
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", default="swimmer-2d")
+    p.add_argument("--device", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--t-end", type=float, default=None)
+    p.add_argument("--cycles", type=float, default=2.0, help="periods at the end to average over")
+    p.add_argument("--max-wall", type=float, default=None,
+                   help="stop (and report) once the stepping has taken this many seconds")
+    p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
+    p.add_argument("--stage-path", default=None, help="(USD output: see warp-rsph run)")
+    p.add_argument("--headless", action="store_true")
+    args = p.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    scene = wr.load_scene(args.scene)
+    overrides = dict(wr.parse_override(s) for s in args.set)
+    if args.t_end is not None:
+        overrides["time.t_end"] = args.t_end
+    if overrides:
+        scene = scene.replace(**overrides)
+    with wp.ScopedDevice(args.device):
+        sim = wr.Simulation(scene)
+        sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None)
+    res = summarise(sim, args.cycles)
+    print(json.dumps({k: v for k, v in res.items() if k != "history"}))
+    print(f"{res['scene']} h={res['h']:.5f}: U = {res['forward_velocity']:.4f}, lateral amplitude "
+          f"{res['lateral_velocity_amplitude']:.4f}, A = {res['tail_beat_amplitude']:.4f}, St = {res['strouhal']:.3f}, "
+          f"slip = {res['slip']:.3f} (last {res['cycles']:.2f} cycles); mass drift {res['mass_drift']:.2e}; "
+          f"{res['particles']:,} particles, {res['steps']} steps, {res['wall_s']:.1f} s on "
+          f"{res['device']}")  # fmt: skip
+    if args.json:
+        with open(args.json, "a") as f:
+            f.write(json.dumps(res) + "\n")
+    if not math.isfinite(res["forward_velocity"]) or not np.isfinite(res["mass_drift"]):
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()
