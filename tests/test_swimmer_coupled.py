@@ -112,13 +112,18 @@ def test_swimmer_3d_short_run():
     assert np.abs(f[:, 2]).max() < 0.05 * np.abs(f[:, :2]).max() + 1e-12  # symmetric about the swimming plane
 
 
-def test_swimmer_state_survives_graph_warmup():
-    """Simulation._load_modules (the warm-up step before a CUDA graph capture) restores the swimmer exactly."""
+def test_swimmer_state_is_carried(tmp_path):
+    """Simulation._load_modules (the warm-up step before a CUDA graph capture) restores the swimmer exactly, and a
+    checkpoint restart continues bit for bit."""
+    from warp_rsph.io.checkpoint import restore_simulation, save_checkpoint
+
     scene = small("swimmer-2d", **{"domain.cells": [64, 32]})
     a = wr.Simulation(scene, device="cpu", precision="float64")
-    b = wr.Simulation(scene, device="cpu", precision="float64")
-    b._load_modules()
+    a.step(2)
+    save_checkpoint(tmp_path / "ck.h5", a)
     a.step(3)
+    b = restore_simulation(tmp_path / "ck.h5", device="cpu")
+    b._load_modules()
     b.step(3)
     np.testing.assert_array_equal(a.velocities(), b.velocities())
     for k in ("position", "velocity", "force"):

@@ -20,13 +20,15 @@ def surface_fields(sim) -> dict[str, np.ndarray]:
     pts = bodies.points
     state = sim.state
     x_rel = pts.x - np.asarray(state.lattice.origin[: state.lattice.dim])
+    if bodies.motion is not None:  # moving bodies: the points where they are now (normals: as at the start)
+        x_rel = bodies.xb.numpy().astype(np.float64)
     fl = sim.scene.fluid
     rho = sim.densities()
     cp = interpolate_at(state, x_rel, fl.sound_speed**2 * (rho - fl.density)) / (0.5 * fl.density * fl.velocity**2)
     omega = vorticity(sim)
     if omega.ndim == 2:
         omega = np.linalg.norm(omega, axis=1)
-    out = {"x": pts.x, "normal": pts.normal, "body": pts.body, "cp": cp, "vorticity": interpolate_at(state, x_rel,
+    out = {"x": x_rel + np.asarray(state.lattice.origin[: state.lattice.dim]), "normal": pts.normal, "body": pts.body, "cp": cp, "vorticity": interpolate_at(state, x_rel,
            omega)}  # fmt: skip
     if state.lattice.dim == 2:
         out["angle_deg"] = np.degrees(np.arctan2(pts.normal[:, 1], pts.normal[:, 0])) % 360.0

@@ -100,6 +100,8 @@ def write_bodies_usd(sim, usd) -> None:
     from .bodies import body_mesh
 
     for i, body in enumerate(sim.scene.bodies):
+        if body.kind == "swimmer":  # a deforming body has no fixed mesh to transform (not exported yet)
+            continue
         name = body.name or f"{body.kind}{i}"
         if usd.has_body(name):
             usd.write_body_frame(name, sim.time, transform=np.eye(4))
