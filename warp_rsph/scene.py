@@ -177,7 +177,7 @@ class Body(_Model):
     angular_velocity: tuple[float, ...] | None = None  # [rad/time]: one entry (about z) in 2D, three in 3D
     density: float | None = Field(None, gt=0.0, allow_inf_nan=False)  # free body [mass/length^dim]; None: fluid's
     # swimmer (issue 4, warp_rsph/swimmer.py): anguilliform body of ``length`` L undulating with ``period`` T (paper
-    # Eq. 34), head towards -x, centre of mass at ``center``; its coupling to the solver is not implemented yet
+    # Eq. 34), head towards -x, centre of mass at ``center``; coupled to the fluid by warp_rsph/swimmer_motion.py
     length: float | None = Field(None, gt=0.0, allow_inf_nan=False)
     period: float | None = Field(None, gt=0.0, allow_inf_nan=False)
 
