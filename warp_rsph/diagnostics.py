@@ -28,8 +28,8 @@ def surface_fields(sim) -> dict[str, np.ndarray]:
     omega = vorticity(sim)
     if omega.ndim == 2:
         omega = np.linalg.norm(omega, axis=1)
-    out = {"x": x_rel + np.asarray(state.lattice.origin[: state.lattice.dim]), "normal": pts.normal, "body": pts.body, "cp": cp, "vorticity": interpolate_at(state, x_rel,
-           omega)}  # fmt: skip
+    x = x_rel + np.asarray(state.lattice.origin[: state.lattice.dim])
+    out = {"x": x, "normal": pts.normal, "body": pts.body, "cp": cp, "vorticity": interpolate_at(state, x_rel, omega)}
     if state.lattice.dim == 2:
         out["angle_deg"] = np.degrees(np.arctan2(pts.normal[:, 1], pts.normal[:, 0])) % 360.0
     return out
