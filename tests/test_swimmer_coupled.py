@@ -144,3 +144,13 @@ def test_swimmer_diagnostics_functions():
     assert swimmer_slip(0.54, 1.0, 0.73) == pytest.approx(0.74, rel=1e-2)
     s = swimmer_summary({"time": t, "swimmer_velocity": u, "swimmer_tail_tip": tip}, T)
     assert s["strouhal"] == pytest.approx(2 * 0.16 / 0.5, rel=2e-3)
+
+
+def test_swimmer_float32_matches_float64():
+    """The GPU's default precision: 20 steps of the 2D swimmer in float32 agree with float64 (measured 1e-5)."""
+    u = {}
+    for prec in ("float32", "float64"):
+        sim = wr.Simulation(small("swimmer-2d", **{"domain.cells": [64, 32]}), device="cpu", precision=prec)
+        sim.step(20)
+        u[prec] = sim.solver.bodies.swimmer.swimmer_numpy()["velocity"]
+    assert np.linalg.norm(u["float32"] - u["float64"]) < 1e-3 * np.linalg.norm(u["float64"]), u
