@@ -8,9 +8,14 @@ p - p_inf = c0^2 (rho - rho0), and the vorticity from the corrected SPH velocity
 import numpy as np
 
 
-def surface_fields(sim) -> dict[str, np.ndarray]:
+def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
     """Boundary-point positions, normals, body index, polar angle (2D: from the downstream axis, degrees),
-    pressure coefficient and wall vorticity (2D: omega_z; 3D: |omega|) of the current state."""
+    pressure coefficient and wall vorticity (2D: omega_z; 3D: |omega|) of the current state.
+
+    ``offset`` [length]: sample at x_b + offset n instead, a fixed distance into the fluid. At the wall itself
+    (0) the M4' stencil reaches 2 h into the body, where the fluid is held at rest, so the value is a smoothed
+    wall value that changes with h; from an offset of 2 h of the coarsest lattice on, the stencil sees only
+    fluid and the sampled field converges at the method's own order (docs/validation.md, Richardson)."""
     from .bodies import interpolate_at
     from .outputs import vorticity
 
@@ -22,6 +27,8 @@ def surface_fields(sim) -> dict[str, np.ndarray]:
     x_rel = pts.x - np.asarray(state.lattice.origin[: state.lattice.dim])
     if bodies.motion is not None:  # moving bodies: the points where they are now (normals: as at the start)
         x_rel = bodies.xb.numpy().astype(np.float64)
+    if offset:
+        x_rel = x_rel + offset * np.asarray(pts.normal, dtype=np.float64)
     fl = sim.scene.fluid
     rho = sim.densities()
     cp = interpolate_at(state, x_rel, fl.sound_speed**2 * (rho - fl.density)) / (0.5 * fl.density * fl.velocity**2)
