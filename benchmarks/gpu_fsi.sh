@@ -17,8 +17,8 @@ OUT=${OUT:-/tmp/out}; J=$OUT/fsi.jsonl
 mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,driver_version --format=csv,noheader; date -u
 run() { local t=$1; shift; echo "== $*"; timeout "$t" python3 examples/swimmer.py --device cuda:0 --json "$J" "$@" 2>&1 | tail -1; }
-run 110 --scene swimmer-2d --t-end 8 --cycles 2 --max-wall 60
-run 150 --scene swimmer-3d --set domain.cells=[192,128,128] --t-end 4 --cycles 1 --max-wall 75
+run 100 --scene swimmer-2d --t-end 8 --cycles 2 --max-wall 50
 # the paper's 3D step: 70 s for 13 million particles on 32 processors; ours at 13.5 million (h = 1/104), a few steps
-run 70 --scene swimmer-3d --set domain.cells=[312,208,208] --t-end 0.03 --cycles 1
+run 60 --scene swimmer-3d --set domain.cells=[312,208,208] --t-end 0.02 --cycles 1
+run 90 --scene swimmer-3d --set domain.cells=[192,128,128] --t-end 4 --cycles 1 --max-wall 40
 date -u
