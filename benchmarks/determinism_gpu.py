@@ -1,6 +1,8 @@
 """Run-to-run spread on CUDA: the same scene run several times from the same state; prints how far the runs drift
 apart (max |difference| of u and rho - rho0 over the runs, relative to the field's scale), per precision, with
-Warp's default atomics and with ``wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN``.
+Warp's default atomics, with ``wp.config.deterministic = wp.DeterministicMode.RUN_TO_RUN``, and with the remeshing
+sums gathered per node (``numerics.remesh_sums = "gather"``: no atomics in the remesh; the IB spreading of a body
+scene still adds with atomics).
 
 On the CPU every launch is serial, so runs are bit for bit identical (tests/stability/test_determinism.py). On a GPU
 the M4' remeshing scatter, the IB spreading and the totals reduction add floats with ``wp.atomic_add`` in an order
@@ -67,13 +69,16 @@ def main(argv=None) -> int:
           "wall [s] |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for name in args.scenes:
         for precision in ("float32", "float64"):
-            for mode in ("default", "RUN_TO_RUN"):
+            for mode in ("default", "RUN_TO_RUN", "gather"):
                 # the mode applies to modules created after it is set: each run builds its kernels anew only if
                 # their hash changes, so the module option is set per mode through the global config
                 wp.config.deterministic = (wp.DeterministicMode.RUN_TO_RUN if mode == "RUN_TO_RUN"
                                            else wp.DeterministicMode.NOT_GUARANTEED)  # fmt: skip
+                data = SCENES[name]
+                if mode == "gather":  # remeshing sums gathered per node: no atomics in the remesh
+                    data = {**data, "numerics": {**data.get("numerics", {}), "remesh_sums": "gather"}}
                 try:
-                    r = spread(SCENES[name], device=args.device, precision=precision, runs=args.runs,
+                    r = spread(data, device=args.device, precision=precision, runs=args.runs,
                                steps=args.steps)  # fmt: skip
                 except Exception as err:  # a mode Warp cannot apply to some kernel: report it, go on
                     print(f"| {name} | {precision} | {mode} | error: {type(err).__name__}: {err} |||||||")

@@ -23,6 +23,11 @@ speed)
         timeout 60 python3 -m warp_rsph.cli bench --device cuda:0 --precision $prec --dim 3 --cells 256 \
             --neighbours lattice 2>&1 | tail -3
     done
+    echo "== remeshing sums: atomic scatter against gather (deterministic)"
+    timeout 60 python3 -m warp_rsph.cli bench --device cuda:0 --dim 2 --cells 2048 --neighbours lattice \
+        --remesh-sums scatter gather 2>&1 | tail -4
+    timeout 90 python3 -m warp_rsph.cli bench --device cuda:0 --dim 3 --cells 256 --neighbours lattice \
+        --remesh-sums scatter gather 2>&1 | tail -4
     timeout 60 python3 benchmarks/compare_warp_sph.py --device cuda:0
     echo "== IB cost (2D cylinder 1536 x 768, 3D sphere)"
     timeout 60 python3 benchmarks/ib_cost.py --device cuda:0 --scene cylinder --cells 1536 768 --set time.dt=none \

@@ -129,6 +129,76 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             else:
                 wp.atomic_add(node_drho, p, -rho0)
 
+    @wp.func
+    def gather_weight(k: int, delta: dtype) -> dtype:
+        """The weight the scatter gives the node k steps from a particle's home (0 outside its 4 nodes): the
+        same M4' evaluation, so that gather and scatter differ only in the order of the sums."""
+        base = int(0)
+        if wp.isfinite(delta):
+            base = int(wp.floor(wp.clamp(delta, dtype(-1.0e6), dtype(1.0e6)))) - 1
+        else:
+            return delta  # NaN in, NaN out (as the scatter spreads it)
+        if k < base or k > base + 3:
+            return dtype(0.0)
+        return sf.m4p_offset(k, delta)
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def remesh_gather_m4p(
+        n: wp.vec3i,
+        inv_h: dtype,
+        rho0: dtype,
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        drho0: wp.array(dtype=dtype),
+        eps_v: wp.array(dtype=dtype),
+        node_drho: wp.array(dtype=dtype),
+        node_mom: wp.array(dtype=vec),
+        node_dvol: wp.array(dtype=dtype),
+    ):
+        """The scatter's sums (Eq. 16), formed per node from the particles of the 5^d nodes around it: no
+        atomics, a fixed order of summation, so CUDA runs are reproducible bit for bit. Exact for displacements
+        under one cell (the scene's max_displacement is at most 0.5 h); the scatter handles any displacement."""
+        j = wp.tid()
+        cj = lf.lattice_coords(j, n)
+        acc_drho = dtype(0.0)
+        acc_dvol = dtype(0.0)
+        acc_mom = vec()
+        kz = 1
+        if wp.static(dim == 3):
+            kz = 5
+        for c in range(kz):
+            oz = 0
+            if wp.static(dim == 3):
+                oz = c - 2
+            for b in range(5):
+                for a in range(5):
+                    o = wp.vec3i(a - 2, b - 2, oz)
+                    p = lf.neighbour_index_any(cj, o, n)
+                    dp = d[p] * inv_h
+                    # node j sits -o steps from particle p's home node
+                    w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
+                    if wp.static(dim == 3):
+                        w = w * gather_weight(-o[2], dp[2])
+                    w_minus_delta = w
+                    if o[0] == 0 and o[1] == 0 and o[2] == 0:
+                        ez = dtype(0.0)
+                        if wp.static(dim == 3):
+                            ez = sf.m4p_defect0(dp[2])
+                        w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
+                    if w != dtype(0.0) or w_minus_delta != dtype(0.0):
+                        dr = drho0[p]
+                        acc_mom += w * ((rho0 + dr) * u[p])
+                        if wp.static(eq17):
+                            ev = eps_v[p]
+                            acc_drho += (dr - rho0 * ev) * w
+                            acc_dvol += ev * w + w_minus_delta
+                        else:
+                            acc_drho += dr * w + rho0 * w_minus_delta
+        node_drho[j] = acc_drho
+        node_mom[j] = acc_mom
+        if wp.static(eq17):
+            node_dvol[j] = acc_dvol
+
     @wp.kernel(module="unique", enable_backward=False)
     def remesh_finalize(
         rho0: dtype,
@@ -266,5 +336,6 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     k = Kernels()
     k.remesh_scatter_m4p, k.remesh_finalize, k.interpolate_m4p = remesh_scatter_m4p, remesh_finalize, interpolate_m4p
     k.remesh_finalize_filtered, k.remesh_clear = remesh_finalize_filtered, remesh_clear
+    k.remesh_gather_m4p = remesh_gather_m4p
     k.eq17 = eq17
     return k

@@ -194,3 +194,54 @@ def test_float32_remesh_keeps_small_density_perturbation(device, dim, n, scheme)
     assert err < 1e-3, f"float32 density perturbation off by {err:.2e} relative"
     u_err = np.abs(f32["u"] - ref["u"]).max() / np.abs(ref["u"]).max()
     assert u_err < 1e-3, f"float32 velocity off by {u_err:.2e} relative"
+
+
+@pytest.mark.parametrize("dim, n", [(2, 20), (3, 10)])
+@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17"])
+@pytest.mark.parametrize("filtered", [False, True], ids=["plain", "filtered"])
+def test_gather_equals_scatter(device, dim, n, scheme, filtered):
+    """``numerics.remesh_sums = "gather"`` forms the same sums per node (no atomics) as the scatter per particle:
+    equal to float64 rounding, with displacements up to the scene's largest (0.5 h), across the periodic faces,
+    with volume strain (Eq. 17) and with the filter."""
+    sims = {}
+    rng = np.random.default_rng(7 + dim)
+    for sums in ("scatter", "gather"):
+        scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d").replace(
+            **{"domain.cells": [n] * dim, "numerics.remesh": scheme, "numerics.remesh_sums": sums}
+        )
+        sims[sums] = wr.Simulation(scene, device=device, precision="float64")
+    lat = sims["scatter"].state.lattice
+    X = lat.node_positions()
+    d = rng.uniform(-0.5 * lat.h, 0.5 * lat.h, X.shape)
+    u = rng.normal(size=X.shape)
+    drho = rng.uniform(-0.05, 0.05, lat.count)
+    eps = rng.uniform(-0.05, 0.05, lat.count)
+    out = {}
+    for sums, sim in sims.items():
+        sim.state.set(d=d, u=u, drho0=drho, eps_v=eps)
+        sim.solver.remesh(filtered=filtered)
+        out[sums] = read(sim.state)
+        assert sim.solver.launch_counts[f"remesh_{sums}_m4p"] == 1
+    assert np.abs(out["scatter"]["drho0"] - drho).max() > 1e-3  # the remesh moved something
+    np.testing.assert_allclose(out["gather"]["drho0"], out["scatter"]["drho0"], rtol=0, atol=1e-14)
+    scale = np.abs(out["scatter"]["u"]).max()  # order-of-summation rounding, relative to the largest velocity
+    np.testing.assert_allclose(out["gather"]["u"], out["scatter"]["u"], rtol=0, atol=1e-13 * scale)
+    assert np.all(out["gather"]["d"] == 0.0) and np.all(out["gather"]["eps_v"] == 0.0)
+
+
+def test_gather_runs_are_bit_identical_and_match_scatter(device):
+    """A Taylor-Green run with gathered remeshing: bit-identical on repeat (on CUDA too: no atomics in the step of
+    a body-free scene), and within float32 rounding of the scattered run."""
+    def run(sums):
+        scene = wr.load_scene("taylor-green").replace(
+            **{"domain.cells": [32, 32], "numerics.remesh_sums": sums, "time.t_end": 0.02, "output.fields_every": None}
+        )
+        sim = wr.Simulation(scene, device=device, precision="float32")
+        sim.run()
+        return sim.velocities(), sim.densities()
+
+    u1, r1 = run("gather")
+    u2, r2 = run("gather")
+    assert np.array_equal(u1, u2) and np.array_equal(r1, r2)
+    u3, _ = run("scatter")
+    assert np.abs(u1 - u3).max() < 1e-5 * np.abs(u3).max()

@@ -18,7 +18,8 @@ from .simulation import Simulation
 
 
 def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice", precision: str | None = None,
-              integrator: str = "rk2", repeats: int = 5, steps: int = 10) -> dict:  # fmt: skip
+              integrator: str = "rk2", repeats: int = 5, steps: int = 10,
+              remesh_sums: str = "scatter") -> dict:  # fmt: skip
     """Median seconds per step of a ``cells^dim`` periodic Taylor-Green scene."""
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
     scene = base.replace(**{
@@ -26,6 +27,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "numerics.neighbours": neighbours,
         "time.integrator": integrator,
         "numerics.precision": precision,
+        "numerics.remesh_sums": remesh_sums,
     })  # fmt: skip
     sim = Simulation(scene, device=device)
     sim.step(2)  # compile, capture
@@ -45,6 +47,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "neighbours": neighbours,
         "precision": sim.precision,
         "integrator": integrator,
+        "remesh_sums": remesh_sums,
         "offsets": int(sim.solver.offsets.shape[0]),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -55,14 +58,16 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
 
 
 def format_table(rows: list[dict]) -> str:
-    head = "| device | dim | lattice | particles | neighbours | precision | RK | ms/step | particle-updates/s |"
-    sep = "|---|---|---|---|---|---|---|---|---|"
+    head = ("| device | dim | lattice | particles | neighbours | remesh sums | precision | RK | ms/step "
+            "| particle-updates/s |")
+    sep = "|---|---|---|---|---|---|---|---|---|---|"
     lines = [head, sep]
     for r in rows:
         lattice = "x".join([str(r["cells"])] * r["dim"])
         lines.append(
             f"| {r['device']} ({r['device_name']}) | {r['dim']} | {lattice} | {r['particles']:,} | {r['neighbours']} "
-            f"| {r['precision']} | {r['integrator']} | {r['ms_per_step']:.3f} | {r['updates_per_s']:.3e} |"
+            f"| {r.get('remesh_sums', 'scatter')} | {r['precision']} | {r['integrator']} | {r['ms_per_step']:.3f} "
+            f"| {r['updates_per_s']:.3e} |"
         )
     return "\n".join(lines)
 
@@ -75,6 +80,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--neighbours", nargs="+", default=["lattice", "hashgrid"], choices=["lattice", "hashgrid"])
     p.add_argument("--precision", default=None, choices=["float32", "float64"])
     p.add_argument("--integrator", default="rk2", choices=["euler", "rk2", "rk4"])
+    p.add_argument("--remesh-sums", nargs="+", default=["scatter"], choices=["scatter", "gather"],
+                   help="remeshing by atomic scatter or by gather (deterministic); both: a side-by-side table")
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
     p.add_argument("--kernels", action="store_true",
@@ -133,6 +140,8 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     row("eval_momentum_rhs (lattice)", sv.eval_momentum_rhs, n * s * (3 * dim + 3))
     row("rk_stage_update", lambda: sv.rk_stage_update(0, 0.0), n * s * (5 * dim + 3))
     row("remesh (scatter + finalize)", sv.remesh, n * s * (2 * dim + 2 + 2 * nodes * (dim + 1) + 4 * dim + 4))
+    gs = Simulation(scene.replace(**{"numerics.remesh_sums": "gather"}), device=device, graph=False)
+    row("remesh (gather + finalize)", gs.solver.remesh, n * s * (2 * dim + 2 + (dim + 1) + 4 * dim + 4))
     hs = Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device=device, graph=False)
     row("hash_grid_build", hs.solver.build_neighbours, n * s * 3 * 4)
     row("eval_divergence (hashgrid)", hs.solver.eval_divergence, n * s * (2 * dim + 2))
@@ -184,10 +193,12 @@ def main(args: argparse.Namespace) -> list[dict]:
                 cells = [64, 128] if dim == 2 else [16, 32]
         for n in cells:
             for nb in args.neighbours:
-                row = time_step(dim=dim, cells=n, device=str(device), neighbours=nb, precision=args.precision,
-                                integrator=args.integrator, repeats=args.repeats, steps=args.steps)  # fmt: skip
-                rows.append(row)
-                print(f"  {dim}D {n}^{dim} {nb:8s} {row['ms_per_step']:9.3f} ms/step  "
-                      f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
+                for sums in getattr(args, "remesh_sums", ["scatter"]):
+                    row = time_step(dim=dim, cells=n, device=str(device), neighbours=nb, precision=args.precision,
+                                    integrator=args.integrator, repeats=args.repeats, steps=args.steps,
+                                    remesh_sums=sums)  # fmt: skip
+                    rows.append(row)
+                    print(f"  {dim}D {n}^{dim} {nb:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
+                          f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
     print(format_table(rows))
     return rows

@@ -124,6 +124,7 @@ class Solver:
             else wp.empty(0, dtype=dtype, device=device)
         )
         self.filter_every = scene.effects.filter_every
+        self.remesh_gather = scene.numerics.remesh_sums == "gather"
 
         # optional effects: nothing below exists unless the scene asks for it
         self.lattice_offsets = self.offsets
@@ -212,7 +213,7 @@ class Solver:
         s = self.state
         k = self.remesh_k
         self.launch(
-            k.remesh_scatter_m4p,
+            k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p,
             dim=s.count,
             inputs=[self.n, self.inv_h, self.rho0, s.d, s.u, s.drho0, s.eps_v],
             outputs=[self.node_drho, self.node_mom, self.node_dvol],
@@ -224,7 +225,8 @@ class Solver:
             else [self.rho0, self.node_drho, self.node_mom, self.node_dvol],
             outputs=[s.d, s.u, s.drho0, s.eps_v],
         )
-        if filtered:  # the filtered finalisation reads neighbours, so it cannot clear as it goes
+        if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
+            # overwrites the node sums, so it needs no clearing
             self.launch(k.remesh_clear, dim=s.count, inputs=[self.node_drho, self.node_mom, self.node_dvol])
 
     def exchange_halo(self, arrays) -> None:
