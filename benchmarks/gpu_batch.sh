@@ -13,7 +13,7 @@ OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u
 fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 \
     --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -1; }
-case "$1" in
+case "${1:-}" in
 speed)
     timeout 60 python3 -m warp_rsph.cli bench --device cuda:0 --kernels --dim 2 --cells 2048
     timeout 60 python3 -m warp_rsph.cli bench --device cuda:0 --kernels --dim 3 --cells 256
@@ -35,7 +35,7 @@ speed)
     timeout 60 python3 benchmarks/ib_cost.py --device cuda:0 --scene sphere --integrator rk2
     ;;
 memory)
-    python3 benchmarks/largest_lattice.py --device cuda:0 --cells 768 896 960 --timeout 110 --json "$OUT/largest.jsonl"
+    python3 benchmarks/largest_lattice.py --device cuda:0 --cells 896 960 --timeout 90 --json "$OUT/largest.jsonl"
     ;;
 channel)
     echo "== poiseuille (paper setup, t = 70)"
@@ -67,7 +67,7 @@ falling)
     done
     ;;
 accuracy)
-    mkdir -p /tmp/ac-cyl; [ -f "$OUT/../results.jsonl" ] || true
+    mkdir -p /tmp/ac-cyl
     timeout 280 python3 -m warp_rsph.cli study accuracy-cost --case cylinder --device cuda:0 --out /tmp/ac-cyl \
         2>&1 | tail -25
     cp -r /tmp/ac-cyl "$OUT/"

@@ -4,7 +4,7 @@ Prints particle-updates per second (particles / wall seconds per step): the medi
 batches of steps, after a warm-up that compiles the kernels (and captures the CUDA graph).
 
     warp-rsph bench --device cuda:0 --dim 3 --cells 64 128 256
-    python benchmarks/bench_step.py --device cpu --dim 2 --cells 64 128
+    warp-rsph bench --device cpu --dim 2 --cells 64 128
 """
 
 import argparse

@@ -9,6 +9,7 @@
 
 import argparse
 import json
+import math
 import shutil
 import sys
 import warnings
@@ -138,7 +139,7 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
 
     t_end = scene.time.t_end
     say = (lambda *a, **k: None) if args.quiet or not root else print
-    steps = max(0, round(t_end / sim.dt) - sim.step_count)
+    steps = max(0, math.ceil(t_end / sim.dt - 1e-9) - sim.step_count)  # as Simulation.run
     start = f"from step {sim.step_count} (t = {sim.time:.6g}) " if args.restart else ""
     where = f"{comm.Get_size()} ranks ({sim.device} on rank 0)" if comm is not None else str(sim.device)
     say(f"scene {scene.name}: {scene.domain.dim}D, {scene.domain.particle_count:,} particles, dt = {sim.dt:.4g}, "

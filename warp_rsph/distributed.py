@@ -248,9 +248,15 @@ class GatheredOutputs:
         self.outputs = None
         cadences = None
         if self.part.rank == 0:
+            import warnings
+
+            from .scene import StabilityWarning, UnsafeSceneWarning
             from .simulation import Simulation
 
-            self.view = Simulation(sim.scene, device="cpu", precision=sim.precision, unsafe=sim.unsafe, graph=False)
+            with warnings.catch_warnings():  # the rank's own Simulation has warned already
+                warnings.simplefilter("ignore", (StabilityWarning, UnsafeSceneWarning))
+                self.view = Simulation(sim.scene, device="cpu", precision=sim.precision, unsafe=sim.unsafe,
+                                       graph=False)  # fmt: skip
         self.sync()
         if self.part.rank == 0:
             from .outputs import Outputs

@@ -388,6 +388,107 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
     return res
 
 
+def rotating_body(*, cells: int = 32, diameter: float = 0.375, surface_speed: float = 3.0, mach: float = 0.1,
+                  reynolds: float = 100.0, t_end: float = 0.1, ghost_density: bool = False, device=None,
+                  precision=None) -> CaseResult:
+    """A cylinder spun up impulsively about its axis (``motion = "prescribed"``, angular velocity Omega with
+    Omega R = ``surface_speed`` U) in a periodic box of fluid at rest.
+
+    Checks: the enclosed fluid (farther than 2 h inside) turns rigidly to within 2 Omega dt of Omega R (the interior
+    forcing sets Omega x r at every stage, but a step moves the particles along straight lines through the angle
+    Omega dt, and the remeshing of that chord instead of the arc leaves an O(Omega dt) error); the net force on the
+    body stays below 5% of the scale rho (Omega R)^2 d (a spinning cylinder in fluid at rest feels a torque but, by
+    symmetry, no force: what remains is the lattice's asymmetry at d = 12 h); with ``ghost_density`` off mass is
+    conserved to rounding (plain M4'; the ghost densities re-assign the density inside the body every step and
+    drift the mass, measured 3.2e-3 over t = 0.1 here, so the check runs without them); the density stays within
+    rho0 (1 +- 2 Omega R / c0) and no fluid moves faster than 1.5 Omega R (the wall speed plus the overshoot of an
+    impulsive start); all finite.
+    """
+    res = CaseResult("rotating body", dict(cells=cells, surface_speed=surface_speed, mach=mach, t_end=t_end,
+                                           ghost_density=ghost_density))  # fmt: skip
+    radius = 0.5 * diameter
+    omega = surface_speed / radius
+    data = {"name": "rotating-body", "domain": {"dim": 2, "cells": [cells, cells]},
+            "fluid": {"reynolds": reynolds, "mach": mach}, "initial": {"kind": "rest"},
+            "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": diameter, "motion": "prescribed",
+                        "angular_velocity": [omega]}],
+            "effects": {"ghost_density": ghost_density},
+            "time": {"t_end": t_end}, "numerics": {"remesh": "m4p"}, "output": {"diagnostics_every": 1}}  # fmt: skip
+    sim = _new(data, device=device, precision=precision)
+    h = sim.scene.domain.h
+    r = sim.state.lattice.node_positions() - 0.5
+    enclosed = np.linalg.norm(r, axis=1) < radius - 2.0 * h
+    rigid = omega * np.stack([-r[:, 1], r[:, 0]], axis=1)
+    track = {"slip": 0.0, "drho": 0.0}
+
+    def watch(s):
+        u = s.velocities()
+        track["slip"] = max(track["slip"], float(np.max(np.linalg.norm(u[enclosed] - rigid[enclosed], axis=1))))
+        track["drho"] = max(track["drho"], float(np.max(np.abs(s.densities() - 1.0))))
+
+    _run(sim, res, watch)
+    hist = sim.history_arrays()
+    c0 = sim.scene.fluid.sound_speed
+    forces = hist["body_force"][:, 0, :2]
+    scale = sim.scene.fluid.density * surface_speed**2 * diameter
+    res.numbers.update(max_speed=float(np.max(hist["max_speed"])), slip=track["slip"], max_drho=track["drho"],
+                       max_force=float(np.max(np.linalg.norm(forces, axis=1))))  # fmt: skip
+    res.checks += [
+        Check("enclosed slip / (Omega R)", track["slip"] / surface_speed, 2.0 * omega * sim.dt,
+              why="straight-line step through the angle Omega dt"),
+        Check("max |F| / (rho (Omega R)^2 d)", res.numbers["max_force"] / scale, 0.05, why="no net force by symmetry"),
+        Check("max |rho - rho0| / rho0", track["drho"], 2.0 * surface_speed / c0, why="start-up pulse, x 2"),
+        Check("max speed / (Omega R)", res.numbers["max_speed"] / surface_speed, 1.5, why="wall speed + overshoot"),
+        Check("force finite at every step", float(np.all(np.isfinite(forces))), 1.0, ">=", why="no blow-up"),
+    ]
+    res.numbers["mass_drift"] = _relative_mass_drift(hist)
+    if not ghost_density:
+        res.checks.append(Check("mass drift", res.numbers["mass_drift"], 1e-12, why="plain M4' conserves mass"))
+    return res
+
+
+def fast_swimmer(*, period: float = 0.5, cells: tuple[int, int] = (128, 64), t_end: float = 0.1, device=None,
+                 precision=None) -> CaseResult:
+    """The coupled 2D swimmer at twice the paper's tail-beat frequency (``period`` = T / 2 by default) on a coarse
+    lattice (h = 1/64 in a 2 x 1 box), from rest, with the moving frame: the deformation velocities and the start-up
+    transient are twice the paper's.
+
+    Checks: finite; mass drift under 1e-3 (Eq. 17 remeshing with ghost densities; the coupled runs measured 6e-5 at
+    the paper's period); the fastest fluid particle under 3 times the fastest point of the body's deformation (the
+    fluid is driven by the body; the deformation's peak speed is taken from the swimmer's own table); the swimmer's
+    speed under the same bound; the density within rho0 (1 +- 2 V_max / c0)."""
+    from .scene import load_scene
+    from .swimmer import SwimmerShape, SwimmerTable
+
+    res = CaseResult("fast swimmer", dict(period=period, cells=list(cells), t_end=t_end))
+    scene = load_scene("swimmer-2d").replace(**{
+        "domain.cells": list(cells), "domain.length": [2.0, 1.0], "bodies.0.center": [1.0, 0.5],
+        "bodies.0.period": period, "output.diagnostics_every": 5, "time.t_end": t_end, "output.fields_every": None,
+    })  # fmt: skip
+    sim = Simulation(scene, device=device, precision=precision)
+    tab = SwimmerTable(SwimmerShape(length=scene.bodies[0].length, period=period), 2, scene.domain.h)
+    v_max = max(float(np.max(np.linalg.norm(tab.interpolate(t)[1], axis=1))) for t in np.linspace(0, period, 33))
+    track = {"drho": 0.0}
+
+    def watch(s):
+        track["drho"] = max(track["drho"], float(np.max(np.abs(s.densities() - 1.0))))
+
+    _run(sim, res, watch)
+    hist = sim.history_arrays()
+    c0 = scene.fluid.sound_speed
+    swim_speed = float(np.max(np.linalg.norm(hist["swimmer_velocity"], axis=1)))
+    res.numbers.update(v_max=v_max, max_speed=float(np.max(hist["max_speed"])), swimmer_speed=swim_speed,
+                       max_drho=track["drho"])  # fmt: skip
+    res.checks += [
+        Check("non-finite values", float(np.max(hist["nonfinite"])), 0.0, why="no blow-up"),
+        Check("mass drift", _relative_mass_drift(hist), 1e-3, why="Eq. 17 + ghost densities, measured 6e-5 at T"),
+        Check("max fluid speed / V_max", res.numbers["max_speed"] / v_max, 3.0, why="driven by the body"),
+        Check("swimmer speed / V_max", swim_speed / v_max, 3.0, why="driven by its own deformation"),
+        Check("max |rho - rho0| / rho0", track["drho"], 2.0 * v_max / c0, why="pulse of the start, x 2"),
+    ]
+    return res
+
+
 # --- long runs, disorder, precision ---------------------------------------------------------------------------------
 def long_periodic(*, steps: int = 15000, cells: int = 16, reynolds: float = 100.0, mach: float = 0.2,
                   remesh: str = "m4p", every: int = 100, device=None, precision=None) -> CaseResult:  # fmt: skip

@@ -315,6 +315,14 @@ class Scene(_Model):
         return self
 
     @model_validator(mode="after")
+    def _step_fits_the_neighbour_table(self):
+        if self.time.cfl_advective > self.numerics.max_displacement:
+            raise ValueError(f"time.cfl_advective = {self.time.cfl_advective} exceeds numerics.max_displacement = "
+                             f"{self.numerics.max_displacement}: particles could move beyond the neighbour table "
+                             "in a step")  # fmt: skip
+        return self
+
+    @model_validator(mode="after")
     def _moving_frame_needs_swimmer(self):
         if self.effects.moving_frame and not any(b.kind == "swimmer" for b in self.bodies):
             raise ValueError("effects.moving_frame needs a free swimmer (the domain follows it along x)")
@@ -602,6 +610,8 @@ def load_scene(source: str | Path) -> Scene:
         if str(source) in builtin_scenes():
             return scene_from_dict(tomllib.loads(_builtin_text(str(source))))
         raise SceneError(f"scene '{source}' is neither a file nor a built-in scene ({', '.join(builtin_scenes())})")
+    if path.is_dir():
+        raise SceneError(f"{path} is a folder, not a scene TOML file")
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
@@ -610,6 +620,8 @@ def load_scene(source: str | Path) -> Scene:
         raise SceneError(f"{path}: not valid TOML: not UTF-8 text ({err.reason} at byte {err.start})") from None
     except RecursionError:
         raise SceneError(f"{path}: not valid TOML: nested too deeply") from None
+    except OSError as err:
+        raise SceneError(f"{path}: cannot be read: {err.strerror}") from None
     return scene_from_dict(data)
 
 

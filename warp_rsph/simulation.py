@@ -96,27 +96,33 @@ class Simulation:
 
     def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
                  graph: bool | None = None, unsafe: bool = False, comm=None):  # fmt: skip
+        if not isinstance(scene, Scene):
+            raise TypeError(f"Simulation needs a Scene (warp_rsph.load_scene(name)), got {type(scene).__name__}")
         wp.init()
         reasons = scene.unsafe_reasons()
         if reasons and not unsafe:
             raise SceneError(f"{reasons[0]}; pass --unsafe (Simulation(unsafe=True)) to run anyway")
-        for reason in reasons:
-            warnings.warn(f"unsafe: {reason}", UnsafeSceneWarning, stacklevel=2)
-        for reason in scene.stability_warnings():
-            warnings.warn(reason, StabilityWarning, stacklevel=2)
+        if reasons and scene.numerics.remesh_sums == "gather":
+            # beyond the limits a particle may move a cell or more in a step, which the gather would lose
+            raise SceneError(f"numerics.remesh_sums = 'gather' needs a scene within its limits ({reasons[0]}); "
+                             "use the scatter (the default) with --unsafe")  # fmt: skip
+        if comm is None or comm.Get_rank() == 0:  # several ranks: one warning, not one per rank
+            for reason in reasons:
+                warnings.warn(f"unsafe: {reason}", UnsafeSceneWarning, stacklevel=2)
+            for reason in scene.stability_warnings():
+                warnings.warn(reason, StabilityWarning, stacklevel=2)
         self.unsafe = bool(unsafe)
         self.scene = scene
-        self.device = wp.get_device(device)
+        try:
+            self.device = wp.get_device(device)
+        except (ValueError, RuntimeError) as err:
+            known = ", ".join(d.alias for d in wp.get_devices())
+            raise SceneError(f"device {device!r}: {err} (this machine has: {known})") from None
         precision = precision or scene.numerics.precision or ("float64" if self.device.is_cpu else "float32")
         if precision not in _DTYPES:
             raise SceneError(f"precision must be 'float32' or 'float64', got {precision!r}")
         self.precision = precision
         self.dtype = _DTYPES[precision]
-        if scene.time.cfl_advective > scene.numerics.max_displacement:
-            raise SceneError(
-                f"time.cfl_advective = {scene.time.cfl_advective} exceeds numerics.max_displacement = "
-                f"{scene.numerics.max_displacement}: particles could move beyond the neighbour table in a step"
-            )
         self.dt = scene.time_step(unsafe=unsafe)
         if scene.time.dt is None:  # land on t_end exactly
             self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
@@ -134,7 +140,8 @@ class Simulation:
             self._totals_kernel = totals_kernel(scene.domain.dim, self.dtype)
         self.time = 0.0
         self.step_count = 0
-        self.wall_time = 0.0
+        self.wall_time = 0.0  # [s] stepping, without the one-off compilation and graph capture (setup_time)
+        self.setup_time = 0.0
         self.use_graph = self.device.is_cuda if graph is None else bool(graph)
         if self.partition is not None:  # the step holds host MPI exchanges
             self.use_graph = False
@@ -169,9 +176,13 @@ class Simulation:
                 filtered = self._filtered_next()
                 if self.use_graph:
                     graph = self._graphs.get(filtered)
-                    if graph is None:
+                    if graph is None:  # one-off: compile/load the kernels and capture; not stepping time
+                        s0 = _time.perf_counter()
                         self._load_modules()
                         graph = self._capture(filtered)
+                        wp.synchronize_device(self.device)
+                        self.setup_time += _time.perf_counter() - s0
+                        t0 += _time.perf_counter() - s0
                     wp.capture_launch(graph)
                 else:
                     self.solver.step(self.dt, filtered=filtered)
@@ -215,6 +226,8 @@ class Simulation:
         with the guard off, a non-finite value in a diagnostics record raises it with the failed state left in place.
         """
         t_end = self.scene.time.t_end if t_end is None else float(t_end)
+        if not math.isfinite(t_end):
+            raise ValueError(f"t_end must be a finite time, got {t_end}")
         total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
         every = self.scene.output.diagnostics_every
         guard = self.guard

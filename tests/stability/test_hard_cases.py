@@ -100,3 +100,16 @@ def test_a_check_can_fail():
         r = hc.taylor_green_mach(mach=0.5, cells=16, t_end=0.05, device="cpu")
     r.checks.append(hc.Check("impossible", 1.0, 0.0))
     assert not r.ok
+
+
+def test_rapidly_rotating_body():
+    """A cylinder (d = 12 h) spun up impulsively to a surface speed of 3 U (flow Mach 0.3) in fluid at rest: the
+    interior turns rigidly, no net force, mass exact, density and speed bounded."""
+    r = hc.rotating_body(cells=32, surface_speed=3.0, t_end=0.1, device="cpu")
+    assert_case(r)
+
+
+def test_swimmer_at_twice_the_tail_beat_frequency():
+    """The coupled 2D swimmer at T / 2 (h = 1/64): finite, mass conserved, speeds bounded by its deformation."""
+    r = hc.fast_swimmer(period=0.5, t_end=0.1, device="cpu")
+    assert_case(r)
