@@ -245,3 +245,24 @@ def test_gather_runs_are_bit_identical_and_match_scatter(device):
     assert np.array_equal(u1, u2) and np.array_equal(r1, r2)
     u3, _ = run("scatter")
     assert np.abs(u1 - u3).max() < 1e-5 * np.abs(u3).max()
+
+
+def test_gather_matches_scatter_with_a_body_and_open_boundaries():
+    """A cylinder between inflow and outflow image layers (IB forcing, level set, ghost densities, the filter): 20
+    RK4 steps with gathered and with scattered remeshing agree to float64 rounding amplified over the steps."""
+    def run(sums):
+        scene = wr.load_scene("cylinder").replace(**{
+            "domain.cells": [96, 48], "domain.length": [12.0, 6.0], "bodies.0.center": [4.0, 3.0],
+            "bodies.0.diameter": 1.0, "time.dt": None, "effects.filter_every": 5, "boundaries.ramp_time": 0.0,
+            "numerics.remesh_sums": sums, "output.diagnostics_every": 5,
+        })  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        sim.step(20)
+        return sim.velocities(), sim.densities(), sim.solver.bodies.forces()
+
+    ug, rg, fg = run("gather")
+    us, rs, fs = run("scatter")
+    assert np.abs(us).max() > 0.1  # the inflow has started
+    assert np.abs(ug - us).max() < 1e-11 * np.abs(us).max()
+    assert np.abs(rg - rs).max() < 1e-11
+    assert np.abs(fg - fs).max() < 1e-10 * max(np.abs(fs).max(), 1e-300)
