@@ -34,8 +34,11 @@ wp.synchronize_device(d)
 step = (time.perf_counter() - t0) / 2
 finite = sim.totals()["nonfinite"] == 0
 used = wp.get_mempool_used_mem_high(d) if d.is_cuda else 0
+st = sim.state
+counted = sum(a.capacity for a in (st.d, st.u, st.drho0, st.eps_v)) + sim.solver.allocated_bytes()
 print(json.dumps({"cells": cells, "particles": sim.state.count, "mem_high_bytes": used,
-                  "bytes_per_particle": used / sim.state.count, "step_s": step, "build_s": build,
+                  "bytes_per_particle": used / sim.state.count, "counted_bytes_per_particle": counted / sim.state.count,
+                  "step_s": step, "build_s": build,
                   "updates_per_s": sim.state.count / step, "finite": bool(finite), "device": d.name,
                   "total_mem": getattr(d, "total_memory", 0), "precision": sim.precision}))
 """
@@ -49,24 +52,26 @@ def main():
     p.add_argument("--timeout", type=float, default=120.0)
     p.add_argument("--json", default=None)
     args = p.parse_args()
-    print("| lattice | particles | memory high-water GB | bytes/particle | step s | particle-updates/s | result |")
-    print("|---|---|---|---|---|---|---|")
+    print("| lattice | particles | memory high-water GB | bytes/particle | counted bytes/particle | step s "
+          "| particle-updates/s | result |")
+    print("|---|---|---|---|---|---|---|---|")
     for n in args.cells:
         t0 = time.perf_counter()
         try:
             r = subprocess.run([sys.executable, "-c", CHILD, str(n), args.device, args.precision],
                                capture_output=True, text=True, timeout=args.timeout)
         except subprocess.TimeoutExpired:
-            print(f"| {n}^3 | {n**3:,} | | | | | timeout after {args.timeout:.0f} s |")
+            print(f"| {n}^3 | {n**3:,} | | | | | | timeout after {args.timeout:.0f} s |")
             continue
         lines = [s for s in r.stdout.splitlines() if s.startswith("{")]
         if r.returncode != 0 or not lines:
             err = (r.stderr.strip().splitlines() or ["?"])[-1][:120]
-            print(f"| {n}^3 | {n**3:,} | | | | | failed ({time.perf_counter() - t0:.0f} s): {err} |")
+            print(f"| {n}^3 | {n**3:,} | | | | | | failed ({time.perf_counter() - t0:.0f} s): {err} |")
             continue
         res = json.loads(lines[-1])
         print(f"| {n}^3 | {res['particles']:,} | {res['mem_high_bytes'] / 1e9:.1f} | {res['bytes_per_particle']:.1f} "
-              f"| {res['step_s']:.3f} | {res['updates_per_s']:.3e} | {'ok' if res['finite'] else 'non-finite'} |")
+              f"| {res['counted_bytes_per_particle']:.1f} | {res['step_s']:.3f} | {res['updates_per_s']:.3e} "
+              f"| {'ok' if res['finite'] else 'non-finite'} |")
         if args.json:
             with open(args.json, "a") as f:
                 f.write(json.dumps(res) + "\n")
