@@ -152,3 +152,68 @@ def test_run_writes_body_prims(tmp_path):
     assert len(particles) == 1
     assert times == particles[0].GetAttribute("points").GetTimeSamples()  # one body pose per particle frame
     assert len(times) >= 3
+
+
+def test_moving_body_and_swimmer_poses_follow_the_motion(tmp_path):
+    """A prescribed rotating and translating cylinder: its world-space mesh at each USD frame is the body turned by
+    Omega t about its centre moved by U t. The swimmer: its boundary points every frame (a deforming mesh), equal to
+    the IB's points at the last frame, and a 3D swimmer's surface is a closed triangle mesh."""
+    from pxr import Usd, UsdGeom
+
+    import warp_rsph as wr
+    from warp_rsph.outputs import Outputs, swimmer_faces
+    from warp_rsph.swimmer import SwimmerShape, SwimmerTable
+
+    omega, speed = 4.0, 0.5
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [24, 24]}, "initial": {"kind": "rest"},
+        "bodies": [{"kind": "cylinder", "name": "cyl", "center": [0.4, 0.5], "diameter": 0.3, "motion": "prescribed",
+                    "velocity": [speed, 0.0], "angular_velocity": [omega]}],
+        "time": {"t_end": 0.02}, "output": {"usd_every": 5, "diagnostics_every": 5},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu")
+    outputs = Outputs(sim, tmp_path / "cyl")
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    stage = Usd.Stage.Open(str(tmp_path / "cyl" / "stage.usda"))
+    prim = stage.GetPrimAtPath("/World/Bodies/cyl")
+    rest = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get(), dtype=np.float64)  # body frame
+    codes = prim.GetAttribute("xformOp:transform").GetTimeSamples()
+    assert len(codes) >= 3
+    scale = stage.GetRootLayer().customLayerData["warp_rsph:time_scale"]
+    for code in codes:
+        t = code / scale
+        m = np.asarray(prim.GetAttribute("xformOp:transform").Get(code))  # row-vector convention
+        world = np.c_[rest, np.ones(len(rest))] @ m
+        c, s = np.cos(omega * t), np.sin(omega * t)
+        expect = rest[:, :2] @ np.array([[c, s], [-s, c]]) + [0.4 + speed * t, 0.5]
+        np.testing.assert_allclose(world[:, :2], expect, atol=1e-6)
+
+    swim = wr.load_scene("swimmer-2d").replace(**{
+        "domain.cells": [64, 32], "domain.length": [2.0, 1.0], "bodies.0.center": [1.0, 0.5], "time.t_end": 0.01,
+        "output.usd_every": 4, "output.diagnostics_every": 4, "numerics.precision": "float64",
+    })  # fmt: skip
+    sim = wr.Simulation(swim, device="cpu")
+    outputs = Outputs(sim, tmp_path / "swim")
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    stage = Usd.Stage.Open(str(tmp_path / "swim" / "stage.usda"))
+    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/World/Bodies/swimmer"))
+    codes = mesh.GetPointsAttr().GetTimeSamples()
+    assert len(codes) >= 2
+    first, last = (np.asarray(mesh.GetPointsAttr().Get(c), dtype=np.float64) for c in (codes[0], codes[-1]))
+    assert np.abs(last - first).max() > 1e-4  # it deforms
+    xb = sim.solver.bodies.xb.numpy()[: sim.solver.bodies.swimmer.n_points]
+    np.testing.assert_allclose(last[:, :2], xb[:, :2], atol=1e-6)
+    assert list(mesh.GetFaceVertexCountsAttr().Get()) == [len(xb)]  # the outline polygon
+
+    tab = SwimmerTable(SwimmerShape(), 3, 1.0 / 24.0)
+    tris = swimmer_faces(tab, 3)
+    assert tris.min() == 0 and tris.max() == tab.point_count - 1
+    assert np.all([len(set(t)) == 3 for t in tris.tolist()])
+    edges = {}
+    for t in tris.tolist():
+        for a, b in ((t[0], t[1]), (t[1], t[2]), (t[2], t[0])):
+            key = (min(a, b), max(a, b))
+            edges[key] = edges.get(key, 0) + 1
+    assert set(edges.values()) == {2}  # closed surface: every edge shared by two triangles

@@ -95,19 +95,69 @@ def usd_selection(sim, stride: int = 1, region=None) -> np.ndarray:
 
 
 def write_bodies_usd(sim, usd) -> None:
-    """Each body as a mesh at /World/Bodies/<name>: geometry once, a rigid transform per frame (identity while
-    bodies are fixed; moving bodies will pass their pose here)."""
+    """Each body at /World/Bodies/<name>. A fixed body: its mesh once, identity transform. A moving rigid body
+    (prescribed or free): its mesh once in the body frame and its pose (position, quaternion) every frame. The
+    swimmer: its boundary points every frame as a deforming mesh (2D: the outline polygon; 3D: the surface rings
+    stitched into triangles)."""
     from .bodies import body_mesh
 
+    bodies = sim.solver.bodies
+    motion = bodies.motion if bodies is not None else None
+    rigid = motion.state_numpy() if motion is not None and hasattr(motion, "rigid") else None
     for i, body in enumerate(sim.scene.bodies):
-        if body.kind == "swimmer":  # a deforming body has no fixed mesh to transform (not exported yet)
-            continue
         name = body.name or f"{body.kind}{i}"
+        if body.kind == "swimmer":
+            sw = bodies.swimmer
+            origin = np.asarray(sim.state.lattice.origin[: sim.state.lattice.dim])
+            points = bodies.xb.numpy().astype(np.float64)[: sw.n_points] + origin
+            faces = None if usd.has_body(name) else swimmer_faces(sw.table, sim.scene.domain.dim)
+            usd.write_body_frame(name, sim.time, points=points, faces=faces)
+            continue
+        if rigid is not None and body.motion != "fixed":
+            pose = (rigid["x"][i], rigid["q"][i])
+            if usd.has_body(name):
+                usd.write_body_frame(name, sim.time, transform=pose)
+            else:
+                points, faces = body_mesh(body, sim.scene.domain, sim.scene.domain.h)
+                x0 = np.zeros(3)
+                if body.kind == "wall":
+                    x0[body.axis] = body.position
+                else:
+                    x0[: len(body.center)] = body.center
+                usd.write_body_frame(name, sim.time, points=points - x0, faces=faces, transform=pose)
+            continue
         if usd.has_body(name):
             usd.write_body_frame(name, sim.time, transform=np.eye(4))
         else:
             points, faces = body_mesh(body, sim.scene.domain, sim.scene.domain.h)
             usd.write_body_frame(name, sim.time, points=points, faces=faces, transform=np.eye(4))
+
+
+def swimmer_faces(table, dim: int):
+    """Faces over the swimmer's boundary points (``SwimmerTable`` order). 2D: one polygon, the outline in its
+    counter-clockwise order. 3D: the points come in rings of equal s (nose to tail), each ordered by angle; the
+    band between two rings is stitched into triangles by walking both rings in angle."""
+    n = table.point_count
+    if dim == 2:
+        return np.arange(n)[None, :]
+    s = np.asarray(table.s[:n])
+    starts = np.flatnonzero(np.r_[True, s[1:] != s[:-1]])
+    rings = [np.arange(a, b) for a, b in zip(starts, np.r_[starts[1:], n], strict=True)]
+    tris = []
+    for ra, rb in zip(rings[:-1], rings[1:], strict=True):
+        na, nb = len(ra), len(rb)
+        i = j = 0
+        while i < na or j < nb:
+            # advance the ring whose next point comes first in angle (angles (k + 1/2) / n of a turn)
+            if j >= nb or (i < na and (i + 1.0) / na <= (j + 1.0) / nb):
+                tri = [ra[i % na], ra[(i + 1) % na], rb[j % nb]]
+                i += 1
+            else:
+                tri = [ra[i % na], rb[(j + 1) % nb], rb[j % nb]]
+                j += 1
+            if len(set(tri)) == 3:  # a one-point ring (nose, tail tip) makes a fan, not degenerate triangles
+                tris.append(tri)
+    return np.asarray(tris, dtype=np.int64)
 
 
 def run_attrs(sim) -> dict:
