@@ -17,6 +17,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
+from warp_rsph.outputs import stage_callback
 
 
 def main():
@@ -25,7 +26,9 @@ def main():
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--t-end", type=float, default=None)
     p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
-    p.add_argument("--headless", action="store_true")
+    p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
+    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path)")
+    p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     overrides = dict(wr.parse_override(s) for s in args.set)
@@ -35,7 +38,7 @@ def main():
     scene = wr.load_scene("falling-sphere").replace(**overrides)
     with wp.ScopedDevice(args.device):
         sim = wr.Simulation(scene)
-        sim.run()
+        sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
     h = sim.history_arrays()
     t = h["time"]
     g = np.asarray(scene.effects.gravity, dtype=np.float64)

@@ -19,6 +19,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import strouhal, surface_fields, surface_rms
+from warp_rsph.outputs import stage_callback
 
 
 def summarise(sim: wr.Simulation, average_from: float) -> dict:
@@ -62,8 +63,9 @@ def main():
     p.add_argument("--t-end", type=float, default=None)
     p.add_argument("--average-from", type=float, default=None, help="start of the averaging window (default: t_end/2)")
     p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
-    p.add_argument("--stage-path", default=None, help="(USD output: see warp-rsph run)")
-    p.add_argument("--headless", action="store_true")
+    p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
+    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path)")
+    p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     scene = wr.load_scene(args.scene)
@@ -74,7 +76,7 @@ def main():
         scene = scene.replace(**overrides)
     with wp.ScopedDevice(args.device):
         sim = wr.Simulation(scene)
-        sim.run()
+        sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
     avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
     res = summarise(sim, avg)
     print(json.dumps({k: v for k, v in res.items() if k not in ("history", "surface")}))

@@ -16,6 +16,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
+from warp_rsph.outputs import stage_callback
 
 
 def startup_velocity(y: np.ndarray, t: float, G: float, nu: float, H: float = 1.0) -> np.ndarray:
@@ -33,8 +34,9 @@ def main():
     p.add_argument("--cells", type=int, nargs="+", default=[16, 32, 64])
     p.add_argument("--t-end", type=float, default=70.0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    p.add_argument("--stage-path", default=None, help="(USD output: see warp-rsph run)")
-    p.add_argument("--headless", action="store_true")
+    p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
+    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path)")
+    p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     base = wr.load_scene("poiseuille")
@@ -44,7 +46,8 @@ def main():
         for n in args.cells:
             scene = base.replace(**{**overrides, "domain.cells": [n, n], "time.t_end": args.t_end})
             sim = wr.Simulation(scene)
-            sim.run()
+            finest = n == args.cells[-1] and args.stage_path
+            sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every) if finest else None)
             x, u = sim.positions(), sim.velocities()
             G, nu = scene.effects.body_force[0], scene.fluid.kinematic_viscosity
             exact = startup_velocity(x[:, 1], sim.time, G, nu)

@@ -21,6 +21,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import swimmer_summary
+from warp_rsph.outputs import stage_callback
 
 
 class WallClock:
@@ -67,8 +68,9 @@ def main():
     p.add_argument("--max-wall", type=float, default=None,
                    help="stop (and report) once the stepping has taken this many seconds")
     p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
-    p.add_argument("--stage-path", default=None, help="(USD output: see warp-rsph run)")
-    p.add_argument("--headless", action="store_true")
+    p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
+    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path)")
+    p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     scene = wr.load_scene(args.scene)
@@ -79,7 +81,8 @@ def main():
         scene = scene.replace(**overrides)
     with wp.ScopedDevice(args.device):
         sim = wr.Simulation(scene)
-        sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None)
+        sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None,
+                callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
     res = summarise(sim, args.cycles)
     print(json.dumps({k: v for k, v in res.items() if k != "history"}))
     print(f"{res['scene']} h={res['h']:.5f}: U = {res['forward_velocity']:.4f}, lateral amplitude "

@@ -217,3 +217,25 @@ def test_moving_body_and_swimmer_poses_follow_the_motion(tmp_path):
             key = (min(a, b), max(a, b))
             edges[key] = edges.get(key, 0) + 1
     assert set(edges.values()) == {2}  # closed surface: every edge shared by two triangles
+
+
+def test_stage_callback_writes_particles_and_bodies_at_its_cadence(tmp_path):
+    """The examples' --stage-path: frames at step 0, at the records on multiples of ``every``, and at the end."""
+    import warp_rsph as wr
+    from warp_rsph.io.usd import read_stage_summary
+    from warp_rsph.outputs import stage_callback
+
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [16, 16]}, "initial": {"kind": "rest"}, "effects": {"body_force": [1.0, 0.0]},
+        "bodies": [{"kind": "cylinder", "name": "cyl", "center": [0.5, 0.5], "diameter": 0.3}],
+        "time": {"t_end": 0.00525, "dt": 5e-4}, "output": {"diagnostics_every": 2},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu")
+    sim.run(callback=stage_callback(sim, tmp_path / "s.usda", every=4))
+    summary = read_stage_summary(tmp_path / "s.usda")
+    assert sim.step_count == 11
+    assert summary["/World/Particles"]["codes"] == [0.0, 1.0, 2.0, 2.75]  # steps 0, 4, 8 and the last (11)
+    assert summary["/World/Particles"]["counts"] == [256] * 4
+    assert "/World/Bodies/cyl" in summary
+    with pytest.raises(ValueError, match="color"):
+        stage_callback(sim, tmp_path / "t.usda", every=4, color="pressure")

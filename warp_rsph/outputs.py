@@ -385,3 +385,40 @@ class StopOnInterrupt:
 
     def __exit__(self, *exc):
         signal.signal(signal.SIGINT, self._previous)
+
+
+def stage_callback(sim, path, *, every: int, color: str = "speed", color_range: float | None = None):
+    """A ``Simulation.run`` callback that writes a USD stage to ``path`` (the ``--stage-path`` of the examples):
+    the particles coloured by ``color`` ("speed" or "vorticity") and the bodies (:func:`write_bodies_usd`), at step 0,
+    then whenever a diagnostics record falls on a multiple of ``every`` steps, and at the end. Returns the callback
+    (already called once for step 0); its ``writer`` attribute is the :class:`~warp_rsph.io.usd.UsdWriter`."""
+    from .io.usd import UsdWriter, colormap
+
+    if color not in ("speed", "vorticity"):
+        raise ValueError(f"color must be 'speed' or 'vorticity', got {color!r}")
+    if every < 1:
+        raise ValueError(f"every must be a positive number of steps, got {every}")
+    writer = UsdWriter(path, time_scale=1.0 / (sim.dt * every))
+    h = sim.state.lattice.h
+    state = {"range": color_range}
+
+    def write(s) -> None:
+        final = s.step_count >= math.ceil(s.scene.time.t_end / s.dt - 1e-9)  # the last step of Simulation.run
+        if s.step_count % every and not final:
+            return
+        if color == "speed":
+            values = np.linalg.norm(s.velocities(), axis=1)
+        else:
+            w = vorticity(s)
+            values = w if w.ndim == 1 else np.linalg.norm(w, axis=1)
+        if state["range"] is None:  # the first frame's largest value; a fluid at rest: the reference speed
+            state["range"] = float(np.max(np.abs(values))) if np.any(values) else float(s.scene.fluid.velocity)
+        r = state["range"]
+        colors = colormap(values, 0.0, r, "viridis") if color == "speed" else colormap(values, -r, r, "coolwarm")
+        writer.write_particle_frame(s.time, s.positions(), ids=np.arange(s.state.count), colors=colors,
+                                    values=values, value_name=color, width=h)  # fmt: skip
+        write_bodies_usd(s, writer)
+
+    write.writer = writer
+    write(sim)
+    return write
