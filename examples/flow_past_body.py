@@ -64,7 +64,8 @@ def main():
     p.add_argument("--average-from", type=float, default=None, help="start of the averaging window (default: t_end/2)")
     p.add_argument("--json", default=None, help="append the summary as a JSON line to this file")
     p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
-    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
+    p.add_argument("--frame-every", type=int, default=500,
+                   help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING

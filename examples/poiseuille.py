@@ -35,7 +35,8 @@ def main():
     p.add_argument("--t-end", type=float, default=70.0)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
-    p.add_argument("--frame-every", type=int, default=500, help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
+    p.add_argument("--frame-every", type=int, default=500,
+                   help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
