@@ -188,8 +188,9 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
         F = sum_b stage_acc_b + stage_sum (interior force + rate of change of the enclosed momentum), M_z its
         moment about the centre. Moving frame: the fluid is computed in the domain that moves with the swimmer's x
         velocity; the enclosed momentum's rate is measured in the domain, so the lab force adds m_f a_frame
-        (m_f = rho_f V). The lab acceleration a_x = F_x / m becomes the domain's (frame_a, the fictitious force
-        -frame_a on the fluid of the next stage) and the centre keeps its x in the domain.
+        (m_f = sum of rho0 v_p over the enclosed particles of the stage, slot 4 of stage_sum). The lab
+        acceleration a_x = F_x / m becomes the domain's (frame_a, the fictitious force -frame_a on the fluid of the
+        next stage) and the centre keeps its x in the domain.
         Added-mass stabilisation of the explicit coupling (m_a = ``added_mass``):
             (m + m_a) k_u = F + m_a k_u,prev,   (I + I_a) k_w = M_z - dI/dt omega + I_a k_w,prev,  I_a = I m_a / m,
         whose fixed point is Newton's law; it damps the stage-to-stage oscillation of the explicit scheme when the
@@ -202,11 +203,14 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
             fp = rf.to3d(stage_acc[p])
             f = f + fp
             tq = tq + wp.cross(rf.to3d(xb[p] - c), fp)
+        enclosed_mass = stage_sum[0, 4][0]
         zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
-        for k in range(4):
+        for k in range(5):
             stage_sum[0, k] = zero
         if wp.static(moving_frame):
-            f = f + wp.vec3d(fluid_mass * s.frame_a, wp.float64(0.0), wp.float64(0.0))
+            # the interior forcing cancelled the fictitious force -a on exactly the enclosed particles: add their
+            # mass times a back (the smooth body's rho_f V, fluid_mass, differs from it by O(h))
+            f = f + wp.vec3d(enclosed_mass * s.frame_a, wp.float64(0.0), wp.float64(0.0))
         iw = table_inertia(s.t, period, samples, inertia)
         ia = iw[0] * added_mass / mass
         ku = (f + added_mass * s.ku) / (mass + added_mass)
@@ -484,6 +488,7 @@ def swimmer_geometry_kernels(dim: int, dtype):
         wp.atomic_add(stage_sum, 0, 0, fp)
         wp.atomic_add(stage_sum, 0, 1, wp.cross(r3, fp))
         if first_call == 1:
+            wp.atomic_add(stage_sum, 0, 4, wp.vec3d(wp.float64(rho0 * vol), wp.float64(0.0), wp.float64(0.0)))
             dp = (rho0 * vol / c) * (ub - un)
             wp.atomic_add(interior_dp, 0, b_weight * dp)
             dp3 = rf.to3d(dp)

@@ -155,8 +155,8 @@ def test_falling_cylinder_coupled_run(remesh, ghost, mass_tol):
     Start: the body accelerates first with the added mass of a cylinder (C_a = 1 in 2D), a = g (rho_s - rho_f) /
     (rho_s + C_a rho_f) = 4.0: measured v(0.05) / 0.05 = 3.94 (asserted within 10%; without fluid it would be
     g (1 - rho_f / rho_s) = 6.67). Then drag slows it: v(0.4) = -0.867 (m4p) / -0.882 (Eq. 17), against -1.6 with
-    added mass alone (asserted between 0.4 and 0.8 of it). |u_x| ~ 1e-7, |w| ~ 1e-7. The balance
-    |P_outside + m U| / |m U| measured 4-6%; without the enclosed momentum's rate in the body force it would be
+    added mass alone: 0.54-0.55 of it (asserted within 0.45-0.65, so a drag error of 20% fails). |u_x| ~ 1e-7,
+    |w| ~ 1e-7. The balance |P_outside + m U| / |m U| measured 4-6%; without the enclosed momentum's rate in the body force it would be
     ~ rho_f / rho_s = 67%."""
     scene = falling_cylinder(remesh, ghost)
     sim = wr.Simulation(scene, device="cpu", precision="float64")
@@ -170,7 +170,7 @@ def test_falling_cylinder_coupled_run(remesh, ghost, mass_tol):
     hist = sim.history_arrays()
     assert np.all(hist["nonfinite"] == 0)
     assert abs(hist["mass"][-1] / hist["mass"][0] - 1.0) < mass_tol, hist["mass"][-1] / hist["mass"][0] - 1.0
-    assert -0.8 * a_added * sim.time < u[1] < -0.4 * a_added * sim.time, u
+    assert -0.65 * a_added * sim.time < u[1] < -0.45 * a_added * sim.time, u
     assert st["x"][0][1] < 1.5 - 0.1  # it fell
     assert abs(u[0]) < 1e-5 and abs(w) < 1e-4, (u, w)
     m = 1.5 * math.pi * 0.15**2

@@ -199,3 +199,40 @@ def test_float32_operators_track_float64(device):
     for a, b, name in zip(out["float64"], out["float32"], ("grad", "div", "lap"), strict=True):
         err = np.abs(a - b).max() / np.abs(a).max()
         assert err < 2e-6, f"{name}: float32 deviates by {err:.2e} relative"
+
+
+@pytest.mark.parametrize("dim, cells", [(2, (32, 64)), (3, (16, 24))])
+def test_momentum_rhs_against_analytic_fields(dim, cells):
+    """eval_momentum_rhs on a compressible shear-free field u = (a sin kx, 0, ..) with a density perturbation
+    drho0 = b sin(2 pi y): the viscous term is (mu / rho) (lap u + grad div u / 3) = -(4/3) (mu / rho) k^2 u_x (the
+    grad-div part, which divergence-free tests cannot see, is a third of it), the pressure term -c0^2 grad rho / rho.
+    Both converge at second order; the finer lattice is within 0.3% (2D) or 2% (3D) of the exact fields."""
+    errors = []
+    for n in cells:
+        scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d").replace(**{"domain.cells": [n] * dim})
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        sv, lat = sim.solver, sim.state.lattice
+        x = lat.node_positions()
+        k = 2.0 * math.pi / lat.lengths[0]
+        ky = 2.0 * math.pi / lat.lengths[1]
+        a, b = 0.01, 1e-4
+        u = np.zeros((lat.count, dim))
+        u[:, 0] = a * np.sin(k * x[:, 0])
+        drho = b * np.sin(ky * x[:, 1])
+        sim.state.set(u=u, drho0=drho)
+        sv.build_neighbours()
+        sv.eval_divergence()
+        sv.eval_momentum_rhs()
+        got = sv.dudt.numpy().astype(np.float64)
+        mu, rho0, c2 = float(sv.mu), float(sv.rho0), float(sv.c0_sq)
+        rho = rho0 + drho
+        exact = np.zeros_like(got)
+        exact[:, 0] = -(4.0 / 3.0) * mu * k * k * a * np.sin(k * x[:, 0]) / rho
+        exact[:, 1] = -c2 * b * ky * np.cos(ky * x[:, 1]) / rho
+        errors.append(np.abs(got - exact).max(axis=0)[:2] / np.abs(exact).max(axis=0)[:2])
+        factor = np.median(got[:, 0] * rho / (-mu * k * k * a * np.sin(k * x[:, 0]) + 1e-300))
+    coarse, fine = errors
+    order = np.log(coarse / fine) / np.log(cells[1] / cells[0])
+    assert np.all(order >= 1.8), (order, errors)
+    assert np.all(fine < (3e-3 if dim == 2 else 2e-2)), fine
+    assert abs(factor - 4.0 / 3.0) < (0.005 if dim == 2 else 0.02) * 4.0 / 3.0, factor

@@ -84,17 +84,22 @@ def test_swimmer_2d_swims_forward_and_conserves_mass(swim2d):
 
 
 def test_moving_frame_matches_the_fixed_domain():
-    """The moving frame changes the frame, not the physics: over the first 20 steps the lab velocity of the
-    swimmer with and without the moving frame agree to 5%; without it, no frame_acceleration is launched."""
-    runs = {}
-    for mf in (True, False):
-        sim = wr.Simulation(small("swimmer-2d", **{"effects.moving_frame": mf, "domain.cells": [64, 32]}),
-                            device="cpu", precision="float64")  # fmt: skip
-        sim.step(20)
-        runs[mf] = (sim, sim.solver.bodies.swimmer.swimmer_numpy())
-    assert "frame_acceleration" not in runs[False][0].solver.launch_counts
-    ua, ub = runs[True][1]["velocity"], runs[False][1]["velocity"]
-    assert np.linalg.norm(ua - ub) < 0.05 * np.linalg.norm(ub), (ua, ub)
+    """The moving frame changes the frame, not the physics: at t = 20 steps of h = 1/32 the lab velocity of the
+    swimmer with and without the moving frame agree to 4% (measured 3.0%), and the gap shrinks with h (0.6% at
+    h = 1/64, the same time): what is left is the O(h) difference of the enclosed particle set as it changes; without
+    the moving frame, no frame_acceleration is launched."""
+    gaps = []
+    for cells, steps in (([64, 32], 20), ([128, 64], 40)):
+        runs = {}
+        for mf in (True, False):
+            sim = wr.Simulation(small("swimmer-2d", **{"effects.moving_frame": mf, "domain.cells": cells}),
+                                device="cpu", precision="float64")  # fmt: skip
+            sim.step(steps)
+            runs[mf] = (sim, sim.solver.bodies.swimmer.swimmer_numpy())
+        assert "frame_acceleration" not in runs[False][0].solver.launch_counts
+        ua, ub = runs[True][1]["velocity"], runs[False][1]["velocity"]
+        gaps.append(np.linalg.norm(ua - ub) / np.linalg.norm(ub))
+    assert gaps[0] < 0.04 and gaps[1] < 0.4 * gaps[0], gaps
     assert runs[False][1]["frame_u"] == 0.0 and runs[True][1]["frame_u"] == pytest.approx(ua[0])
 
 
@@ -144,13 +149,17 @@ def test_swimmer_diagnostics_functions():
     assert swimmer_slip(0.54, 1.0, 0.73) == pytest.approx(0.74, rel=1e-2)
     s = swimmer_summary({"time": t, "swimmer_velocity": u, "swimmer_tail_tip": tip}, T)
     assert s["strouhal"] == pytest.approx(2 * 0.16 / 0.5, rel=2e-3)
+    assert s["slip"] == pytest.approx(s["forward_velocity"] / (1.0 * 1.0), rel=1e-12)  # lambda = L by default
+    s73 = swimmer_summary({"time": t, "swimmer_velocity": u, "swimmer_tail_tip": tip}, T, wavelength=0.73)
+    assert s73["slip"] == pytest.approx(s["forward_velocity"] / 0.73, rel=1e-12)
 
 
 def test_swimmer_float32_matches_float64():
-    """The GPU's default precision: 20 steps of the 2D swimmer in float32 agree with float64 (measured 1e-5)."""
+    """The GPU's default precision: 20 steps of the 2D swimmer in float32 agree with float64 (measured 5e-8 of the
+    velocity; the bound leaves 20x for other compilers and devices)."""
     u = {}
     for prec in ("float32", "float64"):
         sim = wr.Simulation(small("swimmer-2d", **{"domain.cells": [64, 32]}), device="cpu", precision=prec)
         sim.step(20)
         u[prec] = sim.solver.bodies.swimmer.swimmer_numpy()["velocity"]
-    assert np.linalg.norm(u["float32"] - u["float64"]) < 1e-3 * np.linalg.norm(u["float64"]), u
+    assert np.linalg.norm(u["float32"] - u["float64"]) < 1e-6 * np.linalg.norm(u["float64"]), u

@@ -126,9 +126,14 @@ def swimmer_slip(velocity: float, frequency: float, wavelength: float) -> float:
     return float(velocity / (wavelength * frequency))
 
 
-def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: float = 2.0) -> dict:
+def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: float = 2.0,
+                    wavelength: float | None = None) -> dict:
     """Mean forward velocity, lateral velocity amplitude, tail-beat amplitude A, Strouhal number and slip from a
-    Simulation's history (``swimmer_velocity``, ``swimmer_tail_tip``), over the last ``cycles`` periods."""
+    Simulation's history (``swimmer_velocity``, ``swimmer_tail_tip``), over the last ``cycles`` periods.
+
+    Slip U / (lambda f) with the body wave's ``wavelength`` lambda (default ``length``: Eq. 34's wave has one
+    wavelength per body length). The paper's slips (0.74 at U = 0.54, 0.61 at U = 0.448) imply lambda f = 0.73 L/T,
+    so they compare with ``wavelength=0.73 * length``, not with the default."""
     t = np.asarray(history["time"], dtype=np.float64)
     u = np.asarray(history["swimmer_velocity"], dtype=np.float64)
     tip = np.asarray(history["swimmer_tail_tip"], dtype=np.float64)
@@ -137,4 +142,4 @@ def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: f
     A = tail_beat_amplitude(t, tip, period, cycles)
     return {"forward_velocity": U, "lateral_velocity_amplitude": lateral_velocity_amplitude(t, u, period, cycles),
             "tail_beat_amplitude": A, "strouhal": swimmer_strouhal(f, A, U) if U != 0.0 else float("nan"),
-            "slip": swimmer_slip(U, f, length), "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip
+            "slip": swimmer_slip(U, f, length if wavelength is None else wavelength), "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip

@@ -83,7 +83,7 @@ class SwimmerMotion:
         self.base = wp.array([st], dtype=SwimmerState, device=device)
         self.acc = wp.array([st], dtype=SwimmerState, device=device)
         self.stage_acc = wp.zeros(table.point_count, dtype=sv.state.vec, device=device)
-        self.stage_sum = wp.zeros((1, 4), dtype=wp.vec3d, device=device)
+        self.stage_sum = wp.zeros((1, 5), dtype=wp.vec3d, device=device)  # F, M, dP/dt, its moment, enclosed mass
         self.interior_dp = wp.zeros(1, dtype=sv.state.vec, device=device)
         tab = sv.tableau
         self.stage_kernels = [swimmer_stage_kernel(dim, dtype, first=(s == 0), last=(s == tab.stages - 1),
