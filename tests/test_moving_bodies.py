@@ -156,8 +156,8 @@ def test_falling_cylinder_coupled_run(remesh, ghost, mass_tol):
     (rho_s + C_a rho_f) = 4.0: measured v(0.05) / 0.05 = 3.94 (asserted within 10%; without fluid it would be
     g (1 - rho_f / rho_s) = 6.67). Then drag slows it: v(0.4) = -0.867 (m4p) / -0.882 (Eq. 17), against -1.6 with
     added mass alone: 0.54-0.55 of it (asserted within 0.45-0.65, so a drag error of 20% fails). |u_x| ~ 1e-7,
-    |w| ~ 1e-7. The balance |P_outside + m U| / |m U| measured 4-6%; without the enclosed momentum's rate in the body force it would be
-    ~ rho_f / rho_s = 67%."""
+    |w| ~ 1e-7. The balance |P_outside + m U| / |m U| measured 4-6%; without the enclosed momentum's rate in the
+    body force it would be ~ rho_f / rho_s = 67%."""
     scene = falling_cylinder(remesh, ghost)
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     a_added = 20.0 * (1.5 - 1.0) / (1.5 + 1.0)
