@@ -142,4 +142,5 @@ def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: f
     A = tail_beat_amplitude(t, tip, period, cycles)
     return {"forward_velocity": U, "lateral_velocity_amplitude": lateral_velocity_amplitude(t, u, period, cycles),
             "tail_beat_amplitude": A, "strouhal": swimmer_strouhal(f, A, U) if U != 0.0 else float("nan"),
-            "slip": swimmer_slip(U, f, length if wavelength is None else wavelength), "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip
+            "slip": swimmer_slip(U, f, length if wavelength is None else wavelength),
+            "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip
