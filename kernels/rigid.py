@@ -231,3 +231,50 @@ def place_points_kernel(dim: int, dtype):
                 ub[t] = rf.from3d(s.u + wp.cross(s.w, r))
 
     return place_points
+
+
+@cache
+def localize_points_kernel(dim: int, dtype):
+    """Several ranks: the boundary points and centres of a slab's local lattice from the global ones (cached)."""
+    rf = rigid_funcs(dim, dtype)
+    vec = rf.vec
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def localize_points(
+        n_bodies: int,
+        n_points: int,
+        axis: int,
+        start: int,
+        stop: int,
+        h: wp.float64,
+        box: wp.vec3d,
+        shift: wp.vec3d,
+        xb_global: wp.array(dtype=vec),
+        center_global: wp.array(dtype=vec),
+        dvb_full: wp.array(dtype=dtype),
+        xb: wp.array(dtype=vec),
+        center: wp.array(dtype=vec),
+        dvb: wp.array(dtype=dtype),
+    ):
+        """Point p (global lattice-relative X_p, as one rank places it): folded into the periodic box, its row
+        along ``axis`` decides the owner (rows [start, stop) are this rank's); the local position is X_p - shift
+        (the local lattice's origin is the global one + shift). A point this rank does not own gets dV_b = 0: its
+        interpolation, strength, force and spreading are all zero here (its owner does them). Thread
+        i < n_bodies: the body's local centre (level set, interior forcing)."""
+        t = wp.tid()
+        if t < n_bodies:
+            center[t] = rf.from3d(rf.to3d(center_global[t]) - shift)
+        if t < n_points:
+            x = rf.to3d(xb_global[t])
+            for a in range(dim):
+                x[a] = x[a] - box[a] * wp.floor(x[a] / box[a])
+                if x[a] >= box[a]:  # a point a rounding below 0 folds onto box itself
+                    x[a] = x[a] - box[a]
+            row = int(wp.floor(x[axis] / h))
+            xb[t] = rf.from3d(x - shift)
+            if row >= start and row < stop:
+                dvb[t] = dvb_full[t]
+            else:
+                dvb[t] = dtype(0.0)
+
+    return localize_points

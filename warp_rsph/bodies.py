@@ -149,9 +149,10 @@ class ImmersedBodies:
             pts = self._swimmer_points(scene)
         else:
             pts = boundary_points(scene)
-        self.point_index = None  # several ranks: the global indices of the boundary points this rank owns
-        if self.halo is not None:
-            self.point_index = self.halo.own_points(pts.x)
+        self.point_index = None  # several ranks: the global indices of the boundary points this rank holds
+        if self.halo is not None:  # fixed bodies: the points in its rows; moving ones: all (rigid.BodyMotion)
+            moving = any(b.motion != "fixed" for b in scene.bodies)
+            self.point_index = np.arange(pts.count) if moving else self.halo.own_points(pts.x)
             i = self.point_index
             pts = BoundaryPoints(pts.x[i], pts.normal[i], pts.area[i], pts.body[i], pts.velocity[i])
         self.points = pts
@@ -284,7 +285,8 @@ class ImmersedBodies:
                   outputs=[sv.dudt, self.interior_force, *extra])  # fmt: skip
 
     # --- after remeshing ----------------------------------------------------------------------------------
-    def reset_levelset(self) -> None:
+    def levelset(self) -> None:
+        """phi and the enclosed particles' body index from the bodies' current geometry (no ghost density)."""
         sv = self.solver
         if self.swimmer is not None:
             self.swimmer.levelset()
@@ -292,6 +294,10 @@ class ImmersedBodies:
             sv.launch(self.ls.reset_levelset, dim=sv.state.count,
                       inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
                       outputs=[self.phi, self.inside])  # fmt: skip
+
+    def reset_levelset(self) -> None:
+        sv = self.solver
+        self.levelset()
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])

@@ -108,10 +108,11 @@ def check_scene(scene: Scene) -> None:
     """What a partitioned run does not support yet, as SceneErrors before anything is allocated."""
     if scene.numerics.neighbours != "lattice":
         raise SceneError("numerics.neighbours = 'hashgrid' runs on one rank only; use 'lattice' with several ranks")
-    if any(b.motion != "fixed" for b in scene.bodies):
-        raise SceneError("bodies: moving and free bodies run on one rank only (several ranks: fixed bodies)")
     if any(b.kind == "wall" for b in scene.bodies):
         raise SceneError("bodies: walls run on one rank only (several ranks: cylinders and spheres)")
+    if any(b.kind == "swimmer" for b in scene.bodies):
+        raise SceneError("bodies: a swimmer runs on one rank only (several ranks: cylinders and spheres, fixed, "
+                         "prescribed or free)")  # fmt: skip
 
 
 class Partition:
@@ -148,6 +149,8 @@ class Partition:
         origin[axis] = origin[axis] + (self.start - G) * g.h
         self.local = Lattice(dim=g.dim, cells=tuple(cells), h=g.h, origin=tuple(origin), image_layers=g.image_layers)
         self.owned = slice(G * self.row, (G + self.own) * self.row)
+        self.shift = [0.0] * 3  # local lattice-relative = global lattice-relative - shift (moving bodies)
+        self.shift[axis] = (self.start - G) * g.h
         self.lower, self.upper = (self.rank - 1) % self.size, (self.rank + 1) % self.size
         r, n = self.row, self.own
         # local particle ranges: what is sent forward (own rows next to a face) and the halo it fills
@@ -206,6 +209,22 @@ class Partition:
         return np.flatnonzero((row >= self.start) & (row < self.stop))
 
     # --- reductions and gathers -------------------------------------------------------------------------------
+    def sum_in_rank_order(self, a: np.ndarray) -> np.ndarray:
+        """The sum over ranks of ``a``, added in rank order (0 + 1 + ...) on every rank: bitwise the same result
+        everywhere, whatever the MPI library's reduction order (the rigid bodies integrate it on every rank)."""
+        a = np.ascontiguousarray(a)
+        parts = np.empty((self.size, *a.shape), dtype=a.dtype)
+        self.comm.Allgather(a, parts)
+        out = parts[0].copy()
+        for r in range(1, self.size):
+            out += parts[r]
+        return out
+
+    def sum_arrays(self, arrays) -> None:
+        """Replace each device array by its sum over ranks (:meth:`sum_in_rank_order`), in place."""
+        for a in arrays:
+            a.assign(self.sum_in_rank_order(a.numpy()))
+
     def allreduce_totals(self, t: np.ndarray) -> np.ndarray:
         """Totals of ``kernels/diagnostics.py`` over all ranks: sums, and the maximum of |u|^2 (slot 5)."""
         from mpi4py import MPI
@@ -296,13 +315,21 @@ class GatheredOutputs:
             if self.view is not None:
                 getattr(self.view.state, name).assign(full)
         bodies = sim.solver.bodies
-        if bodies is not None:
+        if bodies is not None:  # each point's force: its owner's (fixed), the sum of its owners' stages (moving)
             parts = part.comm.gather((bodies.point_index, bodies.force_acc.numpy()), root=0)
+            motion = bodies.motion
+            dp = part.sum_in_rank_order(motion.interior_dp.numpy()) if motion is not None else None
             if self.view is not None:
-                acc = np.zeros_like(self.view.solver.bodies.force_acc.numpy())
+                vb = self.view.solver.bodies
+                acc = np.zeros_like(vb.force_acc.numpy())
                 for idx, f in parts:
-                    acc[idx] = f
-                self.view.solver.bodies.force_acc.assign(acc)
+                    acc[idx] += f
+                vb.force_acc.assign(acc)
+                if motion is not None:  # the body state (the same on every rank) and the geometry placed from it
+                    wp.copy(vb.motion.rigid.state, motion.rigid.state)
+                    vb.motion.interior_dp.assign(dp)
+                    vb.motion.place(update_positions=True)
+                    vb.levelset()
         if self.view is not None:
             v = self.view
             if sim.solver.open_x is not None:

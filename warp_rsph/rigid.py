@@ -46,6 +46,7 @@ from .kernels.rigid import (
     MOTION_FREE,
     MOTION_PRESCRIBED,
     RigidState,
+    localize_points_kernel,
     place_points_kernel,
     rigid_stage_kernel,  # fmt: skip
 )
@@ -220,9 +221,20 @@ class BodyMotion:
         self.couple = any(s.motion == MOTION_FREE for s in specs)
         self.stage_acc = wp.zeros(pts.count, dtype=sv.state.vec, device=device) if self.couple else \
             wp.empty(0, dtype=sv.state.vec, device=device)  # fmt: skip
+        # several ranks: every rank holds all the points and the body state. The points are placed as on one rank
+        # (global lattice-relative, xb_global / center_global: the body equations' torque arms), then moved into
+        # the slab's local lattice with dV_b = 0 where another rank owns them (localize_points, every placement)
+        self.halo = halo = ib.halo
+        xb_rigid, center_rigid = ib.xb, ib.center
+        if halo is not None:
+            self.xb_global, self.center_global = wp.zeros_like(ib.xb), wp.zeros_like(ib.center)
+            self.dvb_full = wp.clone(ib.dvb)
+            self.localize_kernel = localize_points_kernel(dim, dtype)
+            xb_rigid, center_rigid = self.xb_global, self.center_global
+            lat = halo.global_lattice
         point_arrays = {"start": wp.array(start, dtype=int, device=device),
                         "end": wp.array(end, dtype=int, device=device),
-                        "xb": ib.xb, "center": ib.center, "stage_acc": self.stage_acc}  # fmt: skip
+                        "xb": xb_rigid, "center": center_rigid, "stage_acc": self.stage_acc}  # fmt: skip
         self.rigid = RigidBodies(specs, sv.tableau, dim, dtype, device, points=point_arrays)
         # reference offsets r_b = X_b - x in the body frame (the initial orientation is the identity)
         r_ref = np.zeros((pts.count, 3))
@@ -240,11 +252,18 @@ class BodyMotion:
         self.place(update_positions=True)  # ub, body_u, body_w from the initial state
 
     def place(self, update_positions: bool) -> None:
-        ib, sv = self.ib, self.ib.solver
+        ib, sv, halo = self.ib, self.ib.solver, self.halo
+        xb, center = (ib.xb, ib.center) if halo is None else (self.xb_global, self.center_global)
         sv.launch(self.place_kernel, dim=self.launch_dim,
                   inputs=[1 if update_positions else 0, self.rigid.count, ib.points.count, self.origin, self.box,
                           self.rigid.motion, self.is_wall, ib.axis, self.rigid.state, self.r_ref, ib.body_id],
-                  outputs=[ib.xb, ib.ub, ib.center, ib.pos, ib.body_u, self.body_w])  # fmt: skip
+                  outputs=[xb, ib.ub, center, ib.pos, ib.body_u, self.body_w])  # fmt: skip
+        if halo is not None and update_positions:  # ownership follows the points: each placement decides it again
+            sv.launch(self.localize_kernel, dim=self.launch_dim,
+                      inputs=[self.rigid.count, ib.points.count, halo.axis, halo.start, halo.stop,
+                              wp.float64(halo.global_lattice.h), self.box, wp.vec3d(*halo.shift), self.xb_global,
+                              self.center_global, self.dvb_full],
+                      outputs=[ib.xb, ib.center, ib.dvb])  # fmt: skip
 
     # --- arguments of the moving IB kernels -------------------------------------------------------------
     def interpolate_outputs(self) -> list:
@@ -260,6 +279,9 @@ class BodyMotion:
         """After the forcing of stage ``stage``: the bodies take their RK stage (free ones with the stage's force,
         prescribed ones at constant velocity) and the points get the next stage's positions and desired velocity."""
         sv = self.ib.solver
+        if self.halo is not None and self.couple:  # the global force: each point's (one owner), interiors' sums
+            sv.launch_counts["halo_sum"] += 1
+            self.halo.sum_arrays([self.stage_acc, self.rigid.stage_sum])
         self.rigid.stage(stage, dt, sv.launch)
         self.place(update_positions=self.stage_positions or stage == sv.tableau.stages - 1)
 
@@ -267,11 +289,16 @@ class BodyMotion:
         """The body state and everything placed from it (points, level-set centres, body velocities), and the
         enclosed momentum's rate of the last step (part of forces())."""
         ib = self.ib
-        return [self.rigid.state, ib.xb, ib.ub, ib.center, ib.pos, ib.body_u, self.body_w, self.interior_dp,
-                ib.phi, ib.inside]  # fmt: skip
+        arrays = [self.rigid.state, ib.xb, ib.ub, ib.center, ib.pos, ib.body_u, self.body_w, self.interior_dp,
+                  ib.phi, ib.inside]  # fmt: skip
+        if self.halo is not None:  # several ranks: the global placement and this rank's ownership
+            arrays += [self.xb_global, self.center_global, ib.dvb]
+        return arrays
 
     def checkpoint_arrays(self) -> dict:
         names = ["state", "xb", "ub", "center", "pos", "body_u", "body_w", "interior_dp", "phi", "inside"]
+        if self.halo is not None:
+            names += ["xb_global", "center_global", "dvb"]
         return {f"bodies.motion.{k}": a for k, a in zip(names, self.carried_arrays(), strict=True)}
 
     # --- diagnostics ---------------------------------------------------------------------------------------
