@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from warp_rsph import Simulation, load_scene
+from warp_rsph import scene_from_dict as load_scene_dict
 from warp_rsph.scene import SceneError
 
 mpi4py = pytest.importorskip("mpi4py", reason="mpi4py is not installed (pip install '.[mpi]')")
@@ -23,6 +24,47 @@ CYLINDER = ["--set", "domain.cells=[96,48]", "--set", "domain.length=[12.0,6.0]"
             "--set", "boundaries.sponge_length=3.0", "--set", 'initial.kind="uniform"',
             "--set", "initial.velocity=[1.0,0.0]", "--set", "boundaries.ramp_time=0.0", "--set", "time.t_end=0.1",
             "--set", "output.diagnostics_every=20"]  # fmt: skip
+
+
+# moving bodies: a 48 x 48 periodic unit box, cylinder d = 8 h, RK2; both start just off the slab face y = 0.5 and
+# cross it (body centre and boundary points change rank)
+PRESCRIBED = {
+    "domain": {"dim": 2, "cells": [48, 48]}, "initial": {"kind": "rest"},
+    "fluid": {"reynolds": 20.0, "mach": 0.1, "velocity": 0.5, "length": 1.0 / 6.0},
+    "time": {"t_end": 30.5 * 0.0008802816901408451, "integrator": "rk2"}, "output": {"diagnostics_every": 1},
+    "bodies": [{"kind": "cylinder", "center": [0.43, 0.49], "diameter": 1.0 / 6.0, "motion": "prescribed",
+                "velocity": [0.3, 0.5], "angular_velocity": [4.0]}],
+}  # fmt: skip
+FREE = {
+    "domain": {"dim": 2, "cells": [48, 48]}, "initial": {"kind": "rest"}, "effects": {"gravity": [0.0, -20.0]},
+    "fluid": {"reynolds": 50.0, "mach": 0.2, "velocity": 1.0, "length": 1.0 / 6.0},
+    "time": {"t_end": 30.5 * 0.0008680555555555555, "integrator": "rk2"}, "output": {"diagnostics_every": 1},
+    "bodies": [{"kind": "cylinder", "center": [0.47, 0.505], "diameter": 1.0 / 6.0, "motion": "free",
+                "density": 1.5, "velocity": [0.0, -0.5], "angular_velocity": [2.0]}],
+}  # fmt: skip
+# run under mpiexec: every scene of argv[1] (JSON) on the ranks; rank 0 saves the history, the points it owned at the
+# start and at the end (each rank's count), and its launch counts of the several-rank body kernels
+MOVING_SCRIPT = """
+import json, sys
+import numpy as np
+import warp_rsph as wr
+from warp_rsph.distributed import world
+comm = world()
+out = {}
+for i, d in enumerate(json.loads(sys.argv[1])):
+    sim = wr.Simulation(wr.scene_from_dict(d), device="cpu", precision="float64", comm=comm)
+    owned = [int(np.count_nonzero(sim.solver.bodies.dvb.numpy()))]
+    sim.run()
+    owned.append(int(np.count_nonzero(sim.solver.bodies.dvb.numpy())))
+    owned = comm.gather(owned, root=0)
+    c = sim.solver.launch_counts
+    for k, v in sim.history_arrays().items():
+        out[f"{i}.{k}"] = np.asarray(v)
+    out[f"{i}.owned"] = np.asarray(owned)
+    out[f"{i}.counts"] = np.array([c["place_points"], c["localize_points"], c["halo_sum"], sim.step_count])
+if comm.Get_rank() == 0:
+    np.savez(sys.argv[2], **out)
+"""
 
 
 def _run(out, scene, overrides, ranks=None):
@@ -89,6 +131,59 @@ def test_two_ranks_cylinder_forces_match_one_rank(tmp_path):
     for key in ("mass", "kinetic_energy", "acoustic_energy", "max_speed"):
         np.testing.assert_allclose(h2[key], h1[key], rtol=1e-12, atol=0, err_msg=key)
     np.testing.assert_allclose(s2["u"], s1["u"], rtol=0, atol=1e-11)
+
+
+def test_two_ranks_moving_and_free_cylinders_match_one_rank(tmp_path):
+    """A prescribed cylinder (translating and rotating) and a free one falling under gravity (density 1.5), each
+    crossing the face between the 2 slabs during 31 RK2 steps, follow the same trajectory with the same forces and
+    totals as on one rank. The body equations see the same global force on every rank (each boundary point's force
+    from its one owner, the interior sums added in rank order); what differs from one rank is only the order of float64
+    sums (spreading near the face, the interior and the totals' sums), amplified over the steps.
+
+    Measured on CPU (max over the run, relative to the quantity's largest value): the prescribed body's state is
+    identical (0: it does not depend on the fluid), the free body's 5.6e-16; the forces 4.3e-15; the totals 4.6e-14
+    (kinetic energy of the free case; the others <= 4.5e-15). Allowed: ~100x those."""
+    import json
+
+    from warp_rsph.distributed import mpiexec_path
+
+    scenes = [PRESCRIBED, FREE]
+    res = subprocess.run([mpiexec_path(), "-n", "2", sys.executable, "-c", MOVING_SCRIPT, json.dumps(scenes),
+                          str(tmp_path / "two.npz")], capture_output=True, text=True, timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    two = np.load(tmp_path / "two.npz")
+    for i, d in enumerate(scenes):
+        one = Simulation(load_scene_dict(d), device="cpu", precision="float64")
+        one.run()
+        h1 = one.history_arrays()
+        h2 = {k: two[f"{i}.{k}"] for k in h1}
+        steps = one.step_count
+        assert steps == 31 and len(h1["time"]) == 32
+        np.testing.assert_array_equal(h2["step"], h1["step"])
+        # the several-rank kernels ran on the ranks only: a placement and a localisation per stage (and at set-up),
+        # the force summed over the ranks before each stage of a free body's equations
+        free = d["bodies"][0]["motion"] == "free"
+        np.testing.assert_array_equal(two[f"{i}.counts"], [2 * steps + 1, 2 * steps + 1, 2 * steps if free else 0,
+                                                           steps])  # fmt: skip
+        counts = one.solver.launch_counts
+        assert counts["place_points"] == 2 * steps + 1 and "localize_points" not in counts and "halo_sum" not in counts
+        # the body crossed the face y = 0.5 and boundary points changed rank (every point has one owner)
+        y = h1["body_position"][:, 0, 1]
+        assert (y[0] - 0.5) * (y[-1] - 0.5) < 0, y[[0, -1]]
+        owned = two[f"{i}.owned"]
+        assert np.all(owned.sum(axis=0) == one.solver.bodies.points.count)
+        assert not np.array_equal(owned[:, 0], owned[:, 1]), owned
+        for key, tol in (("body_position", 1e-13), ("body_velocity", 1e-13), ("body_angular_velocity", 1e-13),
+                         ("body_angle", 1e-13), ("body_force", 5e-13), ("mass", 5e-13), ("momentum", 5e-13),
+                         ("kinetic_energy", 5e-12), ("acoustic_energy", 5e-13), ("max_speed", 5e-13)):  # fmt: skip
+            scale = np.abs(h1[key]).max()
+            assert scale > 0, key
+            diff = np.abs(h2[key] - h1[key]).max()
+            assert diff <= tol * scale, (key, diff / scale)
+        assert np.abs(h1["body_force"][-1]).max() > 0.1  # a force to compare, not rounding noise
+        if free:  # it fell faster under gravity than the fluid let it keep its start velocity, and turned
+            assert h1["body_velocity"][-1, 0, 1] != h1["body_velocity"][0, 0, 1]
+            assert h1["body_angle"][-1, 0, 2] > 0.01
 
 
 def test_partition_on_one_rank_is_the_plain_run():
