@@ -186,6 +186,33 @@ def test_two_ranks_moving_and_free_cylinders_match_one_rank(tmp_path):
             assert h1["body_angle"][-1, 0, 2] > 0.01
 
 
+def test_two_ranks_free_cylinder_outputs_are_the_one_rank_ones(tmp_path):
+    """``warp-rsph run --ranks 2`` with a free cylinder in the stream: rank 0's checkpoint, gathered from the ranks,
+    holds the body state, the moved geometry and the step's force as one rank's (each point's force summed over the
+    ranks that owned it during the step). Measured: body state <= 2.2e-16, forces and enclosed momentum rate <=
+    1.1e-14 (of ~0.8), u 2.9e-15; allowed ~100x."""
+    free = ["--set", 'bodies=[{kind="cylinder",name="cylinder",center=[4.0,2.95],diameter=1.0,motion="free",'
+            'density=1.5,velocity=[0.0,0.5],angular_velocity=[1.0]}]', *CYLINDER[:4], *CYLINDER[6:], "--set",
+            "time.t_end=0.03", "--set", "output.diagnostics_every=10"]  # fmt: skip
+    _run(tmp_path / "one", "cylinder", free)
+    _run(tmp_path / "two", "cylinder", free, ranks=2)
+    from warp_rsph.io.checkpoint import load_checkpoint
+
+    c1, c2 = load_checkpoint(tmp_path / "one"), load_checkpoint(tmp_path / "two")
+    assert sorted(c2.solver_arrays) == sorted(c1.solver_arrays) and "bodies.motion.xb" in c1.solver_arrays
+    for name, a in c1.solver_arrays.items():
+        b = c2.solver_arrays[name]
+        fields = a.dtype.names or (None,)
+        for f in fields:
+            x, y = (a, b) if f is None else (a[f], b[f])
+            np.testing.assert_allclose(y.astype(float), x.astype(float), rtol=0, atol=1e-12, err_msg=f"{name} {f}")
+    assert np.abs(c1.solver_arrays["bodies.force_acc"]).max() > 0.1
+    np.testing.assert_allclose(c2.arrays["u"], c1.arrays["u"], rtol=0, atol=1e-12)
+    h1, h2 = c1.history, c2.history
+    np.testing.assert_allclose(h2["body_position"], h1["body_position"], rtol=0, atol=1e-13)
+    np.testing.assert_allclose(h2["body_force"], h1["body_force"], rtol=0, atol=1e-12)
+
+
 def test_partition_on_one_rank_is_the_plain_run():
     """The partitioned path on a single rank (its halo is its own far rows) reproduces the plain run; the plain run
     has no halo, exchanges nothing and holds no partition."""
@@ -253,6 +280,12 @@ def test_partition_refuses_too_many_ranks_and_unsupported_scenes():
         Partition(scene, scene_lattice(scene), FakeComm(1, 8))
     with pytest.raises(SceneError, match="hashgrid"):
         Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device="cpu", comm=MPI.COMM_SELF)
+    wall = {"kind": "wall", "axis": 1, "position": 0.5, "motion": "prescribed", "velocity": [0.1, 0.0]}
+    with pytest.raises(SceneError, match="walls run on one rank only"):
+        Partition(scene.replace(bodies=[wall]), scene_lattice(scene), FakeComm(0, 2))
+    swimmer = load_scene("swimmer-2d")
+    with pytest.raises(SceneError, match="swimmer runs on one rank only"):
+        Partition(swimmer, scene_lattice(swimmer), FakeComm(0, 2))
 
 
 def test_two_ranks_bad_input_is_one_line_from_rank_0(tmp_path):
