@@ -25,6 +25,10 @@ owned by the rank whose rows hold it and is interpolated from that rank's owned 
 into halo rows is sent back and added to the owner (:meth:`Partition.reverse_add`), then ``du/dt`` is exchanged
 forward. Particles inside a body are forced only by their owner (the level set's ``inside`` is cleared on halo rows),
 and forces are summed over ranks with ``allreduce``. Diagnostics totals sum the owned particles, then ``allreduce``.
+Moving bodies (prescribed, free; ``rigid.BodyMotion``): every rank holds the body state and all the points; each
+placement re-decides the owner of every point (the others get dV_b = 0 there), and a free body's stage force is summed
+over the ranks in rank order (:meth:`Partition.sum_in_rank_order`) so that every rank integrates the same state.
+Walls and the swimmer stay on one rank (:func:`check_scene`).
 
 On one rank none of this exists: the solver has ``halo = None``, no exchange is counted or called, nothing is
 allocated. The step of a partitioned run contains host MPI calls, so it is not graph-captured on CUDA.
