@@ -299,3 +299,35 @@ def test_two_ranks_bad_input_is_one_line_from_rank_0(tmp_path):
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith("warp-rsph: error")]
     assert len(lines) == 1 and "not empty" in lines[0], res.stderr
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
+
+
+def test_two_ranks_free_sphere_matches_one_rank(tmp_path):
+    """3D: a free sphere (density 1.5, gravity along -z, the slab axis) in a 24^3 periodic box, its centre just above
+    the face z = 0.5 between the 2 slabs, a few RK2 steps: the same body state and forces as one rank (measured by hand
+    9e-16 and 6.7e-15 relative; allowed ~100x)."""
+    import json
+
+    from warp_rsph.distributed import mpiexec_path
+
+    sphere = {
+        "domain": {"dim": 3, "cells": [24, 24, 24]}, "initial": {"kind": "rest"},
+        "effects": {"gravity": [0.0, 0.0, -20.0]}, "fluid": {"reynolds": 50.0, "mach": 0.2, "length": 1.0 / 3.0},
+        "time": {"t_end": 5.5 * 0.0014467592592592592, "integrator": "rk2"}, "output": {"diagnostics_every": 1},
+        "bodies": [{"kind": "sphere", "center": [0.5, 0.5, 0.51], "diameter": 1.0 / 3.0, "motion": "free",
+                    "density": 1.5, "velocity": [0.0, 0.0, -0.5]}],
+    }  # fmt: skip
+    one = Simulation(load_scene_dict(sphere), device="cpu", precision="float64")
+    one.run()
+    res = subprocess.run([mpiexec_path(), "-n", "2", sys.executable, "-c", MOVING_SCRIPT, json.dumps([sphere]),
+                          str(tmp_path / "two.npz")], capture_output=True, text=True, timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    two = np.load(tmp_path / "two.npz")
+    h1 = one.history_arrays()
+    assert one.step_count == int(two["0.counts"][3]) >= 5
+    owned = two["0.owned"]
+    assert np.all(owned.sum(axis=0) == one.solver.bodies.points.count) and np.all(owned > 0)  # both ranks own points
+    for key, tol in (("body_position", 1e-13), ("body_velocity", 1e-13), ("body_force", 5e-13), ("mass", 5e-13),
+                     ("kinetic_energy", 5e-12)):  # fmt: skip
+        scale = np.abs(h1[key]).max()
+        assert scale > 0, key
+        assert np.abs(two[f"0.{key}"] - h1[key]).max() <= tol * scale, key
