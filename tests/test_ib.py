@@ -139,6 +139,17 @@ def test_poiseuille_off_lattice_walls_first_order():
     assert 0.9 <= order < 1.5, f"order {order:.2f}, errors {errors}"
 
 
+def test_poiseuille_steady_state_is_first_order():
+    """The same lattice-aligned walls at steady state (t = 2): the velocity has a kink at each wall (fluid on both
+    sides), which the regularised delta smooths over +-2 h, so the error is first order (measured 2.86e-3, 1.43e-3,
+    7.17e-4: orders 1.00, 1.00). A known limit of smoothed immersed boundaries (docs/validation.md)."""
+    cells = [16, 32, 64]
+    errors = [poiseuille_error(n, t_end=2.0) for n in cells]
+    order = np.polyfit(np.log(cells), -np.log(errors), 1)[0]
+    assert 0.9 <= order <= 1.15, f"order {order:.2f}, errors {errors}"
+    assert errors[-1] < 1e-3
+
+
 def test_cylinder_array_drag_matches_hasimoto():
     """Steady Stokes flow through a square array of cylinders (the periodic box, d = l/4, Re_d = 0.3), driven by
     a body force: the drag F / (mu U) is within 10% of Hasimoto (1959), and the enclosed fluid is at rest."""
