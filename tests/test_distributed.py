@@ -331,3 +331,44 @@ def test_two_ranks_free_sphere_matches_one_rank(tmp_path):
         scale = np.abs(h1[key]).max()
         assert scale > 0, key
         assert np.abs(two[f"0.{key}"] - h1[key]).max() <= tol * scale, key
+
+
+WALLS_SCRIPT = """
+import json, sys
+import numpy as np
+import warp_rsph as wr
+from warp_rsph.distributed import world
+comm = world()
+sim = wr.Simulation(wr.scene_from_dict(json.loads(sys.argv[1])), device="cpu", precision="float64", comm=comm)
+sim.run()
+if comm.Get_rank() == 0:
+    np.savez(sys.argv[2], **{k: np.asarray(v) for k, v in sim.history_arrays().items()})
+"""
+
+
+def test_two_ranks_fixed_walls_match_one_rank(tmp_path):
+    """Fixed walls on 2 ranks: two walls normal to x (their points span both slabs) drive a channel along y, and a
+    sliding wall lies on the face y = 0.5 between the slabs (its points on one rank, its forcing spread into the
+    other's rows through the halo). Totals and wall forces as on one rank (measured: 0 for the mass, 4e-16 of the
+    force, 2e-15 of the momentum; allowed ~100x)."""
+    import json
+
+    from warp_rsph.distributed import mpiexec_path
+
+    walls = {
+        "domain": {"dim": 2, "cells": [32, 32]}, "fluid": {"reynolds": 10.0, "mach": 0.1}, "initial": {"kind": "rest"},
+        "effects": {"body_force": [0.0, 1.0]}, "time": {"t_end": 0.2}, "output": {"diagnostics_every": 50},
+        "bodies": [{"kind": "wall", "axis": 0, "position": 0.25}, {"kind": "wall", "axis": 0, "position": 0.75},
+                   {"kind": "wall", "axis": 1, "position": 0.5, "velocity": [0.2, 0.0]}],
+    }  # fmt: skip
+    one = Simulation(load_scene_dict(walls), device="cpu", precision="float64")
+    one.run()
+    res = subprocess.run([mpiexec_path(), "-n", "2", sys.executable, "-c", WALLS_SCRIPT, json.dumps(walls),
+                          str(tmp_path / "two.npz")], capture_output=True, text=True, timeout=240)  # fmt: skip
+    assert res.returncode == 0, res.stderr[-3000:]
+    two = np.load(tmp_path / "two.npz")
+    h1 = one.history_arrays()
+    assert np.abs(h1["body_force"]).max() > 0.5  # the walls hold a driven channel: forces to compare
+    for key in ("mass", "momentum", "kinetic_energy", "body_force", "max_speed"):
+        scale = np.abs(h1[key]).max()
+        assert np.abs(two[key] - h1[key]).max() <= 2e-13 * scale, key

@@ -112,8 +112,9 @@ def check_scene(scene: Scene) -> None:
     """What a partitioned run does not support yet, as SceneErrors before anything is allocated."""
     if scene.numerics.neighbours != "lattice":
         raise SceneError("numerics.neighbours = 'hashgrid' runs on one rank only; use 'lattice' with several ranks")
-    if any(b.kind == "wall" for b in scene.bodies):
-        raise SceneError("bodies: walls run on one rank only (several ranks: cylinders and spheres)")
+    if any(b.kind == "wall" and b.motion != "fixed" for b in scene.bodies):
+        raise SceneError("bodies: moving walls run on one rank only (several ranks: fixed walls; cylinders and "
+                         "spheres, fixed, prescribed or free)")  # fmt: skip
     if any(b.kind == "swimmer" for b in scene.bodies):
         raise SceneError("bodies: a swimmer runs on one rank only (several ranks: cylinders and spheres, fixed, "
                          "prescribed or free)")  # fmt: skip
