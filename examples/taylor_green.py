@@ -20,28 +20,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-
-
-def stage_writer(sim: wr.Simulation, args):
-    """A run callback writing a USD frame of the particles every ``args.frame_every`` steps to ``args.stage_path``."""
-    from warp_rsph.io.usd import UsdWriter, colormap
-    from warp_rsph.outputs import vorticity
-
-    writer = UsdWriter(args.stage_path, time_scale=1.0 / (sim.dt * args.frame_every))
-    h = sim.state.lattice.h
-    w_max = 2.0 * (2.0 * math.pi) * sim.scene.fluid.velocity  # |omega| of the initial vortex (2D)
-
-    def write(s: wr.Simulation) -> None:
-        if s.step_count % args.frame_every and s.time < s.scene.time.t_end - 0.5 * s.dt:
-            return
-        w = vorticity(s)
-        w = w if w.ndim == 1 else np.linalg.norm(w, axis=1)
-        writer.write_particle_frame(s.time, s.positions(), ids=np.arange(s.state.count),
-                                    colors=colormap(w, -w_max, w_max, "coolwarm"), values=w, value_name="vorticity",
-                                    width=h)  # fmt: skip
-
-    write(sim)
-    return write
+from warp_rsph.outputs import stage_callback
 
 
 def run(args) -> list[dict]:
@@ -55,7 +34,9 @@ def run(args) -> list[dict]:
         scene = base.replace(**overrides)
         sim = wr.Simulation(scene, device=args.device, precision=args.precision)
         if args.stage_path is not None and n == args.cells[-1]:
-            sim.run(callback=stage_writer(sim, args))
+            w_max = 2.0 * (2.0 * math.pi) * sim.scene.fluid.velocity  # |omega| of the initial vortex (2D)
+            sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every, color="vorticity",
+                                            color_range=w_max))  # fmt: skip
         else:
             sim.run()
         h = sim.history_arrays()
