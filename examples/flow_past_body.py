@@ -19,7 +19,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import strouhal, surface_fields, surface_rms
-from warp_rsph.outputs import stage_callback
+from warp_rsph.outputs import WallClock, stage_callback
 
 
 def summarise(sim: wr.Simulation, average_from: float) -> dict:
@@ -43,10 +43,21 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
         "cl_rms": float(np.sqrt(np.mean((cl[sel] - cl[sel].mean()) ** 2))),
         "strouhal": strouhal(t[sel], cl[sel], body.diameter, sim.scene.fluid.velocity),
         "wall_s": sim.wall_time,
+        "t_requested": sim.scene.time.t_end,
         "history": {"time": t.tolist(), "cd": cd.tolist(), "cl": cl.tolist()},
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,
     }
+    if sim.state.lattice.dim == 3:
+        # The lift of an oblique wake (sphere, Re > 210) lies in a plane of no preferred orientation: the lift
+        # coefficient is the magnitude of the mean lateral force, St is from that force's component along its mean.
+        lat = sim.force_coefficients(h["body_force"][:, 0, :])[:, 1:]  # (records, 2): C_y, C_z
+        mean = lat[sel].mean(axis=0)
+        mag = float(np.linalg.norm(mean))
+        along = lat[sel] @ (mean / mag) if mag > 0.0 else lat[sel, 0]
+        out.update(cl_mean=mag, cl_angle_deg=float(np.degrees(np.arctan2(mean[1], mean[0]))),
+                   cl_amplitude=float(0.5 * np.ptp(along)),
+                   strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity))
     if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
         surf = surface_fields(sim)
         order = np.argsort(surf["angle_deg"])
@@ -66,6 +77,8 @@ def main():
     p.add_argument("--stage-path", default=None, help="write a USD stage of the run here (default None: no USD)")
     p.add_argument("--frame-every", type=int, default=500,
                    help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
+    p.add_argument("--max-wall", type=float, default=None,
+                   help="stop the stepping after this many wall seconds and still write the summary")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
@@ -77,8 +90,12 @@ def main():
         scene = scene.replace(**overrides)
     with wp.ScopedDevice(args.device):
         sim = wr.Simulation(scene)
-        sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
+        sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None,
+                callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
     avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
+    if sim.time < scene.time.t_end - 0.5 * sim.dt:
+        print(f"stopped by --max-wall at t = {sim.time:.3f} of {scene.time.t_end:g}")
+        avg = avg if avg < sim.time else 0.5 * sim.time
     res = summarise(sim, avg)
     print(json.dumps({k: v for k, v in res.items() if k not in ("history", "surface")}))
     print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "

@@ -21,17 +21,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import swimmer_summary
-from warp_rsph.outputs import stage_callback
-
-
-class WallClock:
-    """``Simulation.run(outputs=...)`` hook: stop once the stepping wall time exceeds ``limit`` seconds."""
-
-    def __init__(self, limit: float, every: int = 100):
-        self.limit, self.cadences = limit, (every,)
-
-    def __call__(self, sim, final: bool) -> bool:
-        return sim.wall_time > self.limit
+from warp_rsph.outputs import WallClock, stage_callback
 
 
 def summarise(sim: wr.Simulation, cycles: float) -> dict:

@@ -364,6 +364,20 @@ class Outputs:
         return path
 
 
+class WallClock:
+    """``Simulation.run(outputs=...)`` hook: stop once the stepping wall time exceeds ``limit`` seconds, checked
+    every ``every`` steps, so that a bounded run still ends normally and writes its summary (an external
+    ``timeout`` would kill it first)."""
+
+    def __init__(self, limit: float, every: int = 100):
+        if not limit > 0.0:
+            raise ValueError(f"WallClock: limit must be > 0 seconds, got {limit}")
+        self.limit, self.cadences = float(limit), (int(every),)
+
+    def __call__(self, sim, final: bool = False) -> bool:
+        return sim.wall_time > self.limit
+
+
 class StopOnInterrupt:
     """A context manager for a run's Ctrl-C: the first SIGINT sets ``requested`` (the run stops at the next batch
     boundary, never mid-step, and writes a checkpoint); a second one raises KeyboardInterrupt at once."""
