@@ -217,3 +217,18 @@ def test_fields_of_a_body_scene_carry_phi(tmp_path):
         near = np.abs(r - 0.25) < 0.3
         np.testing.assert_allclose(phi[near], (r - 0.25)[near], atol=1e-6)  # signed distance to the circle
         assert "drag_coefficient" in f["diagnostics"]
+
+
+def test_wall_clock_stops_the_run_at_its_cadence():
+    """A WallClock limit already exceeded stops the run at the first step of its cadence, and the run ends
+    normally (time and step count consistent, history recorded) instead of running to t_end."""
+    from warp_rsph.outputs import WallClock
+
+    scene = tg(8, **{"time.t_end": 1.0})
+    sim = wr.Simulation(scene, device="cpu")
+    sim.run(outputs=WallClock(1e-9, every=4))
+    assert sim.step_count == 4, sim.step_count
+    assert sim.time < scene.time.t_end
+    assert np.isfinite(sim.history_arrays()["kinetic_energy"]).all()
+    with pytest.raises(ValueError, match="limit"):
+        WallClock(0.0)
