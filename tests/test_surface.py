@@ -2,6 +2,7 @@
 
 import h5py
 import numpy as np
+import pytest
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import strouhal, surface_fields
@@ -38,10 +39,14 @@ def test_wall_vorticity_of_a_solid_body_rotation():
     np.testing.assert_allclose(surf["vorticity"], 2.0 * omega, rtol=1e-10)
 
 
-def test_strouhal_of_a_sine():
-    t = np.linspace(0.0, 60.0, 3001)
-    f = 0.165  # with d = U = 1, St = f
-    assert abs(strouhal(t, 0.3 * np.sin(2 * np.pi * f * t) + 0.01, 1.0, 1.0) - f) / f < 0.01
+@pytest.mark.parametrize("window", [20.0, 33.3, 60.0])
+def test_strouhal_of_a_sine(window):
+    """A window of 3.3-10 periods, a non-integer number of them, and a harmonic: St to 1e-3 relative (the
+    refined peak; the validation tables compare St to 0.001)."""
+    t = np.arange(0.0, window, 0.1)
+    f = 0.1653  # with d = U = 1, St = f
+    lift = 0.3 * np.sin(2 * np.pi * f * t + 0.4) + 0.03 * np.sin(4 * np.pi * f * t) + 0.01
+    assert abs(strouhal(t, lift, 1.0, 1.0) - f) / f < 1e-3
     assert np.isnan(strouhal(t, np.zeros_like(t), 1.0, 1.0))
 
 

@@ -43,16 +43,24 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
 
 
 def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) -> float:
-    """Dominant frequency of a lift signal times d / U (FFT of the detrended, Hann-windowed signal, zero-padded
-    8x); NaN for a signal too short or flat to have one."""
+    """Dominant frequency of a lift signal times d / U: the peak of the FFT of the detrended, Hann-windowed signal,
+    zero-padded 64x and refined by a parabola through the log-magnitudes of the three bins at the peak (for a
+    sinusoid the peak is then located to well under 1e-3 of a bin of the unpadded signal, so a window of a few
+    periods resolves St to 1e-4). NaN for a signal too short or flat to have one."""
     t, lift = np.asarray(t, dtype=np.float64), np.asarray(lift, dtype=np.float64)
     if len(t) < 16 or np.ptp(lift) < 1e-6:
         return float("nan")
     dt = np.median(np.diff(t))
+    n = 64 * len(lift)
     sig = (lift - lift.mean()) * np.hanning(len(lift))
-    spec = np.abs(np.fft.rfft(sig, n=8 * len(sig)))
-    freq = np.fft.rfftfreq(8 * len(sig), dt)
-    return float(freq[1:][np.argmax(spec[1:])] * diameter / velocity)
+    spec = np.abs(np.fft.rfft(sig, n=n))
+    k = 1 + int(np.argmax(spec[1:]))
+    shift = 0.0
+    if k + 1 < len(spec):
+        a, b, c = np.log(spec[k - 1 : k + 2] + 1e-300)
+        den = a - 2.0 * b + c
+        shift = 0.5 * (a - c) / den if den < 0.0 else 0.0
+    return float((k + shift) / (n * dt) * diameter / velocity)
 
 
 def surface_rms(values: np.ndarray, weights: np.ndarray | None = None) -> float:
