@@ -142,7 +142,8 @@ def test_poiseuille_off_lattice_walls_first_order():
 def test_poiseuille_steady_state_is_first_order():
     """The same lattice-aligned walls at steady state (t = 2): the velocity has a kink at each wall (fluid on both
     sides); the viscous stencil straddles it and shifts the whole profile by O(h du/dy), so the error is first
-    order (measured 2.86e-3, 1.43e-3, 7.17e-4: orders 1.00, 1.00). A known limit of smoothed immersed boundaries (docs/validation.md)."""
+    order (measured 2.86e-3, 1.43e-3, 7.17e-4: orders 1.00, 1.00). A known limit of smoothed immersed boundaries
+    (docs/validation.md)."""
     cells = [16, 32, 64]
     errors = [poiseuille_error(n, t_end=2.0) for n in cells]
     order = np.polyfit(np.log(cells), -np.log(errors), 1)[0]
