@@ -12,19 +12,18 @@ nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u
 fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 \
     --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -2; }
 case "${1:-}" in
-cylinders)  # blockage: Re = 100 in a box 30 d across (h = 0.078 d); Re = 1000 at h = 0.052 d (the paper's)
+cylinders)  # blockage: Re = 100 in a box 30 d across (h = 0.078 d)
     fpb 150 --scene cylinder --set domain.length=[30.0,30.0] --set domain.cells=[384,384] \
         --set bodies.0.center=[8.0,15.0] --t-end 100 --average-from 60 --max-wall 90
-    timeout 170 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
-        --cases cylinder-re1000 2>&1 | grep "^|\|^warp"
     ;;
 stability)
-    timeout 250 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
+    timeout 330 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
         --cases long-periodic long-periodic-eq17 tg-mach0.5 pulse-mach0.4-strong disordered translating-body \
-        rotating-body fast-swimmer float32-mach0.05 cylinder-impulsive-symmetric 2>&1 | grep "^|\|^warp"
+        rotating-body fast-swimmer float32-mach0.05 cylinder-impulsive-symmetric cylinder-re1000 2>&1 \
+        | grep "^|\|^warp"
     ;;
 fsi)  # the 3D swimmer at h = 1/64 (3.1M particles) for as long as 180 s allow; the 13.5M-particle step
-    for a in "--set domain.cells=[192,128,128] --t-end 7 --cycles 2 --max-wall 180" \
+    for a in "--set domain.cells=[192,128,128] --t-end 7 --cycles 2 --max-wall 150" \
              "--set domain.cells=[312,208,208] --t-end 0.06 --cycles 1"; do
         echo "== swimmer-3d $a"
         # shellcheck disable=SC2086
