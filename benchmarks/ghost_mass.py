@@ -14,6 +14,12 @@ import warp as wp
 import warp_rsph as wr
 
 
+def masses(sim, fluid: np.ndarray) -> tuple[float, float]:
+    """(total mass, mass of the particles in the fluid)."""
+    m = sim.densities() * sim.state.volumes()
+    return float(m.sum()), float(m[fluid].sum())
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--device", default="cpu")
@@ -33,13 +39,9 @@ def main():
         sim = wr.Simulation(wr.scene_from_dict(data), device=args.device, precision="float64")
         fluid = np.linalg.norm(sim.state.lattice.node_positions() - 0.5, axis=1) > 0.5 * diameter
 
-        def masses():
-            m = sim.densities() * sim.state.volumes()
-            return m.sum(), m[fluid].sum()
-
-        m0 = masses()
+        m0 = masses(sim, fluid)
         sim.run()
-        m, rho = masses(), sim.densities()
+        m, rho = masses(sim, fluid), sim.densities()
         force = np.abs(sim.history_arrays()["body_force"][:, 0, :2]).max()
         print(f"| {ghost} | {sim.step_count} | {(m[0] - m0[0]) / m0[0]:.2e} | {(m[1] - m0[1]) / m0[0]:.2e} | "
               f"{force:.3e} | {rho.min():.4f}-{rho.max():.4f} |")
