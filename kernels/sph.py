@@ -40,6 +40,9 @@ class MomentumTerms:
     viscosity: bool = True
     body_force: bool = False
     sponge: bool = False  # absorbing layer before the outflow: -sigma s^2 (u - U(t) e_x), s in [0, 1] across it
+    # lattice-aligned fixed walls: a viscous pair that straddles a wall sees the odd reflection of p's side across it
+    # (numerics.wall_reflection; docs/method.md, "Walls and the viscous stencil")
+    wall_reflection: bool = False
 
 
 @cache
@@ -142,6 +145,30 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         div_u[p] = wp.trace(grad_u)
 
     @wp.func
+    def reflected_velocity(cp: wp.vec3i, o: wp.vec3i, n: wp.vec3i, walls: wp.array(dtype=wp.vec3i),
+                           wall_u: wp.array(dtype=vec), u: wp.array(dtype=vec), uq: vec):  # fmt: skip
+        """The velocity that particle p (node cp) uses for its neighbour at cp + o in the viscous stencil: u_q, or,
+        when a wall lies strictly between the two nodes, 2 u_wall - u(mirror of q across the wall), the odd
+        extension of p's own side. walls[w] = (axis, 2 x position in node units, -): lattice-aligned planes (on a
+        node line or midway), so the mirror of a node is a node; the wall's periodic image nearest to p is used."""
+        out = uq
+        for w in range(walls.shape[0]):
+            a = walls[w][0]
+            two_n = 2 * n[a]
+            two_cp = 2 * cp[a]
+            k = int(wp.floor(float(two_cp - walls[w][1] + n[a]) / float(two_n)))
+            p2 = walls[w][1] + k * two_n
+            cq = cp[a] + o[a]
+            side_p = two_cp - p2
+            side_q = 2 * cq - p2
+            if (side_p > 0 and side_q < 0) or (side_p < 0 and side_q > 0):
+                cm = cp + o
+                cm[a] = p2 - cq
+                m = lf.neighbour_index_any(cm, wp.vec3i(0, 0, 0), n)
+                out = dtype(2.0) * wall_u[w] - u[m]
+        return out
+
+    @wp.func
     def mom_pair(
         B: mat,
         g_rho: vec,
@@ -187,6 +214,8 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         eps_v: wp.array(dtype=dtype),
         drho0: wp.array(dtype=dtype),
         div_u: wp.array(dtype=dtype),
+        walls: wp.array(dtype=wp.vec3i),
+        wall_u: wp.array(dtype=vec),
         dudt: wp.array(dtype=vec),
     ):
         """du/dt = (-c0^2 <grad rho> + mu (<lap u> + <grad div u> / 3)) / rho + f   (paper Eq. 28)."""
@@ -218,9 +247,12 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                 q = lf.neighbour_index(cp, o, n)
                 r = dp - d[q] - lf.offset_vector(o, h)
                 ev = eps_v[q]
+                uq = u[q]
+                if wp.static(terms.wall_reflection):
+                    uq = reflected_velocity(cp, o, n, walls, wall_u, u, uq)
                 B, g_rho, lap, m2, g_div = mom_pair(
                     B, g_rho, lap, m2, g_div, r, dtype(1.0) + ev,
-                    pf.density_pert(drho0[q], ev, rho0) - rp, u[q] - up, div_u[q] - divp, inv_eps,
+                    pf.density_pert(drho0[q], ev, rho0) - rp, uq - up, div_u[q] - divp, inv_eps,
                 )  # fmt: skip
         b_inv_t = wp.inverse(wp.transpose(B)) * inv_eps
         force = -c0_sq * (b_inv_t * g_rho)

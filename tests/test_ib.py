@@ -151,6 +151,96 @@ def test_poiseuille_steady_state_is_first_order():
     assert errors[-1] < 1e-3
 
 
+def poiseuille_wall_scene(cells: int, t_end: float, **numerics) -> wr.Scene:
+    return wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [8, cells], "length": [8.0 / cells, 1.0]},
+        "fluid": {"reynolds": 10.0, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "effects": {"body_force": [1.0, 0.0]},
+        "time": {"t_end": t_end},
+        "numerics": numerics,
+        "bodies": [{"kind": "wall", "axis": 1, "position": 0.25}, {"kind": "wall", "axis": 1, "position": 0.75}],
+        "output": {"diagnostics_every": 100000},
+    })  # fmt: skip
+
+
+def test_wall_reflection_poiseuille_steady_state_second_order():
+    """numerics.wall_reflection: a viscous pair that straddles a wall sees the odd reflection of its own side, so
+    the stencil no longer reaches across the kink; the steady channel becomes second order (measured 3.49e-4,
+    8.85e-5, 2.22e-5 at 16-64: orders 1.98, 1.99), 8-32x below the plain walls (2.86e-3, 1.43e-3, 7.17e-4)."""
+    cells = [16, 32, 64]
+    errors = []
+    for n in cells:
+        sim = wr.Simulation(poiseuille_wall_scene(n, 2.0, wall_reflection=True), device="cpu", precision="float64")
+        sim.run()
+        x, u = sim.state.lattice.node_positions(), sim.velocities()
+        sel = (x[:, 1] > 0.25) & (x[:, 1] < 0.75)
+        exact = poiseuille_analytic(x[sel, 1] - 0.25, sim.time, 1.0, sim.scene.fluid.kinematic_viscosity, 0.5)
+        errors.append(float(np.abs(u[sel, 0] - exact).max() / np.abs(exact).max()))
+    order = np.polyfit(np.log(cells), -np.log(errors), 1)[0]
+    assert order >= 1.9, f"order {order:.2f}, errors {errors}"
+    assert errors[-1] < 5e-5, errors
+
+
+def kinked_viscous_error(n: int, reflect: bool) -> float:
+    """max |nu <lap u> - nu lap u_smooth| / (nu k^2) over the nodes off the walls, u_x = |sin(k (y - 1/4))|."""
+    sim = wr.Simulation(poiseuille_wall_scene(n, 1.0, wall_reflection=reflect), device="cpu", precision="float64")
+    sv, lat = sim.solver, sim.state.lattice
+    x = lat.node_positions()
+    k = 2.0 * math.pi
+    u = np.zeros((lat.count, 2))
+    u[:, 0] = np.abs(np.sin(k * (x[:, 1] - 0.25)))
+    sim.state.set(u=u)
+    sv.build_neighbours()
+    sv.eval_divergence()
+    sv.eval_momentum_rhs()
+    got = sv.dudt.numpy()[:, 0] - sim.scene.effects.body_force[0]
+    nu = sim.scene.fluid.kinematic_viscosity
+    off_wall = np.minimum(np.abs(x[:, 1] - 0.25), np.abs(x[:, 1] - 0.75)) > 0.5 / n
+    return float(np.abs(got - (-nu * k * k * u[:, 0]))[off_wall].max() / (nu * k * k))
+
+
+@pytest.mark.parametrize("reflect", [False, True])
+def test_wall_reflection_viscous_term_of_a_kinked_field(reflect):
+    """u_x = |sin(2 pi (y - 1/4))| has kinks exactly at the walls y = 1/4, 3/4 and is smooth elsewhere. With the
+    reflection every node off the walls sees the smooth sin extension: the viscous term converges at second order
+    (measured 3.3e-3, 8.3e-4 of nu k^2 at 32, 64). Without it the nodes within the stencil's reach of a wall are
+    off by O(1 / h) (2.9e-2, 5.8e-2: doubling with each refinement), what makes the plain walls first order."""
+    coarse, fine = kinked_viscous_error(32, reflect), kinked_viscous_error(64, reflect)
+    if reflect:
+        assert np.log2(coarse / fine) >= 1.9 and fine < 1.5e-3, (coarse, fine)
+    else:
+        assert fine / coarse > 1.8 and fine > 0.03, (coarse, fine)
+
+
+def test_wall_reflection_off_is_not_compiled_in(generated_code):
+    """Off (the default) the reflection is not in the momentum kernel's code at all; on, it is, with no launch of
+    its own."""
+    plain = wr.Simulation(poiseuille_wall_scene(16, 1.0), device="cpu")
+    src, _ = generated_code(plain.solver.sph.eval_momentum_rhs)
+    assert not any("reflected_velocity" in ln for ln in src)
+    on = wr.Simulation(poiseuille_wall_scene(16, 1.0, wall_reflection=True), device="cpu")
+    src, _ = generated_code(on.solver.sph.eval_momentum_rhs)
+    assert any("reflected_velocity" in ln for ln in src)
+    plain.step(1)
+    on.step(1)
+    assert dict(plain.solver.launch_counts) == dict(on.solver.launch_counts)
+
+
+def test_wall_reflection_refuses_what_it_cannot_do():
+    base = {"domain": {"dim": 2, "cells": [8, 32], "length": [0.25, 1.0]}, "fluid": {"reynolds": 10.0, "mach": 0.1},
+            "numerics": {"wall_reflection": True}}  # fmt: skip
+    with pytest.raises(wr.SceneError, match="at least one body of kind 'wall'"):
+        wr.scene_from_dict(base)
+    off = dict(base, bodies=[{"kind": "wall", "axis": 1, "position": 0.26}])
+    with pytest.raises(wr.SceneError, match="on a lattice line"):
+        wr.scene_from_dict(off)
+    hashed = dict(base, bodies=[{"kind": "wall", "axis": 1, "position": 0.25}],
+                  numerics={"wall_reflection": True, "neighbours": "hashgrid"})  # fmt: skip
+    with pytest.raises(wr.SceneError, match="neighbours = 'lattice'"):
+        wr.scene_from_dict(hashed)
+
+
 def test_cylinder_array_drag_matches_hasimoto():
     """Steady Stokes flow through a square array of cylinders (the periodic box, d = l/4, Re_d = 0.3), driven by
     a body force: the drag F / (mu U) is within 10% of Hasimoto (1959), and the enclosed fluid is at rest."""

@@ -139,7 +139,7 @@ def test_inviscid_energy_drift_is_small_and_converges():
     assert drifts[1] < drifts[0] / 4.0, drifts
 
 
-def test_effects_off_launch_and_allocate_nothing():
+def test_effects_off_launch_and_allocate_nothing(generated_code):
     """An inviscid scene without body force: neither term is in the compiled code, no extra launch, and
     hashgrid / stage-accumulator / Eq. 17 arrays exist only when the scene asks for them."""
     sim = wr.Simulation(tg2d(16, **{"effects.viscosity": False}), device="cpu")
@@ -147,13 +147,13 @@ def test_effects_off_launch_and_allocate_nothing():
     counts = dict(sim.solver.launch_counts)
     assert counts == {"eval_divergence": 2, "eval_momentum_rhs": 2, "rk_stage_update": 2,
                       "remesh_scatter_m4p": 1, "remesh_finalize": 1}, counts  # fmt: skip
-    src, body = _generated_code(sim.solver.sph.eval_momentum_rhs)
+    src, body = generated_code(sim.solver.sph.eval_momentum_rhs)
     assert not any("eta_profile" in ln for ln in src)
     assert [ln for ln in body if "var_body_force" in ln and "_wp_args" not in ln] == []
     # the variants with the effects on do contain them
     full = wr.Simulation(tg2d(16, **{"effects.body_force": [0.0, -1.0]}), device="cpu")
     full.step(1)
-    src, body = _generated_code(full.solver.sph.eval_momentum_rhs)
+    src, body = generated_code(full.solver.sph.eval_momentum_rhs)
     assert any("eta_profile" in ln for ln in src)
     assert any("var_body_force" in ln and "_wp_args" not in ln for ln in body)
     assert dict(full.solver.launch_counts) == counts  # fused: no launch of their own either
@@ -168,26 +168,6 @@ def test_effects_off_launch_and_allocate_nothing():
     hg = wr.Simulation(tg2d(16, **{"numerics.neighbours": "hashgrid"}), device="cpu")
     hg.step(1)
     assert hg.solver.launch_counts["hash_grid_build"] == 2
-
-
-def _generated_code(kernel) -> tuple[list[str], list[str]]:
-    """Lines of the generated C++ of a CPU kernel (whole file, and its forward function), comments removed."""
-    import glob
-    import os
-
-    import warp as wp
-
-    module = kernel.module
-    module.load(wp.get_device("cpu"))
-    folder = f"wp_{module.name}_{module.get_module_hash().hex()[:7]}"
-    (path,) = glob.glob(os.path.join(wp.config.kernel_cache_dir, folder, "*.cpp"))
-    src = open(path).read()
-    body = src[src.index("_cpu_kernel_forward(") :]
-
-    def code(text):
-        return [ln for ln in text.splitlines() if not ln.strip().startswith("//")]
-
-    return code(src), code(body)
 
 
 def test_lattice_and_hashgrid_steps_agree():

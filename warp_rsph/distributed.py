@@ -115,6 +115,8 @@ def check_scene(scene: Scene) -> None:
     if any(b.kind == "wall" and b.motion != "fixed" for b in scene.bodies):
         raise SceneError("bodies: moving walls run on one rank only (several ranks: fixed walls; cylinders and "
                          "spheres, fixed, prescribed or free)")  # fmt: skip
+    if scene.numerics.wall_reflection:
+        raise SceneError("numerics.wall_reflection runs on one rank only (the mirror node may lie beyond the halo)")
     if any(b.kind == "swimmer" for b in scene.bodies):
         raise SceneError("bodies: a swimmer runs on one rank only (several ranks: cylinders and spheres, fixed, "
                          "prescribed or free)")  # fmt: skip

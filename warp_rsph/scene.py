@@ -249,6 +249,10 @@ class Numerics(_Model):
     # added mass of a free swimmer's body equations, in units of rho_f S h (S: its surface); 0: plain explicit
     # coupling, unstable for a thin neutrally buoyant body (warp_rsph/swimmer_motion.py)
     swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0)
+    # fixed walls on lattice lines: in the viscous term a pair that straddles a wall sees the odd
+    # reflection of the particle's own side instead of the fluid beyond the wall, which removes the first-order error
+    # of the kink at a wall with fluid on both sides (docs/method.md, "Walls and the viscous stencil")
+    wall_reflection: bool = False
 
 
 class Output(_Model):
@@ -368,6 +372,27 @@ class Scene(_Model):
                         f"{where}: the body is cut by the domain along axis {a} (center {b.center[a]}, radius {r}, "
                         f"domain [0, {lengths[a]}], margin {margin:.3g})"
                     )
+        return self
+
+    @model_validator(mode="after")
+    def _wall_reflection_usable(self):
+        if not self.numerics.wall_reflection:
+            return self
+        walls = [(i, b) for i, b in enumerate(self.bodies) if b.kind == "wall"]
+        if not walls:
+            raise ValueError("numerics.wall_reflection needs at least one body of kind 'wall'")
+        if self.numerics.neighbours != "lattice":
+            raise ValueError("numerics.wall_reflection needs numerics.neighbours = 'lattice'")
+        h = self.domain.h
+        for i, b in walls:
+            if b.motion != "fixed":
+                raise ValueError(f"bodies.{i} (wall): numerics.wall_reflection needs fixed walls, got motion = "
+                                 f"{b.motion!r}")  # fmt: skip
+            nodes = b.position / h
+            if abs(nodes - round(nodes)) > 1e-6:
+                raise ValueError(f"bodies.{i} (wall): numerics.wall_reflection needs the wall on a lattice line "
+                                 f"(position a multiple of h = {h:.6g}), got {b.position}; off the lattice lines the "
+                                 f"regularised delta's first-order wall shift dominates anyway")  # fmt: skip
         return self
 
     @model_validator(mode="after")

@@ -60,8 +60,14 @@ class Solver:
         self.body_force = vec(*(body_force or [0.0] * dim))
         b = scene.boundaries
         sponge_on = b.x == "inflow-outflow" and b.sponge_length > 0.0
+        reflect = scene.numerics.wall_reflection and scene.effects.viscosity
         self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=body_force is not None,
-                                   sponge=sponge_on)  # fmt: skip
+                                   sponge=sponge_on, wall_reflection=reflect)  # fmt: skip
+        # the walls the viscous stencil reflects across: (axis, 2 x position in node units, 0) and their velocity
+        walls = [b for b in scene.bodies if b.kind == "wall"] if reflect else []
+        self.reflect_walls = wp.array([wp.vec3i(b.axis, round(2.0 * b.position / lat.h), 0) for b in walls],
+                                      dtype=wp.vec3i, device=device)  # fmt: skip
+        self.reflect_wall_u = wp.array([vec(*(b.velocity or [0.0] * dim)) for b in walls], dtype=vec, device=device)
         x_start = scene.domain.lengths[0] - b.sponge_length + scene.image_layers * lat.h  # lattice-relative
         self.sponge = wp.types.vector(4, dtype)(
             x_start, 1.0 / b.sponge_length if sponge_on else 0.0, b.sponge_strength, b.inflow_velocity
@@ -194,7 +200,7 @@ class Solver:
             dim=s.count,
             inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force, self.sponge,
                     self.sponge_ramp, self.clock,
-                    s.d, s.u, s.eps_v, s.drho0, self.div_u],  # fmt: skip
+                    s.d, s.u, s.eps_v, s.drho0, self.div_u, self.reflect_walls, self.reflect_wall_u],  # fmt: skip
             outputs=[self.dudt],
         )
 
