@@ -182,22 +182,34 @@ def test_wall_reflection_poiseuille_steady_state_second_order():
     assert errors[-1] < 5e-5, errors
 
 
-def kinked_viscous_error(n: int, reflect: bool) -> float:
-    """max |nu <lap u> - nu lap u_smooth| / (nu k^2) over the nodes off the walls, u_x = |sin(k (y - 1/4))|."""
-    sim = wr.Simulation(poiseuille_wall_scene(n, 1.0, wall_reflection=reflect), device="cpu", precision="float64")
+def kinked_viscous_error(n: int, reflect: bool, dim: int = 2, axis: int = 1) -> float:
+    """max |nu <lap u> - nu lap u_smooth| / (nu k^2) over the nodes off the walls, for the tangential velocity
+    u_t = |sin(k (x_axis - 1/4))| and walls at x_axis = 1/4, 3/4 (the box is 8 nodes wide across the other axes)."""
+    cells = [8] * dim
+    cells[axis] = n
+    lengths = [c / n for c in cells]
+    scene = wr.scene_from_dict({
+        "domain": {"dim": dim, "cells": cells, "length": lengths},
+        "fluid": {"reynolds": 10.0, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "numerics": {"wall_reflection": reflect},
+        "bodies": [{"kind": "wall", "axis": axis, "position": 0.25}, {"kind": "wall", "axis": axis, "position": 0.75}],
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
     sv, lat = sim.solver, sim.state.lattice
     x = lat.node_positions()
     k = 2.0 * math.pi
-    u = np.zeros((lat.count, 2))
-    u[:, 0] = np.abs(np.sin(k * (x[:, 1] - 0.25)))
+    t = (axis + 1) % dim  # a tangential component
+    u = np.zeros((lat.count, dim))
+    u[:, t] = np.abs(np.sin(k * (x[:, axis] - 0.25)))
     sim.state.set(u=u)
     sv.build_neighbours()
     sv.eval_divergence()
     sv.eval_momentum_rhs()
-    got = sv.dudt.numpy()[:, 0] - sim.scene.effects.body_force[0]
+    got = sv.dudt.numpy()[:, t]
     nu = sim.scene.fluid.kinematic_viscosity
-    off_wall = np.minimum(np.abs(x[:, 1] - 0.25), np.abs(x[:, 1] - 0.75)) > 0.5 / n
-    return float(np.abs(got - (-nu * k * k * u[:, 0]))[off_wall].max() / (nu * k * k))
+    off_wall = np.minimum(np.abs(x[:, axis] - 0.25), np.abs(x[:, axis] - 0.75)) > 0.5 / n
+    return float(np.abs(got - (-nu * k * k * u[:, t]))[off_wall].max() / (nu * k * k))
 
 
 @pytest.mark.parametrize("reflect", [False, True])
@@ -211,6 +223,15 @@ def test_wall_reflection_viscous_term_of_a_kinked_field(reflect):
         assert np.log2(coarse / fine) >= 1.9 and fine < 1.5e-3, (coarse, fine)
     else:
         assert fine / coarse > 1.8 and fine > 0.03, (coarse, fine)
+
+
+@pytest.mark.parametrize("dim, axis", [(2, 0), (3, 2), (3, 0)])
+def test_wall_reflection_on_every_axis(dim, axis):
+    """The same kinked field across walls normal to x (2D, 3D) and z (3D): the reflection gives the smooth
+    field's Laplacian to the same accuracy as the 2D walls normal to y (measured 3.3e-3 / 3.4e-3 of nu k^2 at 32
+    nodes, against 2.9e-2 / 4.4e-2 without it)."""
+    assert kinked_viscous_error(32, True, dim, axis) < 4e-3
+    assert kinked_viscous_error(32, False, dim, axis) > 0.025
 
 
 def test_wall_reflection_off_is_not_compiled_in(generated_code):
