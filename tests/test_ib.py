@@ -182,26 +182,29 @@ def test_wall_reflection_poiseuille_steady_state_second_order():
     assert errors[-1] < 5e-5, errors
 
 
-def kinked_viscous_error(n: int, reflect: bool, dim: int = 2, axis: int = 1) -> float:
+def kinked_viscous_error(n: int, reflect: bool, dim: int = 2, axis: int = 1, wall_speed: float = 0.0) -> float:
     """max |nu <lap u> - nu lap u_smooth| / (nu k^2) over the nodes off the walls, for the tangential velocity
-    u_t = |sin(k (x_axis - 1/4))| and walls at x_axis = 1/4, 3/4 (the box is 8 nodes wide across the other axes)."""
+    u_t = wall_speed + |sin(k (x_axis - 1/4))| and walls at x_axis = 1/4, 3/4 sliding at wall_speed along t (the box
+    is 8 nodes wide across the other axes)."""
     cells = [8] * dim
     cells[axis] = n
     lengths = [c / n for c in cells]
+    t = (axis + 1) % dim  # a tangential component
+    slide = [0.0] * dim
+    slide[t] = wall_speed
     scene = wr.scene_from_dict({
         "domain": {"dim": dim, "cells": cells, "length": lengths},
         "fluid": {"reynolds": 10.0, "mach": 0.1},
         "initial": {"kind": "rest"},
         "numerics": {"wall_reflection": reflect},
-        "bodies": [{"kind": "wall", "axis": axis, "position": 0.25}, {"kind": "wall", "axis": axis, "position": 0.75}],
+        "bodies": [{"kind": "wall", "axis": axis, "position": p, "velocity": slide} for p in (0.25, 0.75)],
     })  # fmt: skip
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     sv, lat = sim.solver, sim.state.lattice
     x = lat.node_positions()
     k = 2.0 * math.pi
-    t = (axis + 1) % dim  # a tangential component
     u = np.zeros((lat.count, dim))
-    u[:, t] = np.abs(np.sin(k * (x[:, axis] - 0.25)))
+    u[:, t] = wall_speed + np.abs(np.sin(k * (x[:, axis] - 0.25)))
     sim.state.set(u=u)
     sv.build_neighbours()
     sv.eval_divergence()
@@ -209,7 +212,8 @@ def kinked_viscous_error(n: int, reflect: bool, dim: int = 2, axis: int = 1) -> 
     got = sv.dudt.numpy()[:, t]
     nu = sim.scene.fluid.kinematic_viscosity
     off_wall = np.minimum(np.abs(x[:, axis] - 0.25), np.abs(x[:, axis] - 0.75)) > 0.5 / n
-    return float(np.abs(got - (-nu * k * k * u[:, t]))[off_wall].max() / (nu * k * k))
+    exact = -nu * k * k * (u[:, t] - wall_speed)
+    return float(np.abs(got - exact)[off_wall].max() / (nu * k * k))
 
 
 @pytest.mark.parametrize("reflect", [False, True])
@@ -232,6 +236,12 @@ def test_wall_reflection_on_every_axis(dim, axis):
     nodes, against 2.9e-2 / 4.4e-2 without it)."""
     assert kinked_viscous_error(32, True, dim, axis) < 4e-3
     assert kinked_viscous_error(32, False, dim, axis) > 0.025
+
+
+def test_wall_reflection_of_sliding_walls():
+    """Walls sliding at U_w: the reflection is about the wall's velocity (2 U_w - u_mirror), so the field
+    U_w + |sin| again gives the smooth field's Laplacian (a reflection about zero would be off by 2 U_w / h^2)."""
+    assert kinked_viscous_error(32, True, wall_speed=0.7) < 4e-3
 
 
 def test_wall_reflection_off_is_not_compiled_in(generated_code):
