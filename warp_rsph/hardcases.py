@@ -399,8 +399,9 @@ def rotating_body(*, cells: int = 32, diameter: float = 0.375, surface_speed: fl
     Omega dt, and the remeshing of that chord instead of the arc leaves an O(Omega dt) error); the net force on the
     body stays below 5% of the scale rho (Omega R)^2 d (a spinning cylinder in fluid at rest feels a torque but, by
     symmetry, no force: what remains is the lattice's asymmetry at d = 12 h); with ``ghost_density`` off mass is
-    conserved to rounding (plain M4'; the ghost densities re-assign the density inside the body every step and
-    drift the mass, measured 3.2e-3 over t = 0.1 here, so the check runs without them); the density stays within
+    conserved to rounding, steps x unit roundoff (plain M4'; the ghost densities re-assign the density inside the
+    body every step and drift the mass, measured 3.2e-3 over t = 0.1 here, so the check runs without them); the
+    density stays within
     rho0 (1 +- 2 Omega R / c0) and no fluid moves faster than 1.5 Omega R (the wall speed plus the overshoot of an
     impulsive start); all finite.
     """
@@ -442,8 +443,9 @@ def rotating_body(*, cells: int = 32, diameter: float = 0.375, surface_speed: fl
         Check("force finite at every step", float(np.all(np.isfinite(forces))), 1.0, ">=", why="no blow-up"),
     ]
     res.numbers["mass_drift"] = _relative_mass_drift(hist)
-    if not ghost_density:
-        res.checks.append(Check("mass drift", res.numbers["mass_drift"], 1e-12, why="plain M4' conserves mass"))
+    if not ghost_density:  # rounding only: at most one unit roundoff per step (float32 on the GPU: 2.5e-8 measured)
+        res.checks.append(Check("mass drift", res.numbers["mass_drift"], res.steps * EPS[sim.precision],
+                                why="plain M4' conserves mass; steps x unit roundoff"))  # fmt: skip
     return res
 
 
