@@ -266,3 +266,22 @@ def test_gather_matches_scatter_with_a_body_and_open_boundaries():
     assert np.abs(ug - us).max() < 1e-11 * np.abs(us).max()
     assert np.abs(rg - rs).max() < 1e-11
     assert np.abs(fg - fs).max() < 1e-10 * max(np.abs(fs).max(), 1e-300)
+
+
+def test_remesh_sums_auto_picks_the_scatter_on_the_cpu():
+    """The default "auto" takes the faster sums as measured: the scatter on the CPU (the gather costs 1.2-1.3x there),
+    also for 3D; it is recorded in the run's attributes. (On CUDA it takes the gather for 3D within the limits.)"""
+    from warp_rsph.outputs import run_attrs
+
+    for name in ("taylor-green", "taylor-green-3d"):
+        scene = wr.load_scene(name).replace(**{"domain.cells": [16] * (2 if name == "taylor-green" else 3)})
+        assert scene.numerics.remesh_sums == "auto"
+        sim = wr.Simulation(scene, device="cpu")
+        assert sim.solver.remesh_sums == "scatter" and not sim.solver.remesh_gather
+        assert run_attrs(sim)["remesh_sums"] == "scatter"
+    gathered = wr.Simulation(scene.replace(**{"numerics.remesh_sums": "gather"}), device="cpu")
+    assert gathered.solver.remesh_gather
+    if wp.is_cuda_available():  # 3D on CUDA: the gather (faster there); 2D: the scatter
+        assert wr.Simulation(scene, device="cuda:0").solver.remesh_sums == "gather"
+        flat = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
+        assert wr.Simulation(flat, device="cuda:0").solver.remesh_sums == "scatter"

@@ -172,6 +172,7 @@ def run_attrs(sim) -> dict:
         "dim": lat.dim,
         "cells": np.asarray(lat.cells, dtype=np.int64),
         "h": lat.h,
+        "remesh_sums": sim.solver.remesh_sums,  # what numerics.remesh_sums = "auto" chose on this device
     }
 
 

@@ -130,7 +130,12 @@ class Solver:
             else wp.empty(0, dtype=dtype, device=device)
         )
         self.filter_every = scene.effects.filter_every
-        self.remesh_gather = scene.numerics.remesh_sums == "gather"
+        sums = scene.numerics.remesh_sums
+        if sums == "auto":  # the faster one as measured (docs/performance.md), where the gather applies
+            sums = ("gather" if wp.get_device(device).is_cuda and dim == 3 and halo is None
+                    and not scene.unsafe_reasons() else "scatter")  # fmt: skip
+        self.remesh_sums = sums
+        self.remesh_gather = sums == "gather"
 
         # optional effects: nothing below exists unless the scene asks for it
         self.lattice_offsets = self.offsets
