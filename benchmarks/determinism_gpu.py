@@ -75,8 +75,9 @@ def main(argv=None) -> int:
                 wp.config.deterministic = (wp.DeterministicMode.RUN_TO_RUN if mode == "RUN_TO_RUN"
                                            else wp.DeterministicMode.NOT_GUARANTEED)  # fmt: skip
                 data = SCENES[name]
-                if mode == "gather":  # remeshing sums gathered per node: no atomics in the remesh
-                    data = {**data, "numerics": {**data.get("numerics", {}), "remesh_sums": "gather"}}
+                # the atomic scatter for default / RUN_TO_RUN (the "auto" default would gather in 3D on CUDA)
+                sums = "gather" if mode == "gather" else "scatter"
+                data = {**data, "numerics": {**data.get("numerics", {}), "remesh_sums": sums}}
                 try:
                     r = spread(data, device=args.device, precision=precision, runs=args.runs,
                                steps=args.steps)  # fmt: skip

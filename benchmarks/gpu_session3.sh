@@ -14,7 +14,7 @@ fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_
 case "${1:-}" in
 cylinders)  # blockage: Re = 100 in a box 30 d across (h = 0.078 d)
     fpb 150 --scene cylinder --set domain.length=[30.0,30.0] --set domain.cells=[384,384] \
-        --set bodies.0.center=[8.0,15.0] --t-end 100 --average-from 60 --max-wall 90
+        --set bodies.0.center=[8.0,15.0] --t-end 100 --average-from 60 --max-wall 110
     ;;
 stability)
     timeout 330 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
@@ -23,8 +23,8 @@ stability)
         | grep "^|\|^warp"
     ;;
 fsi)  # the 3D swimmer at h = 1/64 (3.1M particles) for as long as 180 s allow; the 13.5M-particle step
-    for a in "--set domain.cells=[192,128,128] --t-end 7 --cycles 2 --max-wall 150" \
-             "--set domain.cells=[312,208,208] --t-end 0.06 --cycles 1"; do
+    for a in "--set domain.cells=[192,128,128] --t-end 7 --cycles 2 --max-wall 130" \
+             "--set domain.cells=[312,208,208] --t-end 0.04 --cycles 1"; do
         echo "== swimmer-3d $a"
         # shellcheck disable=SC2086
         timeout 280 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d $a \

@@ -51,12 +51,12 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
     if sim.state.lattice.dim == 3:
         # The lift of an oblique wake (sphere, Re > 210) lies in a plane of no preferred orientation: the lift
         # coefficient is the magnitude of the mean lateral force, St is from that force's component along its mean.
-        lat = sim.force_coefficients(h["body_force"][:, 0, :])[:, 1:]  # (records, 2): C_y, C_z
+        lat = sim.force_coefficients(h["body_force"])[:, 0, 1:]  # (records, 2): C_y, C_z of the first body
         mean = lat[sel].mean(axis=0)
         mag = float(np.linalg.norm(mean))
         along = lat[sel] @ (mean / mag) if mag > 0.0 else lat[sel, 0]
         out.update(cl_mean=mag, cl_angle_deg=float(np.degrees(np.arctan2(mean[1], mean[0]))),
-                   cl_amplitude=float(0.5 * np.ptp(along)),
+                   cl_amplitude=float(0.5 * np.ptp(along)), cl_rms=float(np.sqrt(np.mean((along - along.mean()) ** 2))),
                    strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity))
     if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
         surf = surface_fields(sim)

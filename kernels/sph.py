@@ -149,8 +149,9 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                            wall_u: wp.array(dtype=vec), u: wp.array(dtype=vec), uq: vec):  # fmt: skip
         """The velocity that particle p (node cp) uses for its neighbour at cp + o in the viscous stencil: u_q, or,
         when a wall lies strictly between the two nodes, 2 u_wall - u(mirror of q across the wall), the odd
-        extension of p's own side. walls[w] = (axis, 2 x position in node units, -): lattice-aligned planes (on a
-        node line or midway), so the mirror of a node is a node; the wall's periodic image nearest to p is used."""
+        extension of p's own side. walls[w] = (axis, 2 x position in node units, -): planes on lattice lines (the
+        doubled coordinate would also serve planes midway, which the scene refuses: the IB is first order there), so
+        the mirror of a node is a node; the wall's periodic image nearest to p is used."""
         out = uq
         for w in range(walls.shape[0]):
             a = walls[w][0]

@@ -123,7 +123,8 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     that a cache serves are not counted; an atomic add counts as a read and a write).
     """
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
-    scene = base.replace(**{"domain.cells": [cells] * dim, "numerics.precision": precision})
+    scene = base.replace(**{"domain.cells": [cells] * dim, "numerics.precision": precision,
+                            "numerics.remesh_sums": "scatter"})  # the rows time the scatter, then the gather
     sim = Simulation(scene, device=device, graph=False)
     sv, st = sim.solver, sim.state
     s = wp.types.type_size_in_bytes(sim.dtype)

@@ -44,9 +44,10 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
 
 def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) -> float:
     """Dominant frequency of a lift signal times d / U: the peak of the FFT of the detrended, Hann-windowed signal,
-    zero-padded 64x and refined by a parabola through the log-magnitudes of the three bins at the peak (for a
-    sinusoid the peak is then located to well under 1e-3 of a bin of the unpadded signal, so a window of a few
-    periods resolves St to 1e-4). NaN for a signal too short or flat to have one."""
+    zero-padded 64x and refined by a parabola through the log-magnitudes of the three bins at the peak. For a
+    sinusoid with a harmonic, over any phase, the relative error is at most 1.1e-3 over 3.3 periods, 1.2e-4 over
+    5.5 and 1.5e-5 over 10 (what is left is the leakage of the negative frequency through the window). NaN for a
+    signal too short or flat to have one."""
     t, lift = np.asarray(t, dtype=np.float64), np.asarray(lift, dtype=np.float64)
     if len(t) < 16 or np.ptp(lift) < 1e-6:
         return float("nan")

@@ -240,7 +240,7 @@ class Numerics(_Model):
     remesh: Literal["m4p", "m4p-eq17"] = "m4p-eq17"  # see docs/method.md: plain m4p needs viscosity or a filter
     # how the remeshing sums are formed: "scatter" (each particle adds to 4^d nodes with atomics) or "gather" (each
     # node sums the particles of the 5^d nodes around it: no atomics, bit-reproducible on CUDA; docs/performance.md);
-    # "auto": the faster as measured, the gather for 3D on CUDA (4.6% faster on an H100) within the stability limits
+    # "auto": the faster as measured, the gather for 3D on CUDA (4.5% faster on an H100) within the stability limits
     # on one rank, the scatter otherwise (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster)
     remesh_sums: Literal["auto", "scatter", "gather"] = "auto"
     precision: Literal["float32", "float64"] | None = None  # None: float64 on CPU, float32 on CUDA

@@ -65,8 +65,8 @@ class Solver:
                                    sponge=sponge_on, wall_reflection=reflect)  # fmt: skip
         # the walls the viscous stencil reflects across: (axis, 2 x position in node units, 0) and their velocity
         walls = [b for b in scene.bodies if b.kind == "wall"] if reflect else []
-        self.reflect_walls = wp.array([wp.vec3i(b.axis, round(2.0 * b.position / lat.h), 0) for b in walls],
-                                      dtype=wp.vec3i, device=device)  # fmt: skip
+        self.reflect_walls = wp.array([wp.vec3i(b.axis, round(2.0 * (b.position - lat.origin[b.axis]) / lat.h), 0)
+                                       for b in walls], dtype=wp.vec3i, device=device)  # fmt: skip
         self.reflect_wall_u = wp.array([vec(*(b.velocity or [0.0] * dim)) for b in walls], dtype=vec, device=device)
         x_start = scene.domain.lengths[0] - b.sponge_length + scene.image_layers * lat.h  # lattice-relative
         self.sponge = wp.types.vector(4, dtype)(
