@@ -6,13 +6,8 @@
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Output: logs and JSON lines under $OUT (default /tmp/out).
 set -uo pipefail
-export PYTHONPATH=/tmp/warp-site:/tmp/site:$PWD PYTHONUNBUFFERED=1
-[ -d /tmp/site/pydantic ] || python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site \
-    .whl/extra/*.whl 2>&1 | tail -2
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u
-fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 \
-    --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -1; }
+# shellcheck source=benchmarks/device_env.sh
+source benchmarks/device_env.sh
 case "${1:-}" in
 speed)
     timeout 60 python3 -m warp_rsph.cli bench --device cuda:0 --kernels --dim 2 --cells 2048

@@ -4,13 +4,8 @@
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) well inside its `timeout`.
 set -uo pipefail
-export PYTHONPATH=/tmp/warp-site:/tmp/site:$PWD PYTHONUNBUFFERED=1
-[ -d /tmp/site/pydantic ] || python3 -m pip install -q --no-index --no-deps --no-compile --target /tmp/site \
-    .whl/extra/*.whl 2>&1 | tail -2
-OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
-nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u
-fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 \
-    --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -2; }
+# shellcheck source=benchmarks/device_env.sh
+source benchmarks/device_env.sh
 case "${1:-}" in
 cylinders)  # blockage: Re = 100 in a box 30 d across (h = 0.078 d)
     fpb 150 --scene cylinder --set domain.length=[30.0,30.0] --set domain.cells=[384,384] \
