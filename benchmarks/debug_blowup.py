@@ -1,0 +1,102 @@
+"""Find the kernel where a run first produces a non-finite value.
+
+Runs a scene to ``--from-step`` (CUDA graph), then single steps without the graph, checking the particle state
+after each; at the first step with a non-finite value it restores the state before that step and runs it again
+with every solver launch checked: it prints the first kernel whose arrays hold a non-finite value, the array,
+how many entries, the first indices and (for particle arrays) their lattice positions, and the swimmer's state.
+
+    python benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d --set domain.cells=[264,176,176] \
+        --from-step 1505 --steps 20
+"""
+
+import argparse
+
+import numpy as np
+import warp as wp
+
+import warp_rsph as wr
+from warp_rsph.scene import parse_override
+
+
+def nonfinite(a) -> np.ndarray:
+    v = a.numpy()
+    if not np.issubdtype(v.dtype, np.floating):
+        return np.zeros(0, dtype=np.int64)
+    bad = ~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.ndim else ~np.isfinite(v)
+    return np.flatnonzero(bad)
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", required=True)
+    p.add_argument("--device", default=None)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--precision", default=None)
+    p.add_argument("--from-step", type=int, required=True)
+    p.add_argument("--steps", type=int, default=20, help="single steps to try after --from-step")
+    p.add_argument("--inject-nan", type=int, default=None, help="(self-test) a NaN density at this particle "
+                   "before the first single step: the first kernel reading it is reported")
+    args = p.parse_args()
+    scene = wr.load_scene(args.scene)
+    overrides = dict(parse_override(s) for s in args.set)
+    if overrides:
+        scene = scene.replace(**overrides)
+    sim = wr.Simulation(scene, device=args.device, precision=args.precision)
+    sim.step(args.from_step)
+    print(f"at step {sim.step_count} (t = {sim.time:.6g}); single steps now", flush=True)
+    sim.use_graph = False
+    sv = sim.solver
+    st = sim.state
+    if args.inject_nan is not None:
+        d = st.d.numpy()
+        d[args.inject_nan] = np.nan
+        st.d.assign(d)
+    for _ in range(args.steps):
+        saved = sim._snapshot()
+        sim.step(1)
+        bad = {name: nonfinite(a) for name, a in (("u", st.u), ("d", st.d), ("drho0", st.drho0))}
+        if not any(len(b) for b in bad.values()):
+            continue
+        print(f"step {sim.step_count}: non-finite " + ", ".join(f"{k} {len(v)}" for k, v in bad.items()))
+        sim._restore(saved)
+        sim.step_count -= 1
+        launch = sv.launch
+        found = []
+
+        def checked(kernel, *, dim, inputs, outputs=None, _launch=launch):
+            _launch(kernel, dim=dim, inputs=inputs, outputs=outputs)
+            if found:
+                return
+            wp.synchronize_device(sim.device)
+            for k, a in enumerate(list(inputs) + list(outputs or [])):
+                if isinstance(a, wp.array) and a.size:
+                    idx = nonfinite(a)
+                    if len(idx):
+                        found.append(kernel)
+                        name = getattr(kernel, "key", str(kernel))
+                        print(f"first non-finite after kernel {name}: argument {k} (shape {a.shape}, "
+                              f"{a.dtype.__name__}): {len(idx)} entries, first {idx[:8].tolist()}")
+                        if a.shape[0] == st.count:
+                            cells = tuple(st.lattice.cells)
+                            for i in idx[:4]:
+                                ijk = np.unravel_index(int(i), cells[::-1])[::-1]
+                                x = [st.lattice.origin[a] + ijk[a] * st.lattice.h for a in range(len(cells))]
+                                print(f"   particle {i}: node {tuple(int(c) for c in ijk)}, x = "
+                                      f"{tuple(round(float(c), 4) for c in x)}")
+                        else:
+                            print("   values:", a.numpy()[idx[:4]])
+                        return
+
+        sv.launch = checked
+        sim.step(1)
+        sv.launch = launch
+        if not found:
+            print("no solver launch produced it: a launch outside Solver.launch (bodies.py force kernel, rigid.py)")
+        if sv.bodies is not None and getattr(sv.bodies, "swimmer", None) is not None:
+            print("swimmer state:", sv.bodies.swimmer.state.numpy())
+        return
+    print(f"no non-finite value up to step {sim.step_count}")
+
+
+if __name__ == "__main__":
+    main()
