@@ -36,7 +36,10 @@ swimdiag)  # the h = 1/88 swimmer blew up at t = 1.48 in float32: its force hist
     done
     ;;
 swimnan)  # where the h = 1/88 swimmer's non-finite values start (between steps 1510 and 1520)
-    timeout 420 python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
+    echo "== the pulses with the exact acoustic energy"
+    timeout 60 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
+        --cases pulse-mach0.4 pulse-mach0.4-strong 2>&1 | grep "^|"
+    timeout 330 python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
         --set domain.cells=[264,176,176] --from-step 1508 --steps 14 2>&1 | grep -v "^Module\|^Warp\|^  "
     ;;
 *) echo "unknown part $1"; exit 2 ;;

@@ -7,8 +7,8 @@ Totals are accumulated in float64 whatever the state's precision. Layout of the 
     4 sum_p m_p |u_p|^2 / (2 h^d)         (kinetic energy)
     5 max_p |u_p|^2
     6 number of non-finite values in (d, u, drho0, eps_v)
-    7 sum_p (v_p / h^d) rho0 (x^2/2 - x^3/6), x = (rho_p - rho0) / rho0: times c0^2 h^d, the acoustic
-      (isothermal compression) energy c0^2 int (rho ln(rho/rho0) - rho + rho0) dV to third order in x
+    7 sum_p (v_p / h^d) rho0 ((1 + x) ln(1 + x) - x), x = (rho_p - rho0) / rho0: times c0^2 h^d, the acoustic
+      (isothermal compression) energy c0^2 int (rho ln(rho/rho0) - rho + rho0) dV, exact in x
 """
 
 from functools import cache
@@ -16,6 +16,19 @@ from functools import cache
 import warp as wp
 
 TOTALS_SIZE = 8
+
+
+@wp.func
+def acoustic_energy_density(x: wp.float64) -> wp.float64:
+    """(1 + x) ln(1 + x) - x for the density ratio rho / rho0 = 1 + x: the internal energy rho e(rho) / (rho0 c0^2) of
+    the isothermal fluid p = c0^2 (rho - rho0), e' = p / rho^2. Its series x^2/2 - x^3/6 + x^4/12 - x^5/20 for
+    |x| < 1e-3 (error x^6/30, 1e-13 of the leading term), where the closed form would cancel. The series to x^3 alone,
+    used before, is short by x^4/12 (0.7% of the energy at x = 0.2)."""
+    if wp.abs(x) < wp.float64(1.0e-3):
+        c3 = wp.float64(1.0) / wp.float64(6.0)
+        c4 = wp.float64(1.0) / wp.float64(12.0)
+        return x * x * (wp.float64(0.5) - x * (c3 - x * (c4 - x / wp.float64(20.0))))
+    return (wp.float64(1.0) + x) * wp.log(wp.float64(1.0) + x) - x
 
 
 @cache
@@ -49,7 +62,7 @@ def totals_kernel(dim: int, dtype):
         ev = wp.float64(eps_v[p])
         r0 = wp.float64(rho0)
         x = (wp.float64(dr) - r0 * ev) / ((wp.float64(1.0) + ev) * r0)
-        wp.atomic_add(totals, 7, (wp.float64(1.0) + ev) * r0 * x * x * (wp.float64(0.5) - x / wp.float64(6.0)))
+        wp.atomic_add(totals, 7, (wp.float64(1.0) + ev) * r0 * acoustic_energy_density(x))
         if not wp.isfinite(dr) or not wp.isfinite(eps_v[p]):
             bad += 1
         if bad > 0:
