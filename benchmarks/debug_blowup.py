@@ -63,7 +63,7 @@ def main():
         launch = sv.launch
         found = []
 
-        def checked(kernel, *, dim, inputs, outputs=None, _launch=launch):
+        def checked(kernel, *, dim, inputs, outputs=None, _launch=launch, found=found):
             _launch(kernel, dim=dim, inputs=inputs, outputs=outputs)
             if found:
                 return

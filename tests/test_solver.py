@@ -230,3 +230,20 @@ def test_rk_stage_updates_have_their_order(integrator):
     order = np.polyfit(np.log([8, 16, 32]), -np.log(errors), 1)[0]
     expected = solver.tableau.order
     assert abs(order - expected) < 0.25, f"{integrator}: observed order {order:.2f}, errors {errors}"
+
+
+@pytest.mark.parametrize("amplitude", [1e-5, 9e-4, 1.1e-3, 0.2, 0.5, -0.3])
+def test_acoustic_energy_is_the_exact_isothermal_energy(amplitude):
+    """Simulation.totals' acoustic energy = c0^2 sum_p V_p rho0 ((1 + x) ln(1 + x) - x), x = rho_p / rho0 - 1, the
+    internal energy of p = c0^2 (rho - rho0), on both sides of the kernel's switch to the series at |x| = 1e-3
+    (the earlier x^2/2 - x^3/6 was 0.7% short at x = 0.2)."""
+    sim = wr.Simulation(tg2d(16), device="cpu", precision="float64")
+    n = sim.state.count
+    rng = np.random.default_rng(3)
+    x = amplitude * rng.uniform(0.5, 1.0, n)
+    rho0 = sim.scene.fluid.density
+    ev = rng.uniform(-0.05, 0.05, n)  # volumes off h^d: the density is the mass over the particle's volume
+    sim.state.set(drho0=rho0 * ((1.0 + x) * (1.0 + ev) - 1.0), eps_v=ev)
+    exact = sim.scene.fluid.sound_speed**2 * sim.state.lattice.h**2 * np.sum(
+        (1.0 + ev) * rho0 * ((1.0 + x) * np.log1p(x) - x))
+    assert sim.totals()["acoustic_energy"] == pytest.approx(exact, rel=1e-11)
