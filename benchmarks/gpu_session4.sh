@@ -41,7 +41,7 @@ swimnan)  # where the h = 1/88 swimmer's non-finite values start (between steps 
         --cases pulse-mach0.4 pulse-mach0.4-strong 2>&1 | grep "^|"
     timeout 60 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" --precision float64 \
         --cases cylinder-impulsive-symmetric 2>&1 | grep "^| cyl"
-    timeout 330 python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
+    timeout ${DEBUG_TIMEOUT:-330} python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
         --set domain.cells=[264,176,176] --from-step 1508 --steps 14 2>&1 | grep -v "^Module\|^Warp\|^  "
     ;;
 *) echo "unknown part $1"; exit 2 ;;
