@@ -67,6 +67,23 @@ def state_arrays(sim) -> dict:
     return arrays
 
 
+def nonfinite_body_arrays(sim) -> list[str]:
+    """Names of the moving bodies' state arrays (rigid bodies, swimmer) holding a non-finite value."""
+    bodies = getattr(sim.solver, "bodies", None)
+    motion = getattr(bodies, "motion", None)
+    if motion is None or not hasattr(motion, "checkpoint_arrays"):
+        return []
+    found = []
+    for name, a in motion.checkpoint_arrays().items():
+        v = a.numpy()
+        if v.dtype.names:  # a struct array: its float fields
+            v = np.concatenate([np.asarray(v[f], dtype=np.float64).ravel() for f in v.dtype.names
+                                if np.issubdtype(v[f].dtype, np.floating)] or [np.zeros(0)])  # fmt: skip
+        if np.issubdtype(v.dtype, np.floating) and not np.isfinite(v).all():
+            found.append(name.rsplit(".", 1)[-1])
+    return found
+
+
 def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
     """Host search, once a check failed: (what is non-finite or "", particle index, position, details).
 
@@ -86,7 +103,16 @@ def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
         p = int(np.argmax(bad))
         what = " and ".join(name for name, mask in fields.items() if mask[p])
         pos = node[p] + d[p] if np.isfinite(d[p]).all() else node[p]
-        return what, p, pos, f"{int(bad.sum())} of {s.count} particles"
+        where = f"{int(bad.sum())} of {s.count} particles"
+        if bad.all():
+            where += (": every particle, so where it started is lost (a quantity that every particle reads went "
+                      "non-finite first, such as a body's force through the moving frame, or output.guard_every is "
+                      "longer than the spread); rerun from the last good state with a smaller output.guard_every, "
+                      "or benchmarks/debug_blowup.py")  # fmt: skip
+        bodies = nonfinite_body_arrays(sim)
+        if bodies:
+            where += f"; non-finite body state: {', '.join(bodies)}"
+        return what, p, pos, where
     speed = np.linalg.norm(u, axis=1)
     p = int(np.argmax(speed))
     return "", p, node[p] + d[p], f"fastest particle |u| = {speed[p]:.4g}"

@@ -192,3 +192,31 @@ def test_cli_unsafe_dt(tmp_path):
     assert "runaway energy" in line and "checkpoint" in line
     ck = load_checkpoint(tmp_path / "b")
     assert all(np.isfinite(ck.arrays[k]).all() for k in STATE)
+
+
+def test_a_field_non_finite_everywhere_says_the_location_is_lost_and_names_the_body_state():
+    """When every particle is non-finite (a global quantity went first: a body's force through the moving frame, or
+    the checks are too far apart), the message says the particle it names is not where it started, and which
+    moving-body arrays are non-finite."""
+    from warp_rsph.guard import locate_blow_up
+
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [32, 32]}, "initial": {"kind": "rest"},
+        "fluid": {"reynolds": 50.0, "mach": 0.2, "velocity": 1.0, "length": 0.25},
+        "time": {"t_end": 0.01, "integrator": "rk2"},
+        "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.25, "motion": "free", "density": 1.5}],
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    what, p, _, where = locate_blow_up(sim)
+    assert what == "" and "fastest" in where and "body state" not in where  # a finite state: no claim
+    u = sim.state.u.numpy()
+    u[:] = np.nan
+    sim.state.u.assign(u)
+    what, p, _, where = locate_blow_up(sim)
+    assert what == "velocity" and p == 0 and "where it started is lost" in where and "body state" not in where
+    rigid = sim.solver.bodies.motion.rigid.state
+    st = rigid.numpy()
+    field = next(f for f in st.dtype.names if np.issubdtype(st[f].dtype, np.floating))
+    st[field][0] = np.nan
+    rigid.assign(st)
+    assert "non-finite body state: state" in locate_blow_up(sim)[3]
