@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 4 (2026-12-14), in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session4.sh hard|swim3d|flows
+#   bash benchmarks/gpu_session4.sh hard|swim3d|flows|swimdiag|swimnan|sphere300long|re1000filter
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -43,6 +43,18 @@ swimnan)  # where the h = 1/88 swimmer's non-finite values start (between steps 
         --cases cylinder-impulsive-symmetric 2>&1 | grep "^| cyl"
     timeout ${DEBUG_TIMEOUT:-330} python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
         --set domain.cells=[264,176,176] --from-step 1508 --steps 14 2>&1 | grep -v "^Module\|^Warp\|^  "
+    ;;
+sphere300long)  # Table 2 needs the periodic oblique wake: t = 100, averaged over t = 60-100 (~570 s on an H100)
+    fpb 590 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
+        --set boundaries.perturbation_until=10.0 --t-end 100 --average-from 60 --max-wall 545
+    ;;
+re1000filter)  # Re = 1000 with the density-only filter every 100 steps (stable on the CPU past the unfiltered
+    # blow-up, docs/stability.md) at the paper's h = 0.052 d; and Re = 100 with the same filter (does it spoil it?)
+    for re in 1000 100; do
+        fpb 200 --scene cylinder --set fluid.reynolds=$re --set domain.cells=[576,288] --set time.dt=none \
+            --set effects.filter_every=100 --set effects.filter_momentum=false --t-end 150 --average-from 100 \
+            --max-wall 170
+    done
     ;;
 *) echo "unknown part $1"; exit 2 ;;
 esac
