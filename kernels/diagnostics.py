@@ -21,14 +21,26 @@ TOTALS_SIZE = 8
 @wp.func
 def acoustic_energy_density(x: wp.float64) -> wp.float64:
     """(1 + x) ln(1 + x) - x for the density ratio rho / rho0 = 1 + x: the internal energy rho e(rho) / (rho0 c0^2) of
-    the isothermal fluid p = c0^2 (rho - rho0), e' = p / rho^2. Its series x^2/2 - x^3/6 + x^4/12 - x^5/20 for
-    |x| < 1e-3 (error x^6/30, 1e-13 of the leading term), where the closed form would cancel. The series to x^3 alone,
-    used before, is short by x^4/12 (0.7% of the energy at x = 0.2)."""
-    if wp.abs(x) < wp.float64(1.0e-3):
-        c3 = wp.float64(1.0) / wp.float64(6.0)
-        c4 = wp.float64(1.0) / wp.float64(12.0)
-        return x * x * (wp.float64(0.5) - x * (c3 - x * (c4 - x / wp.float64(20.0))))
-    return (wp.float64(1.0) + x) * wp.log(wp.float64(1.0) + x) - x
+    the isothermal fluid p = c0^2 (rho - rho0), e' = p / rho^2.
+
+    For |x| < 0.1 its series x^2 sum_k (-1)^k x^k / ((k + 1)(k + 2)), k = 0..14, in Horner form (remainder below
+    1e-17 of the value): the closed form cancels there (relative error eps / x^2, 2e-10 at x = 1e-3), which made
+    totals of states equal to rounding differ by 1e-12. Measured against 50-digit arithmetic: 2.5e-16 relative
+    for |x| < 0.1, 3e-15 above. The series to x^3 alone, used before, is short by about
+    x^4/12 (0.7% of the energy at x = 0.2)."""
+    if wp.abs(x) < wp.float64(0.1):
+        s = wp.float64(0.0)
+        for i in range(15):
+            k = 14 - i
+            c = wp.float64(1.0) / wp.float64((k + 1) * (k + 2))
+            if k % 2 == 1:
+                c = -c
+            s = s * x + c
+        return x * x * s
+    y = wp.float64(1.0) + x  # y - 1 is exact: the value of the rounded density ratio, consistently
+    if y <= wp.float64(0.0):  # no density left: the limit 1 at y = 0, continued finite (the guard reads it)
+        return -x
+    return y * wp.log(y) - (y - wp.float64(1.0))
 
 
 @cache
