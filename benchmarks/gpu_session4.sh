@@ -42,7 +42,7 @@ swimnan)  # where the h = 1/88 swimmer's non-finite values start (between steps 
     timeout 60 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" --precision float64 \
         --cases cylinder-impulsive-symmetric 2>&1 | grep "^| cyl"
     timeout ${DEBUG_TIMEOUT:-330} python3 benchmarks/debug_blowup.py --device cuda:0 --scene swimmer-3d \
-        --set "domain.cells=[264,176,176]" --from-step 1508 --steps 14 2>&1 | grep -v "^Module\|^Warp\|^  "
+        --set "domain.cells=[264,176,176]" --from-step 1508 --steps 14 2>&1 | grep -v "^Module\|^Warp\|^   \""
     ;;
 sphere300long)  # Table 2 needs the periodic oblique wake: t = 95 (~545 s on an H100 at 17.2 ms/step), St and CL over
     # t = 55-95 (5 periods at St 0.134)
