@@ -247,3 +247,15 @@ def test_acoustic_energy_is_the_exact_isothermal_energy(amplitude):
     exact = sim.scene.fluid.sound_speed**2 * sim.state.lattice.h**2 * np.sum(
         (1.0 + ev) * rho0 * ((1.0 + x) * np.log1p(x) - x))
     assert sim.totals()["acoustic_energy"] == pytest.approx(exact, rel=1e-11)
+
+
+def test_acoustic_energy_stays_finite_without_density():
+    """A particle with no density left (rho <= 0, a blown-up state) keeps the total finite (the limit 1 at rho = 0,
+    continued), so the guard reads a runaway energy rather than NaN."""
+    sim = wr.Simulation(tg2d(16), device="cpu", precision="float64")
+    drho = np.zeros(sim.state.count)
+    drho[[3, 7]] = [-1.0, -1.5]  # rho = 0 and rho = -0.5 rho0
+    sim.state.set(drho0=drho * sim.scene.fluid.density, eps_v=np.zeros(sim.state.count))
+    e = sim.totals()["acoustic_energy"]
+    unit = sim.scene.fluid.sound_speed**2 * sim.scene.fluid.density * sim.state.lattice.h**2
+    assert e == pytest.approx(unit * (1.0 + 1.5), rel=1e-12)
