@@ -30,8 +30,11 @@ CASES = {
     "cylinder-re1000": (hc.impulsive_cylinder, dict(cells_per_diameter=19.2, length=30.0, height=15.0,
                                                     center=(8.0, 7.5), reynolds=1000.0, mach=0.05, t_end=60.0,
                                                     sponge_length=5.0, perturbation=0.1, diagnostics_every=100)),
+    # the symmetry is the method's property: float64 (float32 rounding alone reaches 1.8e-5 C_D by t = 10,
+    # docs/stability.md), whatever --precision says
     "cylinder-impulsive-symmetric": (hc.impulsive_cylinder, dict(cells_per_diameter=12, length=16.0, height=8.0,
-                                                                 center=(5.0, 4.0), reynolds=100.0, t_end=10.0)),
+                                                                 center=(5.0, 4.0), reynolds=100.0, t_end=10.0,
+                                                                 precision="float64")),
     "tg-mach0.3": (hc.taylor_green_mach, dict(mach=0.3, cells=256, t_end=2.0)),
     "tg-mach0.5": (hc.taylor_green_mach, dict(mach=0.5, cells=256, t_end=2.0)),
     "pulse-mach0.4": (hc.pressure_pulse, dict(mach=0.4, amplitude=0.2, cells=256, t_end=2.0)),
@@ -73,7 +76,7 @@ def main(argv=None) -> int:
     for name in args.cases:
         fn, kwargs = CASES[name]
         kw = dict(kwargs, device=args.device)
-        if fn is not hc.precision_drift:
+        if fn is not hc.precision_drift and "precision" not in kwargs:
             kw["precision"] = args.precision
         t0 = time.perf_counter()
         with warnings.catch_warnings():
