@@ -15,32 +15,14 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
+from warp_rsph.guard import moving_body_arrays, nonfinite_entries
 from warp_rsph.scene import parse_override
-
-
-def nonfinite(a) -> np.ndarray:
-    """Indices of the entries of a Warp array with a non-finite float (struct arrays: any float field)."""
-    v = a.numpy()
-    if v.dtype.names:  # a struct array (a body state): its float fields side by side
-        fields = [np.asarray(v[f], dtype=np.float64).reshape(len(v), -1) for f in v.dtype.names
-                  if np.issubdtype(v[f].dtype, np.floating)]  # fmt: skip
-        if not fields:
-            return np.zeros(0, dtype=np.int64)
-        v = np.concatenate(fields, axis=1)
-    if not np.issubdtype(v.dtype, np.floating):
-        return np.zeros(0, dtype=np.int64)
-    bad = ~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.ndim else ~np.isfinite(v)
-    return np.flatnonzero(bad)
 
 
 def watched(sim) -> dict:
     """The arrays checked after each single step: the particle state and the moving bodies' state."""
     st = sim.state
-    arrays = {"u": st.u, "d": st.d, "drho0": st.drho0, "eps_v": st.eps_v}
-    motion = getattr(sim.solver.bodies, "motion", None) if sim.solver.bodies is not None else None
-    if motion is not None and hasattr(motion, "checkpoint_arrays"):
-        arrays.update(motion.checkpoint_arrays())
-    return arrays
+    return {"u": st.u, "d": st.d, "drho0": st.drho0, "eps_v": st.eps_v, **moving_body_arrays(sim)}
 
 
 def main():
@@ -71,7 +53,7 @@ def main():
     for _ in range(args.steps):
         saved = sim._snapshot()
         sim.step(1)
-        bad = {name: nonfinite(a) for name, a in watched(sim).items()}
+        bad = {name: nonfinite_entries(a) for name, a in watched(sim).items()}
         if not any(len(b) for b in bad.values()):
             continue
         print(f"step {sim.step_count}: non-finite " + ", ".join(f"{k} {len(v)}" for k, v in bad.items() if len(v)))
@@ -87,7 +69,7 @@ def main():
             wp.synchronize_device(sim.device)
             for k, a in enumerate(list(inputs) + list(outputs or [])):
                 if isinstance(a, wp.array) and a.size:
-                    idx = nonfinite(a)
+                    idx = nonfinite_entries(a)
                     if len(idx):
                         found.append(kernel)
                         name = getattr(kernel, "key", str(kernel))

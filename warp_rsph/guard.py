@@ -67,21 +67,31 @@ def state_arrays(sim) -> dict:
     return arrays
 
 
-def nonfinite_body_arrays(sim) -> list[str]:
-    """Names of the moving bodies' state arrays (rigid bodies, swimmer) holding a non-finite value."""
-    bodies = getattr(sim.solver, "bodies", None)
-    motion = getattr(bodies, "motion", None)
+def nonfinite_entries(a) -> np.ndarray:
+    """Indices of the entries of a Warp array holding a non-finite float (a struct array: in any float field)."""
+    v = a.numpy()
+    if v.dtype.names:  # a struct array (a body state): its float fields side by side
+        fields = [np.asarray(v[f], dtype=np.float64).reshape(len(v), -1) for f in v.dtype.names
+                  if np.issubdtype(v[f].dtype, np.floating)]  # fmt: skip
+        if not fields:
+            return np.zeros(0, dtype=np.int64)
+        v = np.concatenate(fields, axis=1)
+    if not np.issubdtype(v.dtype, np.floating):
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.ndim else ~np.isfinite(v))
+
+
+def moving_body_arrays(sim) -> dict:
+    """The moving bodies' state arrays (rigid bodies, swimmer) by checkpoint name; {} without moving bodies."""
+    motion = getattr(getattr(sim.solver, "bodies", None), "motion", None)
     if motion is None or not hasattr(motion, "checkpoint_arrays"):
-        return []
-    found = []
-    for name, a in motion.checkpoint_arrays().items():
-        v = a.numpy()
-        if v.dtype.names:  # a struct array: its float fields
-            v = np.concatenate([np.asarray(v[f], dtype=np.float64).ravel() for f in v.dtype.names
-                                if np.issubdtype(v[f].dtype, np.floating)] or [np.zeros(0)])  # fmt: skip
-        if np.issubdtype(v.dtype, np.floating) and not np.isfinite(v).all():
-            found.append(name.rsplit(".", 1)[-1])
-    return found
+        return {}
+    return motion.checkpoint_arrays()
+
+
+def nonfinite_body_arrays(sim) -> list[str]:
+    """Names of the moving bodies' state arrays holding a non-finite value."""
+    return [name.rsplit(".", 1)[-1] for name, a in moving_body_arrays(sim).items() if len(nonfinite_entries(a))]
 
 
 def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
