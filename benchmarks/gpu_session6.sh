@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# The GPU measurements of session 6 (2026-12-14), in parts that each fit one call of the lent machine (10 min).
+#   bash benchmarks/gpu_session6.sh swim88|mix|sphere300
+# Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
+# Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
+set -uo pipefail
+# shellcheck source=benchmarks/device_env.sh
+source benchmarks/device_env.sh
+case "${1:-}" in
+swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
+    timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
+        --set "domain.cells=[264,176,176]" --t-end 7 --cycles 2 --max-wall 540 2>&1 | tail -2
+    ;;
+mix)  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and the density filter; Re = 100 with Peskin's delta;
+    # issue 4: h = 1/64 swimmer with ib_normalise (the table's 0.286 was without)
+    fpb 250 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
+        --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
+        --set effects.filter_momentum=false --t-end 150 --average-from 100 --max-wall 225
+    fpb 110 --scene cylinder --set numerics.ib_kernel=peskin4 --t-end 150 --average-from 100 --max-wall 90
+    timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
+        --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+    ;;
+sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 300, St and CL over t = 55-95
+    fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
+        --set boundaries.perturbation_until=10.0 --t-end 95 --average-from 55 --max-wall 550
+    ;;
+thin)  # the hard case thin-swimmer-3d (GPU only)
+    timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
+        --cases thin-swimmer-3d 2>&1 | grep "^|\|^warp\|rror"
+    ;;
+*) echo "unknown part $1"; exit 2 ;;
+esac
+date -u
