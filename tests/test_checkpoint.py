@@ -1,5 +1,6 @@
 """Checkpoint and restart (warp_rsph/io/checkpoint.py): bit-exact continuation on CPU, crash-safe writes."""
 
+import math
 import os
 import signal
 import subprocess
@@ -87,6 +88,56 @@ def test_restart_keeps_dt_and_refuses_other_physics(tmp_path):
         restore_simulation(path, overrides={"fluid.reynolds": 10.0})
     with pytest.raises(CheckpointError, match="float64 run"):
         ckpt.apply_checkpoint(wr.Simulation(tg(), device="cpu", precision="float32"), load_checkpoint(path))
+
+
+def _energy_decay_rate(sim, steps):
+    e0, t0 = sim.totals()["kinetic_energy"], sim.time
+    sim.step(steps)
+    return math.log(sim.totals()["kinetic_energy"] / e0) / (sim.time - t0)
+
+
+def test_branch_changes_the_physics_from_the_checkpoint_state(tmp_path):
+    """A branch starts from the checkpoint's exact state with other settings: the Taylor-Green energy then decays at
+    the new viscosity's rate (E ~ exp(-4 nu k^2 t)), while a restart refuses the change."""
+    sim = wr.Simulation(tg(), device="cpu")
+    sim.step(4)
+    path = save_checkpoint(tmp_path / "c.h5", sim)
+    reynolds = sim.scene.fluid.reynolds
+    same = restore_simulation(path, branch=True, overrides={"fluid.reynolds": reynolds})
+    assert_same_state(sim, same)
+    slower = restore_simulation(path, branch=True, overrides={"fluid.reynolds": 2.0 * reynolds})
+    assert_same_state(sim, slower)
+    assert slower.scene.fluid.reynolds == 2.0 * reynolds and slower.dt == sim.dt
+    ratio = _energy_decay_rate(same, 20) / _energy_decay_rate(slower, 20)
+    assert abs(ratio - 2.0) < 0.1, ratio  # nu halves with Re doubled
+    for key, value in (("domain.cells", [32, 32]), ("numerics.precision", "float32"), ("time.dt", 1e-4)):
+        with pytest.raises(wr.SceneError, match=f"'{key}' cannot change in a branch"):
+            restore_simulation(path, branch=True, overrides={key: value})
+
+
+def test_branch_refuses_a_step_above_its_stability_limit(tmp_path):
+    sim = wr.Simulation(tg(), device="cpu")
+    path = save_checkpoint(tmp_path / "c.h5", sim)
+    viscous = sim.dt * sim.scene.fluid.reynolds  # nu = 1 / Re: this Re makes the viscous limit far below dt
+    with pytest.raises(wr.SceneError, match="above this branch's step"):
+        restore_simulation(path, branch=True, overrides={"fluid.reynolds": 1e-3 * viscous})
+
+
+def test_cli_branch_needs_restart_and_its_own_folder(tmp_path, capsys):
+    from warp_rsph.cli import main
+
+    run = tmp_path / "run"
+    assert main(["run", "--device", "cpu", "--out", str(run), "--t-end", "0.01", "--quiet",
+                 "--set", "domain.cells=[16,16]"]) == 0  # fmt: skip
+    assert main(["run", "--branch", "--device", "cpu", "--quiet"]) != 0
+    assert "--branch needs --restart" in capsys.readouterr().err
+    assert main(["run", "--restart", str(run), "--branch", "--device", "cpu", "--quiet"]) != 0
+    assert "give it its own --out" in capsys.readouterr().err
+    branch = tmp_path / "branch"
+    assert main(["run", "--restart", str(run), "--branch", "--out", str(branch), "--t-end", "0.02", "--device",
+                 "cpu", "--quiet", "--set", "effects.filter_every=2"]) == 0  # fmt: skip
+    ck = load_checkpoint(branch)
+    assert ck.time > 0.01 and wr.scene_from_dict(ck.scene).effects.filter_every == 2
 
 
 def test_bad_checkpoints_name_the_file(tmp_path):

@@ -102,6 +102,8 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
     restart_step = None
+    if args.branch and args.restart is None:
+        raise CliError("--branch needs --restart CHECKPOINT (the state to start from)")
     if args.restart is not None:
         from .io.checkpoint import load_checkpoint, restore_simulation
 
@@ -114,7 +116,10 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         run_dir = ck.path.parent.parent if ck.path.parent.name == "checkpoints" else ck.path.parent
         out = Path(args.out) if args.out else run_dir
         continuing = out.resolve() == run_dir.resolve()
-        sim = restore_simulation(ck, device=args.device, overrides=overrides, unsafe=args.unsafe)
+        if args.branch and continuing:
+            raise CliError(f"--branch starts a different run: give it its own --out (not {run_dir})")
+        sim = restore_simulation(ck, device=args.device, overrides=overrides, unsafe=args.unsafe,
+                                 branch=args.branch)  # fmt: skip
         scene = sim.scene
         _prepare_out(out, args.overwrite, continuing=continuing)
         restart_step = sim.step_count if continuing else None
@@ -262,6 +267,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--overwrite", action="store_true", help="replace the outputs in an existing output folder")
     r.add_argument("--restart", metavar="CHECKPOINT", default=None,
                    help="continue from a checkpoint file, or the latest one of a run folder")  # fmt: skip
+    r.add_argument("--branch", action="store_true",
+                   help="with --restart: start a different run from the checkpoint's state, where --set may change "
+                        "any key but domain.*, numerics.precision and time.dt (e.g. switch on a filter); needs its "
+                        "own --out")  # fmt: skip
     r.add_argument("--t-end", type=float, default=None, help="end time (default: the scene's time.t_end)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene field (TOML value)")
     r.add_argument("--precision", choices=["float32", "float64"], default=None)

@@ -213,30 +213,49 @@ def apply_checkpoint(sim, ck: Checkpoint) -> None:
 
 # scene keys a continued run may change: anything else would make it a different run
 RESTART_OVERRIDABLE = ("name", "time.t_end", "output.")
+# scene keys even a branch may not change: the state's lattice and number type
+BRANCH_FIXED = ("domain.", "numerics.precision", "time.dt")
 
 
 def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: str | None = None,
-                       overrides: dict | None = None, unsafe: bool = False):  # fmt: skip
+                       overrides: dict | None = None, unsafe: bool = False, branch: bool = False):  # fmt: skip
     """A :class:`warp_rsph.Simulation` that continues the run of ``checkpoint`` (it keeps the checkpoint's dt).
 
     ``overrides`` (dotted scene keys) may change only the name, ``time.t_end`` and ``output.*``; ``unsafe`` as for
     the Simulation (a run started with ``--unsafe`` continues only with it).
+
+    ``branch=True`` starts a different run from the checkpoint's state instead (switch on a filter at t = 14, change
+    the Reynolds number, ...): ``overrides`` may then change any key but ``domain.*``, ``numerics.precision`` and
+    ``time.dt`` (the clock counts steps of the checkpoint's dt); a branch whose own stable step is smaller than that
+    dt is refused unless ``unsafe``. A setting that needs solver arrays the checkpoint lacks (or drops some it has)
+    is refused by :func:`apply_checkpoint`.
     """
     from ..scene import SceneError, scene_from_dict
     from ..simulation import Simulation
 
+    def matches(key, prefixes):
+        return any(key == k or (k.endswith(".") and key.startswith(k)) for k in prefixes)
+
     ck = checkpoint if isinstance(checkpoint, Checkpoint) else load_checkpoint(checkpoint)
     scene = scene_from_dict(ck.scene)
+    overrides = dict(overrides or {})
+    for key in overrides:
+        if branch and matches(key, BRANCH_FIXED):
+            raise SceneError(f"scene key '{key}' cannot change in a branch of a checkpoint: the state keeps its "
+                             f"lattice, precision and time step")  # fmt: skip
+        if not branch and not matches(key, RESTART_OVERRIDABLE):
+            raise SceneError(
+                f"scene key '{key}' cannot change when a run continues from a checkpoint "
+                f"(only name, time.t_end and output.* can; a branch (--branch) may change more)"
+            )
     if overrides:
-        for key in overrides:
-            if not any(key == k or (k.endswith(".") and key.startswith(k)) for k in RESTART_OVERRIDABLE):
-                raise SceneError(
-                    f"scene key '{key}' cannot change when a run continues from a checkpoint "
-                    f"(only name, time.t_end and output.* can)"
-                )
         scene = scene.replace(**overrides)
     sim = Simulation(scene, device=device, precision=ck.precision, unsafe=unsafe)
+    stable_dt = sim.dt
     apply_checkpoint(sim, ck)
+    if branch and ck.dt > stable_dt * (1.0 + 1e-9) and not unsafe:
+        raise SceneError(f"the checkpoint's dt = {ck.dt:.6g} is above this branch's step {stable_dt:.6g} (its "
+                         f"stability limit or time.dt); pass unsafe=True / --unsafe to run it anyway")  # fmt: skip
     return sim
 
 
