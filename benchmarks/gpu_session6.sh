@@ -6,22 +6,31 @@
 set -uo pipefail
 # shellcheck source=benchmarks/device_env.sh
 source benchmarks/device_env.sh
+re1000_peskin() {  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and the density filter, to t = 150
+    fpb 230 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
+        --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
+        --set effects.filter_momentum=false --t-end 150 --average-from 100 --max-wall 205
+}
+box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup so far (30 d box, Mach 0.025: St
+    # 0.1683 with M4')
+    fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
+        --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
+        --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
+}
 case "${1:-}" in
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
     timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
         --set "domain.cells=[264,176,176]" --t-end 7 --cycles 2 --max-wall 540 2>&1 | tail -2
     ;;
-mix)  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and the density filter; Re = 100 with Peskin's delta in
-    # the best St setup so far (30 d box, Mach 0.025: St 0.1683 with M4'); issue 4: the h = 1/64 swimmer with
-    # ib_normalise (the table's 0.286 was without)
-    fpb 230 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
-        --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
-        --set effects.filter_momentum=false --t-end 150 --average-from 100 --max-wall 205
-    fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
-        --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
-        --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
+mix)  # issue 3's two cylinder runs, then issue 4: the h = 1/64 swimmer with ib_normalise (0.286 was without)
+    re1000_peskin
+    box30_peskin
     timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
         --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+    ;;
+cyl)  # issue 3's two cylinder runs only, for a short budget
+    re1000_peskin
+    box30_peskin
     ;;
 sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 300, St and CL over t = 55-95
     fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
