@@ -36,14 +36,6 @@ sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 
     fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
         --set boundaries.perturbation_until=10.0 --t-end 95 --average-from 55 --max-wall 550
     ;;
-cyl)  # issue 3 only (mix without the swimmer), for a short budget
-    fpb 230 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
-        --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
-        --set effects.filter_momentum=false --t-end 150 --average-from 100 --max-wall 205
-    fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
-        --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
-        --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
-    ;;
 thin)  # the hard case thin-swimmer-3d (GPU only)
     timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
         --cases thin-swimmer-3d 2>&1 | grep "^|\|^warp\|rror"
