@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 6 (2026-12-14), in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session6.sh swim88|mix|cyl|sphere300|thin
+#   bash benchmarks/gpu_session6.sh swim88|mix|short|cyl|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -17,6 +17,10 @@ box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup s
         --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
         --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
 }
+swim64() {  # issue 4: the 3D swimmer at the scene's h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
+    timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
+        --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+}
 case "${1:-}" in
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
     timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
@@ -25,8 +29,11 @@ swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 
 mix)  # issue 3's two cylinder runs, then issue 4: the h = 1/64 swimmer with ib_normalise (0.286 was without)
     re1000_peskin
     box30_peskin
-    timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
-        --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+    swim64
+    ;;
+short)  # for a short budget: Re = 100 with Peskin's delta in the 30 d box, the h = 1/64 swimmer with ib_normalise
+    box30_peskin
+    swim64
     ;;
 cyl)  # issue 3's two cylinder runs only, for a short budget
     re1000_peskin
