@@ -17,9 +17,9 @@ box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup s
         --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
         --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
 }
-swim64() {  # issue 4: the 3D swimmer at the scene's h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
+swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
     timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
-        --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+        --set "domain.cells=[192,128,128]" --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
 }
 case "${1:-}" in
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
