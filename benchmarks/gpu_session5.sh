@@ -34,7 +34,7 @@ swim88short)  # issue 4 (ran): the h = 1/88 swimmer with the scene's numerics.ib
     ;;
 peskin)  # issue 3: the cylinder at Re = 100 (the scene) and Re = 1000 (h = 0.052 d, unstable with M4') with
     # Peskin's positive delta in the IB (numerics.ib_kernel = peskin4). On the CPU (h = 0.078 d) Re = 1000 lost the
-    # near-wall mode with it but blew up at t = 22.98 far from the body: here with the paper's density filter too
+    # near-wall mode with it but blew up at t = 22.98 in the near wake: here with the paper's density filter too
     fpb 110 --scene cylinder --set numerics.ib_kernel=peskin4 --t-end 150 --average-from 100 --max-wall 90
     fpb 260 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
         --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
