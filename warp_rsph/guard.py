@@ -45,8 +45,8 @@ class BlowUpError(RuntimeError):
 
     def _message(self) -> str:
         pos = ", ".join(f"{c:.6g}" for c in self.position)
-        msg = (f"blow-up at step {self.step} (t = {self.time:.6g}): {self.detail}, at particle {self.particle} "
-               f"near x = ({pos})")  # fmt: skip
+        msg = (f"blow-up at step {self.step} (t = {self.time:.6g}): {self.detail}; first in lattice order: particle "
+               f"{self.particle} near x = ({pos})")  # fmt: skip
         if self.last_good_step is None:
             return msg + "; no last good state was kept (output.guard_every is off)"
         return msg + f"; last good state: step {self.last_good_step} (t = {self.last_good_time:.6g})"
@@ -94,11 +94,19 @@ def nonfinite_body_arrays(sim) -> list[str]:
     return [name.rsplit(".", 1)[-1] for name, a in moving_body_arrays(sim).items() if len(nonfinite_entries(a))]
 
 
-def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
+def _box(points: np.ndarray) -> str:
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    return " x ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi, strict=True))
+
+
+def locate_blow_up(sim, last_good: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[str, int, np.ndarray, str]:
     """Host search, once a check failed: (what is non-finite or "", particle index, position, details).
 
     The particle is the first (in lattice order) with a non-finite value, or else the fastest one; its position is
-    x = X + d, or its lattice node X when d is not finite.
+    x = X + d, or its lattice node X when d is not finite. The first in lattice order need not be where the growth
+    began, so the details also give the box of lattice nodes that the non-finite particles span and, with
+    ``last_good`` = (d, u) of the last good state, where the fastest particle of that state was: usually the seat
+    of the growth.
     """
     s = sim.state
     d = s.d.numpy().astype(np.float64)
@@ -114,11 +122,20 @@ def locate_blow_up(sim) -> tuple[str, int, np.ndarray, str]:
         what = " and ".join(name for name, mask in fields.items() if mask[p])
         pos = node[p] + d[p] if np.isfinite(d[p]).all() else node[p]
         where = f"{int(bad.sum())} of {s.count} particles"
-        if bad.all():
-            where += (": every particle, so where it started is lost (a quantity that every particle reads went "
-                      "non-finite first, such as a body's force through the moving frame, or output.guard_every is "
-                      "longer than the spread); rerun from the last good state with a smaller output.guard_every, "
-                      "or benchmarks/debug_blowup.py")  # fmt: skip
+        if not bad.all():
+            where += f", their nodes within {_box(node[bad])}"
+        else:
+            where += (": every particle, so the spread does not say where it started (a quantity that every particle "
+                      "reads went non-finite first, such as a body's force through the moving frame, or "
+                      "output.guard_every is longer than the spread); rerun from the last good state with a smaller "
+                      "output.guard_every, or benchmarks/debug_blowup.py")  # fmt: skip
+        if last_good is not None:
+            d_good, u_good = (np.asarray(a, dtype=np.float64) for a in last_good)
+            speed = np.linalg.norm(u_good, axis=1)
+            q = int(np.argmax(np.where(np.isfinite(speed), speed, -1.0)))
+            x_good = node[q] + d_good[q] if np.isfinite(d_good[q]).all() else node[q]
+            where += (f"; the last good state's fastest particle, |u| = {speed[q]:.4g}, was {q} at x = "
+                      f"({', '.join(f'{c:.4g}' for c in x_good)})")  # fmt: skip
         bodies = nonfinite_body_arrays(sim)
         if bodies:
             where += f"; non-finite body state: {', '.join(bodies)}"
@@ -192,7 +209,7 @@ class Guard:
         self._update_work(sim.time, tot["momentum"])
         energy = tot["kinetic_energy"] + tot["acoustic_energy"]
         if tot["nonfinite"] > 0:
-            what, p, pos, where = locate_blow_up(sim)
+            what, p, pos, where = locate_blow_up(sim, self._last_good_motion())
             self._fail("non-finite", f"non-finite {what or 'values'} ({tot['nonfinite']} values, {where})", p, pos)
         if self.energy_factor is not None:
             limit = self.energy_factor * self.reference_energy()
@@ -202,6 +219,12 @@ class Guard:
                                      f"{self.energy_factor:g} x the reference {limit / self.energy_factor:.4g} "
                                      f"({where})", p, pos)  # fmt: skip
         self._keep()
+
+    def _last_good_motion(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(d, u) of the last good state on the host (a read on failure only), or None before the first check."""
+        if self._copies is None:
+            return None
+        return self._copies["d"][1].numpy(), self._copies["u"][1].numpy()
 
     def _keep(self) -> None:
         sim = self.sim

@@ -57,6 +57,34 @@ def test_injected_nan_stops_with_location_and_restores_the_last_good_state():
     assert sim.history["step"][-1] == 10 and all(n == 0 for n in sim.history["nonfinite"])
 
 
+def test_blow_up_names_the_spread_and_the_seat_of_the_growth():
+    """The first non-finite particle in lattice order need not be where the growth began (a NaN spreads a few h
+    per step): the error also gives the box of nodes that the non-finite particles span, and the fastest particle
+    of the last good state, which here is the seeded spike, far from the first index."""
+    from warp_rsph.guard import Guard
+
+    sim = wr.Simulation(tg16(), device="cpu")
+    guard = Guard(sim)
+    seat = 8 * 16 + 11  # node (11, 8) of the 16 x 16 lattice
+    u = sim.state.u.numpy().copy()
+    u[seat] = (3.0, 0.0)  # a finite spike: the last good state's fastest particle
+    sim.state.u.assign(u)
+    guard.check()
+    nodes = sim.state.lattice.node_positions()
+    block = [j * 16 + i for j in range(6, 11) for i in range(9, 14)]
+    u[block, 1] = np.nan
+    sim.state.u.assign(u)
+    with pytest.raises(BlowUpError) as info:
+        guard.check()
+    msg = str(info.value)
+    assert info.value.particle == min(block) and "first in lattice order" in msg
+    lo, hi = nodes[block].min(axis=0), nodes[block].max(axis=0)
+    box = " x ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi, strict=True))
+    assert f"25 of 256 particles, their nodes within {box}" in msg, msg
+    x = ", ".join(f"{c:.4g}" for c in nodes[seat] + sim.state.d.numpy()[seat])
+    assert f"fastest particle, |u| = 3, was {seat} at x = ({x})" in msg, msg
+
+
 def test_runaway_energy_stops_before_any_nan():
     """An unstable fixed dt (3x the acoustic limit, only with unsafe) grows exponentially: the energy check stops it
     while every value is still finite, at the fastest particle, and the state kept passed its check."""
@@ -155,7 +183,7 @@ def test_cli_blow_up_exits_3_with_one_line_and_the_last_good_checkpoint(tmp_path
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith("warp-rsph: error")]
     assert len(lines) == 1, res.stderr
     line = lines[0]
-    for words in ("blow-up at step 30", "non-finite velocity", "at particle", "near x = (",
+    for words in ("blow-up at step 30", "non-finite velocity", "first in lattice order: particle", "near x = (",
                   "last good state: step 20", "checkpoint", "step_00000020.h5"):  # fmt: skip
         assert words in line, line
     ck = load_checkpoint(out)
@@ -213,7 +241,7 @@ def test_a_field_non_finite_everywhere_says_the_location_is_lost_and_names_the_b
     u[:] = np.nan
     sim.state.u.assign(u)
     what, p, _, where = locate_blow_up(sim)
-    assert what == "velocity" and p == 0 and "where it started is lost" in where and "body state" not in where
+    assert what == "velocity" and p == 0 and "does not say where it started" in where and "body state" not in where
     rigid = sim.solver.bodies.motion.rigid.state
     st = rigid.numpy()
     field = next(f for f in st.dtype.names if np.issubdtype(st[f].dtype, np.floating))
