@@ -119,7 +119,7 @@ def test_branch_refuses_a_step_above_its_stability_limit(tmp_path):
     sim = wr.Simulation(tg(), device="cpu")
     path = save_checkpoint(tmp_path / "c.h5", sim)
     viscous = sim.dt * sim.scene.fluid.reynolds  # nu = 1 / Re: this Re makes the viscous limit far below dt
-    with pytest.raises(wr.SceneError, match="above this branch's step"):
+    with pytest.raises(wr.SceneError, match="above this branch's stable step"):
         restore_simulation(path, branch=True, overrides={"fluid.reynolds": 1e-3 * viscous})
 
 

@@ -251,11 +251,13 @@ def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: st
     if overrides:
         scene = scene.replace(**overrides)
     sim = Simulation(scene, device=device, precision=ck.precision, unsafe=unsafe)
-    stable_dt = sim.dt
+    # a fixed time.dt was checked against the branch's limits by the Simulation; a derived one is the limit itself
+    # (the Simulation rounds it down to land on t_end, which a branch's clock does not do)
+    limit = scene.time_step(unsafe=True) if scene.time.dt is None else sim.dt
     apply_checkpoint(sim, ck)
-    if branch and ck.dt > stable_dt * (1.0 + 1e-9) and not unsafe:
-        raise SceneError(f"the checkpoint's dt = {ck.dt:.6g} is above this branch's step {stable_dt:.6g} (its "
-                         f"stability limit or time.dt); pass unsafe=True / --unsafe to run it anyway")  # fmt: skip
+    if branch and ck.dt > limit * (1.0 + 1e-9) and not unsafe:
+        raise SceneError(f"the checkpoint's dt = {ck.dt:.6g} is above this branch's stable step {limit:.6g}; pass "
+                         f"unsafe=True / --unsafe to run it anyway")  # fmt: skip
     return sim
 
 
