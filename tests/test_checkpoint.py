@@ -103,7 +103,8 @@ def test_branch_changes_the_physics_from_the_checkpoint_state(tmp_path):
     sim.step(4)
     path = save_checkpoint(tmp_path / "c.h5", sim)
     reynolds = sim.scene.fluid.reynolds
-    same = restore_simulation(path, branch=True, overrides={"fluid.reynolds": reynolds})
+    # another t_end would round a derived step differently: the branch keeps the checkpoint's dt all the same
+    same = restore_simulation(path, branch=True, overrides={"fluid.reynolds": reynolds, "time.t_end": 0.37})
     assert_same_state(sim, same)
     slower = restore_simulation(path, branch=True, overrides={"fluid.reynolds": 2.0 * reynolds})
     assert_same_state(sim, slower)
