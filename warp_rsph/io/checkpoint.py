@@ -213,7 +213,7 @@ def apply_checkpoint(sim, ck: Checkpoint) -> None:
 
 # scene keys a continued run may change: anything else would make it a different run
 RESTART_OVERRIDABLE = ("name", "time.t_end", "output.")
-# scene keys even a branch may not change: the state's lattice and number type
+# scene keys even a branch may not change: the state's lattice, number type and clock (steps of dt)
 BRANCH_FIXED = ("domain.", "numerics.precision", "time.dt")
 
 
@@ -250,14 +250,13 @@ def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: st
             )
     if overrides:
         scene = scene.replace(**overrides)
+    # a fixed time.dt is checked against the branch's limits by the Simulation; a derived one is compared with the
+    # limit itself (not the step rounded to land on t_end), before anything is built
+    if branch and not unsafe and scene.time.dt is None and ck.dt > scene.time_step() * (1.0 + 1e-9):
+        raise SceneError(f"the checkpoint's dt = {ck.dt:.6g} is above this branch's stable step "
+                         f"{scene.time_step():.6g}; pass unsafe=True / --unsafe to run it anyway")  # fmt: skip
     sim = Simulation(scene, device=device, precision=ck.precision, unsafe=unsafe)
-    # a fixed time.dt was checked against the branch's limits by the Simulation; a derived one is the limit itself
-    # (the Simulation rounds it down to land on t_end, which a branch's clock does not do)
-    limit = scene.time_step(unsafe=True) if scene.time.dt is None else sim.dt
     apply_checkpoint(sim, ck)
-    if branch and ck.dt > limit * (1.0 + 1e-9) and not unsafe:
-        raise SceneError(f"the checkpoint's dt = {ck.dt:.6g} is above this branch's stable step {limit:.6g}; pass "
-                         f"unsafe=True / --unsafe to run it anyway")  # fmt: skip
     return sim
 
 
