@@ -34,11 +34,14 @@ from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
 REMESH_SCHEMES = ("m4p", "m4p-eq17")
+FILTER_MASK_RAMP = 2.0  # [h] width over which a body-masked filter's mask rises from 0 to 1
 
 
 @cache
-def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2):
-    """remesh_scatter_m4p and remesh_finalize for one configuration (cached)."""
+def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2,
+                   filter_masked: bool = False):
+    """remesh_scatter_m4p and remesh_finalize for one configuration (cached). ``filter_masked``: the filter
+    spares the nodes near bodies (remesh_finalize_filtered's mask arguments are read)."""
     if scheme not in REMESH_SCHEMES:
         raise ValueError(f"remesh scheme must be one of {REMESH_SCHEMES}, got {scheme!r}")
     eq17 = scheme == "m4p-eq17"
@@ -243,6 +246,9 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         node_drho: wp.array(dtype=dtype),
         node_mom: wp.array(dtype=vec),
         node_dvol: wp.array(dtype=dtype),
+        phi: wp.array(dtype=dtype),
+        mask_lo: dtype,
+        mask_inv_width: dtype,
         d: wp.array(dtype=vec),
         u: wp.array(dtype=vec),
         drho0: wp.array(dtype=dtype),
@@ -251,7 +257,14 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         """As remesh_finalize, with the scattered mass, momentum (and volume) filtered first by the tensor
         product of (1/4, 1/2, 1/4) (second order, the paper's) or (-1, 4, 10, 4, -1)/16 (fourth order):
         conservative (the weights sum to one over every node and every source), and both remove the
-        odd-even lattice mode that the centred operators do not see."""
+        odd-even lattice mode that the centred operators do not see.
+
+        Masked (``filter_masked``; phi, mask_lo, mask_inv_width are read only then): with the mask
+        m_j = clamp((phi_j - mask_lo) mask_inv_width, 0, 1), 0 inside and near the bodies, the filter is
+        applied in exchange form, f'_j = f_j + m_j sum_q w_(q-j) m_q (f_q - f_j). Every pair exchanges
+        equal and opposite amounts (w is symmetric), so total mass, momentum and volume stay conserved to
+        rounding; a node with m = 0 neither changes nor feeds its neighbours, and where m = 1 over the
+        stencil it is the plain filter (the weights sum to one)."""
         j = wp.tid()
         cj = lf.lattice_coords(j, n)
         dr_plain = node_drho[j]
@@ -274,10 +287,22 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                         w = w * filter_weight(c)
                         oz = c - 2
                     q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), n)
-                    dr += w * node_drho[q]
-                    mom += w * node_mom[q]
-                    if wp.static(eq17):
-                        dv += w * node_dvol[q]
+                    if wp.static(filter_masked):
+                        w = w * wp.clamp((phi[q] - mask_lo) * mask_inv_width, dtype(0.0), dtype(1.0))
+                        dr += w * (node_drho[q] - dr_plain)
+                        mom += w * (node_mom[q] - mom_plain)
+                        if wp.static(eq17):
+                            dv += w * (node_dvol[q] - dv_plain)
+                    else:
+                        dr += w * node_drho[q]
+                        mom += w * node_mom[q]
+                        if wp.static(eq17):
+                            dv += w * node_dvol[q]
+        if wp.static(filter_masked):
+            m_j = wp.clamp((phi[j] - mask_lo) * mask_inv_width, dtype(0.0), dtype(1.0))
+            dr = dr_plain + m_j * dr
+            mom = mom_plain + m_j * mom
+            dv = dv_plain + m_j * dv
         if wp.static(not filter_momentum):  # filter the density only; the velocity is the plain remeshed one
             mom = mom_plain
             dr_u = dr_plain
@@ -338,4 +363,5 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     k.remesh_finalize_filtered, k.remesh_clear = remesh_finalize_filtered, remesh_clear
     k.remesh_gather_m4p = remesh_gather_m4p
     k.eq17 = eq17
+    k.filter_masked = filter_masked
     return k

@@ -148,6 +148,9 @@ class Effects(_Model):
     filter_every: int | None = Field(None, ge=1)  # steps between (1/4, 1/2, 1/4) filters of mass and momentum
     filter_momentum: bool = True  # false: the filter smooths the density (pressure) only
     filter_order: Literal[2, 4] = 2  # 2: (1/4, 1/2, 1/4) as in the paper; 4: (-1, 4, 10, 4, -1)/16
+    # [h] the filter spares the bodies: nodes inside or within this distance of a surface are neither filtered nor
+    # read, the mask rising to 1 over 2 h more (kernels/remesh.py: still conservative). None: the whole lattice
+    filter_body_band: float | None = Field(None, ge=0.0)
     # acceleration of gravity [length/time^2] on free bodies, with buoyancy: a body feels (rho_s - rho_f) V g; the
     # fluid gets the opposite of the bodies' net weight spread uniformly, so a periodic box has no net flow
     gravity: tuple[float, ...] | None = None
@@ -334,6 +337,13 @@ class Scene(_Model):
             raise ValueError(f"time.cfl_advective = {self.time.cfl_advective} exceeds numerics.max_displacement = "
                              f"{self.numerics.max_displacement}: particles could move beyond the neighbour table "
                              "in a step")  # fmt: skip
+        return self
+
+    @model_validator(mode="after")
+    def _filter_band_needs_filter_and_bodies(self):
+        if self.effects.filter_body_band is not None and (self.effects.filter_every is None or not self.bodies):
+            raise ValueError("effects.filter_body_band needs effects.filter_every and at least one body (it masks "
+                             "the filter by the bodies' level set)")
         return self
 
     @model_validator(mode="after")

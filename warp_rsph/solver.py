@@ -19,7 +19,7 @@ import warp as wp
 
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from .kernels.remesh import remesh_kernels
+from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .kernels.sph import MomentumTerms, sph_kernels
 from .scene import Scene, SceneError
@@ -91,6 +91,7 @@ class Solver:
             )
         self.neighbours = scene.numerics.neighbours
         self._empty_points = wp.empty(0, dtype=wp.types.vector(3, dtype), device=device)
+        self._empty_scalar = wp.empty(0, dtype=dtype, device=device)
         if self.neighbours == "lattice":
             self.offsets = wp.array(lattice_offsets(dim, reach), dtype=wp.vec3i, device=device)
             self.hash_grid = None
@@ -108,8 +109,11 @@ class Solver:
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
             for s in range(stages)
         ]
+        band = scene.effects.filter_body_band
         self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, scene.effects.filter_momentum,
-                                       scene.effects.filter_order)  # fmt: skip
+                                       scene.effects.filter_order, band is not None)  # fmt: skip
+        # the filter's mask (effects.filter_body_band): 0 within band h of a body, rising to 1 over FILTER_MASK_RAMP h
+        self.filter_mask_args = [self.dtype((band or 0.0) * lat.h), self.dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
 
         count = lat.count
         self.div_u = wp.zeros(count, dtype=dtype, device=device)
@@ -232,13 +236,19 @@ class Solver:
         self.launch(
             k.remesh_finalize_filtered if filtered else k.remesh_finalize,
             dim=s.count,
-            inputs=[self.n, self.rho0, self.node_drho, self.node_mom, self.node_dvol] if filtered
+            inputs=[self.n, self.rho0, self.node_drho, self.node_mom, self.node_dvol, *self._filter_mask()] if filtered
             else [self.rho0, self.node_drho, self.node_mom, self.node_dvol],
             outputs=[s.d, s.u, s.drho0, s.eps_v],
         )
         if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
             # overwrites the node sums, so it needs no clearing
             self.launch(k.remesh_clear, dim=s.count, inputs=[self.node_drho, self.node_mom, self.node_dvol])
+
+    def _filter_mask(self) -> list:
+        """The filtered finalisation's mask arguments: the level set of the nodes (one step old: particles sit on
+        the nodes after remeshing, and bodies move far less than h per step) where the scene spares the bodies."""
+        phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
+        return [phi, *self.filter_mask_args]
 
     def exchange_halo(self, arrays) -> None:
         """Several ranks only: fill the halo rows of ``arrays`` from the ranks that own them."""

@@ -1,0 +1,135 @@
+"""The remeshing filter of mass and momentum (kernels/remesh.py, ``effects.filter_every``) and its body-masked form
+(``effects.filter_body_band``): conservation, what it changes and where, and the drag it leaves alone."""
+
+import numpy as np
+import pytest
+import warp as wp
+from warp_rsph.kernels.remesh import FILTER_MASK_RAMP
+
+import warp_rsph as wr
+
+BAND = 2.0  # [h] the band a Peskin or M4' forcing reaches (its support radius)
+
+
+def body_scene(dim: int, **effects) -> wr.Scene:
+    if dim == 2:
+        data = {"domain": {"dim": 2, "cells": [32, 32]},
+                "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3}]}  # fmt: skip
+    else:
+        data = {"domain": {"dim": 3, "cells": [20, 20, 20]},
+                "bodies": [{"kind": "sphere", "center": [0.5, 0.5, 0.5], "diameter": 0.3}]}  # fmt: skip
+    data["initial"] = {"kind": "rest"}
+    data["numerics"] = {"remesh": "m4p"}  # exactly conservative, so the filter's own conservation shows
+    data["effects"] = effects
+    return wr.scene_from_dict(data)
+
+
+def remesh_from(sim, state: dict, filtered: bool) -> dict:
+    sim.state.set(**state)
+    sim.solver.remesh(filtered=filtered)
+    return {k: getattr(sim.state, k).numpy().astype(np.float64) for k in ("u", "drho0")}
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("order", [2, 4])
+@pytest.mark.parametrize("momentum", [True, False], ids=["mass+momentum", "density"])
+def test_masked_filter_conserves_spares_the_body_and_is_the_filter_away_from_it(device, dim, order, momentum):
+    """From one random particle state: the masked filter conserves total mass and momentum to rounding (the
+    exchange form; the density-only filter conserves the mass and keeps the velocity), leaves the nodes within
+    BAND h of the body exactly as unfiltered remeshing does, and equals the plain filter where the mask is 1 over
+    the whole stencil; in between it changes the state."""
+    fx = {"filter_every": 10, "filter_order": order, "filter_momentum": momentum}
+    sims = {name: wr.Simulation(body_scene(dim, **fx, **extra), device=device, precision="float64")
+            for name, extra in (("plain", {}), ("masked", {"filter_body_band": BAND}))}  # fmt: skip
+    lat = sims["plain"].state.lattice
+    rng = np.random.default_rng(11 + dim + order)
+    X = lat.node_positions()
+    state = {"d": rng.uniform(-0.4 * lat.h, 0.4 * lat.h, X.shape), "u": rng.normal(size=X.shape),
+             "drho0": rng.uniform(-0.05, 0.05, lat.count), "eps_v": np.zeros(lat.count)}  # fmt: skip
+    plain_rm = remesh_from(sims["plain"], state, filtered=False)
+    plain_f = remesh_from(sims["plain"], state, filtered=True)
+    masked_f = remesh_from(sims["masked"], state, filtered=True)
+    phi = sims["masked"].solver.bodies.phi.numpy().astype(np.float64)
+
+    def totals(r):
+        return r["drho0"].sum(), ((1.0 + r["drho0"])[:, None] * r["u"]).sum(axis=0)
+
+    m0, p0 = totals(plain_rm)
+    m1, p1 = totals(masked_f)
+    assert abs(m1 - m0) < 1e-12 * np.abs(plain_rm["drho0"]).sum()
+    if momentum:
+        assert np.abs(p1 - p0).max() < 1e-12 * np.abs(plain_rm["u"]).sum()
+    else:  # the density-only filter keeps the remeshed velocity (not the momentum) everywhere
+        np.testing.assert_allclose(masked_f["u"], plain_rm["u"], rtol=0, atol=1e-14)
+    spared = phi < BAND * lat.h
+    assert spared.sum() > 10
+    for k in ("u", "drho0"):
+        np.testing.assert_allclose(masked_f[k][spared], plain_rm[k][spared], rtol=0, atol=1e-14)
+    reach = (2 if order == 4 else 1) * np.sqrt(dim)  # the farthest stencil node, a corner
+    free = phi > (BAND + FILTER_MASK_RAMP + reach) * lat.h
+    assert free.sum() > 0.3 * lat.count
+    for k in ("u", "drho0"):
+        scale = np.abs(plain_f[k]).max()
+        np.testing.assert_allclose(masked_f[k][free], plain_f[k][free], rtol=0, atol=1e-13 * scale)
+    changed = ~spared & ~free
+    assert np.abs(masked_f["drho0"][changed] - plain_rm["drho0"][changed]).max() > 1e-3
+
+
+def impulsive_cylinder_drag(band, filter_every=10, steps=40) -> np.ndarray:
+    """Drag over the first steps of a cylinder started impulsively in a channel (h = d / 8, Re 100, Mach 0.05)."""
+    scene = wr.load_scene("cylinder").replace(**{
+        "domain.cells": [96, 48], "domain.length": [12.0, 6.0], "bodies.0.center": [4.0, 3.0],
+        "time.dt": None, "boundaries.ramp_time": 0.0, "boundaries.perturbation": 0.0, "initial.kind": "uniform",
+        "initial.velocity": [1.0, 0.0], "effects.filter_every": filter_every, "effects.filter_body_band": band,
+        "output.diagnostics_every": 1,
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    drag = []
+    for _ in range(steps):
+        sim.step(1)
+        drag.append(sim.solver.bodies.forces()[0][0])
+    return np.asarray(drag)
+
+
+def test_masked_filter_leaves_the_drag_continuous():
+    """The plain filter smooths the velocity across the body's surface, which the forcing then restores in one
+    step: the drag jumps at every filtered step (the Re = 1000 runs: C_D 2.1 after a filter against about 1). Masked
+    by the level set the drag's second difference at a filtered step is like that at any other step."""
+    wp.config.quiet = True
+
+    def kinks(drag):
+        """|F_i - (F_(i-1) + F_(i+1)) / 2| in the steps just after a filter (the 10th, 20th, ... step's remeshing
+        is filtered; drag[i] is that of step i + 1) and in the steps two or more away, past the start."""
+        kink = np.abs(drag[1:-1] - 0.5 * (drag[:-2] + drag[2:]))
+        i = np.arange(1, len(drag) - 1)
+        after = (i % 10 == 0)
+        away = (np.abs((i + 5) % 10 - 5) >= 2) & (i > 5)
+        return kink[after].max(), kink[away].max()
+
+    at_filter, elsewhere = kinks(impulsive_cylinder_drag(None))
+    assert at_filter > 10.0 * elsewhere, (at_filter, elsewhere)
+    at_filter, elsewhere = kinks(impulsive_cylinder_drag(BAND))
+    assert at_filter < 2.0 * elsewhere, (at_filter, elsewhere)
+
+
+def test_filter_band_needs_a_filter_and_a_body():
+    with pytest.raises(wr.SceneError, match="filter_body_band"):
+        wr.load_scene("cylinder").replace(**{"effects.filter_body_band": 2.0})
+    with pytest.raises(wr.SceneError, match="filter_body_band"):
+        wr.load_scene("taylor-green").replace(**{"effects.filter_every": 10, "effects.filter_body_band": 2.0})
+    with pytest.raises(wr.SceneError):
+        wr.load_scene("cylinder").replace(**{"effects.filter_every": 10, "effects.filter_body_band": -1.0})
+
+
+def test_unmasked_filter_reads_no_level_set(generated_code):
+    """Without filter_body_band the filtered finalisation's code never touches phi or the mask (no branch, no
+    load), and the launches are the same as with the mask."""
+    counts = {}
+    for name, extra in (("plain", {}), ("masked", {"filter_body_band": BAND})):
+        sim = wr.Simulation(body_scene(2, filter_every=1, **extra), device="cpu", precision="float64")
+        sim.step(1)
+        counts[name] = dict(sim.solver.launch_counts)
+        _, body = generated_code(sim.solver.remesh_k.remesh_finalize_filtered)
+        uses = [ln for ln in body if ("var_phi" in ln or "var_mask_lo" in ln) and "_wp_args" not in ln]
+        assert (len(uses) > 0) == (name == "masked"), uses
+    assert counts["plain"] == counts["masked"] and counts["plain"]["remesh_finalize_filtered"] == 1
