@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
+# filter; in parts that each fit one call of the lent machine (10 min).
+#   bash benchmarks/gpu_session7.sh swim88|mix|short|cyl|sphere300|thin
+# Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
+# Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
+set -uo pipefail
+# shellcheck source=benchmarks/device_env.sh
+source benchmarks/device_env.sh
+re1000_peskin() {  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and the 4th-order filter of mass and
+    # momentum every 100 steps masked by the level set (effects.filter_body_band = 2: it spares the forcing's band)
+    fpb 300 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
+        --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
+        --set effects.filter_body_band=2.0 --set effects.filter_order=4 --t-end 150 --average-from 100 --max-wall 280
+}
+box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup so far (30 d box, Mach 0.025: St
+    # 0.1683 with M4')
+    fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
+        --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
+        --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
+}
+swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
+    timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
+        --set "domain.cells=[192,128,128]" --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
+}
+case "${1:-}" in
+swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
+    timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
+        --set "domain.cells=[264,176,176]" --t-end 7 --cycles 2 --max-wall 540 2>&1 | tail -2
+    ;;
+mix)  # issue 3's two cylinder runs, then issue 4: the h = 1/64 swimmer with ib_normalise (0.286 was without)
+    re1000_peskin
+    box30_peskin
+    swim64
+    ;;
+short)  # for a short budget: Re = 100 with Peskin's delta in the 30 d box, the h = 1/64 swimmer with ib_normalise
+    box30_peskin
+    swim64
+    ;;
+cyl)  # issue 3's two cylinder runs only, for a short budget
+    re1000_peskin
+    box30_peskin
+    ;;
+sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 300, St and CL over t = 55-95
+    fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
+        --set boundaries.perturbation_until=10.0 --t-end 95 --average-from 55 --max-wall 550
+    ;;
+thin)  # the hard case thin-swimmer-3d (GPU only)
+    timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
+        --cases thin-swimmer-3d 2>&1 | grep "^|\|^warp\|rror"
+    ;;
+*) echo "unknown part $1"; exit 2 ;;
+esac
+date -u
