@@ -50,10 +50,10 @@ def main() -> None:
         sim = wr.Simulation(wr.load_scene("cylinder").replace(**over), device=a.device, precision=a.precision)
         sim.step(2)
         filtered = name != "unfiltered"
-        t = median_seconds(lambda: sim.solver.remesh(filtered=filtered), sim.device, a.repeats, a.inner)
+        t = median_seconds(lambda s=sim, f=filtered: s.solver.remesh(filtered=f), sim.device, a.repeats, a.inner)
         if base is None:
             base = t
-            step = median_seconds(lambda: sim.solver.step(sim.dt), sim.device, a.repeats, 1)
+            step = median_seconds(lambda s=sim: s.solver.step(s.dt), sim.device, a.repeats, 1)
         rows.append((name, t))
         count = sim.state.count
     print(f"device {wp.get_device(a.device)} ({wp.get_device(a.device).name}), {a.precision}, "
