@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
 # filter; in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session7.sh swim88|mix|short|cyl|sphere300|thin
+#   bash benchmarks/gpu_session7.sh swim88|re1000|mix|short|cyl|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -36,6 +36,10 @@ mix)  # issue 3's two cylinder runs, then issue 4: the h = 1/64 swimmer with ib_
 short)  # for a short budget: Re = 100 with Peskin's delta in the 30 d box, the h = 1/64 swimmer with ib_normalise
     box30_peskin
     swim64
+    ;;
+re1000)  # the filter's cost and Re = 1000 with the masked filter only (about 4 min)
+    filter_cost
+    re1000_peskin
     ;;
 cyl)  # issue 3's two cylinder runs only, for a short budget
     re1000_peskin
