@@ -11,7 +11,7 @@ re1000_peskin() {  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and th
     # momentum every 100 steps masked by the level set (effects.filter_body_band = 2: it spares the forcing's band)
     fpb 300 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
         --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
-        --set effects.filter_body_band=2.0 --set effects.filter_order=4 --t-end 150 --average-from 100 --max-wall 280
+        --set effects.filter_body_band=2.0 --set effects.filter_order=4 --t-end 150 --average-from 100 --max-wall "${RE1000_WALL:-280}"
 }
 box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup so far (30 d box, Mach 0.025: St
     # 0.1683 with M4')
