@@ -23,6 +23,9 @@ swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5
     timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
         --set "domain.cells=[192,128,128]" --t-end 7 --cycles 2 --max-wall 185 2>&1 | tail -2
 }
+filter_cost() {  # the remeshing filter's cost, plain and masked, on the cylinder lattice (a few seconds)
+    timeout 120 python3 benchmarks/filter_cost.py --device cuda:0 --cells 576 288 --every 100 2>&1 | grep -v "^Module"
+}
 case "${1:-}" in
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
     timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \

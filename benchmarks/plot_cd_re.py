@@ -24,9 +24,11 @@ def main():
     # the Cd(Re) curve: the paper's resolution and the full averaging windows (t >= 40), one run per Re
     coarse = {}
     for r in runs:
-        if r["scene"] == "cylinder" and abs(r["h_over_d"] - 0.078125) < 1e-3 and r["t_end"] >= 50:
+        if (r["scene"] == "cylinder" and abs(r["h_over_d"] - 0.078125) < 1e-3 and r["t_end"] >= 50
+                and abs(r.get("mach", 0.05) - 0.05) < 1e-9 and r["particles"] < 1e5):  # the 15 d box, Mach 0.05
             coarse[r["reynolds"]] = r
-    fine = [r for r in runs if r["scene"] == "cylinder" and r["h_over_d"] < 0.07 and r["reynolds"] >= 100]
+    fine = [r for r in runs if r["scene"] == "cylinder" and r["h_over_d"] < 0.07 and r["reynolds"] >= 100
+            and "cd_mean" in r]
     runs = list(coarse.values())
     import matplotlib
 
@@ -36,6 +38,9 @@ def main():
     fig, ax = plt.subplots(figsize=(6, 4.5))
     pts = sorted((r["reynolds"], r["cd_mean"], r["h_over_d"]) for r in runs)
     ax.semilogx([q[0] for q in pts], [q[1] for q in pts], "o-", label="warp-rsph (h = 0.078 d, M = 0.05)")
+    if any(q[0] >= 1000 for q in pts):
+        ax.annotate("Re = 1000: Peskin's delta,\nbody-masked filter", (1000, min(q[1] for q in pts if q[0] >= 1000)),
+                    textcoords="offset points", xytext=(-110, -28), fontsize=7)
     ax.semilogx(list(REFERENCE_STEADY), list(REFERENCE_STEADY.values()), "ks", mfc="none",
                 label="Dennis & Chang (1970), steady")  # fmt: skip
     ax.errorbar([100], [sum(REFERENCE_BAND_RE100) / 2], yerr=[(REFERENCE_BAND_RE100[1] - REFERENCE_BAND_RE100[0]) / 2],
