@@ -1,5 +1,6 @@
 """The remeshing filter of mass and momentum (kernels/remesh.py, ``effects.filter_every``) and its body-masked form
-(``effects.filter_body_band``): conservation, what it changes and where, and the drag it leaves alone."""
+(``effects.filter_body_band``): its formula against numpy, conservation, what it changes and where, and the drag
+it leaves continuous."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ import warp_rsph as wr
 BAND = 2.0  # [h] the band a Peskin or M4' forcing reaches (its support radius)
 
 
-def body_scene(dim: int, **effects) -> wr.Scene:
+def body_scene(dim: int, scheme: str = "m4p", **effects) -> wr.Scene:
     if dim == 2:
         data = {"domain": {"dim": 2, "cells": [32, 32]},
                 "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3}]}  # fmt: skip
@@ -19,7 +20,7 @@ def body_scene(dim: int, **effects) -> wr.Scene:
         data = {"domain": {"dim": 3, "cells": [20, 20, 20]},
                 "bodies": [{"kind": "sphere", "center": [0.5, 0.5, 0.5], "diameter": 0.3}]}  # fmt: skip
     data["initial"] = {"kind": "rest"}
-    data["numerics"] = {"remesh": "m4p"}  # exactly conservative, so the filter's own conservation shows
+    data["numerics"] = {"remesh": scheme}  # m4p: exactly conservative, so the filter's own conservation shows
     data["effects"] = effects
     return wr.scene_from_dict(data)
 
@@ -30,49 +31,98 @@ def remesh_from(sim, state: dict, filtered: bool) -> dict:
     return {k: getattr(sim.state, k).numpy().astype(np.float64) for k in ("u", "drho0")}
 
 
+def random_state(lat, seed: int, volume: bool = False) -> dict:
+    rng = np.random.default_rng(seed)
+    X = lat.node_positions()
+    return {"d": rng.uniform(-0.4 * lat.h, 0.4 * lat.h, X.shape), "u": rng.normal(size=X.shape),
+            "drho0": rng.uniform(-0.05, 0.05, lat.count),
+            "eps_v": rng.uniform(-0.05, 0.05, lat.count) if volume else np.zeros(lat.count)}  # fmt: skip
+
+
+def exchange_filter_reference(f: np.ndarray, m: np.ndarray, cells, order: int) -> np.ndarray:
+    """f'_j = f_j + m_j sum_o w_o m_(j+o) (f_(j+o) - f_j) on the periodic lattice (node index x fastest), in numpy."""
+    w1 = np.array([0.0, 0.25, 0.5, 0.25, 0.0]) if order == 2 else np.array([-1.0, 4.0, 10.0, 4.0, -1.0]) / 16.0
+    shape = tuple(reversed(cells))  # (ny, nx) or (nz, ny, nx)
+    fg = f.reshape(shape + f.shape[1:])
+    mg = m.reshape(shape)
+    acc = np.zeros_like(fg)
+    for offs in np.ndindex(*([5] * len(cells))):
+        w = np.prod([w1[o] for o in offs])
+        if w == 0.0:
+            continue
+        shift = tuple(-(o - 2) for o in offs)  # the value of node j + o at j
+        axes = tuple(range(len(cells)))
+        fq, mq = np.roll(fg, shift, axis=axes), np.roll(mg, shift, axis=axes)
+        acc += w * (mq[..., None] if f.ndim > 1 else mq) * (fq - fg)
+    out = fg + (mg[..., None] if f.ndim > 1 else mg) * acc
+    return out.reshape(f.shape)
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("order", [2, 4])
 @pytest.mark.parametrize("momentum", [True, False], ids=["mass+momentum", "density"])
-def test_masked_filter_conserves_spares_the_body_and_is_the_filter_away_from_it(device, dim, order, momentum):
-    """From one random particle state: the masked filter conserves total mass and momentum to rounding (the
-    exchange form; the density-only filter conserves the mass and keeps the velocity), leaves the nodes within
-    BAND h of the body exactly as unfiltered remeshing does, and equals the plain filter where the mask is 1 over
-    the whole stencil; in between it changes the state."""
+def test_masked_filter_is_the_exchange_formula_and_conserves(device, dim, order, momentum):
+    """From one random particle state: the masked filter equals a numpy evaluation of the exchange formula with the
+    mask m = clamp((phi - band h) / (ramp h), 0, 1) over the whole lattice (ramp included), conserves total mass and
+    momentum to rounding (the density-only filter: the mass, and it keeps the velocity), leaves the nodes within
+    BAND h of the body exactly as unfiltered remeshing does, and changes the rest."""
     fx = {"filter_every": 10, "filter_order": order, "filter_momentum": momentum}
-    sims = {name: wr.Simulation(body_scene(dim, **fx, **extra), device=device, precision="float64")
-            for name, extra in (("plain", {}), ("masked", {"filter_body_band": BAND}))}  # fmt: skip
-    lat = sims["plain"].state.lattice
-    rng = np.random.default_rng(11 + dim + order)
-    X = lat.node_positions()
-    state = {"d": rng.uniform(-0.4 * lat.h, 0.4 * lat.h, X.shape), "u": rng.normal(size=X.shape),
-             "drho0": rng.uniform(-0.05, 0.05, lat.count), "eps_v": np.zeros(lat.count)}  # fmt: skip
-    plain_rm = remesh_from(sims["plain"], state, filtered=False)
-    plain_f = remesh_from(sims["plain"], state, filtered=True)
-    masked_f = remesh_from(sims["masked"], state, filtered=True)
-    phi = sims["masked"].solver.bodies.phi.numpy().astype(np.float64)
+    plain = wr.Simulation(body_scene(dim, **fx), device=device, precision="float64")
+    masked = wr.Simulation(body_scene(dim, **fx, filter_body_band=BAND), device=device, precision="float64")
+    lat, rho0 = plain.state.lattice, float(plain.solver.rho0)
+    state = random_state(lat, 11 + dim + order)
+    unf = remesh_from(plain, state, filtered=False)
+    got = remesh_from(masked, state, filtered=True)
+    phi = masked.solver.bodies.phi.numpy().astype(np.float64)
+    m = np.clip((phi - BAND * lat.h) / (FILTER_MASK_RAMP * lat.h), 0.0, 1.0)
+    assert np.count_nonzero((m > 0.0) & (m < 1.0)) > 10  # the ramp is sampled
+    # with m4p the unfiltered remeshing gives the node sums: drho, and momentum (rho0 + drho) u
+    mom = (rho0 + unf["drho0"])[:, None] * unf["u"]
+    drho_ref = exchange_filter_reference(unf["drho0"], m, lat.cells[:dim], order)
+    u_ref = exchange_filter_reference(mom, m, lat.cells[:dim], order) / (rho0 + drho_ref)[:, None]
+    if not momentum:
+        u_ref = unf["u"]
+    np.testing.assert_allclose(got["drho0"], drho_ref, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(got["u"], u_ref, rtol=0, atol=1e-13 * np.abs(u_ref).max())
 
     def totals(r):
-        return r["drho0"].sum(), ((1.0 + r["drho0"])[:, None] * r["u"]).sum(axis=0)
+        return r["drho0"].sum(), ((rho0 + r["drho0"])[:, None] * r["u"]).sum(axis=0)
 
-    m0, p0 = totals(plain_rm)
-    m1, p1 = totals(masked_f)
-    assert abs(m1 - m0) < 1e-12 * np.abs(plain_rm["drho0"]).sum()
+    m0, p0 = totals(unf)
+    m1, p1 = totals(got)
+    assert abs(m1 - m0) < 1e-12 * np.abs(unf["drho0"]).sum()
     if momentum:
-        assert np.abs(p1 - p0).max() < 1e-12 * np.abs(plain_rm["u"]).sum()
-    else:  # the density-only filter keeps the remeshed velocity (not the momentum) everywhere
-        np.testing.assert_allclose(masked_f["u"], plain_rm["u"], rtol=0, atol=1e-14)
+        assert np.abs(p1 - p0).max() < 1e-12 * np.abs(mom).sum()
     spared = phi < BAND * lat.h
     assert spared.sum() > 10
     for k in ("u", "drho0"):
-        np.testing.assert_allclose(masked_f[k][spared], plain_rm[k][spared], rtol=0, atol=1e-14)
-    reach = (2 if order == 4 else 1) * np.sqrt(dim)  # the farthest stencil node, a corner
-    free = phi > (BAND + FILTER_MASK_RAMP + reach) * lat.h
+        np.testing.assert_array_equal(got[k][spared], unf[k][spared])
+    assert np.abs(got["drho0"][~spared] - unf["drho0"][~spared]).max() > 1e-3
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17"])
+def test_masked_filter_spares_the_body_and_is_the_plain_filter_away_from_it(device, dim, scheme):
+    """With volume strain (Eq. 17: density and velocity are normalised by the filtered volume) too: the nodes within
+    BAND h of the body are exactly as unfiltered remeshing leaves them, and where the mask is 1 over the whole
+    stencil the result is the plain filter's."""
+    fx = {"filter_every": 10}
+    plain = wr.Simulation(body_scene(dim, scheme, **fx), device=device, precision="float64")
+    masked = wr.Simulation(body_scene(dim, scheme, **fx, filter_body_band=BAND), device=device, precision="float64")
+    lat = plain.state.lattice
+    state = random_state(lat, 5 + dim, volume=True)
+    unf = remesh_from(plain, state, filtered=False)
+    plain_f = remesh_from(plain, state, filtered=True)
+    got = remesh_from(masked, state, filtered=True)
+    phi = masked.solver.bodies.phi.numpy().astype(np.float64)
+    spared = phi < BAND * lat.h
+    for k in ("u", "drho0"):
+        np.testing.assert_allclose(got[k][spared], unf[k][spared], rtol=0, atol=1e-15 * np.abs(unf[k]).max())
+    free = phi > (BAND + FILTER_MASK_RAMP + np.sqrt(dim)) * lat.h  # beyond the farthest stencil node, a corner
     assert free.sum() > 0.3 * lat.count
     for k in ("u", "drho0"):
-        scale = np.abs(plain_f[k]).max()
-        np.testing.assert_allclose(masked_f[k][free], plain_f[k][free], rtol=0, atol=1e-13 * scale)
-    changed = ~spared & ~free
-    assert np.abs(masked_f["drho0"][changed] - plain_rm["drho0"][changed]).max() > 1e-3
+        np.testing.assert_allclose(got[k][free], plain_f[k][free], rtol=0, atol=1e-13 * np.abs(plain_f[k]).max())
+    assert np.abs(plain_f["drho0"] - unf["drho0"]).max() > 1e-3  # the filter did something
 
 
 def impulsive_cylinder_drag(band, filter_every=10, steps=40) -> np.ndarray:
