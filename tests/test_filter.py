@@ -141,20 +141,22 @@ def impulsive_cylinder_drag(band, filter_every=10, steps=40) -> np.ndarray:
     return np.asarray(drag)
 
 
+def kinks(force: np.ndarray, every: int = 10) -> tuple[float, float]:
+    """|F_i - (F_(i-1) + F_(i+1)) / 2| in the steps just after a filter (the every-th step's remeshing is filtered;
+    force[i] is that of step i + 1), largest, and the largest in the steps two or more away, past the start."""
+    kink = np.abs(force[1:-1] - 0.5 * (force[:-2] + force[2:]))
+    i = np.arange(1, len(force) - 1)
+    after = i % every == 0
+    away = (np.abs((i + every // 2) % every - every // 2) >= 2) & (i > 5)
+    return kink[after].max(), kink[away].max()
+
+
 def test_masked_filter_leaves_the_drag_continuous():
     """The plain filter smooths the velocity across the body's surface, which the forcing then restores in one
-    step: the drag jumps at every filtered step (the Re = 1000 runs: C_D 2.1 after a filter against about 1). Masked
+    step: the drag jumps at every filtered step (the Re = 1000 runs: C_D 2.0 twenty steps after
+    a filter against a median of 1.0). Masked
     by the level set the drag's second difference at a filtered step is like that at any other step."""
     wp.config.quiet = True
-
-    def kinks(drag):
-        """|F_i - (F_(i-1) + F_(i+1)) / 2| in the steps just after a filter (the 10th, 20th, ... step's remeshing
-        is filtered; drag[i] is that of step i + 1) and in the steps two or more away, past the start."""
-        kink = np.abs(drag[1:-1] - 0.5 * (drag[:-2] + drag[2:]))
-        i = np.arange(1, len(drag) - 1)
-        after = (i % 10 == 0)
-        away = (np.abs((i + 5) % 10 - 5) >= 2) & (i > 5)
-        return kink[after].max(), kink[away].max()
 
     at_filter, elsewhere = kinks(impulsive_cylinder_drag(None))
     assert at_filter > 10.0 * elsewhere, (at_filter, elsewhere)
@@ -183,3 +185,27 @@ def test_unmasked_filter_reads_no_level_set(generated_code):
         uses = [ln for ln in body if ("var_phi" in ln or "var_mask_lo" in ln) and "_wp_args" not in ln]
         assert (len(uses) > 0) == (name == "masked"), uses
     assert counts["plain"] == counts["masked"] and counts["plain"]["remesh_finalize_filtered"] == 1
+
+
+def test_masked_filter_leaves_a_deforming_swimmer_force_continuous():
+    """The swimmer scenes filter every 100 steps (the paper's); on the coarse 2D swimmer (h = 1/64) filtered every
+    10 steps the thrust jumps after every plain filter (7.7 times the step-to-step kink elsewhere, measured), and
+    with the mask, on a body that deforms and moves, it does not (0.5 times)."""
+    wp.config.quiet = True
+
+    def thrust(band):
+        scene = wr.load_scene("swimmer-2d").replace(**{
+            "domain.cells": [128, 64], "domain.length": [2.0, 1.0], "bodies.0.center": [1.0, 0.5],
+            "effects.filter_every": 10, "effects.filter_body_band": band,
+        })  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        force = []
+        for _ in range(50):
+            sim.step(1)
+            force.append(sim.solver.bodies.forces()[0][0])
+        return np.asarray(force)
+
+    at_filter, elsewhere = kinks(thrust(None))
+    assert at_filter > 4.0 * elsewhere, (at_filter, elsewhere)
+    at_filter, elsewhere = kinks(thrust(BAND))
+    assert at_filter < 2.0 * elsewhere, (at_filter, elsewhere)
