@@ -153,9 +153,9 @@ def kinks(force: np.ndarray, every: int = 10) -> tuple[float, float]:
 
 def test_masked_filter_leaves_the_drag_continuous():
     """The plain filter smooths the velocity across the body's surface, which the forcing then restores in one
-    step: the drag jumps at every filtered step (the Re = 1000 runs: C_D 2.0 twenty steps after
-    a filter against a median of 1.0). Masked
-    by the level set the drag's second difference at a filtered step is like that at any other step."""
+    step: the drag jumps at every filtered step (the Re = 1000 runs: C_D 2.0 twenty steps after a filter against a
+    median of 1.0). Masked by the level set the drag's second difference at a filtered step is like that at any
+    other step (measured: 53 and 0.65 times the largest elsewhere)."""
     wp.config.quiet = True
 
     at_filter, elsewhere = kinks(impulsive_cylinder_drag(None))
