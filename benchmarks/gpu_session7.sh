@@ -13,6 +13,11 @@ re1000_peskin() {  # issue 3: Re = 1000 (h = 0.052 d) with Peskin's delta and th
         --set "domain.cells=[576,288]" --set time.dt=none --set effects.filter_every=100 \
         --set effects.filter_body_band=2.0 --set effects.filter_order=4 --t-end 150 --average-from 100 --max-wall "${RE1000_WALL:-280}"
 }
+re1000_coarse() {  # issue 3: the same at h = 0.078 d (the scene's lattice), for the resolution trend (about 50 s)
+    fpb 140 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 --set time.dt=none \
+        --set effects.filter_every=100 --set effects.filter_body_band=2.0 --set effects.filter_order=4 --t-end 150 \
+        --average-from 100 --max-wall 125
+}
 box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup so far (30 d box, Mach 0.025: St
     # 0.1683 with M4')
     fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
@@ -40,9 +45,10 @@ short)  # for a short budget: Re = 100 with Peskin's delta in the 30 d box, the 
     box30_peskin
     swim64
     ;;
-re1000)  # the filter's cost and Re = 1000 with the masked filter only (about 4 min)
+re1000)  # the filter's cost and Re = 1000 with the masked filter at both resolutions (about 3 min)
     filter_cost
     re1000_peskin
+    re1000_coarse
     ;;
 cyl)  # issue 3's two cylinder runs only, for a short budget
     re1000_peskin

@@ -122,8 +122,9 @@ def test_two_ranks_cylinder_forces_match_one_rank(tmp_path, extra):
     """The cylinder's boundary points are split between the ranks (its centre row is the slab face), so the spread
     forcing of a particle near the face is summed in another order (own points, then the neighbour's added
     contributions): agreement to float64 rounding amplified over the run. Measured on CPU: relative difference of
-    the force 7e-15 after 200 steps, of the totals 2e-15; the bound allows a factor of ~1000. With the body-masked
-    filter every 10 steps the filter's stencil and its mask read the halo rows across the face, through the body."""
+    the force 7e-15 after 200 steps, of the totals 2e-15 (plain); the bound allows a factor of ~1000. With the
+    body-masked filter every 10 steps the filter's stencil and its mask read the halo rows across the face, through
+    the body."""
     _run(tmp_path / "one", "cylinder", CYLINDER + extra)
     _run(tmp_path / "two", "cylinder", CYLINDER + extra, ranks=2)
     h1, s1 = _results(tmp_path / "one")
