@@ -209,3 +209,22 @@ def test_masked_filter_leaves_a_deforming_swimmer_force_continuous():
     assert at_filter > 4.0 * elsewhere, (at_filter, elsewhere)
     at_filter, elsewhere = kinks(thrust(BAND))
     assert at_filter < 2.0 * elsewhere, (at_filter, elsewhere)
+
+
+def test_masked_filter_in_float32_follows_float64(device):
+    """float32 (the GPU runs' precision): the masked filter from the same state is within float32 rounding of the
+    float64 one, and the spared band is still left exactly as unfiltered remeshing leaves it."""
+    fx = {"filter_every": 10, "filter_order": 4, "filter_body_band": BAND}
+    out = {}
+    for precision in ("float32", "float64"):
+        sim = wr.Simulation(body_scene(2, **fx), device=device, precision=precision)
+        state = random_state(sim.state.lattice, 3)
+        out[precision] = (remesh_from(sim, state, filtered=False), remesh_from(sim, state, filtered=True))
+        if precision == "float32":  # the mask as this precision evaluates it
+            spared = sim.solver.bodies.phi.numpy() < np.float32(BAND * sim.state.lattice.h)
+    unf32, got32 = out["float32"]
+    _, got64 = out["float64"]
+    for k in ("u", "drho0"):
+        np.testing.assert_array_equal(got32[k][spared], unf32[k][spared])
+    assert np.abs(got32["u"] - got64["u"]).max() < 1e-5 * np.abs(got64["u"]).max()
+    assert np.abs(got32["drho0"] - got64["drho0"]).max() < 1e-6
