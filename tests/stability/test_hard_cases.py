@@ -113,3 +113,31 @@ def test_swimmer_at_twice_the_tail_beat_frequency():
     """The coupled 2D swimmer at T / 2 (h = 1/64): finite, mass conserved, speeds bounded by its deformation."""
     r = hc.fast_swimmer(period=0.5, t_end=0.1, device="cpu")
     assert_case(r)
+
+
+def test_swimmer_needs_a_filter_and_the_body_masked_one_suffices():
+    """The coarse 2D swimmer (h = 1/32 in a 2 x 1 box, the paper's kinematics): without a filter it blows up
+    (measured at t = 1.89); with the filter masked off the body's band (effects.filter_body_band = 2, every 100 steps)
+    it stays finite to t = 2.5, its mass within 5e-3 (measured 1.7e-3; Eq. 17 remeshing is not exactly conservative)
+    and its fastest particle below twice the tail's peak speed 2 pi A / T (A = 0.125 L; measured 1.27 against 1.57)."""
+    import numpy as np
+
+    import warp_rsph as wr
+    from warp_rsph.guard import BlowUpError
+
+    base = wr.load_scene("swimmer-2d").replace(**{
+        "domain.cells": [64, 32], "domain.length": [2.0, 1.0], "bodies.0.center": [1.0, 0.5], "time.t_end": 2.5,
+        "output.diagnostics_every": 50,
+    })  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(BlowUpError):
+            wr.Simulation(base.replace(**{"effects.filter_every": None}), device="cpu").run()
+        sim = wr.Simulation(base.replace(**{"effects.filter_body_band": 2.0}), device="cpu")
+        sim.run()
+    h = sim.history_arrays()
+    assert sim.time >= 2.5 - 1e-9 and h["nonfinite"].max() == 0
+    m = h["mass"]
+    assert np.abs(m / m[0] - 1.0).max() < 5e-3
+    tail_speed = 2.0 * np.pi * 1.0 * 0.125
+    assert h["max_speed"].max() < 2.0 * tail_speed, h["max_speed"].max()
