@@ -239,6 +239,11 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             return fw_next
         return fw_edge
 
+    @wp.func
+    def filter_mask(phi: dtype, lo: dtype, inv_width: dtype) -> dtype:
+        """The masked filter's weight of a node: 0 within lo of a body, rising linearly to 1 over 1 / inv_width."""
+        return wp.clamp((phi - lo) * inv_width, dtype(0.0), dtype(1.0))
+
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
     def remesh_finalize_filtered(
         n: wp.vec3i,
@@ -288,7 +293,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                         oz = c - 2
                     q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), n)
                     if wp.static(filter_masked):
-                        w = w * wp.clamp((phi[q] - mask_lo) * mask_inv_width, dtype(0.0), dtype(1.0))
+                        w = w * filter_mask(phi[q], mask_lo, mask_inv_width)
                         dr += w * (node_drho[q] - dr_plain)
                         mom += w * (node_mom[q] - mom_plain)
                         if wp.static(eq17):
@@ -299,7 +304,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                         if wp.static(eq17):
                             dv += w * node_dvol[q]
         if wp.static(filter_masked):
-            m_j = wp.clamp((phi[j] - mask_lo) * mask_inv_width, dtype(0.0), dtype(1.0))
+            m_j = filter_mask(phi[j], mask_lo, mask_inv_width)
             dr = dr_plain + m_j * dr
             mom = mom_plain + m_j * mom
             dv = dv_plain + m_j * dv
