@@ -55,8 +55,10 @@ cyl)  # issue 3's two cylinder runs only, for a short budget
     box30_peskin
     ;;
 sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 300, St and CL over t = 55-95
+    # SPHERE_WALL: the stepping budget in s (the strouhal() FFT needs about 3.3 periods, 25 time units, of window)
     fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
-        --set boundaries.perturbation_until=10.0 --t-end 95 --average-from 55 --max-wall 550
+        --set boundaries.perturbation_until=10.0 --t-end 95 --average-from "${SPHERE_AVG:-55}" \
+        --max-wall "${SPHERE_WALL:-550}"
     ;;
 thin)  # the hard case thin-swimmer-3d (GPU only)
     timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \
