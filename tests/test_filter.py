@@ -2,12 +2,15 @@
 (``effects.filter_body_band``): its formula against numpy, conservation, what it changes and where, and the drag
 it leaves continuous."""
 
+import warnings
+
 import numpy as np
 import pytest
 import warp as wp
 from warp_rsph.kernels.remesh import FILTER_MASK_RAMP
 
 import warp_rsph as wr
+from warp_rsph.scene import StabilityWarning
 
 BAND = 2.0  # [h] the band a Peskin or M4' forcing reaches (its support radius)
 
@@ -228,3 +231,24 @@ def test_masked_filter_in_float32_follows_float64(device):
         np.testing.assert_array_equal(got32[k][spared], unf32[k][spared])
     assert np.abs(got32["u"] - got64["u"]).max() < 1e-5 * np.abs(got64["u"]).max()
     assert np.abs(got32["drho0"] - got64["drho0"]).max() < 1e-6
+
+
+@pytest.mark.parametrize("order", [2, 4])
+def test_filter_damps_the_taylor_green_vortex_by_its_transfer_function(order):
+    """The filter's transfer for the vortex's mode k = 2 pi is (1 - sin^(order)(k h / 2))^2 per application (the
+    tensor product of the 1D filters), so after n applications the velocity's relative L1 error against the exact
+    vortex is 1 - G^n, on top of the unfiltered run's error: 46% (order 2) and 2.3% (order 4) at 16^2 after 8."""
+    every, steps = 5, 40
+    errors = {}
+    for filtered in (False, True):
+        effects = {"effects.filter_every": every, "effects.filter_order": order} if filtered else {}
+        scene = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "output.fields_every": None},
+                                                      **effects)  # fmt: skip
+        with warnings.catch_warnings():  # plain M4' at 16^2: a short run, far from the blow-up it warns of
+            warnings.simplefilter("ignore", StabilityWarning)
+            sim = wr.Simulation(scene, device="cpu")
+        sim.step(steps)
+        errors[filtered] = wr.taylor_green_error(sim)
+    gain = (1.0 - np.sin(np.pi / 16) ** order) ** 2
+    predicted = 1.0 - gain ** (steps // every)
+    assert abs(errors[True] - predicted) <= 2.0 * errors[False] + 0.01 * predicted, (errors, predicted)

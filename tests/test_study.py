@@ -47,6 +47,12 @@ def test_quick_taylor_green_study(tmp_path):
     errs = [e for _, e in res_sweep]
     assert all(a > b for a, b in zip(errs, errs[1:], strict=False)), f"error must fall as h falls: {res_sweep}"
     assert (out / "accuracy-cost.png").stat().st_size > 10_000
+    # the second-order filter damps the resolved vortex (transfer 1 - sin^2(k h / 2) per axis and application), so
+    # filtering every 10 steps must cost accuracy against the unfiltered baseline
+    base = next(by_key[c.key] for c in configs if "baseline" in c.sweeps)
+    filtered = [by_key[c.key] for c in configs if "filter" in c.sweeps and "baseline" not in c.sweeps]
+    assert filtered and all(r["filter_every"] == 10 and r["filter_order"] == 2 for r in filtered)
+    assert all(r["error"] > 2.0 * base["error"] for r in filtered), (base["error"], [r["error"] for r in filtered])
 
     # a second call reuses the stored runs and rebuilds the same table
     again = run_cli("study", "accuracy-cost", "--device", "cpu", "--quick", "--out", str(out))

@@ -11,6 +11,8 @@ of its stepping:
     kernel-width    numerics.kernel_width (eps / h)
     remesh          numerics.remesh = m4p-eq17 (the paper's Eq. 17) instead of the Taylor-Green scene's plain M4',
                     at two Mach numbers (Taylor-Green only; the cylinder scene uses Eq. 17 already)
+    filter          effects.filter_every and effects.filter_order: the remeshing filter of mass and momentum, order
+                    2 (the paper's) and 4, every 10 and 100 steps (Taylor-Green only: what it costs a resolved flow)
 
 Cases: ``taylor-green`` (2D, Re = 100, t = 0.2; error: relative L1 error of |u| against the exact solution,
 :func:`warp_rsph.taylor_green_error`) and ``cylinder`` (2D, Re = 100, t = 60; error: the larger of
@@ -51,6 +53,7 @@ SWEEPS = {
     "integrator": "RK order (time.integrator)",
     "kernel-width": "kernel width (numerics.kernel_width)",
     "remesh": "Eq. 17 remeshing (numerics.remesh = m4p-eq17), Mach",
+    "filter": "remeshing filter (effects.filter_order, effects.filter_every)",
 }
 
 CYLINDER_CD = 1.37  # reference drag coefficient at Re = 100 (band 1.33-1.41; the paper's rSPH-IB: 1.38)
@@ -98,6 +101,7 @@ def taylor_green_configs(*, quick: bool = False, cells: int | None = None, sweep
     if quick:
         res, mach_h, machs, cfls, rks, widths = [n * 3 // 4, n * 3 // 2], [], [2 * mach], [0.125], ["rk4"], [1.5]
         eq17 = []
+        filters = [(2, 10)]
     else:
         res = [n // 4, n // 2, 2 * n]
         mach_h = [(n // 2, 2 * mach), (2 * n, mach / 2)]
@@ -106,6 +110,7 @@ def taylor_green_configs(*, quick: bool = False, cells: int | None = None, sweep
         rks = ["euler", "rk4"]
         widths = [0.75, 1.5, 2.0]
         eq17 = [mach, mach / 4]
+        filters = [(2, 100), (4, 100), (2, 10), (4, 10)]
     var = [("resolution", f"{m}^2", {"domain.cells": [m, m]}) for m in res]
     var += [("resolution", f"{n}^2", {})]
     var += [("mach-h", f"{m}^2, M={ma:g}", {"domain.cells": [m, m], "fluid.mach": ma}) for m, ma in mach_h]
@@ -116,6 +121,9 @@ def taylor_green_configs(*, quick: bool = False, cells: int | None = None, sweep
              {"time.integrator": rk, "time.cfl_acoustic": None}) for rk in [*rks, "rk2"]]  # fmt: skip
     var += [("kernel-width", f"eps/h={w:g}", {"numerics.kernel_width": w}) for w in [*widths, 1.0]]
     var += [("remesh", f"eq17, M={ma:g}", {"numerics.remesh": "m4p-eq17", "fluid.mach": ma}) for ma in eq17]
+    var += [("filter", f"order {o}, every {k}", {"effects.filter_every": k, "effects.filter_order": o})
+            for o, k in filters]  # fmt: skip
+    var += [("filter", "none", {})] if filters else []
     return _select(_collect(base, var), sweeps)
 
 
@@ -185,6 +193,8 @@ def _settings(sim) -> dict:
         "dt": sim.dt,
         "kernel_width": s.numerics.kernel_width,
         "remesh": s.numerics.remesh,
+        "filter_every": s.effects.filter_every,
+        "filter_order": s.effects.filter_order,
         "t_end": s.time.t_end,
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,
@@ -402,6 +412,7 @@ _STYLE = {  # sweep -> (marker, colour, label offset in points, alternate the la
     "integrator": ("v", "tab:red", (7, 10), False),
     "kernel-width": ("P", "tab:purple", (-8, -13), False),
     "remesh": ("X", "tab:brown", (7, -12), False),
+    "filter": ("*", "tab:olive", (7, 6), True),
 }
 
 
@@ -504,6 +515,8 @@ def _knob(sweep: str, r: dict) -> float:
         "integrator": lambda: {"euler": 1, "rk2": 2, "rk4": 4}[r["integrator"]],
         "kernel-width": lambda: r["kernel_width"],
         "remesh": lambda: r["mach"],
+        # the damping per unit time: applications per step, the fourth-order filter weaker at each
+        "filter": lambda: 0.0 if r.get("filter_every") is None else (3 - r["filter_order"] / 2) / r["filter_every"],
     }[sweep]()
 
 
