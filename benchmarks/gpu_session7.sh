@@ -33,8 +33,9 @@ filter_cost() {  # the remeshing filter's cost, plain and masked, on the cylinde
 }
 case "${1:-}" in
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
+    # SWIM_WALL: the stepping budget in s (7 cycles are about 380 s on an H100); the summary is written either way
     timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
-        --set "domain.cells=[264,176,176]" --t-end 7 --cycles 2 --max-wall 540 2>&1 | tail -2
+        --set "domain.cells=[264,176,176]" --t-end 7 --cycles 2 --max-wall "${SWIM_WALL:-540}" 2>&1 | tail -2
     ;;
 mix)  # issue 3's two cylinder runs, then issue 4: the h = 1/64 swimmer with ib_normalise (0.286 was without)
     re1000_peskin
