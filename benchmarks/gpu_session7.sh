@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
 # filter; in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session7.sh swim88|re1000|mix|short|cyl|sphere300|thin
+#   bash benchmarks/gpu_session7.sh swim88|re1000|mix|short|cyl|box30fine|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -23,6 +23,12 @@ box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup s
     fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
         --set "domain.cells=[384,384]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
         --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
+}
+box30_peskin_fine() {  # issue 3: the in-band setup (Peskin's delta, 30 d box, Mach 0.025) at h = 0.0625 d (1.25 x
+    # finer, dt in proportion), for the resolution trend; about 200 s on an H100. BOX30_WALL: the stepping budget in s
+    fpb 290 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
+        --set "domain.cells=[480,480]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
+        --set time.dt=4.0e-4 --t-end 100 --average-from 60 --max-wall "${BOX30_WALL:-260}"
 }
 swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
     timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
@@ -50,6 +56,9 @@ re1000)  # the filter's cost and Re = 1000 with the masked filter at both resolu
     filter_cost
     re1000_peskin
     re1000_coarse
+    ;;
+box30fine)  # issue 3: the in-band cylinder setup 1.25 x finer (about 4 min)
+    box30_peskin_fine
     ;;
 cyl)  # issue 3's two cylinder runs only, for a short budget
     re1000_peskin
