@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
 # filter; in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session7.sh swim88|re1000|mix|short|cyl|box30fine|sphere300|thin
+#   bash benchmarks/gpu_session7.sh swim88|re1000|re1000nofilter|mix|short|cyl|box30fine|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -56,6 +56,10 @@ re1000)  # the filter's cost and Re = 1000 with the masked filter at both resolu
     filter_cost
     re1000_peskin
     re1000_coarse
+    ;;
+re1000nofilter)  # issue 3: Re = 1000 at h = 0.052 d with Peskin's delta and no filter: does it need one there? (~90 s)
+    fpb 150 --scene cylinder --set numerics.ib_kernel=peskin4 --set fluid.reynolds=1000 \
+        --set "domain.cells=[576,288]" --set time.dt=none --t-end 150 --average-from 100 --max-wall "${RE1000_WALL:-90}"
     ;;
 box30fine)  # issue 3: the in-band cylinder setup 1.25 x finer (about 4 min)
     box30_peskin_fine
