@@ -9,25 +9,11 @@ N steps adds to the step.
 """
 
 import argparse
-import statistics
-import time
 
 import warp as wp
 
 import warp_rsph as wr
-
-
-def median_seconds(fn, device, repeats: int, inner: int) -> float:
-    fn()
-    wp.synchronize_device(device)
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(inner):
-            fn()
-        wp.synchronize_device(device)
-        samples.append((time.perf_counter() - t0) / inner)
-    return statistics.median(samples)
+from warp_rsph.bench import time_call
 
 
 def main() -> None:
@@ -50,10 +36,10 @@ def main() -> None:
         sim = wr.Simulation(wr.load_scene("cylinder").replace(**over), device=a.device, precision=a.precision)
         sim.step(2)
         filtered = name != "unfiltered"
-        t = median_seconds(lambda s=sim, f=filtered: s.solver.remesh(filtered=f), sim.device, a.repeats, a.inner)
+        t = time_call(lambda s=sim, f=filtered: s.solver.remesh(filtered=f), sim.device, a.repeats, a.inner)
         if base is None:
             base = t
-            step = median_seconds(lambda s=sim: s.solver.step(s.dt), sim.device, a.repeats, 1)
+            step = time_call(lambda s=sim: s.solver.step(s.dt), sim.device, a.repeats, 1)
         rows.append((name, t))
         count = sim.state.count
     print(f"device {wp.get_device(a.device)} ({wp.get_device(a.device).name}), {a.precision}, "

@@ -14,8 +14,6 @@ tool, not a timing.
 import argparse
 import collections
 
-import warp as wp
-
 import warp_rsph as wr
 from warp_rsph.scene import load_scene, parse_override
 
@@ -54,8 +52,7 @@ def main() -> None:
     if sv.open_x is not None:
         wrap(sv.open_x, "apply", lambda kw: "open boundaries")
     m_start = mass()
-    with wp.ScopedDevice(sim.device):
-        sim.step(args.steps)
+    sim.step(args.steps)
     drift = (mass() - m_start) / m_start
     print(f"{scene.name}, {args.steps} steps, {sim.precision}, remesh {scene.numerics.remesh}, "
           f"filter every {scene.effects.filter_every}, body band {scene.effects.filter_body_band}")

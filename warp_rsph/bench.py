@@ -104,15 +104,18 @@ def copy_bandwidth(device, nbytes: int = 1 << 28, repeats: int = 5) -> float:
     return 2.0 * n * 4 / statistics.median(samples)
 
 
-def _time_call(fn, device, repeats: int) -> float:
+def time_call(fn, device, repeats: int, inner: int = 1) -> float:
+    """Median seconds of one call of ``fn`` over ``repeats`` samples of ``inner`` calls each, after one warm-up
+    call, the device synchronised around every sample."""
     fn()
     wp.synchronize_device(device)
     samples = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        fn()
+        for _ in range(inner):
+            fn()
         wp.synchronize_device(device)
-        samples.append(time.perf_counter() - t0)
+        samples.append((time.perf_counter() - t0) / inner)
     return statistics.median(samples)
 
 
@@ -133,7 +136,7 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     rows = []
 
     def row(name, fn, nbytes, count=n):
-        t = _time_call(fn, sim.device, repeats)
+        t = time_call(fn, sim.device, repeats)
         rows.append({"kernel": name, "items": count, "ms": 1e3 * t, "per_s": count / t, "bytes": nbytes,
                      "gbs": nbytes / t / 1e9, "of_copy": nbytes / t / bandwidth})  # fmt: skip
 
