@@ -25,10 +25,11 @@ box30_peskin() {  # issue 3: Re = 100 with Peskin's delta in the best St setup s
         --set time.dt=5.0e-4 --t-end 100 --average-from 60 --max-wall 135
 }
 box30_peskin_fine() {  # issue 3: the in-band setup (Peskin's delta, 30 d box, Mach 0.025) at h = 0.0625 d (1.25 x
-    # finer, dt in proportion), for the resolution trend; about 200 s on an H100. BOX30_WALL: the stepping budget in s
+    # finer, dt in proportion), for the resolution trend; about 200 s on an H100. BOX30_WALL: the stepping budget in s;
+    # BOX30_TEND: the end time (averaging from t = 60)
     fpb 290 --scene cylinder --set numerics.ib_kernel=peskin4 --set "domain.length=[30.0,30.0]" \
         --set "domain.cells=[480,480]" --set "bodies.0.center=[8.0,15.0]" --set fluid.mach=0.025 \
-        --set time.dt=4.0e-4 --t-end 100 --average-from 60 --max-wall "${BOX30_WALL:-260}"
+        --set time.dt=4.0e-4 --t-end "${BOX30_TEND:-100}" --average-from 60 --max-wall "${BOX30_WALL:-260}"
 }
 swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5,520 steps took 119 s)
     timeout 200 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
@@ -69,9 +70,10 @@ cyl)  # issue 3's two cylinder runs only, for a short budget
     box30_peskin
     ;;
 sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 300, St and CL over t = 55-95
-    # SPHERE_WALL: the stepping budget in s (the strouhal() FFT needs about 3.3 periods, 25 time units, of window)
+    # SPHERE_WALL: the stepping budget in s (the strouhal() FFT needs about 3.3 periods, 25 time units, of window);
+    # SPHERE_TEND, SPHERE_AVG: the end and the start of the averaging (17 ms per step of 3e-3 on an H100)
     fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
-        --set boundaries.perturbation_until=10.0 --t-end 95 --average-from "${SPHERE_AVG:-55}" \
+        --set boundaries.perturbation_until=10.0 --t-end "${SPHERE_TEND:-95}" --average-from "${SPHERE_AVG:-55}" \
         --max-wall "${SPHERE_WALL:-550}"
     ;;
 thin)  # the hard case thin-swimmer-3d (GPU only)
