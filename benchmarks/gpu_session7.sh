@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
 # filter; in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session7.sh swim88|re1000|re1000nofilter|mix|short|cyl|box30fine|sphere300|thin
+#   bash benchmarks/gpu_session7.sh after|swim88|re1000|re1000nofilter|mix|short|cyl|box30fine|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -38,7 +38,23 @@ swim64() {  # issue 4: the 3D swimmer at h = 1/64 with ib_normalise, 7 cycles (5
 filter_cost() {  # the remeshing filter's cost, plain and masked, on the cylinder lattice (a few seconds)
     timeout 120 python3 benchmarks/filter_cost.py --device cuda:0 --cells 576 288 --every 100 2>&1 | grep -v "^Module"
 }
+richardson_offwall() {  # issue 3: the steady Re = 40 cylinder at h = 0.078, 0.052, 0.035 d (ratio 1.5), the wall
+    # vorticity at the wall and at d/4 and d/2 off it (flow_past_body records both; about 80 s of stepping on an H200)
+    for nx in 384 576 864; do
+        fpb 150 --scene cylinder --set fluid.reynolds=40 --set boundaries.perturbation=0.0 \
+            --set "domain.cells=[$nx,$((nx / 2))]" --set time.dt=none --t-end 40 --average-from 30
+    done
+}
+swim2d16() {  # issue 4: the 2D swimmer over 16 cycles (terminal speed; about 45 s)
+    timeout 150 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-2d \
+        --t-end 16 --cycles 2 --max-wall 120 2>&1 | tail -2
+}
 case "${1:-}" in
+after)  # what follows sphere300 on a warm machine: the off-wall Richardson study, swim64, the 16-cycle 2D swimmer
+    richardson_offwall
+    swim64
+    swim2d16
+    ;;
 swim88)  # issue 4: the 3D swimmer at h = 1/88 with the scene's ib_normalise, 7 cycles (2,300 steps took 110 s)
     # SWIM_WALL: the stepping budget in s (7 cycles are about 380 s on an H100); the summary is written either way
     timeout 585 python3 examples/swimmer.py --device cuda:0 --json "$OUT/fsi.jsonl" --scene swimmer-3d \
