@@ -18,7 +18,7 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-from warp_rsph.diagnostics import strouhal, surface_fields, surface_rms
+from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_fields, surface_rms
 from warp_rsph.outputs import WallClock, stage_callback
 
 
@@ -57,7 +57,9 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
         along = lat[sel] @ (mean / mag) if mag > 0.0 else lat[sel, 0]
         out.update(cl_mean=mag, cl_angle_deg=float(np.degrees(np.arctan2(mean[1], mean[0]))),
                    cl_amplitude=float(0.5 * np.ptp(along)), cl_rms=float(np.sqrt(np.mean((along - along.mean()) ** 2))),
-                   strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity))
+                   strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity),
+                   spectral_peaks=spectral_peaks(t[sel], along, body.diameter, sim.scene.fluid.velocity))
+        out["history"]["cl_z"] = lat[:, 1].tolist()
     if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
         surf = surface_fields(sim)
         order = np.argsort(surf["angle_deg"])

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import warp_rsph as wr
-from warp_rsph.diagnostics import strouhal, surface_fields
+from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_fields
 
 
 def cylinder_sim():
@@ -49,6 +49,22 @@ def test_strouhal_of_a_sine(window, tolerance):
         lift = 0.3 * np.sin(2 * np.pi * f * t + phase) + 0.03 * np.sin(4 * np.pi * f * t) + 0.01
         assert abs(strouhal(t, lift, 1.0, 1.0) - f) / f < tolerance, phase
     assert np.isnan(strouhal(t, np.zeros_like(t), 1.0, 1.0))
+
+
+def test_spectral_peaks_of_a_modulated_lift():
+    """A slow mode with two faster tones, sampled like the sphere's records (every 0.3 over 75 time units): each
+    tone is found within the zero-padded bin spacing plus a quarter of the Hann main lobe, in the right order of
+    amplitude, and the dominant one is the slow mode that strouhal() would report."""
+    t = np.arange(0.0, 75.0, 0.3)
+    tones = [(0.042, 1.0), (0.127, 0.35), (0.17, 0.2)]
+    lift = 0.1 + sum(a * np.sin(2 * np.pi * f * t + 0.7 * i) for i, (f, a) in enumerate(tones))
+    peaks = spectral_peaks(t, lift, 2.0, 2.0, count=3)  # d / U = 1: St = f
+    assert len(peaks) == 3
+    for (st, rel), (f, a) in zip(peaks, tones, strict=True):
+        assert abs(st - f) < 0.5 / 75.0, (st, f)
+        assert abs(rel - a) < 0.1, (rel, a)
+    assert abs(strouhal(t, lift, 1.0, 1.0) - 0.042) < 2e-3
+    assert spectral_peaks(t, np.zeros_like(t), 1.0, 1.0) == []
 
 
 def test_surface_fields_written_to_diagnostics(tmp_path):

@@ -64,6 +64,27 @@ def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) 
     return float((k + shift) / (n * dt) * diameter / velocity)
 
 
+def spectral_peaks(
+    t: np.ndarray, signal: np.ndarray, diameter: float, velocity: float, *, count: int = 5, max_strouhal: float = 0.5
+) -> list[tuple[float, float]]:
+    """The ``count`` largest local maxima of the Hann-windowed, zero-padded (16x) amplitude spectrum of a force
+    signal, as (St = f d / U, amplitude relative to the largest), in increasing St, up to ``max_strouhal``. For
+    a wake with more than one frequency (a modulated or quasi-periodic lift) the dominant peak that
+    :func:`strouhal` returns may not be the shedding frequency: this lists the others. Two tones closer than
+    about 2 / (window length) fall into one peak (the Hann main lobe)."""
+    t, signal = np.asarray(t, dtype=np.float64), np.asarray(signal, dtype=np.float64)
+    if len(t) < 16 or np.ptp(signal) < 1e-12:
+        return []
+    n = 16 * len(signal)
+    spec = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(len(signal)), n=n))
+    st = np.fft.rfftfreq(n, np.median(np.diff(t))) * diameter / velocity
+    inner = np.arange(1, len(spec) - 1)
+    peaks = inner[(spec[inner] > spec[inner - 1]) & (spec[inner] >= spec[inner + 1]) & (st[inner] <= max_strouhal)]
+    peaks = peaks[np.argsort(spec[peaks])[::-1][:count]]
+    top = spec[peaks].max() if len(peaks) else 1.0
+    return [(float(st[k]), float(spec[k] / top)) for k in sorted(peaks)]
+
+
 def surface_rms(values: np.ndarray, weights: np.ndarray | None = None) -> float:
     """Root-mean-square of a surface quantity over the boundary points, sqrt(sum w v^2 / sum w) (w: surface
     elements; uniform by default): a norm that does not depend on how many points the surface carries, so
