@@ -20,7 +20,7 @@ def main():
     p.add_argument("summary", help="a JSON-lines file written by examples/flow_past_body.py --json")
     p.add_argument("--line", type=int, default=-1, help="which line of the file (default: the last)")
     p.add_argument("--from", dest="starts", type=float, nargs="+", default=None,
-                   help="window starts, each window running to the end (default: the second half of the run)")  # fmt: skip
+                   help="window starts, each to the end of the run (default: the second half of the run)")  # fmt: skip
     p.add_argument("--count", type=int, default=5)
     p.add_argument("--diameter", type=float, default=1.0)
     p.add_argument("--velocity", type=float, default=1.0)
