@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU measurements of session 7 (2026-12-14): session 6's parts, with Re = 1000 now run with the body-masked
 # filter; in parts that each fit one call of the lent machine (10 min).
-#   bash benchmarks/gpu_session7.sh after|swim88|re1000|re1000nofilter|mix|short|cyl|box30fine|sphere300|thin
+#   bash benchmarks/gpu_session7.sh after|spherefine|swim88|re1000|re1000nofilter|mix|short|cyl|box30fine|sphere300|thin
 # Run from the repo root on the device after the Warp wheel is in /tmp/warp-site; extra wheels in .whl/extra.
 # Every run is bounded by --max-wall (the summary is still written) or a timeout well inside the call's limit.
 set -uo pipefail
@@ -91,6 +91,18 @@ sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 
     fpb 595 --scene sphere --set fluid.reynolds=300 --set boundaries.perturbation=0.05 \
         --set boundaries.perturbation_until=10.0 --t-end "${SPHERE_TEND:-95}" --average-from "${SPHERE_AVG:-55}" \
         --max-wall "${SPHERE_WALL:-550}"
+    ;;
+spherefine)  # the sphere at Re = 300 at h = d/16 (240 x 160 x 160, 6.1M particles) to t = 60, in legs of one call
+    # each on the same warm machine (the checkpoint stays in /tmp between calls; about 1,060 s in all on an H100):
+    # call it until the summary says t = 60. SPHERE_WALL: the stepping budget of a leg in s
+    ck=/tmp/sphere-fine/leg.h5; mkdir -p /tmp/sphere-fine
+    if [ -f "$ck" ]; then
+        fpb 595 --restart "$ck" --average-from "${SPHERE_AVG:-20}" --max-wall "${SPHERE_WALL:-530}" --checkpoint "$ck"
+    else
+        fpb 595 --scene sphere --set fluid.reynolds=300 --set "domain.cells=[240,160,160]" \
+            --set boundaries.perturbation=0.05 --set boundaries.perturbation_until=10.0 --t-end "${SPHERE_TEND:-60}" \
+            --average-from "${SPHERE_AVG:-20}" --max-wall "${SPHERE_WALL:-530}" --checkpoint "$ck"
+    fi
     ;;
 thin)  # the hard case thin-swimmer-3d (GPU only)
     timeout 200 python3 benchmarks/stability_gpu.py --device cuda:0 --out "$OUT/stability-gpu.jsonl" \

@@ -8,6 +8,14 @@ lift, with the particle count, steps and wall time.
     python examples/flow_past_body.py --scene cylinder --device cuda:0
     python examples/flow_past_body.py --scene cylinder --set fluid.reynolds=40 --t-end 80
     python examples/flow_past_body.py --scene sphere --set domain.cells=[180,120,120] --t-end 40
+
+A run longer than one sitting goes in legs: ``--checkpoint FILE`` writes the state at the end of a leg (also when
+``--max-wall`` stopped it), ``--restart FILE`` continues from it with the whole history, so the summary of the
+last leg covers the whole run (the continued run is bit for bit the uninterrupted one):
+
+    python examples/flow_past_body.py --scene sphere --set fluid.reynolds=300 --t-end 95 --max-wall 500 \
+        --checkpoint leg.h5
+    python examples/flow_past_body.py --restart leg.h5 --average-from 55 --max-wall 500 --checkpoint leg.h5
 """
 
 import argparse
@@ -75,7 +83,7 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
 
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scene", default="cylinder")
+    p.add_argument("--scene", default=None, help="a built-in scene (default: cylinder); not with --restart")
     p.add_argument("--device", default=None)
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--t-end", type=float, default=None)
@@ -86,19 +94,34 @@ def main():
                    help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--max-wall", type=float, default=None,
                    help="stop the stepping after this many wall seconds and still write the summary")
+    p.add_argument("--checkpoint", default=None, metavar="FILE",
+                   help="write the state here when the run ends or --max-wall stops it, for --restart")  # fmt: skip
+    p.add_argument("--restart", default=None, metavar="FILE",
+                   help="continue the run of this checkpoint (its scene; --t-end may change)")  # fmt: skip
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
+    if args.restart is not None and (args.scene is not None or args.set):
+        p.error("--restart continues the checkpoint's scene: drop --scene and --set (only --t-end may change)")
     wp.config.log_level = wp.LOG_WARNING
-    scene = wr.load_scene(args.scene)
     overrides = dict(wr.parse_override(s) for s in args.set)
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
-    if overrides:
-        scene = scene.replace(**overrides)
     with wp.ScopedDevice(args.device):
-        sim = wr.Simulation(scene)
+        if args.restart is not None:
+            from warp_rsph.io.checkpoint import restore_simulation
+
+            sim = restore_simulation(args.restart, overrides=overrides)
+            print(f"continuing from step {sim.step_count} (t = {sim.time:.6g}) of {args.restart}")
+        else:
+            scene = wr.load_scene(args.scene or "cylinder")
+            sim = wr.Simulation(scene.replace(**overrides) if overrides else scene)
+        scene = sim.scene
         sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None,
                 callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
+        if args.checkpoint is not None:
+            from warp_rsph.io.checkpoint import save_checkpoint
+
+            print(f"checkpoint {save_checkpoint(args.checkpoint, sim)} at step {sim.step_count} (t = {sim.time:.6g})")
     avg = args.average_from if args.average_from is not None else 0.5 * scene.time.t_end
     if sim.time < scene.time.t_end - 0.5 * sim.dt:
         print(f"stopped by --max-wall at t = {sim.time:.3f} of {scene.time.t_end:g}")

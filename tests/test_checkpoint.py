@@ -305,3 +305,33 @@ def test_restart_with_bodies_and_open_boundaries_is_bit_exact(tmp_path):
     assert_same_state(whole, second)
     assert_same_history(whole, second)
     assert "drag_coefficient" in whole.history
+
+
+def test_flow_past_body_in_legs_matches_one_run(tmp_path, monkeypatch):
+    """examples/flow_past_body.py: a run stopped by --max-wall and written with --checkpoint, then continued with
+    --restart, gives the uninterrupted run's summary bit for bit (force history, drag, surface fields)."""
+    import json
+    import runpy
+    from pathlib import Path
+
+    example = str(Path(__file__).resolve().parents[1] / "examples" / "flow_past_body.py")
+    small = ["--set", "domain.length=[6.0,3.0]", "--set", "domain.cells=[48,24]", "--set", "bodies.0.center=[2.0,1.5]",
+             "--set", "boundaries.sponge_length=1.0", "--set", "output.diagnostics_every=5"]  # fmt: skip
+
+    def run(*args):
+        monkeypatch.setattr(sys, "argv", ["flow_past_body.py", "--device", "cpu", *args])
+        runpy.run_path(example, run_name="__main__")
+
+    leg = tmp_path / "leg.h5"
+    run(*small, "--t-end", "0.2", "--json", str(tmp_path / "whole.jsonl"))
+    run(*small, "--t-end", "0.2", "--max-wall", "0.2", "--checkpoint", str(leg))
+    stopped = load_checkpoint(leg)
+    assert 0.0 < stopped.time < 0.2  # the first leg did stop early, so the second one continues it
+    run("--restart", str(leg), "--json", str(tmp_path / "legs.jsonl"))
+    whole, legs = (json.loads((tmp_path / f).read_text()) for f in ("whole.jsonl", "legs.jsonl"))
+    assert legs["steps"] == whole["steps"] and legs["t_end"] == whole["t_end"]
+    for key in ("time", "cd", "cl"):
+        assert legs["history"][key] == whole["history"][key]
+    assert legs["cd_mean"] == whole["cd_mean"] and legs["surface"] == whole["surface"]
+    with pytest.raises(SystemExit):  # a continued run keeps its checkpoint's scene
+        run("--restart", str(leg), "--set", "fluid.reynolds=40")
