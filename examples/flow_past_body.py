@@ -11,7 +11,8 @@ lift, with the particle count, steps and wall time.
 
 A run longer than one sitting goes in legs: ``--checkpoint FILE`` writes the state at the end of a leg (also when
 ``--max-wall`` stopped it), ``--restart FILE`` continues from it with the whole history, so the summary of the
-last leg covers the whole run (the continued run is bit for bit the uninterrupted one):
+last leg covers the whole run (the continued run is bit for bit the uninterrupted one; ``--max-wall`` bounds each
+leg, the summary's ``wall_s`` is the stepping time of all legs):
 
     python examples/flow_past_body.py --scene sphere --set fluid.reynolds=300 --t-end 95 --max-wall 500 \
         --checkpoint leg.h5
@@ -116,7 +117,7 @@ def main():
             scene = wr.load_scene(args.scene or "cylinder")
             sim = wr.Simulation(scene.replace(**overrides) if overrides else scene)
         scene = sim.scene
-        sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None,
+        sim.run(outputs=WallClock(args.max_wall, since=sim.wall_time) if args.max_wall else None,
                 callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
         if args.checkpoint is not None:
             from warp_rsph.io.checkpoint import save_checkpoint

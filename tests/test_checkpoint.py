@@ -309,7 +309,8 @@ def test_restart_with_bodies_and_open_boundaries_is_bit_exact(tmp_path):
 
 def test_flow_past_body_in_legs_matches_one_run(tmp_path, monkeypatch):
     """examples/flow_past_body.py: a run stopped by --max-wall and written with --checkpoint, then continued with
-    --restart, gives the uninterrupted run's summary bit for bit (force history, drag, surface fields)."""
+    --restart in two more legs, gives the uninterrupted run's summary bit for bit (force history, drag, surface
+    fields)."""
     import json
     import runpy
     from pathlib import Path
@@ -327,6 +328,9 @@ def test_flow_past_body_in_legs_matches_one_run(tmp_path, monkeypatch):
     run(*small, "--t-end", "0.2", "--max-wall", "0.2", "--checkpoint", str(leg))
     stopped = load_checkpoint(leg)
     assert 0.0 < stopped.time < 0.2  # the first leg did stop early, so the second one continues it
+    # --max-wall bounds the leg, not the run: the checkpoint's clock holds the first leg's time, over 0.2 s
+    run("--restart", str(leg), "--max-wall", "0.2", "--checkpoint", str(leg))
+    assert load_checkpoint(leg).step_count > stopped.step_count + 5  # more than one check of the clock
     run("--restart", str(leg), "--json", str(tmp_path / "legs.jsonl"))
     whole, legs = (json.loads((tmp_path / f).read_text()) for f in ("whole.jsonl", "legs.jsonl"))
     assert legs["steps"] == whole["steps"] and legs["t_end"] == whole["t_end"]

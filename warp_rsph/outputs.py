@@ -368,15 +368,18 @@ class Outputs:
 class WallClock:
     """``Simulation.run(outputs=...)`` hook: stop once the stepping wall time exceeds ``limit`` seconds, checked
     every ``every`` steps, so that a bounded run still ends normally and writes its summary (an external
-    ``timeout`` would kill it first)."""
+    ``timeout`` would kill it first).
 
-    def __init__(self, limit: float, every: int = 100):
+    ``since`` [s]: the value of ``sim.wall_time`` the limit counts from. A run continued from a checkpoint
+    carries the earlier legs' wall time in ``sim.wall_time``; pass it here so the limit bounds this leg."""
+
+    def __init__(self, limit: float, every: int = 100, *, since: float = 0.0):
         if not limit > 0.0:
             raise ValueError(f"WallClock: limit must be > 0 seconds, got {limit}")
-        self.limit, self.cadences = float(limit), (int(every),)
+        self.limit, self.since, self.cadences = float(limit), float(since), (int(every),)
 
     def __call__(self, sim, final: bool = False) -> bool:
-        return sim.wall_time > self.limit
+        return sim.wall_time - self.since > self.limit
 
 
 class StopOnInterrupt:
