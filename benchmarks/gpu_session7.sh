@@ -92,9 +92,10 @@ sphere300)  # issue 3, Table 2: the periodic oblique wake of the sphere at Re = 
         --set boundaries.perturbation_until=10.0 --t-end "${SPHERE_TEND:-95}" --average-from "${SPHERE_AVG:-55}" \
         --max-wall "${SPHERE_WALL:-550}"
     ;;
-spherefine)  # the sphere at Re = 300 at h = d/16 (240 x 160 x 160, 6.1M particles) to t = 60, in legs of one call
+spherefine)  # the sphere at Re = 300 at h = d/16 (240 x 160 x 160, 6.4M particles with the image layers) to t = 60, in legs of one call
     # each on the same warm machine (the checkpoint stays in /tmp between calls; about 1,060 s in all on an H100):
-    # call it until the summary says t = 60. SPHERE_WALL: the stepping budget of a leg in s
+    # call it until the summary says t = 60 (the legs are lost if the machine is given back between calls).
+    # SPHERE_WALL: the stepping budget of a leg in s; SPHERE_TEND is read by the first leg only
     ck=/tmp/sphere-fine/leg.h5; mkdir -p /tmp/sphere-fine
     if [ -f "$ck" ]; then
         fpb 595 --restart "$ck" --average-from "${SPHERE_AVG:-20}" --max-wall "${SPHERE_WALL:-530}" --checkpoint "$ck"

@@ -74,8 +74,8 @@ def summarise(sim: wr.Simulation, average_from: float) -> dict:
         order = np.argsort(surf["angle_deg"])
         out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
         out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
-        # off the wall the M4' stencil sees only fluid, so these converge at the method's order (the wall value
-        # is smoothed over +-2 h across the wall): the Richardson study of docs/validation.md uses both
+        # the wall value is smoothed over the +-2 h of the stencil, half of it inside the body; sampled a fixed
+        # distance off the wall the value's reach into the body shrinks with h: the Richardson study uses both
         out["vorticity_rms_off_wall"] = {
             f"{f:g}d": surface_rms(surface_fields(sim, offset=f * body.diameter)["vorticity"]) for f in (0.25, 0.5)
         }
