@@ -14,8 +14,9 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
 
     ``offset`` [length]: sample at x_b + offset n instead, a fixed distance into the fluid. At the wall itself
     (0) the M4' stencil reaches 2 h into the body, where the fluid is held at rest, so the value is a smoothed
-    wall value that changes with h; from an offset of 2 h of the coarsest lattice on, the stencil sees only
-    fluid and the sampled field converges at the method's own order (docs/validation.md, Richardson)."""
+    wall value that changes with h. A sampled value reads the field 2 h around the point, and an SPH field such
+    as the vorticity reads the particles 2.5 h around each node (the quartic kernel), so from an offset of
+    about 4.5 h on it reads only fluid (docs/validation.md, Richardson)."""
     from .bodies import interpolate_at
     from .outputs import vorticity
 
