@@ -133,6 +133,9 @@ def main():
           f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
           f"{res['particles']:,} particles, {res['steps']} steps, "
           f"{res['wall_s']:.1f} s on {res['device']}")  # fmt: skip
+    if res.get("spectral_peaks"):  # a wake with several frequencies: the dominant one may not be the shedding
+        print("lift spectrum peaks, St (relative amplitude): "
+              + ", ".join(f"{st:.4f} ({rel:.2f})" for st, rel in res["spectral_peaks"]))  # fmt: skip
     if args.json:
         with open(args.json, "a") as f:
             f.write(json.dumps(res) + "\n")
