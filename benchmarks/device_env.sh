@@ -7,4 +7,4 @@ export PYTHONPATH=/tmp/warp-site:/tmp/site:$PWD PYTHONUNBUFFERED=1
 OUT=${OUT:-/tmp/out}; mkdir -p "$OUT"
 nvidia-smi --query-gpu=name,memory.total --format=csv,noheader; date -u
 fpb() { local t=$1; shift; echo "== fpb $*"; timeout "$t" python3 examples/flow_past_body.py --device cuda:0 \
-    --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -2; }
+    --json "$OUT/validation.jsonl" "$@" 2>&1 | tail -3; }
