@@ -43,6 +43,11 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
     return out
 
 
+def _hann_spectrum(signal: np.ndarray, pad: int) -> np.ndarray:
+    """Amplitude spectrum of the mean-removed, Hann-windowed signal, zero-padded to ``pad`` times its length."""
+    return np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(len(signal)), n=pad * len(signal)))
+
+
 def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) -> float:
     """Dominant frequency of a lift signal times d / U: the peak of the FFT of the detrended, Hann-windowed signal,
     zero-padded 64x and refined by a parabola through the log-magnitudes of the three bins at the peak. For a
@@ -54,8 +59,7 @@ def strouhal(t: np.ndarray, lift: np.ndarray, diameter: float, velocity: float) 
         return float("nan")
     dt = np.median(np.diff(t))
     n = 64 * len(lift)
-    sig = (lift - lift.mean()) * np.hanning(len(lift))
-    spec = np.abs(np.fft.rfft(sig, n=n))
+    spec = _hann_spectrum(lift, 64)
     k = 1 + int(np.argmax(spec[1:]))
     shift = 0.0
     if k + 1 < len(spec):
@@ -76,9 +80,8 @@ def spectral_peaks(
     t, signal = np.asarray(t, dtype=np.float64), np.asarray(signal, dtype=np.float64)
     if len(t) < 16 or np.ptp(signal) < 1e-12:
         return []
-    n = 16 * len(signal)
-    spec = np.abs(np.fft.rfft((signal - signal.mean()) * np.hanning(len(signal)), n=n))
-    st = np.fft.rfftfreq(n, np.median(np.diff(t))) * diameter / velocity
+    spec = _hann_spectrum(signal, 16)
+    st = np.fft.rfftfreq(16 * len(signal), np.median(np.diff(t))) * diameter / velocity
     inner = np.arange(1, len(spec) - 1)
     peaks = inner[(spec[inner] > spec[inner - 1]) & (spec[inner] >= spec[inner + 1]) & (st[inner] <= max_strouhal)]
     peaks = peaks[np.argsort(spec[peaks])[::-1][:count]]
