@@ -20,7 +20,7 @@ debug88() {  # benchmarks/debug_blowup.py on the h = 1/88 swimmer without the no
         | grep -v "^Module\|^Warp\|^   \""
 }
 case "${1:-}" in
-swimprobe)  # issue 4 (ran, docs/data/gpu-2026-12-14-session5.log): where the h = 1/88 swimmer without the
+swimprobe)  # issue 4 (ran, docs/data/swimmer3d-h88-blowup-trace-h100-2026-12-14.log): where the h = 1/88 swimmer without the
     # normalisation first goes non-finite (step 1513), and the same lattice with twice the added mass
     debug88 --steps 14
     swimmer88 1.60 s88-am4 --set numerics.ib_normalise=false --set numerics.swimmer_added_mass=4.0

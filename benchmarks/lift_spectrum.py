@@ -4,7 +4,7 @@ the largest peaks of the lift and the drag, as St = f d / U, over one or more av
 For a wake with more than one frequency (the sphere at Re = 300 here: docs/validation.md) the dominant peak that
 the summary's ``strouhal`` reports is not necessarily the shedding frequency; this shows all of them.
 
-    python benchmarks/lift_spectrum.py docs/data/validation-2026-12-14-h100-session10-sphere300.jsonl --from 20 40 55
+    python benchmarks/lift_spectrum.py docs/data/sphere-re300-h12-h100-2026-12-14.jsonl --from 20 40 55
 """
 
 import argparse

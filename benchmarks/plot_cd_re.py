@@ -1,6 +1,7 @@
 """Drag coefficient of the cylinder against Reynolds number (the paper's Fig. 6), from validation runs.
 
-    python benchmarks/plot_cd_re.py docs/data/validation-2026-12-13-h200.jsonl --out docs/images/cd-re.png
+    python benchmarks/plot_cd_re.py docs/data/cylinder-re*-h200-2026-12-13.jsonl \
+        docs/data/cylinder-re1000-peskin-masked-filter-h100-2026-12-14.jsonl --out docs/images/cd-re.png
 
 Reads the JSON lines written by `examples/flow_past_body.py --json` and plots Cd(Re) against reference
 values: the steady solutions of Dennis & Chang (1970) as commonly quoted (Re = 10, 20, 40) and the band of

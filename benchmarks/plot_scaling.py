@@ -1,6 +1,7 @@
 """Time per step against particle count (the paper's Fig. 8): CPU measured here, GPU rows read from a log.
 
-    python benchmarks/plot_scaling.py --gpu-log docs/data/gpu-2026-12-13-h100-bench.log --out docs/images/scaling.png
+    python benchmarks/plot_scaling.py --gpu-log docs/data/gpu-tests-devices-bench-h100-2026-12-13.log \
+        --out docs/images/scaling.png
 
 Runs `warp-rsph bench` rows on the CPU (lattice path), reads the GPU rows of an earlier bench log, fits the
 exponent of time against particle count per device and dimension (1 = linear) and plots both.
