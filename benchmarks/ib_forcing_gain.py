@@ -4,7 +4,7 @@ One forcing pass multiplies the slip at the points by (I - A), so the passes (nu
 if A's eigenvalues lie in (0, 2), and remove the slip in one pass where they are 1. This prints lambda_max(A) for
 both delta functions, plain and with numerics.ib_normalise (dV_b / r_b, r_b = (A 1)_b), and the range of r_b,
 computed on the host (power iteration on the symmetric form q W W^T q h^d, q = sqrt(dV) / V, particles on their
-nodes). Session 5 found the 3D swimmer's blow-up at h = 1/88 this way (docs/method.md):
+nodes). It shows why the 3D swimmer blew up at h = 1/88 without the normalisation (docs/stability.md):
 
     python benchmarks/ib_forcing_gain.py --scene cylinder
     python benchmarks/ib_forcing_gain.py --scene swimmer-3d --set "domain.cells=[264,176,176]" --t 0.0 0.39 \

@@ -1,7 +1,7 @@
 """Slip at the boundary points and drag of a small cylinder box on the CPU, for the IB options.
 
 The cylinder scene shrunk to 12 d x 6 d (154 x 77, h = 0.078 d, Re = 100, inflow ramped over 0.5, no perturbation),
-run to t = 1.5 in float64; every 500 steps: max and rms of |u(X_b)| / U and the x force. Session 5 (docs/method.md):
+run to t = 1.5 in float64; every 500 steps: max and rms of |u(X_b)| / U and the x force (docs/accuracy-cost.md):
 
     python benchmarks/ib_slip.py m4p 2          # delta, numerics.ib_iterations
     python benchmarks/ib_slip.py peskin4 2 --normalise

@@ -23,7 +23,7 @@ wp.init()
 d = wp.get_device(device)
 scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [cells] * 3, "numerics.precision": precision,
                                                     "initial.kind": "rest", "output.fields_every": None,
-                                                    "numerics.remesh_sums": "scatter"})  # as measured (session 3)
+                                                    "numerics.remesh_sums": "scatter"})  # as in docs/performance.md
 t0 = time.perf_counter()
 sim = wr.Simulation(scene, device=device, graph=False)
 build = time.perf_counter() - t0

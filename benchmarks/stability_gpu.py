@@ -1,12 +1,12 @@
 """Full versions of the hard cases (warp_rsph/hardcases.py) for a GPU: finer, longer, Re = 1000; prints a
 Markdown table (case, parameters, steps, particles, wall, result, the checks that failed) and writes JSON lines.
 
-    python benchmarks/stability_gpu.py --device cuda:0 --out docs/data/stability-gpu.jsonl
+    python benchmarks/stability_gpu.py --device cuda:0 --out hardcases.jsonl
     python benchmarks/stability_gpu.py --device cuda:0 --cases cylinder-re1000 long-periodic
 
 The CPU tests in tests/stability/ run the same functions at small sizes. Each case is independent; a blow-up is a
-result (the guard's message is recorded), not a crash. Budget on one H100 (estimated, not yet measured): about
-10 minutes for all cases; the Re = 1000 cylinder (166k particles, 60 time units, 6e4 RK4 steps) is the longest.
+result (the guard's message is recorded), not a crash. On one H100 (2026-12-14) the cases took 1-38 s each,
+the Re = 100 cylinder (168,768 particles, 60,480 RK4 steps) the longest (docs/stability.md).
 """
 
 import argparse

@@ -1,0 +1,252 @@
+"""The GPU validation and performance runs as one resumable command, with named cases read from one file.
+
+    python benchmarks/campaign.py --list                          # every case: estimate, output, what it runs
+    python benchmarks/campaign.py --list "cylinder-re40-*"        # the cases a pattern selects
+    python benchmarks/campaign.py CASE [CASE ...] --out DIR --device cuda:0 [--budget-s 540]
+    python benchmarks/campaign.py "sphere-*" --out DIR --dry-run  # the command lines, nothing run
+
+Cases are read from ``benchmarks/campaign.toml`` (``--cases FILE`` for another): each is a command line, an
+estimate of its GPU seconds and the name of its output file. A case's result is **recorded** when
+``DIR/<output>`` exists; a recorded case is skipped, so the same command can be called again until every case is
+recorded. Work in progress lives in ``DIR/.partial/`` and is moved into place when the case completes:
+
+- a command that writes ``{output}`` itself (``--json {output}``, ``--out {output}``) writes into ``.partial``;
+  its file is moved to ``DIR`` when the command ends having written it (a study resumes from what it finds there);
+- a command that only prints has its stdout and stderr as its output (a blow-up report is a result too);
+- a case run in legs (``resume`` and ``{checkpoint}``: examples/flow_past_body.py ``--checkpoint``/``--restart``)
+  runs ``command`` first and ``resume`` on each later call, until the last JSON line of its output reaches its
+  ``t_requested``.
+
+``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not started, and a
+running case is stopped when the budget is spent (then it is not recorded; a study or a legged case resumes).
+Every attempt appends a line to ``DIR/campaign.jsonl`` (case, command, start, wall seconds, exit status,
+recorded, card) and its stdout and stderr to ``DIR/logs/<case>.log``.
+
+Placeholders in commands: ``{device}``, ``{output}``, ``{checkpoint}``, ``{out}`` (DIR). A leading ``python``
+runs this interpreter, a leading ``warp-rsph`` the package's CLI. Commands run from the repository root.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+DEFAULT_CASES = Path(__file__).resolve().parent / "campaign.toml"
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    what: str
+    command: str
+    gpu_s: float
+    output: str
+    resume: str | None = None  # a case run in legs: the command of every leg after the first
+    legs: int = 1  # the estimated number of legs (gpu_s is one leg's estimate)
+
+    @property
+    def writes_output(self) -> bool:
+        return "{output}" in self.command
+
+    def total_s(self) -> float:
+        return self.gpu_s * self.legs
+
+
+class CampaignError(ValueError):
+    pass
+
+
+def load_cases(path: Path = DEFAULT_CASES) -> dict[str, Case]:
+    with open(path, "rb") as f:
+        data = tomllib.load(f)
+    unknown = set(data) - {"cases"}
+    if unknown:
+        raise CampaignError(f"{path}: only [cases.NAME] tables are allowed, found {sorted(unknown)}")
+    cases = {}
+    for name, c in data.get("cases", {}).items():
+        for key in ("what", "command", "gpu_s", "output"):
+            if key not in c:
+                raise CampaignError(f"{path}: case {name}: missing {key}")
+        extra = set(c) - {"what", "command", "gpu_s", "output", "resume", "legs"}
+        if extra:
+            raise CampaignError(f"{path}: case {name}: unknown keys {sorted(extra)}")
+        case = Case(name=name, **c)
+        if case.resume is not None and ("{checkpoint}" not in case.command or not case.writes_output):
+            raise CampaignError(f"{path}: case {name}: a case with resume needs {{checkpoint}} and {{output}}")
+        if not isinstance(case.gpu_s, (int, float)) or case.gpu_s <= 0:
+            raise CampaignError(f"{path}: case {name}: gpu_s must be a positive number of seconds")
+        cases[name] = case
+    return cases
+
+
+def select(cases: dict[str, Case], patterns: list[str]) -> list[Case]:
+    """The cases the names or shell patterns select, in the file's order; an unmatched pattern is an error."""
+    if not patterns:
+        return list(cases.values())
+    chosen = set()
+    for p in patterns:
+        hit = [n for n in cases if fnmatch.fnmatchcase(n, p)]
+        if not hit:
+            raise CampaignError(f"no case matches {p!r} (python benchmarks/campaign.py --list)")
+        chosen.update(hit)
+    return [c for n, c in cases.items() if n in chosen]
+
+
+def argv_of(command: str, **values: str) -> list[str]:
+    argv = shlex.split(command.format(**values))
+    if argv and argv[0] == "python":
+        argv[0] = sys.executable
+    elif argv and argv[0] == "warp-rsph":
+        argv[:1] = [sys.executable, "-m", "warp_rsph.cli"]
+    return argv
+
+
+def _complete(case: Case, partial: Path, rc: int) -> bool:
+    """Whether the case's work in .partial is a finished result: a non-empty file (a failed check in it is a
+    result too), a folder from a command that succeeded, a legged run's whole run."""
+    if not partial.exists():
+        return False
+    if partial.is_dir():
+        return rc == 0
+    if partial.stat().st_size == 0:
+        return False
+    if case.resume is None:
+        return True
+    last = [line for line in partial.read_text().splitlines() if line.strip()][-1]
+    r = json.loads(last)
+    return r["t_end"] >= r["t_requested"] * (1.0 - 1e-9)
+
+
+def _card() -> str:
+    try:
+        out = subprocess.run(["nvidia-smi", "--query-gpu=name", "--format=csv,noheader"], capture_output=True,
+                             text=True, timeout=20)
+        return out.stdout.strip().splitlines()[0] if out.returncode == 0 and out.stdout.strip() else "none"
+    except (OSError, subprocess.SubprocessError):
+        return "none"
+
+
+def run_case(case: Case, out: Path, device: str, time_left: float | None, card: str, say=print) -> bool:
+    """Run one case (or its next leg); returns whether its result is now recorded."""
+    partial_dir, logs = out / ".partial", out / "logs"
+    partial_dir.mkdir(parents=True, exist_ok=True)
+    logs.mkdir(exist_ok=True)
+    partial = partial_dir / case.output
+    checkpoint = partial_dir / f"{case.name}.h5"
+    first_leg = not checkpoint.exists()
+    command = case.command if case.resume is None or first_leg else case.resume
+    if partial.is_file() and case.resume is None:
+        partial.unlink()  # what a stopped attempt left: the case starts over (a folder is kept: a study resumes)
+    argv = argv_of(command, device=device, output=str(partial), checkpoint=str(checkpoint), out=str(out))
+    start = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    say(f"== {case.name}: {shlex.join(argv)}", flush=True)
+    t0 = time.perf_counter()
+    killed = False
+    with open(logs / f"{case.name}.log", "a") as log:
+        log.write(f"# {start} {shlex.join(argv)}\n")
+        log.flush()
+        log_start = log.tell()
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        proc = subprocess.Popen(argv, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT, env=env)
+        try:
+            rc = proc.wait(timeout=time_left)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = proc.wait()
+            killed = True
+    wall = time.perf_counter() - t0
+    if not case.writes_output and not killed:  # the printed report is the result
+        with open(logs / f"{case.name}.log") as log:
+            log.seek(log_start)
+            partial.write_text(log.read())
+    recorded = not killed and _complete(case, partial, rc)
+    if recorded:
+        shutil.move(partial, out / case.output)
+        checkpoint.unlink(missing_ok=True)
+    with open(out / "campaign.jsonl", "a") as f:
+        f.write(json.dumps({"case": case.name, "command": shlex.join(argv), "start": start, "wall_s": round(wall, 2),
+                            "rc": rc, "stopped_by_budget": killed, "recorded": recorded, "card": card,
+                            "device": device}) + "\n")
+    tail = (logs / f"{case.name}.log").read_text().splitlines()[-3:]
+    say("\n".join("   " + line for line in tail))
+    stopped = ", stopped by the budget" if killed else ""
+    say(f"   {'recorded' if recorded else 'not recorded'} ({wall:.1f} s, exit {rc}{stopped})")
+    return recorded
+
+
+def run(cases: list[Case], out: Path, device: str, budget_s: float | None, say=print) -> dict[str, str]:
+    """Run the cases not yet recorded, in order, within the budget; returns each case's outcome."""
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    card = _card()
+    outcome = {}
+    for case in cases:
+        if (out / case.output).exists():
+            outcome[case.name] = "skipped: recorded"
+            say(f"-- {case.name}: recorded in {out / case.output}, skipped")
+            continue
+        left = None if budget_s is None else budget_s - (time.perf_counter() - t0)
+        if left is not None and case.gpu_s > left:
+            outcome[case.name] = "skipped: does not fit"
+            say(f"-- {case.name}: estimated {case.gpu_s:g} s, {left:.0f} s of the budget left: not started")
+            continue
+        outcome[case.name] = "recorded" if run_case(case, out, device, left, card, say) else "not recorded"
+    return outcome
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("cases", nargs="*", help="case names or shell patterns (quote them); --list: all by default")
+    p.add_argument("--list", action="store_true", help="list the cases and exit")
+    p.add_argument("--cases", dest="cases_file", default=str(DEFAULT_CASES), help="the case file (TOML)")
+    p.add_argument("--out", default=None, help="the results folder (one output per case; rerun to resume)")
+    p.add_argument("--device", default="cuda:0")
+    p.add_argument("--budget-s", type=float, default=None, help="wall seconds for this call (default: no limit)")
+    p.add_argument("--dry-run", action="store_true", help="print the commands of the selected cases, run nothing")
+    args = p.parse_args(argv)
+    try:
+        cases = load_cases(Path(args.cases_file))
+        chosen = select(cases, args.cases)
+    except (CampaignError, OSError, tomllib.TOMLDecodeError) as e:
+        print(f"campaign: {e}", file=sys.stderr)
+        return 2
+    if args.list:
+        out = Path(args.out) if args.out else None
+        print("| case | GPU s (est.) | output | recorded | what |\n|---|---:|---|---|---|")
+        for c in chosen:
+            est = f"{c.gpu_s:g}" + (f" x {c.legs}" if c.legs > 1 else "")
+            rec = "yes" if out is not None and (out / c.output).exists() else ("no" if out is not None else "")
+            print(f"| {c.name} | {est} | {c.output} | {rec} | {c.what} |")
+        print(f"\n{len(chosen)} cases, about {sum(c.total_s() for c in chosen) / 60:.0f} GPU minutes in all")
+        return 0
+    if not args.cases:
+        p.error("name the cases to run (or patterns, e.g. 'cylinder-*'); --list shows them")
+    if args.dry_run:
+        out = Path(args.out or "DIR")
+        for c in chosen:
+            print(f"{c.name}: " + shlex.join(argv_of(c.command, device=args.device, output=str(out / c.output),
+                                                     checkpoint=str(out / ".partial" / f"{c.name}.h5"),
+                                                     out=str(out))))
+        return 0
+    if args.out is None:
+        p.error("--out DIR is required to run cases")
+    outcome = run(chosen, Path(args.out), args.device, args.budget_s)
+    left = [n for n, o in outcome.items() if not o.startswith(("recorded", "skipped: recorded"))]
+    print(f"{len(outcome) - len(left)} of {len(outcome)} cases recorded in {args.out}"
+          + (f"; not yet: {' '.join(left)}" if left else ""))
+    return 0 if not left else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,129 @@
+"""The GPU campaign (benchmarks/campaign.py, benchmarks/campaign.toml): the case file parses, every case runs an
+existing script on an existing scene with overrides the scene accepts, --list works, and a recorded case is
+skipped (trivial CPU commands; seconds)."""
+
+import importlib.util
+import json
+import shlex
+import sys
+from pathlib import Path
+
+import pytest
+
+from warp_rsph.scene import builtin_scenes, load_scene, parse_override
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import campaign  # noqa: E402
+
+DEFAULT_SCENE = {"examples/flow_past_body.py": "cylinder", "examples/swimmer.py": "swimmer-2d",
+                 "examples/falling_sphere.py": "falling-sphere", "examples/poiseuille.py": "poiseuille",
+                 "benchmarks/ib_cost.py": "sphere"}  # fmt: skip
+
+
+def _option(argv: list[str], name: str) -> list[str]:
+    return [argv[i + 1] for i, a in enumerate(argv[:-1]) if a == name]
+
+
+def test_every_case_names_an_existing_script_scene_and_overrides():
+    cases = campaign.load_cases()
+    assert len(cases) >= 60
+    outputs = [c.output for c in cases.values()]
+    assert len(set(outputs)) == len(outputs), "two cases write the same output"
+    for case in cases.values():
+        for command in filter(None, (case.command, case.resume)):
+            argv = shlex.split(command)
+            assert argv[0] in ("python", "warp-rsph"), case.name
+            if argv[0] == "python" and argv[1] == "-m":
+                assert importlib.util.find_spec(argv[2]) is not None, case.name
+                continue
+            script = argv[1] if argv[0] == "python" else None
+            if script is not None:
+                assert (ROOT / script).is_file(), f"{case.name}: no {script}"
+            scene = None
+            if argv[0] == "warp-rsph" and argv[1] == "run":
+                scene = argv[2]
+            elif "--restart" not in argv:
+                scene = (_option(argv, "--scene") or [DEFAULT_SCENE.get(script)])[0]
+            if scene is None:
+                continue
+            assert scene in builtin_scenes(), f"{case.name}: no scene {scene}"
+            overrides = dict(parse_override(s) for s in _option(argv, "--set"))
+            load_scene(scene).replace(**overrides)  # raises on a key the scene does not have
+
+
+def test_list_prints_every_case(capsys):
+    assert campaign.main(["--list"]) == 0
+    out = capsys.readouterr().out
+    for name in campaign.load_cases():
+        assert f"| {name} |" in out
+    assert campaign.main(["--list", "no-such-case"]) == 2
+
+
+def _write_cases(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_a_recorded_case_is_skipped_and_the_budget_holds(tmp_path):
+    cases = _write_cases(tmp_path / "cases.toml", """
+[cases.writes]
+what = "writes its output"
+command = "python -c \\"import pathlib; p = pathlib.Path('{out}') / 'count'; n = int(p.read_text()) + 1 if p.exists() else 1; p.write_text(str(n)); open('{output}', 'w').write('x')\\""
+gpu_s = 1
+output = "writes.txt"
+
+[cases.prints]
+what = "prints its result"
+command = "python -c \\"print('the result')\\""
+gpu_s = 1
+output = "prints.log"
+
+[cases.too-long]
+what = "does not fit a 50 s budget"
+command = "python -c \\"open('{output}', 'w').write('x')\\""
+gpu_s = 100
+output = "too-long.txt"
+""")  # noqa: E501
+    out = tmp_path / "out"
+    args = ["--cases", str(cases), "--out", str(out), "--budget-s", "50"]
+    assert campaign.main([*args, "*"]) == 1  # too-long did not fit
+    assert (out / "writes.txt").read_text() == "x" and (out / "count").read_text() == "1"
+    assert "the result" in (out / "prints.log").read_text()
+    assert not (out / "too-long.txt").exists()
+    assert campaign.main([*args, "writes", "prints"]) == 0
+    assert (out / "count").read_text() == "1", "a recorded case ran again"
+    log = [json.loads(line) for line in (out / "campaign.jsonl").read_text().splitlines()]
+    assert [r["case"] for r in log] == ["writes", "prints"] and all(r["recorded"] for r in log)
+    assert campaign.main(["--cases", str(cases), "--out", str(out), "too-long"]) == 0  # no budget: it runs
+
+
+def test_a_case_in_legs_is_recorded_when_its_run_reaches_t_end(tmp_path):
+    leg = ("python -c \\\"import json, pathlib; c = pathlib.Path('{checkpoint}'); t = float(c.read_text()) + 1 "
+           "if c.exists() else 1.0; c.write_text(str(t)); open('{output}', 'a').write(json.dumps("
+           "{{'t_end': t, 't_requested': 2.0}}) + chr(10))\\\"")
+    cases = _write_cases(tmp_path / "cases.toml", f"""
+[cases.legs]
+what = "two legs"
+command = "{leg}"
+resume = "{leg}"
+gpu_s = 1
+legs = 2
+output = "legs.jsonl"
+""")
+    out = tmp_path / "out"
+    args = ["--cases", str(cases), "--out", str(out), "legs"]
+    assert campaign.main(args) == 1 and not (out / "legs.jsonl").exists()  # t = 1 of 2
+    assert campaign.main(args) == 0
+    lines = [json.loads(s) for s in (out / "legs.jsonl").read_text().splitlines()]
+    assert [r["t_end"] for r in lines] == [1.0, 2.0]
+    assert not (out / ".partial" / "legs.h5").exists()
+
+
+def test_a_bad_case_file_is_refused(tmp_path):
+    bad = _write_cases(tmp_path / "bad.toml", '[cases.x]\nwhat = "no command"\ngpu_s = 1\noutput = "x.log"\n')
+    with pytest.raises(campaign.CampaignError, match="missing command"):
+        campaign.load_cases(bad)
+    plan = _write_cases(tmp_path / "plan.toml", '[plan]\norder = ["x"]\n')
+    with pytest.raises(campaign.CampaignError, match="only \\[cases.NAME\\]"):
+        campaign.load_cases(plan)
