@@ -74,15 +74,18 @@ def format_table(rows: list[dict]) -> str:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="cpu or cuda:N (default: Warp's preferred device)")
-    p.add_argument("--dim", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    p.add_argument("--dim", type=int, nargs="+", default=[2, 3], choices=[2, 3],
+                   help="space dimensions to time (a row each)")
     p.add_argument("--cells", type=int, nargs="+", default=None,
                    help="lattice nodes per axis (default: 64 128 in 2D, 16 32 in 3D on CPU; larger on CUDA)")
-    p.add_argument("--neighbours", nargs="+", default=["lattice", "hashgrid"], choices=["lattice", "hashgrid"])
-    p.add_argument("--precision", default=None, choices=["float32", "float64"])
-    p.add_argument("--integrator", default="rk2", choices=["euler", "rk2", "rk4"])
+    p.add_argument("--neighbours", nargs="+", default=["lattice", "hashgrid"], choices=["lattice", "hashgrid"],
+                   help="neighbour searches to time (a row each)")
+    p.add_argument("--precision", default=None, choices=["float32", "float64"],
+                   help="default: float64 on the CPU, float32 on CUDA")
+    p.add_argument("--integrator", default="rk2", choices=["euler", "rk2", "rk4"], help="the step's time integrator")
     p.add_argument("--remesh-sums", nargs="+", default=["scatter"], choices=["scatter", "gather"],
                    help="remeshing by atomic scatter or by gather (deterministic); both: a side-by-side table")
-    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--repeats", type=int, default=5, help="timed batches; the table gives the median")
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
     p.add_argument("--kernels", action="store_true",
                    help="time each kernel of the step (and the IB on a sphere/cylinder scene) instead of whole steps")

@@ -57,9 +57,11 @@ class _Model(BaseModel):
 class Domain(_Model):
     """Periodic box [0, length) of ``cells`` lattice nodes per axis (one particle per node)."""
 
-    dim: Literal[2, 3] = 2
-    cells: tuple[int, ...] = (64, 64)
-    length: tuple[float, ...] | None = None  # default 1 per axis
+    dim: Literal[2, 3] = Field(2, description="Number of space dimensions (2 or 3).")
+    cells: tuple[int, ...] = Field((64, 64), description="Lattice nodes per axis, one particle per node (at least 4 "
+                                   "each); length / cells must be the same on every axis (a cubic lattice).")
+    length: tuple[float, ...] | None = Field(None, description="Box size per axis: the box is [0, length). None: 1 on "
+                                             "every axis. [length]")
 
     @field_validator("cells")
     @classmethod
@@ -106,11 +108,17 @@ class Domain(_Model):
 class Fluid(_Model):
     """Weakly compressible fluid: p = c0^2 rho, c0 = U / Mach, nu = U L / Re."""
 
-    density: float = Field(1.0, gt=0.0, allow_inf_nan=False)
-    reynolds: float = Field(100.0, gt=0.0, allow_inf_nan=False)
-    mach: float = Field(0.05, gt=0.0, le=1.0, allow_inf_nan=False)
-    velocity: float = Field(1.0, gt=0.0, allow_inf_nan=False)  # reference velocity U
-    length: float = Field(1.0, gt=0.0, allow_inf_nan=False)  # reference length L
+    density: float = Field(1.0, gt=0.0, allow_inf_nan=False, description="Reference density rho0 (the mass of a "
+                           "particle is rho0 h^dim at rest). [mass/length^dim]")
+    reynolds: float = Field(100.0, gt=0.0, allow_inf_nan=False, description="Reynolds number Re = U L / nu: sets the "
+                            "kinematic viscosity nu = U L / Re.")
+    mach: float = Field(0.05, gt=0.0, le=1.0, allow_inf_nan=False, description="Mach number U / c0: sets the speed of "
+                        "sound c0 = U / Mach (p = c0^2 rho); the compressibility error grows as Mach^2 and the "
+                        "acoustic time step shrinks with it.")
+    velocity: float = Field(1.0, gt=0.0, allow_inf_nan=False, description="Reference velocity U (Reynolds and Mach "
+                            "numbers, force coefficients, the advective time step). [length/time]")
+    length: float = Field(1.0, gt=0.0, allow_inf_nan=False, description="Reference length L of the Reynolds number "
+                          "(force coefficients use each body's diameter). [length]")
 
     @property
     def sound_speed(self) -> float:
@@ -129,8 +137,11 @@ class Initial(_Model):
     ``uniform``: u = velocity everywhere. ``rest``: u = 0.
     """
 
-    kind: Literal["taylor-green", "uniform", "rest"] = "taylor-green"
-    velocity: tuple[float, ...] | None = None  # for kind = "uniform"
+    kind: Literal["taylor-green", "uniform", "rest"] = Field("taylor-green", description="Initial velocity field: "
+                                                             "the Taylor-Green vortex of velocity U and wavelength "
+                                                             "the box, a uniform flow, or rest.")
+    velocity: tuple[float, ...] | None = Field(None, description="The uniform velocity, for kind = 'uniform' (one "
+                                               "entry per axis). [length/time]")
 
     @model_validator(mode="after")
     def _uniform_needs_velocity(self):
@@ -142,21 +153,30 @@ class Initial(_Model):
 class Effects(_Model):
     """Physics switched on for this scene; an effect that is off costs nothing."""
 
-    viscosity: bool = True
-    body_force: tuple[float, ...] | None = None  # constant acceleration [length/time^2]
-    ghost_density: bool = True  # with bodies: particles inside near the surface take their fluid neighbours' density
-    filter_every: int | None = Field(None, ge=1)  # steps between (1/4, 1/2, 1/4) filters of mass and momentum
-    filter_momentum: bool = True  # false: the filter smooths the density (pressure) only
-    filter_order: Literal[2, 4] = 2  # 2: (1/4, 1/2, 1/4) as in the paper; 4: (-1, 4, 10, 4, -1)/16
-    # [h] the filter spares the bodies: nodes inside or within this distance of a surface are neither filtered nor
-    # read, the mask rising to 1 over 2 h more (kernels/remesh.py: still conservative). None: the whole lattice
-    filter_body_band: float | None = Field(None, ge=0.0)
-    # acceleration of gravity [length/time^2] on free bodies, with buoyancy: a body feels (rho_s - rho_f) V g; the
-    # fluid gets the opposite of the bodies' net weight spread uniformly, so a periodic box has no net flow
-    gravity: tuple[float, ...] | None = None
-    # the domain follows a free swimmer along x (paper Sec. 5.3): the fluid gets the fictitious force of the
-    # domain's acceleration and the swimmer keeps its x position (warp_rsph/swimmer_motion.py)
-    moving_frame: bool = False
+    viscosity: bool = Field(True, description="Viscous terms (PSE Laplacian and grad div) in the momentum "
+                            "equation; false: inviscid.")
+    body_force: tuple[float, ...] | None = Field(None, description="Constant acceleration of the fluid, one entry per "
+                                                 "axis (e.g. a pressure gradient driving a channel). None: off. "
+                                                 "[length/time^2]")
+    ghost_density: bool = Field(True, description="With bodies: particles inside a body near its surface take their "
+                                "fluid neighbours' density (no spurious pressure jump at the surface).")
+    filter_every: int | None = Field(None, ge=1, description="Steps between the conservative filters of mass and "
+                                     "momentum at remeshing. None: no filter. [steps]")
+    filter_momentum: bool = Field(True, description="The filter smooths the momentum too; false: the density "
+                                  "(pressure) only.")
+    filter_order: Literal[2, 4] = Field(2, description="The filter's stencil per axis: 2: (1/4, 1/2, 1/4) as in the "
+                                        "paper; 4: (-1, 4, 10, 4, -1)/16.")
+    filter_body_band: float | None = Field(None, ge=0.0, description="The filter spares the bodies: nodes inside or "
+                                           "within this distance of a surface are neither filtered nor read, the "
+                                           "mask rising to 1 over 2 h more (still conservative). Needs filter_every "
+                                           "and a body. None: the whole lattice is filtered. [h]")
+    gravity: tuple[float, ...] | None = Field(None, description="Acceleration of gravity on free bodies, with "
+                                              "buoyancy: a body feels (rho_s - rho_f) V g; the fluid gets the "
+                                              "opposite of the bodies' net weight spread uniformly, so a periodic box "
+                                              "has no net flow. None: off. [length/time^2]")
+    moving_frame: bool = Field(False, description="The domain follows a free swimmer along x: the fluid gets the "
+                               "fictitious force of the domain's acceleration and the swimmer keeps its x position. "
+                               "Needs a swimmer and periodic boundaries.")
 
 
 class Body(_Model):
@@ -166,23 +186,36 @@ class Body(_Model):
     an infinitely thin no-slip wall (fluid on both sides). ``velocity``: prescribed translation (default: at rest).
     """
 
-    kind: Literal["cylinder", "sphere", "wall", "swimmer"]
-    name: str | None = None
-    center: tuple[float, ...] | None = None
-    diameter: float | None = Field(None, gt=0.0, allow_inf_nan=False)
-    axis: int = Field(1, ge=0, le=2)  # wall normal axis
-    position: float = Field(0.0, allow_inf_nan=False)  # wall coordinate along its axis
-    velocity: tuple[float, ...] | None = None
-    # motion (issue 4): "fixed" keeps the geometry in place (``velocity`` is then a surface velocity, e.g. a sliding
-    # wall); "prescribed" moves it with ``velocity`` and ``angular_velocity``; "free" starts from them and follows
-    # Newton's equations with the fluid force, gravity and buoyancy (see warp_rsph/rigid.py)
-    motion: Literal["fixed", "prescribed", "free"] = "fixed"
-    angular_velocity: tuple[float, ...] | None = None  # [rad/time]: one entry (about z) in 2D, three in 3D
-    density: float | None = Field(None, gt=0.0, allow_inf_nan=False)  # free body [mass/length^dim]; None: fluid's
-    # swimmer (issue 4, warp_rsph/swimmer.py): anguilliform body of ``length`` L undulating with ``period`` T (paper
-    # Eq. 34), head towards -x, centre of mass at ``center``; coupled to the fluid by warp_rsph/swimmer_motion.py
-    length: float | None = Field(None, gt=0.0, allow_inf_nan=False)
-    period: float | None = Field(None, gt=0.0, allow_inf_nan=False)
+    kind: Literal["cylinder", "sphere", "wall", "swimmer"] = Field(description="'cylinder' (2D) or 'sphere' (3D): "
+                                                                   "center and diameter; 'wall': the plane x[axis] "
+                                                                   "= position, fluid on both sides; 'swimmer': the "
+                                                                   "anguilliform swimmer (center, length, period; "
+                                                                   "the scene's only body, motion = 'free').")
+    name: str | None = Field(None, description="Name of the body in the outputs (USD prim /World/Bodies/<name>). "
+                             "None: kind and index, e.g. cylinder0.")
+    center: tuple[float, ...] | None = Field(None, description="Centre of a cylinder or sphere; a swimmer's centre of "
+                                             "mass. [length]")
+    diameter: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="Diameter of a cylinder or "
+                                   "sphere (at least 4 h). [length]")
+    axis: int = Field(1, ge=0, le=2, description="A wall's normal axis (0: x, 1: y, 2: z).")
+    position: float = Field(0.0, allow_inf_nan=False, description="A wall's coordinate along its axis. [length]")
+    velocity: tuple[float, ...] | None = Field(None, description="motion = 'fixed': a surface velocity (a sliding "
+                                               "wall); 'prescribed': the translation; 'free': the initial "
+                                               "translation. None: at rest. [length/time]")
+    motion: Literal["fixed", "prescribed", "free"] = Field("fixed", description="'fixed': the geometry stays in "
+                                                           "place; 'prescribed': it moves with velocity and "
+                                                           "angular_velocity; 'free': it starts from them and "
+                                                           "follows Newton's equations with the fluid force, "
+                                                           "gravity and buoyancy.")
+    angular_velocity: tuple[float, ...] | None = Field(None, description="Rotation rate: one entry (about z) in 2D, "
+                                                       "three in 3D; needs motion = 'prescribed' or 'free'. None: no "
+                                                       "rotation. [rad/time]")
+    density: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A free body's density. None: the "
+                                  "fluid's. [mass/length^dim]")
+    length: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A swimmer's length L (head "
+                                 "towards -x). [length]")
+    period: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A swimmer's undulation period T "
+                                 "(the paper's midline kinematics). [time]")
 
     @model_validator(mode="after")
     def _geometry_given(self):
@@ -214,23 +247,37 @@ class Boundaries(_Model):
     ``sponge_strength``: it absorbs the start-up pressure waves that the image layers would reflect.
     """
 
-    x: Literal["periodic", "inflow-outflow"] = "periodic"
-    inflow_velocity: float = Field(1.0, allow_inf_nan=False)
-    ramp_time: float = Field(0.0, ge=0.0, allow_inf_nan=False)
-    perturbation: float = Field(0.0, ge=0.0, le=1.0)
-    perturbation_period: float = Field(1.0, gt=0.0)
-    perturbation_until: float = Field(0.0, ge=0.0)
-    sponge_length: float = Field(0.0, ge=0.0, allow_inf_nan=False)  # absorbing layer before the outflow [length]
-    sponge_strength: float = Field(5.0, ge=0.0, allow_inf_nan=False)  # its largest damping rate sigma [1/time]
+    x: Literal["periodic", "inflow-outflow"] = Field("periodic", description="The boundary along x: periodic, or "
+                                                     "an inflow at x = 0 and an outflow at x = length through "
+                                                     "layers of image particles.")
+    inflow_velocity: float = Field(1.0, allow_inf_nan=False, description="Inflow speed along x (must be > 0 with "
+                                   "x = 'inflow-outflow'). [length/time]")
+    ramp_time: float = Field(0.0, ge=0.0, allow_inf_nan=False, description="The inflow rises as "
+                             "U sin^2(pi t / (2 ramp_time)) until this time; 0: at once. [time]")
+    perturbation: float = Field(0.0, ge=0.0, le=1.0, description="Amplitude of a lateral inlet velocity, as a "
+                                "fraction of the inflow speed, that triggers shedding; 0: none.")
+    perturbation_period: float = Field(1.0, gt=0.0, description="Period of the lateral inlet velocity. [time]")
+    perturbation_until: float = Field(0.0, ge=0.0, description="The lateral inlet velocity stops at this time. "
+                                      "[time]")
+    sponge_length: float = Field(0.0, ge=0.0, allow_inf_nan=False, description="Length of an absorbing layer before "
+                                 "the outflow, damping u towards the inflow velocity; 0: none. [length]")
+    sponge_strength: float = Field(5.0, ge=0.0, allow_inf_nan=False, description="The sponge's largest damping "
+                                   "rate, reached at the outflow (rising as s^2 across the layer). [1/time]")
 
 
 class Time(_Model):
-    t_end: float = Field(0.2, gt=0.0, allow_inf_nan=False)
-    dt: float | None = Field(None, gt=0.0, allow_inf_nan=False)  # None: from the stability limits
-    integrator: Literal["euler", "rk2", "rk4"] = "rk2"
-    cfl_acoustic: float | None = Field(None, gt=0.0, le=2.0)  # None: DEFAULT_CFL_ACOUSTIC[integrator]
-    cfl_viscous: float = Field(0.125, gt=0.0, le=1.0)
-    cfl_advective: float = Field(0.1, gt=0.0, le=0.5)
+    """How long and with which time step: dt is the smallest of the acoustic, advective and viscous limits."""
+
+    t_end: float = Field(0.2, gt=0.0, allow_inf_nan=False, description="End time of the run. [time]")
+    dt: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A fixed time step (refused above the "
+                             "stable limit unless --unsafe). None: the smallest stable limit. [time]")
+    integrator: Literal["euler", "rk2", "rk4"] = Field("rk2", description="Explicit Runge-Kutta scheme: forward "
+                                                       "Euler, midpoint RK2 or classical RK4.")
+    cfl_acoustic: float | None = Field(None, gt=0.0, le=2.0, description="dt <= cfl_acoustic h / (c0 + U). None: "
+                                       "0.25 with rk2, 0.4 with rk4, 0.1 with euler.")
+    cfl_viscous: float = Field(0.125, gt=0.0, le=1.0, description="dt <= cfl_viscous h^2 / nu.")
+    cfl_advective: float = Field(0.1, gt=0.0, le=0.5, description="dt <= cfl_advective h / U (at most "
+                                 "numerics.max_displacement).")
 
 
 DEFAULT_CFL_ACOUSTIC = {"euler": 0.1, "rk2": 0.25, "rk4": 0.4}
@@ -239,33 +286,46 @@ midpoint RK2 amplifies imaginary eigenvalues (|1 + iz - z^2/2| > 1) and grew vis
 
 
 class Numerics(_Model):
-    kernel_width: float = Field(1.0, ge=0.5, le=3.0)  # eps / h
-    remesh: Literal["m4p", "m4p-eq17"] = "m4p-eq17"  # see docs/method.md: plain m4p needs viscosity or a filter
-    # how the remeshing sums are formed: "scatter" (each particle adds to 4^d nodes with atomics) or "gather" (each
-    # node sums the particles of the 5^d nodes around it: no atomics, bit-reproducible on CUDA; docs/performance.md);
-    # "auto": the faster as measured, the gather for 3D on CUDA (4.5% faster on an H100) within the stability limits
-    # on one rank, the scatter otherwise (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster)
-    remesh_sums: Literal["auto", "scatter", "gather"] = "auto"
-    precision: Literal["float32", "float64"] | None = None  # None: float64 on CPU, float32 on CUDA
-    neighbours: Literal["lattice", "hashgrid"] = "lattice"
-    max_displacement: float = Field(0.1, gt=0.0, le=0.5)  # in h; sizes the lattice offset table
-    ib_iterations: int = Field(2, ge=1, le=10)  # direct-forcing passes per stage (multi-direct forcing)
-    # the IB's interpolation/spreading weight per axis: "m4p" (M4', the paper's; negative lobes at 1-2 h) or
-    # "peskin4" (Peskin's positive four-point delta, same support; removes the near-wall grid-scale mode of the
-    # Re = 1000 cylinder, docs/stability.md); both interpolate linear fields exactly
-    ib_kernel: Literal["m4p", "peskin4"] = "m4p"
-    # scale each boundary point's surface element by 1 / r_b, r_b the row sum of interpolation o spreading: keeps the
-    # forcing passes convergent where points of opposite faces share nodes (bodies thinner than ~2 h) and makes
-    # Peskin's delta correct the slip in one pass (kernels/ib.py ib_normalise_kernels); one rank only
-    ib_normalise: bool = False
-    ib_interior: bool = True  # also force the particles enclosed by a body (phi < 0) to its velocity
-    # added mass of a free swimmer's body equations, in units of rho_f S h (S: its surface); 0: plain explicit
-    # coupling, unstable for a thin neutrally buoyant body (warp_rsph/swimmer_motion.py)
-    swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0)
-    # fixed walls on lattice lines: in the viscous term a pair that straddles a wall sees the odd
-    # reflection of the particle's own side instead of the fluid beyond the wall, which removes the first-order error
-    # of the kink at a wall with fluid on both sides (docs/method.md, "Walls and the viscous stencil")
-    wall_reflection: bool = False
+    """How the equations are discretised (docs/method.md)."""
+
+    kernel_width: float = Field(1.0, ge=0.5, le=3.0, description="Smoothing length eps / h; the quartic spline "
+                                "reaches 2.5 eps. [h]")
+    remesh: Literal["m4p", "m4p-eq17"] = Field("m4p-eq17", description="Remeshing onto the lattice with M4': "
+                                               "'m4p-eq17' with the paper's volume normalisation (Eq. 17, stable); "
+                                               "'m4p' conserves mass exactly but needs viscosity or the filter.")
+    # "auto" picks what was measured faster: the gather for 3D on CUDA (4.5% on an H100), the scatter otherwise
+    # (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster); docs/performance.md
+    remesh_sums: Literal["auto", "scatter", "gather"] = Field("auto", description="How the remeshing sums are "
+                                                              "formed: 'scatter' (each particle adds to 4^dim nodes "
+                                                              "with atomics), 'gather' (each node sums the particles "
+                                                              "around it: no atomics, CUDA runs repeat bit for bit), "
+                                                              "'auto' (the gather for 3D on CUDA on one rank, the "
+                                                              "scatter otherwise).")
+    precision: Literal["float32", "float64"] | None = Field(None, description="Floating-point type of the particle "
+                                                            "arrays. None: float64 on the CPU, float32 on CUDA.")
+    neighbours: Literal["lattice", "hashgrid"] = Field("lattice", description="Neighbour search: 'lattice' (a fixed "
+                                                       "offset table, the particles being near their nodes) or "
+                                                       "'hashgrid' (wp.HashGrid; one rank only).")
+    max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
+                                    "the lattice offset table. [h]")
+    ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "
+                               "forcing).")
+    # both interpolate linear fields exactly; peskin4 removes the near-wall grid-scale mode of the Re = 1000 cylinder
+    ib_kernel: Literal["m4p", "peskin4"] = Field("m4p", description="The immersed boundary's interpolation and "
+                                                 "spreading weight per axis: 'm4p' (M4', the paper's; negative lobes "
+                                                 "at 1-2 h) or 'peskin4' (Peskin's positive four-point delta, the "
+                                                 "same support).")
+    ib_normalise: bool = Field(False, description="Scale each boundary point's surface element by 1 / (its row sum of "
+                               "interpolation o spreading): keeps the forcing passes convergent on bodies thinner "
+                               "than about 2 h and makes Peskin's delta correct the slip in one pass. One rank only.")
+    ib_interior: bool = Field(True, description="Also force the particles enclosed by a body (phi < 0) to the body's "
+                              "velocity.")
+    swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0, description="Added mass in a free swimmer's body "
+                                      "equations; 0: plain explicit coupling, unstable for a thin neutrally buoyant "
+                                      "body. [rho_f S h, S its surface]")
+    wall_reflection: bool = Field(False, description="Fixed walls on lattice lines: in the viscous term a pair that "
+                                  "straddles a wall sees the odd reflection of the particle's own side, which makes "
+                                  "a wall with fluid on both sides second order instead of first.")
 
 
 class Output(_Model):
@@ -282,19 +342,30 @@ class Output(_Model):
     of the body force (None: no energy check). A run that fails a check stops with the last good state.
     """
 
-    diagnostics_every: int = Field(10, ge=1)  # steps
-    fields_every: int | None = Field(100, ge=1)  # steps between HDF5 field frames; None: no fields
-    usd_every: int | None = Field(None, ge=1)  # steps between USD frames; None: no USD
-    usd_stride: int = Field(1, ge=1)  # every k-th particle in lattice order
-    usd_region: tuple[tuple[float, ...], tuple[float, ...]] | None = None  # [[lo...], [hi...]] [length]
-    usd_color: Literal["speed", "vorticity"] = "speed"
-    usd_color_range: float | None = Field(None, gt=0.0, allow_inf_nan=False)
-    checkpoint_every: int | None = Field(None, ge=1)  # steps between checkpoints; None: at the end only
-    checkpoint_keep: int = Field(2, ge=1)  # newest checkpoints kept on disk
-    # blow-up guard (warp_rsph/guard.py): steps between device-side checks for non-finite values and runaway energy,
-    # keeping the last good state; None: off (no copy of the state; a non-finite diagnostics record still stops)
-    guard_every: int | None = Field(100, ge=1)
-    guard_energy: float | None = Field(10.0, gt=1.0, allow_inf_nan=False)  # stop above this x the reference energy
+    diagnostics_every: int = Field(10, ge=1, description="Steps between diagnostics records (diagnostics.h5; also "
+                                   "at the end). [steps]")
+    fields_every: int | None = Field(100, ge=1, description="Steps between HDF5 field frames (fields.h5 and "
+                                     "fields.xdmf; also at step 0 and at the end). None: no fields. [steps]")
+    usd_every: int | None = Field(None, ge=1, description="Steps between USD frames (stage.usda; also at step 0 and "
+                                  "at the end). None: no USD. [steps]")
+    usd_stride: int = Field(1, ge=1, description="USD: every k-th particle in lattice order.")
+    usd_region: tuple[tuple[float, ...], tuple[float, ...]] | None = Field(None, description="USD: only the particles "
+                                                                           "inside this box [[lo...], [hi...]]. "
+                                                                           "None: the whole domain. [length]")
+    usd_color: Literal["speed", "vorticity"] = Field("speed", description="USD: the value behind displayColor.")
+    usd_color_range: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="USD: the value at the end "
+                                          "of the colour map ([0, range] for speed, [-range, range] for vorticity). "
+                                          "None: the first frame's largest value.")
+    checkpoint_every: int | None = Field(None, ge=1, description="Steps between checkpoints (checkpoints/). None: a "
+                                         "checkpoint at the end (and on Ctrl-C) only. [steps]")
+    checkpoint_keep: int = Field(2, ge=1, description="Newest checkpoints kept on disk.")
+    guard_every: int | None = Field(100, ge=1, description="Steps between the blow-up guard's device-side checks "
+                                    "for non-finite values and runaway energy (also at every output), keeping the "
+                                    "last good state. None: off (no copy of the state; a non-finite diagnostics "
+                                    "record still stops the run). [steps]")
+    guard_energy: float | None = Field(10.0, gt=1.0, allow_inf_nan=False, description="The guard stops a run whose "
+                                       "kinetic + acoustic energy exceeds this factor times max(E(0), "
+                                       "rho0 U^2 V / 2) plus the work of the body force. None: no energy check.")
 
     @field_validator("usd_region")
     @classmethod
@@ -305,7 +376,9 @@ class Output(_Model):
 
 
 class Scene(_Model):
-    name: str = "scene"
+    """What to simulate: every section is optional, with the defaults of the tables in docs/user-guide.md."""
+
+    name: str = Field("scene", description="Name of the scene (in the outputs' attributes and the run's report).")
     domain: Domain = Domain()
     fluid: Fluid = Fluid()
     initial: Initial = Initial()
@@ -314,7 +387,8 @@ class Scene(_Model):
     numerics: Numerics = Numerics()
     output: Output = Output()
     boundaries: Boundaries = Boundaries()
-    bodies: tuple[Body, ...] = ()
+    bodies: tuple[Body, ...] = Field((), description="Immersed bodies, any number ([[bodies]] tables in TOML, "
+                                     "bodies.N.key in overrides).")
 
     @model_validator(mode="after")
     def _vectors_match_dim(self):

@@ -536,7 +536,8 @@ def main(args) -> int:
 
 def add_arguments(p) -> None:
     p.add_argument("study", choices=["accuracy-cost"], help="the study to run")
-    p.add_argument("--case", choices=list(CASES), default="taylor-green")
+    p.add_argument("--case", choices=list(CASES), default="taylor-green",
+                   help="the flow whose error is measured")
     p.add_argument("--device", default=None, help="cpu or cuda:N (default: Warp's preferred device)")
     p.add_argument("--out", default="accuracy-cost-out",
                    help="output folder: results.jsonl, accuracy-cost.md, accuracy-cost.png "
