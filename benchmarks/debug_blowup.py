@@ -15,14 +15,13 @@ import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-from warp_rsph.guard import moving_body_arrays, nonfinite_entries
+from warp_rsph.guard import nonfinite_entries
 from warp_rsph.scene import parse_override
 
 
 def watched(sim) -> dict:
-    """The arrays checked after each single step: the particle state and the moving bodies' state."""
-    st = sim.state
-    return {"u": st.u, "d": st.d, "drho0": st.drho0, "eps_v": st.eps_v, **moving_body_arrays(sim)}
+    """The arrays checked after each single step: every carried array (the particle state, the bodies' state)."""
+    return sim.carried_arrays()
 
 
 def step_summary(sim) -> str:

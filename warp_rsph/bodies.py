@@ -14,6 +14,7 @@ from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_WALL, levelset_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .scene import Body, Scene
+from .state import carried
 
 
 @dataclass
@@ -209,6 +210,7 @@ class ImmersedBodies:
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
         self.motion = None
+        self.motion_name = "swimmer" if self.swimmer_table is not None else "motion"  # in the carried names
         if self.swimmer_table is not None:
             from .swimmer_motion import SwimmerMotion
 
@@ -357,13 +359,10 @@ class ImmersedBodies:
         if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
             self.halo.fill_halo(self.inside, -1)
 
-    def carried_arrays(self) -> list:
-        """Device arrays that carry state from one step to the next (snapshots, warm-up before graph capture,
-        checkpoints): the step's force and, for moving bodies, the body state and the moved geometry."""
-        arrays = [self.force_acc]
-        if self.motion is not None:
-            arrays += self.motion.carried_arrays()
-        return arrays
+    def carried_arrays(self) -> dict:
+        """Device arrays that carry state from one step to the next, by name: the step's force (``force_acc``)
+        and, for moving bodies, the motion's (``motion.*``; the swimmer's ``swimmer.*``)."""
+        return {"force_acc": self.force_acc, **carried({self.motion_name: self.motion})}
 
     # --- diagnostics ----------------------------------------------------------------------------------------
     def forces(self) -> np.ndarray:

@@ -23,6 +23,10 @@ class OpenBoundaryX:
         self.kernels = open_boundary_kernels(lat.dim, solver.dtype)
         self.clock = wp.zeros(1, dtype=wp.float64, device=solver.device)
 
+    def carried_arrays(self) -> dict:
+        """The clock (start of the step) that the ramp and perturbation of the inflow read."""
+        return {"clock": self.clock}
+
     def apply(self, t_offset: float) -> None:
         """Set the images for the time clock + t_offset (the clock holds the start of the step)."""
         sv, s = self.solver, self.solver.state

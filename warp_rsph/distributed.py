@@ -256,6 +256,25 @@ class Partition:
         return np.concatenate(parts) if self.rank == 0 else None
 
 
+def gather_rule(name: str) -> str:
+    """How the gather for the outputs brings a carried array (``Simulation.carried_arrays``) of the ranks into rank
+    0's one-rank view: "owned" (particle rows: each rank's own, in rank order), "points" (each boundary point's
+    value, summed over the ranks that hold it), "sum" (summed in rank order), "same" (identical on every rank) or
+    "placed" (rebuilt in the view from the body state). A carried array without a rule is an error, not a silent
+    gap in the outputs."""
+    if name.startswith("state/"):
+        return "owned"
+    if name == "solver/bodies.force_acc":
+        return "points"
+    if name == "solver/bodies.motion.interior_dp":
+        return "sum"
+    if name in ("solver/open_x.clock", "solver/bodies.motion.state"):
+        return "same"
+    if name.startswith("solver/bodies.motion."):
+        return "placed"
+    raise RuntimeError(f"the gather over ranks has no rule for the carried array {name!r}")
+
+
 class GatheredOutputs:
     """Outputs of a partitioned run: rank 0 writes one HDF5 file set and one USD stage from the gathered state.
 
@@ -308,40 +327,44 @@ class GatheredOutputs:
         return bool(self.part.comm.bcast(self.outputs.stop_requested if self.outputs is not None else False, root=0))
 
     def sync(self, state: bool = True) -> None:
-        """Gather the state (and the bodies' step force, the open-boundary clock) into rank 0's view; with ``state``
-        False only the time, step and history (collective either way: every rank passes the same ``state``)."""
-        sim, part = self.sim, self.part
-        if not state:
-            if self.view is not None:
-                v = self.view
-                v.time, v.step_count, v.wall_time, v.history = sim.time, sim.step_count, sim.wall_time, sim.history
-            return
-        s = sim.state
-        for name in ("d", "u", "drho0", "eps_v"):
-            full = part.gather_owned(getattr(s, name))
-            if self.view is not None:
-                getattr(self.view.state, name).assign(full)
-        bodies = sim.solver.bodies
-        if bodies is not None:  # each point's force: its owner's (fixed), the sum of its owners' stages (moving)
-            parts = part.comm.gather((bodies.point_index, bodies.force_acc.numpy()), root=0)
-            motion = bodies.motion
-            dp = part.sum_in_rank_order(motion.interior_dp.numpy()) if motion is not None else None
-            if self.view is not None:
-                vb = self.view.solver.bodies
-                acc = np.zeros_like(vb.force_acc.numpy())
-                for idx, f in parts:
-                    acc[idx] += f
-                vb.force_acc.assign(acc)
-                if motion is not None:  # the body state (the same on every rank) and the geometry placed from it
-                    wp.copy(vb.motion.rigid.state, motion.rigid.state)
-                    vb.motion.interior_dp.assign(dp)
-                    vb.motion.place(update_positions=True)
-                    vb.levelset()
-        if self.view is not None:
-            v = self.view
-            if sim.solver.open_x is not None:
-                v.solver.open_x.clock.assign(sim.solver.open_x.clock.numpy())
-            v.time, v.step_count, v.wall_time, v.history = sim.time, sim.step_count, sim.wall_time, sim.history
+        """Gather the carried arrays (``Simulation.carried_arrays``: the state, the bodies' step force and motion, the
+        open-boundary clock) into rank 0's view, by ``gather_rule``; with ``state`` False only the time, step and
+        history (collective either way: every rank passes the same ``state``)."""
+        sim, view = self.sim, self.view
+        if state:
+            self._gather_carried()
+        if view is not None:
+            view.time, view.step_count, view.wall_time, view.history = sim.time, sim.step_count, sim.wall_time, \
+                sim.history  # fmt: skip
+
+    def _gather_carried(self) -> None:
+        view = self.view
+        targets = view.carried_arrays() if view is not None else {}
+        rules = {name: gather_rule(name) for name in self.sim.carried_arrays()}
+        for name, a in self.sim.carried_arrays().items():  # the same names in the same order on every rank
+            full = self._gathered(rules[name], a, targets.get(name))
+            if view is not None and full is not None:
+                targets[name].assign(full)
+        if view is not None and "placed" in rules.values():  # the geometry placed from the body state
+            view.solver.bodies.motion.place(update_positions=True)
+            view.solver.bodies.levelset()
+
+    def _gathered(self, rule: str, a: wp.array, target: wp.array | None) -> np.ndarray | None:
+        """The view's value of one carried array on rank 0 (None elsewhere, and for "placed"); collective."""
+        part = self.part
+        if rule == "owned":
+            return part.gather_owned(a)
+        if rule == "points":  # each point's force: its owner's (fixed), the sum of its owners' stages (moving)
+            parts = part.comm.gather((self.sim.solver.bodies.point_index, a.numpy()), root=0)
+            if target is None:
+                return None
+            full = np.zeros_like(target.numpy())
+            for idx, f in parts:
+                full[idx] += f
+            return full
+        if rule == "sum":
+            return part.sum_in_rank_order(a.numpy())
+        return a.numpy() if rule == "same" else None
 
     def __call__(self, sim, final: bool = False) -> bool:
         due = self.outputs.due(sim.step_count, final) if self.outputs is not None else None

@@ -15,9 +15,9 @@ between checks. It fails on
   A physical run stays near or below E_ref (viscosity, remeshing and the sponge remove energy; the inflow holds
   the flow near U); a numerical instability grows through any multiple of it.
 
-After each check that passes the guard copies the state, and the solver arrays a checkpoint holds
-(``io.checkpoint.solver_arrays``), into device buffers: the last good state. On failure it finds where (the first
-non-finite particle in lattice order, or the fastest one), puts the last good state back into the simulation
+After each check that passes the guard copies the arrays a checkpoint holds (``Simulation.carried_arrays``: the
+particle state and the solver's carried arrays) into device buffers: the last good state. On failure it finds where
+(the first non-finite particle in lattice order, or the fastest one), puts the last good state back into the simulation
 (state, step, time and the diagnostics recorded up to it) and raises :class:`BlowUpError`, which names the step,
 time, quantity and location. ``warp-rsph run`` then writes that state as a checkpoint and exits with status 3.
 """
@@ -57,16 +57,6 @@ class BlowUpError(RuntimeError):
         return f"{self._message()}, checkpoint {self.checkpoint}"
 
 
-def state_arrays(sim) -> dict:
-    """The device arrays that define the state of a run: the particle state and the solver arrays a checkpoint
-    holds (``warp_rsph.io.checkpoint.solver_arrays``)."""
-    from .io.checkpoint import STATE_ARRAYS, solver_arrays
-
-    arrays = {name: getattr(sim.state, name) for name in STATE_ARRAYS}
-    arrays.update({f"solver.{k}": v for k, v in solver_arrays(sim).items()})
-    return arrays
-
-
 def nonfinite_entries(a) -> np.ndarray:
     """Indices of the entries of a Warp array holding a non-finite float (a struct array: in any float field)."""
     v = a.numpy()
@@ -81,17 +71,13 @@ def nonfinite_entries(a) -> np.ndarray:
     return np.flatnonzero(~np.isfinite(v.reshape(v.shape[0], -1)).all(axis=1) if v.ndim else ~np.isfinite(v))
 
 
-def moving_body_arrays(sim) -> dict:
-    """The moving bodies' state arrays (rigid bodies, swimmer) by checkpoint name; {} without moving bodies."""
-    motion = getattr(getattr(sim.solver, "bodies", None), "motion", None)
-    if motion is None or not hasattr(motion, "checkpoint_arrays"):
-        return {}
-    return motion.checkpoint_arrays()
-
-
 def nonfinite_body_arrays(sim) -> list[str]:
-    """Names of the moving bodies' state arrays holding a non-finite value."""
-    return [name.rsplit(".", 1)[-1] for name, a in moving_body_arrays(sim).items() if len(nonfinite_entries(a))]
+    """Names of the moving bodies' carried arrays holding a non-finite value."""
+    bodies = sim.solver.bodies
+    motion = bodies.motion if bodies is not None else None
+    if motion is None:
+        return []
+    return [name for name, a in motion.carried_arrays().items() if len(nonfinite_entries(a))]
 
 
 def _box(points: np.ndarray) -> str:
@@ -224,12 +210,12 @@ class Guard:
         """(d, u) of the last good state on the host (a read on failure only), or None before the first check."""
         if self._copies is None:
             return None
-        return self._copies["d"][1].numpy(), self._copies["u"][1].numpy()
+        return self._copies["state/d"][1].numpy(), self._copies["state/u"][1].numpy()
 
     def _keep(self) -> None:
         sim = self.sim
         if self._copies is None:
-            self._copies = {k: (a, wp.clone(a)) for k, a in state_arrays(sim).items()}
+            self._copies = {k: (a, wp.clone(a)) for k, a in sim.carried_arrays().items()}
         else:
             for a, copy in self._copies.values():
                 wp.copy(copy, a)

@@ -675,7 +675,7 @@ def bitwise_repeat(*, scene: dict | None = None, steps: int = 50, device=None, p
         t0 = _time.perf_counter()
         sim.step(steps)
         res.wall += _time.perf_counter() - t0
-        states.append({k: getattr(sim.state, k).numpy().copy() for k in ("d", "u", "drho0", "eps_v")})
+        states.append({k: a.numpy().copy() for k, a in sim.state.carried_arrays().items()})
     res.steps, res.particles, res.device, res.precision = steps, sim.state.count, str(sim.device), sim.precision
     diff = {k: float(np.max(np.abs(states[0][k].astype(np.float64) - states[1][k]))) for k in states[0]}
     same = all(states[0][k].tobytes() == states[1][k].tobytes() for k in states[0])

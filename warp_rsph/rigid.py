@@ -285,21 +285,16 @@ class BodyMotion:
         self.rigid.stage(stage, dt, sv.launch)
         self.place(update_positions=self.stage_positions or stage == sv.tableau.stages - 1)
 
-    def carried_arrays(self) -> list:
+    def carried_arrays(self) -> dict:
         """The body state and everything placed from it (points, level-set centres, body velocities), and the
-        enclosed momentum's rate of the last step (part of forces())."""
+        enclosed momentum's rate of the last step (part of forces()), by name."""
         ib = self.ib
-        arrays = [self.rigid.state, ib.xb, ib.ub, ib.center, ib.pos, ib.body_u, self.body_w, self.interior_dp,
-                  ib.phi, ib.inside]  # fmt: skip
+        arrays = {"state": self.rigid.state, "xb": ib.xb, "ub": ib.ub, "center": ib.center, "pos": ib.pos,
+                  "body_u": ib.body_u, "body_w": self.body_w, "interior_dp": self.interior_dp, "phi": ib.phi,
+                  "inside": ib.inside}  # fmt: skip
         if self.halo is not None:  # several ranks: the global placement and this rank's ownership
-            arrays += [self.xb_global, self.center_global, ib.dvb]
+            arrays.update(xb_global=self.xb_global, center_global=self.center_global, dvb=ib.dvb)
         return arrays
-
-    def checkpoint_arrays(self) -> dict:
-        names = ["state", "xb", "ub", "center", "pos", "body_u", "body_w", "interior_dp", "phi", "inside"]
-        if self.halo is not None:
-            names += ["xb_global", "center_global", "dvb"]
-        return {f"bodies.motion.{k}": a for k, a in zip(names, self.carried_arrays(), strict=True)}
 
     # --- diagnostics ---------------------------------------------------------------------------------------
     def state_numpy(self) -> dict[str, np.ndarray]:

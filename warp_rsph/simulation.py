@@ -198,14 +198,20 @@ class Simulation:
         self.solver.step(self.dt, filtered=self._filtered_next())
         self._restore(saved)
 
+    def carried_arrays(self) -> dict:
+        """Every device array the next step reads, by name (the carried-state protocol, ``state.carried``):
+        ``state/<name>`` the particles', ``solver/<name>`` the solver's (open boundary, bodies). A checkpoint holds
+        exactly these datasets; the guard's last good state and the snapshot before a capture copy exactly these."""
+        return {**{f"state/{k}": a for k, a in self.state.carried_arrays().items()},
+                **{f"solver/{k}": a for k, a in self.solver.carried_arrays().items()}}  # fmt: skip
+
+    def carried_scalars(self) -> dict:
+        """The host numbers the run continues from (a checkpoint's attributes of the same names)."""
+        return {"time": float(self.time), "step_count": int(self.step_count), "dt": float(self.dt),
+                "wall_time": float(self.wall_time)}  # fmt: skip
+
     def _snapshot(self):
-        s = self.state
-        arrays = [s.d, s.u, s.drho0, s.eps_v]
-        if self.solver.open_x is not None:
-            arrays.append(self.solver.open_x.clock)
-        if self.solver.bodies is not None:
-            arrays += self.solver.bodies.carried_arrays()  # force_acc, and the state of moving bodies
-        return [(a, wp.clone(a)) for a in arrays]
+        return [(a, wp.clone(a)) for a in self.carried_arrays().values()]
 
     @staticmethod
     def _restore(saved) -> None:

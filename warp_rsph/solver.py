@@ -23,7 +23,7 @@ from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .kernels.sph import MomentumTerms, sph_kernels
 from .scene import Scene, SceneError
-from .state import ParticleState
+from .state import ParticleState, carried
 
 
 def _kernel_name(kernel) -> str:
@@ -159,17 +159,11 @@ class Solver:
         self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=device)
 
     # --- plumbing ----------------------------------------------------------------------------------
-    def checkpoint_arrays(self) -> dict:
-        """Arrays other than the particle state carried from step to step (io/checkpoint.py): the open-boundary
-        clock, the bodies' accumulated force and, for moving bodies, their state and moved geometry."""
-        found = {}
-        if self.open_x is not None:
-            found["open_x.clock"] = self.open_x.clock
-        if self.bodies is not None:
-            found["bodies.force_acc"] = self.bodies.force_acc
-            if self.bodies.motion is not None:
-                found.update(self.bodies.motion.checkpoint_arrays())
-        return found
+    def carried_arrays(self) -> dict:
+        """Arrays other than the particle state carried from step to step, by name (``state.carried``): the
+        open-boundary clock and the bodies' (``open_x.*``, ``bodies.*``). The solver's own work arrays carry
+        nothing: each step writes them before it reads them."""
+        return carried({"open_x": self.open_x, "bodies": self.bodies})
 
     def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
         self.launch_counts[_kernel_name(kernel)] += 1
@@ -256,8 +250,7 @@ class Solver:
         self.halo.exchange(arrays)
 
     def state_arrays(self) -> list:
-        s = self.state
-        return [s.d, s.u, s.drho0, s.eps_v]
+        return list(self.state.carried_arrays().values())
 
     def step(self, dt: float, *, filtered: bool = False) -> None:
         """Advance the state by dt: the RK stages, then remeshing onto the lattice (filtered if asked)."""

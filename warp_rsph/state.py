@@ -11,6 +11,22 @@ import numpy as np
 import warp as wp
 
 
+def carried(parts: dict) -> dict[str, wp.array]:
+    """The carried arrays of several parts, each named ``<part>.<name>``; a part that is None is left out.
+
+    The carried-state protocol: every object that holds state the next step reads (the particles, the open
+    boundary's clock, the bodies and their motions) declares it once, as ``carried_arrays() -> {name: wp.array}``;
+    whatever it can rebuild from the scene is not in it. Checkpoints, the guard's last good state, the snapshot
+    before a graph capture, the gather over ranks and the hard-case harness read only that
+    (``Simulation.carried_arrays``).
+    """
+    found = {}
+    for prefix, part in parts.items():
+        if part is not None:
+            found.update({f"{prefix}.{name}": a for name, a in part.carried_arrays().items()})
+    return found
+
+
 @dataclass(frozen=True)
 class Lattice:
     """The periodic lattice: ``cells`` nodes per axis with spacing ``h`` [length], origin at 0."""
@@ -65,6 +81,8 @@ class ParticleState:
     drho0: wp.array
     eps_v: wp.array
 
+    CARRIED = ("d", "u", "drho0", "eps_v")  # the arrays the next step reads (checkpoint datasets state/<name>)
+
     @classmethod
     def zeros(cls, lattice: Lattice, dtype, device) -> "ParticleState":
         vec = wp.types.vector(lattice.dim, dtype)
@@ -84,6 +102,10 @@ class ParticleState:
     def count(self) -> int:
         return self.lattice.count
 
+    def carried_arrays(self) -> dict[str, wp.array]:
+        """The particle arrays the next step reads, by name (the carried-state protocol, see ``carried``)."""
+        return {name: getattr(self, name) for name in self.CARRIED}
+
     @property
     def vec(self):
         return wp.types.vector(self.lattice.dim, self.dtype)
@@ -91,9 +113,10 @@ class ParticleState:
     def set(self, *, d=None, u=None, drho0=None, eps_v=None) -> None:
         """Copy host arrays into the state (shape (count, dim) or (count,))."""
         np_dtype = wp.dtype_to_numpy(self.dtype)
-        for name, value in (("d", d), ("u", u), ("drho0", drho0), ("eps_v", eps_v)):
+        values = {"d": d, "u": u, "drho0": drho0, "eps_v": eps_v}
+        for name, arr in self.carried_arrays().items():
+            value = values[name]
             if value is not None:
-                arr = getattr(self, name)
                 arr.assign(wp.array(np.asarray(value, dtype=np_dtype), dtype=arr.dtype, device=self.device))
 
     def positions(self) -> np.ndarray:

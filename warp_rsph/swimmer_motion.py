@@ -141,15 +141,13 @@ class SwimmerMotion:
                   inputs=[sv.n, sv.h, sv.box, self.radius, ib.center, self.mid_x, self.mid_w, self.mid_h],
                   outputs=[ib.phi, ib.inside])  # fmt: skip
 
-    def carried_arrays(self) -> list:
+    def carried_arrays(self) -> dict:
+        """The swimmer's state (with the RK base and accumulator), the placed points and midline, the enclosed
+        momentum's rate of the last step and the level set, by name."""
         ib = self.ib
-        return [self.state, self.base, self.acc, ib.xb, ib.ub, ib.center, ib.body_u, self.mid_x, self.mid_u,
-                self.interior_dp, ib.phi, ib.inside]  # fmt: skip
-
-    def checkpoint_arrays(self) -> dict:
-        names = ["state", "base", "acc", "xb", "ub", "center", "body_u", "mid_x", "mid_u", "interior_dp", "phi",
-                 "inside"]  # fmt: skip
-        return {f"bodies.swimmer.{k}": a for k, a in zip(names, self.carried_arrays(), strict=True)}
+        return {"state": self.state, "base": self.base, "acc": self.acc, "xb": ib.xb, "ub": ib.ub,
+                "center": ib.center, "body_u": ib.body_u, "mid_x": self.mid_x, "mid_u": self.mid_u,
+                "interior_dp": self.interior_dp, "phi": ib.phi, "inside": ib.inside}  # fmt: skip
 
     # --- diagnostics ---------------------------------------------------------------------------------------
     def swimmer_numpy(self) -> dict:

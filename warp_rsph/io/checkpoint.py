@@ -4,11 +4,11 @@ A checkpoint is one HDF5 file holding everything a run needs to continue bit for
 
     /                   attrs: format = "warp-rsph checkpoint", format_version, scene (JSON), precision,
                         time, step_count, dt, wall_time, dim, cells, warp_rsph_version, device
-    /state/d            (N, dim)  displacement from the home node, in the run's precision (exact bits)
-    /state/u            (N, dim)  velocity
-    /state/drho0        (N,)      density perturbation rho - rho0
-    /state/eps_v        (N,)      volume strain
-    /solver/<name>      solver arrays carried from step to step (open-boundary clock, bodies' force), if any
+    /state/<name>       the particle state (``ParticleState.carried_arrays``: d (N, dim) displacement from the
+                        home node, u (N, dim) velocity, drho0 (N,) density perturbation, eps_v (N,) volume
+                        strain), in the run's precision (exact bits)
+    /solver/<name>      the solver's arrays carried from step to step (``Solver.carried_arrays``: open-boundary
+                        clock, bodies' force and motion), if any
     /history/<key>      the diagnostics time series recorded so far (as in diagnostics.h5)
 
 A run writes its checkpoints into ``OUT/checkpoints/`` as ``step_<8 digits>.h5``, each first to
@@ -26,9 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..state import ParticleState
+
 FORMAT = "warp-rsph checkpoint"
 FORMAT_VERSION = 1
-STATE_ARRAYS = ("d", "u", "drho0", "eps_v")
+STATE_ARRAYS = ParticleState.CARRIED  # the datasets of /state
 LATEST = "latest"
 
 
@@ -52,6 +54,11 @@ class Checkpoint:
     solver_arrays: dict[str, np.ndarray] = field(default_factory=dict)
     attrs: dict = field(default_factory=dict)
 
+    def carried(self) -> dict[str, np.ndarray]:
+        """The stored arrays under the names of ``Simulation.carried_arrays`` (their dataset paths)."""
+        return {**{f"state/{k}": a for k, a in self.arrays.items()},
+                **{f"solver/{k}": a for k, a in self.solver_arrays.items()}}  # fmt: skip
+
 
 def _fsync_dir(path: Path) -> None:
     try:
@@ -66,32 +73,13 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def solver_arrays(sim) -> dict:
-    """Solver arrays other than the particle state that carry information from one step to the next.
-
-    A solver may list them itself with ``checkpoint_arrays() -> {name: wp.array}``; otherwise these are the
-    open-boundary clock and the immersed bodies' accumulated force, where the scene has them.
-    """
-    solver = sim.solver
-    hook = getattr(solver, "checkpoint_arrays", None)
-    if hook is not None:
-        return dict(hook())
-    found = {}
-    for owner, attr in (("open_x", "clock"), ("bodies", "force_acc")):
-        arr = getattr(getattr(solver, owner, None), attr, None)
-        if arr is not None:
-            found[f"{owner}.{attr}"] = arr
-    return found
-
-
 def _write_arrays(f, sim) -> None:
-    """The state arrays and the history (split out so that tests can make a write fail midway)."""
-    g = f.create_group("state")
-    for name in STATE_ARRAYS:
-        g.create_dataset(name, data=getattr(sim.state, name).numpy())
-    extra = f.create_group("solver")
-    for name, arr in solver_arrays(sim).items():
-        extra.create_dataset(name, data=arr.numpy())
+    """The carried arrays (``Simulation.carried_arrays``, named by their dataset paths) and the history (split out
+    so that tests can make a write fail midway)."""
+    f.create_group("state")
+    f.create_group("solver")
+    for name, arr in sim.carried_arrays().items():
+        f.create_dataset(name, data=arr.numpy())
     h = f.create_group("history")
     for key, arr in sim.history_arrays().items():
         h.create_dataset(key, data=arr.astype(np.float64) if arr.dtype == object else arr)
@@ -113,10 +101,7 @@ def save_checkpoint(path: str | os.PathLike, sim) -> Path:
         "format_version": FORMAT_VERSION,
         "scene": json.dumps(sim.scene.model_dump(mode="json")),
         "precision": sim.precision,
-        "time": float(sim.time),
-        "step_count": int(sim.step_count),
-        "dt": float(sim.dt),
-        "wall_time": float(sim.wall_time),
+        **sim.carried_scalars(),
         "dim": int(lat.dim),
         "cells": np.asarray(lat.cells, dtype=np.int64),
         "warp_rsph_version": __import__("warp_rsph").__version__,
@@ -196,18 +181,15 @@ def apply_checkpoint(sim, ck: Checkpoint) -> None:
     cells = tuple(int(c) for c in ck.attrs.get("cells", lat.cells))
     if cells != tuple(lat.cells) or ck.arrays["d"].shape[0] != lat.count:
         raise CheckpointError(f"{ck.path} holds a {list(cells)} lattice; the scene has {list(lat.cells)}")
-    sim.state.set(**ck.arrays)
-    arrays = solver_arrays(sim)
-    if set(arrays) != set(ck.solver_arrays):
-        raise CheckpointError(
-            f"{ck.path} holds solver arrays {sorted(ck.solver_arrays)}; this run has {sorted(arrays)}"
-        )
+    arrays, stored = sim.carried_arrays(), ck.carried()
+    if set(arrays) != set(stored):
+        theirs, ours = ([k.removeprefix("solver/") for k in sorted(d) if k.startswith("solver/")]
+                        for d in (stored, arrays))  # fmt: skip
+        raise CheckpointError(f"{ck.path} holds solver arrays {theirs}; this run has {ours}")
     for name, arr in arrays.items():
-        arr.assign(ck.solver_arrays[name])
-    sim.dt = ck.dt
-    sim.step_count = ck.step_count
-    sim.time = ck.time
-    sim.wall_time = ck.wall_time
+        arr.assign(stored[name])
+    for name in sim.carried_scalars():
+        setattr(sim, name, getattr(ck, name))
     sim.history = {k: list(ck.history.get(k, [])) for k in {**sim.history, **ck.history}}
 
 
