@@ -1,0 +1,186 @@
+"""The derived numbers of docs/validation.md, recomputed from the raw runs in docs/data/, and its convergence plots.
+
+    python benchmarks/validation_summary.py                       # the tables' values and errors
+    python benchmarks/validation_summary.py --plots docs/images   # also docs/images/convergence.png
+
+Every value is read from a summary line of examples/flow_past_body.py, examples/swimmer.py or
+examples/falling_sphere.py (``--json``); St is recomputed from the stored lift history with
+``warp_rsph.diagnostics.strouhal`` over the run's averaging window, orders with ``richardson_order``. Errors are
+relative to the named reference (``REFERENCES``).
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from warp_rsph.diagnostics import richardson_extrapolate, richardson_order, strouhal
+
+DATA = Path(__file__).resolve().parent.parent / "docs" / "data"
+
+# (value, who): unbounded-flow references
+REFERENCES = {
+    "cd_re10": (2.846, "Dennis & Chang 1970"), "cd_re20": (2.045, "Dennis & Chang 1970"),
+    "cd_re40": (1.522, "Dennis & Chang 1970"), "cd_re100": (1.33, "Park 1998"), "st_re100": (0.164, "Williamson"),
+    "cd_re200": (1.34, "Henderson 1995"), "st_re200": (0.20, "Williamson 1996"),
+    "cd_re1000": (1.5, "2D computations of the paper's Fig. 6, about"),
+    "sphere_cd_re100": (1.087, "Johnson & Patel 1999"), "sphere_cd_re300": (0.66, "Johnson & Patel 1999"),
+    "sphere_cl_re300": (0.069, "Johnson & Patel 1999"), "sphere_st_re300": (0.137, "Johnson & Patel 1999"),
+    "falling_u": (1.00, "the reference the paper compares with"), "swimmer2d_u": (0.54, "the paper, after 7 cycles"),
+    "swimmer3d_u": (0.402, "Kern & Koumoutsakos 2006"),
+}  # fmt: skip
+
+CYLINDER_RE100 = [  # (label, file): the Re = 100 runs, coarse to fine within each setup
+    ("15 d box, M4', Mach 0.05", "cylinder-re100-h0.078-h200-2026-12-13.jsonl"),
+    ("15 d box, M4', Mach 0.05", "cylinder-re100-h0.052-h200-2026-12-13.jsonl"),
+    ("30 d box, M4', Mach 0.05", "cylinder-re100-box30-h0.078-h100-2026-12-14.jsonl"),
+    ("30 d box, M4', Mach 0.025", "cylinder-re100-box30-mach0.025-h0.078-h100-2026-12-14.jsonl"),
+    ("30 d box, Peskin, Mach 0.025", "cylinder-re100-box30-peskin-h0.078-h100-2026-12-14.jsonl"),
+    ("30 d box, Peskin, Mach 0.025", "cylinder-re100-box30-peskin-h0.0625-h200-2026-12-14.jsonl"),
+]
+
+
+def runs(name: str) -> list[dict]:
+    return [json.loads(line) for line in (DATA / name).read_text().splitlines() if line.strip()]
+
+
+def err(value: float, key: str) -> str:
+    ref, _ = REFERENCES[key]
+    return f"{100.0 * (value / ref - 1.0):+.1f}%"
+
+
+def card(r: dict) -> str:
+    return r["device"].split("(")[-1].rstrip(")").replace("NVIDIA ", "").replace(" 80GB HBM3", "")
+
+
+def st_of(r: dict) -> float:
+    """St over the run's averaging window (t >= 100 for runs to t = 150, t >= 60 for runs to t = 100)."""
+    h = r["history"]
+    t, cl = np.asarray(h["time"]), np.asarray(h["cl"])
+    sel = t >= (100.0 if r["t_end"] >= 149.0 else 60.0)
+    return strouhal(t[sel], cl[sel], 1.0, 1.0)
+
+
+def cylinder_tables(say) -> dict:
+    say("## cylinder, steady (Re 10, 20, 40; 15 d box, h = 0.078 d, t = 40-50)")
+    for r in runs("cylinder-re10-20-40-h0.078-h200-2026-12-13.jsonl"):
+        re = int(r["reynolds"])
+        say(f"Re {re}: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], f'cd_re{re}')}), {r['particles']:,} particles, "
+            f"{r['wall_s']:.1f} s, {card(r)}")
+    rich = runs("cylinder-re40-richardson-h200-2026-12-13.jsonl")
+    off = runs("cylinder-re40-richardson-offwall-h100-2026-12-14.jsonl")
+    say("## cylinder Re 40 at h = 0.078, 0.052, 0.035 d (ratio 1.5)")
+    for r, o in zip(rich, off, strict=True):
+        say(f"h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'cd_re40')}), wall vorticity "
+            f"{r['wall_vorticity_rms']:.3f}, at d/4 {o['vorticity_rms_off_wall']['0.25d']:.4f}, at d/2 "
+            f"{o['vorticity_rms_off_wall']['0.5d']:.4f}; {r['particles']:,} particles, {r['steps']:,} steps, "
+            f"{r['wall_s']:.1f} s {card(r)}, {o['wall_s']:.1f} s {card(o)}")
+    orders = {"wall": [r["wall_vorticity_rms"] for r in rich],
+              "0.25d": [o["vorticity_rms_off_wall"]["0.25d"] for o in off],
+              "0.5d": [o["vorticity_rms_off_wall"]["0.5d"] for o in off], "cd": [r["cd_mean"] for r in rich]}
+    for k, v in orders.items():
+        p = richardson_order(*v, 1.5)
+        ext = f", extrapolated {richardson_extrapolate(v[1], v[2], 1.5, p):.4f}" if np.isfinite(p) else ""
+        say(f"Richardson order of {k}: {p:.2f}{ext}; finest two differ by {abs(v[2] / v[1] - 1) * 100:.2f}%")
+    say("## cylinder Re 100 (t = 100-150 in the 15 d box, 60-100 in the 30 d box)")
+    rows = []
+    for label, f in CYLINDER_RE100:
+        r = runs(f)[0]
+        st = st_of(r)
+        rows.append((label, r["h_over_d"], r["cd_mean"], st))
+        say(f"{label}, h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'cd_re100')}), St {st:.4f} "
+            f"({err(st, 'st_re100')}), C_L amplitude {r['cl_amplitude']:.3f}; {r['particles']:,} particles, "
+            f"{r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}")
+    r = runs("cylinder-re200-h0.078-h200-2026-12-13.jsonl")[0]
+    say(f"Re 200: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'cd_re200')}), St {st_of(r):.4f} "
+        f"({err(st_of(r), 'st_re200')}), C_L amplitude {r['cl_amplitude']:.3f}, {r['wall_s']:.1f} s, {card(r)}")
+    for r in runs("cylinder-re1000-peskin-masked-filter-h100-2026-12-14.jsonl"):
+        say(f"Re 1000, Peskin, masked filter, h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.3f} "
+            f"({err(r['cd_mean'], 'cd_re1000')}), St {st_of(r):.4f}, {r['particles']:,} particles, "
+            f"{r['wall_s']:.1f} s, {card(r)}")
+    return {"re100": rows, "re40": orders, "re40_h": [r["h_over_d"] for r in rich]}
+
+
+def body_tables(say) -> dict:
+    r = runs("sphere-re100-h12-h200-2026-12-13.jsonl")[0]
+    say(f"## sphere Re 100, h = d/12: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'sphere_cd_re100')}), "
+        f"{r['particles']:,} particles, {r['wall_s']:.1f} s, {card(r)}")
+    r = runs("sphere-re300-h12-h100-2026-12-14.jsonl")[0]
+    say(f"## sphere Re 300, h = d/12, t = 55-95: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'sphere_cd_re300')}), "
+        f"mean lift {r['cl_mean']:.3f} ({err(r['cl_mean'], 'sphere_cl_re300')}), dominant St {r['strouhal']:.3f}; "
+        f"{r['wall_s']:.1f} s, {card(r)} (spectrum: benchmarks/lift_spectrum.py)")
+    say("## falling sphere, U(t = 10)")
+    falling = runs("falling-sphere-h8-h16-h200-2026-12-13.jsonl")
+    for r in falling:
+        u = -r["velocity_end"]
+        say(f"h 1/{1 / r['h']:.0f}: U(10) {u:.3f} ({err(u, 'falling_u')}), {r['particles']:,} particles, "
+            f"{r['wall_s']:.1f} s, {card(r)}")
+    say("## swimmers: mean forward speed over the last two cycles")
+    swim = {}
+    for f, key in [("swimmer2d-h128-8cycles-h200-2026-12-13.jsonl", "swimmer2d_u"),
+                   ("swimmer2d-h128-16cycles-h100-2026-12-14.jsonl", "swimmer2d_u"),
+                   ("swimmer3d-h64-h100-2026-12-14.jsonl", "swimmer3d_u"),
+                   ("swimmer3d-h64-normalised-h100-2026-12-14.jsonl", "swimmer3d_u"),
+                   ("swimmer3d-h88-7cycles-h200-2026-12-14.jsonl", "swimmer3d_u")]:
+        r = runs(f)[0]
+        swim[f] = (r["h"], r["forward_velocity"])
+        say(f"{r['scene']} h 1/{1 / r['h']:.0f}, t = {r['t_end']:.0f}: U {r['forward_velocity']:.3f} "
+            f"({err(r['forward_velocity'], key)}), A {r['tail_beat_amplitude']:.3f}, {r['particles']:,} particles, "
+            f"{r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}")
+    return {"falling": [(r["h"], -r["velocity_end"]) for r in falling], "swim": swim}
+
+
+def plot(cyl: dict, bodies: dict, out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(1, 3, figsize=(13, 4))
+    h40 = cyl["re40_h"]
+    a = ax[0]
+    for k, mark in (("wall", "o-"), ("0.25d", "s-"), ("0.5d", "^-")):
+        a.plot(h40, cyl["re40"][k], mark, label=f"RMS vorticity, {'at the wall' if k == 'wall' else k + ' off it'}")
+    a.set_xlabel("h / d")
+    a.set_title("cylinder Re = 40: surface vorticity (d/U)")
+    a.legend(fontsize=8)
+    a = ax[1]
+    a.plot(h40, cyl["re40"]["cd"], "o-", label="Cd, Re = 40")
+    a.axhline(REFERENCES["cd_re40"][0], color="k", ls="--", lw=1, label="Dennis & Chang 1970")
+    for label in dict.fromkeys(lab for lab, *_ in cyl["re100"]):
+        pts = [(h, cd) for lab, h, cd, _ in cyl["re100"] if lab == label]
+        a.plot(*zip(*pts, strict=True), "s-", label=f"Cd, Re = 100, {label}")
+    a.axhline(REFERENCES["cd_re100"][0], color="grey", ls=":", lw=1, label="Park 1998 (Re = 100)")
+    a.set_xlabel("h / d")
+    a.set_title("cylinder drag")
+    a.legend(fontsize=7)
+    a = ax[2]
+    for label in dict.fromkeys(lab for lab, *_ in cyl["re100"]):
+        pts = [(h, st) for lab, h, _, st in cyl["re100"] if lab == label]
+        a.plot(*zip(*pts, strict=True), "s-", label=label)
+    a.axhline(REFERENCES["st_re100"][0], color="k", ls="--", lw=1, label="Williamson")
+    a.set_xlabel("h / d")
+    a.set_title("cylinder Re = 100: St")
+    a.legend(fontsize=8)
+    for a in ax:
+        a.invert_xaxis()
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out / "convergence.png", dpi=110)
+    print(f"wrote {out / 'convergence.png'}")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--plots", default=None, help="folder for convergence.png (needs matplotlib)")
+    args = p.parse_args()
+    cyl = cylinder_tables(print)
+    bodies = body_tables(print)
+    if args.plots:
+        plot(cyl, bodies, Path(args.plots))
+
+
+if __name__ == "__main__":
+    main()
