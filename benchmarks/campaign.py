@@ -11,7 +11,8 @@ estimate of its GPU seconds and the name of its output file. A case's result is 
 recorded. Work in progress lives in ``DIR/.partial/`` and is moved into place when the case completes:
 
 - a command that writes ``{output}`` itself (``--json {output}``, ``--out {output}``) writes into ``.partial``;
-  its file is moved to ``DIR`` when the command ends having written it (a study resumes from what it finds there);
+  a file is moved to ``DIR`` when the command ends having written it, a folder when the command's exit status is
+  one of the case's ``exit_ok`` (default 0; a study resumes from the folder it finds there);
 - a command that only prints has its stdout and stderr as its output (a blow-up report is a result too);
 - a case run in legs (``resume`` and ``{checkpoint}``: examples/flow_past_body.py ``--checkpoint``/``--restart``)
   runs ``command`` first and ``resume`` on each later call, until the last JSON line of its output reaches its
@@ -54,6 +55,7 @@ class Case:
     output: str
     resume: str | None = None  # a case run in legs: the command of every leg after the first
     legs: int = 1  # the estimated number of legs (gpu_s is one leg's estimate)
+    exit_ok: tuple[int, ...] = (0,)  # exit statuses after which an output folder is a result (3: a guarded blow-up)
 
     @property
     def writes_output(self) -> bool:
@@ -78,10 +80,10 @@ def load_cases(path: Path = DEFAULT_CASES) -> dict[str, Case]:
         for key in ("what", "command", "gpu_s", "output"):
             if key not in c:
                 raise CampaignError(f"{path}: case {name}: missing {key}")
-        extra = set(c) - {"what", "command", "gpu_s", "output", "resume", "legs"}
+        extra = set(c) - {"what", "command", "gpu_s", "output", "resume", "legs", "exit_ok"}
         if extra:
             raise CampaignError(f"{path}: case {name}: unknown keys {sorted(extra)}")
-        case = Case(name=name, **c)
+        case = Case(name=name, **{k: tuple(v) if k == "exit_ok" else v for k, v in c.items()})
         if case.resume is not None and ("{checkpoint}" not in case.command or not case.writes_output):
             raise CampaignError(f"{path}: case {name}: a case with resume needs {{checkpoint}} and {{output}}")
         if not isinstance(case.gpu_s, (int, float)) or case.gpu_s <= 0:
@@ -114,11 +116,12 @@ def argv_of(command: str, **values: str) -> list[str]:
 
 def _complete(case: Case, partial: Path, rc: int) -> bool:
     """Whether the case's work in .partial is a finished result: a non-empty file (a failed check in it is a
-    result too), a folder from a command that succeeded, a legged run's whole run."""
+    result too), a folder from a command that ended with one of the case's exit_ok statuses, a legged run's
+    whole run."""
     if not partial.exists():
         return False
     if partial.is_dir():
-        return rc == 0
+        return rc in case.exit_ok
     if partial.stat().st_size == 0:
         return False
     if case.resume is None:

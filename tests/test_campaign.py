@@ -127,3 +127,24 @@ def test_a_bad_case_file_is_refused(tmp_path):
     plan = _write_cases(tmp_path / "plan.toml", '[plan]\norder = ["x"]\n')
     with pytest.raises(campaign.CampaignError, match="only \\[cases.NAME\\]"):
         campaign.load_cases(plan)
+
+
+def test_an_output_folder_is_recorded_only_after_an_accepted_exit(tmp_path):
+    make = "python -c \\\"import os, sys; os.makedirs('{output}'); sys.exit(3)\\\""
+    cases = _write_cases(tmp_path / "cases.toml", f"""
+[cases.blowup]
+what = "a run the guard stops (exit 3): its folder is the result"
+command = "{make}"
+gpu_s = 1
+output = "blowup"
+exit_ok = [0, 3]
+
+[cases.crash]
+what = "a run that fails (exit 3 not accepted)"
+command = "{make}"
+gpu_s = 1
+output = "crash"
+""")
+    out = tmp_path / "out"
+    assert campaign.main(["--cases", str(cases), "--out", str(out), "*"]) == 1
+    assert (out / "blowup").is_dir() and not (out / "crash").exists()
