@@ -18,6 +18,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.outputs import stage_callback
+from warp_rsph.scripts import example_device, run_example
 
 
 def main():
@@ -31,13 +32,12 @@ def main():
                    help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
     overrides = dict(wr.parse_override(s) for s in args.set)
     overrides["output.fields_every"] = None
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
     scene = wr.load_scene("falling-sphere").replace(**overrides)
-    with wp.ScopedDevice(args.device):
+    with wp.ScopedDevice(example_device(args.device)):
         sim = wr.Simulation(scene)
         sim.run(callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
     h = sim.history_arrays()
@@ -73,4 +73,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

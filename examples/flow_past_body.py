@@ -29,6 +29,7 @@ import warp as wp
 import warp_rsph as wr
 from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_fields, surface_rms
 from warp_rsph.outputs import WallClock, stage_callback
+from warp_rsph.scripts import example_device, run_example
 
 
 def summarise(sim: wr.Simulation, average_from: float) -> dict:
@@ -103,11 +104,10 @@ def main():
     args = p.parse_args()
     if args.restart is not None and (args.scene is not None or args.set):
         p.error("--restart continues the checkpoint's scene: drop --scene and --set (only --t-end may change)")
-    wp.config.log_level = wp.LOG_WARNING
     overrides = dict(wr.parse_override(s) for s in args.set)
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
-    with wp.ScopedDevice(args.device):
+    with wp.ScopedDevice(example_device(args.device)):
         if args.restart is not None:
             from warp_rsph.io.checkpoint import restore_simulation
 
@@ -128,9 +128,14 @@ def main():
         print(f"stopped by --max-wall at t = {sim.time:.3f} of {scene.time.t_end:g}")
         avg = avg if avg < sim.time else 0.5 * sim.time
     res = summarise(sim, avg)
+    if scene.boundaries.x == "inflow-outflow" and avg < scene.boundaries.ramp_time:
+        print(f"note: the averages start at t = {avg:g}, inside the inflow's ramp (boundaries.ramp_time = "
+              f"{scene.boundaries.ramp_time:g}); choose --average-from or a longer --t-end")  # fmt: skip
     print(json.dumps({k: v for k, v in res.items() if k not in ("history", "surface")}))
+    no_st = " (the lift does not oscillate in the averaging window: too short a run, or a steady wake)" if (
+        not math.isfinite(res["strouhal"])) else ""  # fmt: skip
     print(f"{res['scene']} Re={res['reynolds']:g} h/d={res['h_over_d']:.4f}: Cd = {res['cd_mean']:.4f} "
-          f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}; "
+          f"(std {res['cd_std']:.3f}), Cl amplitude {res['cl_amplitude']:.4f}, St = {res['strouhal']:.4f}{no_st}; "
           f"{res['particles']:,} particles, {res['steps']} steps, "
           f"{res['wall_s']:.1f} s on {res['device']}")  # fmt: skip
     if res.get("spectral_peaks"):  # a wake with several frequencies: the dominant one may not be the shedding
@@ -144,4 +149,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

@@ -17,6 +17,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.outputs import stage_callback
+from warp_rsph.scripts import example_device, run_example
 
 
 def startup_velocity(y: np.ndarray, t: float, G: float, nu: float, H: float = 1.0) -> np.ndarray:
@@ -39,11 +40,10 @@ def main():
                    help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
     base = wr.load_scene("poiseuille")
     overrides = dict(wr.parse_override(s) for s in args.set)
     rows = []
-    with wp.ScopedDevice(args.device):
+    with wp.ScopedDevice(example_device(args.device)):
         for n in args.cells:
             scene = base.replace(**{**overrides, "domain.cells": [n, n], "time.t_end": args.t_end})
             sim = wr.Simulation(scene)
@@ -66,4 +66,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

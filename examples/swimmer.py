@@ -22,6 +22,7 @@ import warp as wp
 import warp_rsph as wr
 from warp_rsph.diagnostics import swimmer_summary
 from warp_rsph.outputs import WallClock, stage_callback
+from warp_rsph.scripts import example_device, run_example
 
 
 def summarise(sim: wr.Simulation, cycles: float) -> dict:
@@ -63,14 +64,13 @@ def main():
                    help="steps between USD frames (with --stage-path; frames fall on the diagnostics records)")
     p.add_argument("--headless", action="store_true", help="accepted for Warp's example convention; opens nothing")
     args = p.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
     scene = wr.load_scene(args.scene)
     overrides = dict(wr.parse_override(s) for s in args.set)
     if args.t_end is not None:
         overrides["time.t_end"] = args.t_end
     if overrides:
         scene = scene.replace(**overrides)
-    with wp.ScopedDevice(args.device):
+    with wp.ScopedDevice(example_device(args.device)):
         sim = wr.Simulation(scene)
         sim.run(outputs=WallClock(args.max_wall) if args.max_wall else None,
                 callback=stage_callback(sim, args.stage_path, every=args.frame_every) if args.stage_path else None)
@@ -89,4 +89,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

@@ -21,6 +21,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.outputs import stage_callback
+from warp_rsph.scripts import example_device, run_example
 
 
 def run(args) -> list[dict]:
@@ -76,8 +77,7 @@ def main():
     p.add_argument("--frame-every", type=int, default=10, help="steps between USD frames and diagnostics records")
     p.add_argument("--headless", action="store_true")
     args = p.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
-    with wp.ScopedDevice(args.device):
+    with wp.ScopedDevice(example_device(args.device)):
         device = wp.get_device()
         rows = run(args)
     print(f"\n{args.dim}D Taylor-Green, Re = {args.reynolds:g}, Mach = {args.mach:g}, {args.integrator}, "
@@ -95,4 +95,4 @@ def main():
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

@@ -17,10 +17,10 @@ import json
 import math
 
 import numpy as np
-import warp as wp
 
 import warp_rsph as wr
 from warp_rsph.diagnostics import richardson_extrapolate, richardson_order, surface_fields, surface_rms
+from warp_rsph.scripts import example_device, run_example
 
 
 def steady_array(cells: int, device, *, diameter: float = 0.25, force: float = 20.0, t_end: float = 0.5):
@@ -43,16 +43,17 @@ def main():
     p.add_argument("--device", default="cpu")
     p.add_argument("--cells", type=int, nargs=3, default=[32, 48, 72])
     p.add_argument("--offsets", type=float, nargs="+", default=[0.0, 0.25, 0.5], help="in units of d")
+    p.add_argument("--t-end", type=float, default=0.5, help="end time of each run (steady by about 0.5)")
     p.add_argument("--json", default=None)
     args = p.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
+    device = example_device(args.device)
     ratio = args.cells[1] / args.cells[0]
     if not math.isclose(args.cells[2] / args.cells[1], ratio):
         raise SystemExit("--cells must have a constant ratio")
     d = 0.25
     rows = []
     for n in args.cells:
-        sim = steady_array(n, args.device, diameter=d)
+        sim = steady_array(n, device, diameter=d, t_end=args.t_end)
         hist = sim.history_arrays()
         u = sim.velocities()[:, 0].mean()
         row = {"cells": n, "h_over_d": 1.0 / n / d, "steps": sim.step_count, "wall_s": sim.wall_time,
@@ -63,7 +64,8 @@ def main():
             row[f"rms_vorticity_{off:g}d"] = surface_rms(surf["vorticity"] / u)  # in units of U / l
         rows.append(row)
         print(json.dumps(row), flush=True)
-    print(f"\nStokes array (d = l/4), device {args.device}, float64; vorticity RMS over the surface in U/l")
+    print(f"\nStokes array (d = l/4), t = {args.t_end:g}, device {device.alias}, float64; vorticity RMS over the "
+          "surface in U/l")
     print("| quantity | " + " | ".join(f"{n}^2 (d = {n * d:g} h)" for n in args.cells) + " | order | extrapolated |")
     print("|---|" + "---|" * (len(args.cells) + 2))
     keys = ["drag_over_mu_u"] + [f"rms_vorticity_{off:g}d" for off in args.offsets]
@@ -74,10 +76,10 @@ def main():
         print(f"| {k} | " + " | ".join(f"{v:.5g}" for v in q) + f" | {order:.2f} | {ext:.5g} |")
     if args.json:
         with open(args.json, "a") as f:
-            f.write(json.dumps({"device": args.device, "rows": rows}) + "\n")
+            f.write(json.dumps({"device": device.alias, "t_end": args.t_end, "rows": rows}) + "\n")
     if not np.all([math.isfinite(r["drag_over_mu_u"]) for r in rows]):
         raise SystemExit(1)
 
 
 if __name__ == "__main__":
-    main()
+    run_example(main)

@@ -1,0 +1,135 @@
+"""Every script in examples/ at a tiny size on the CPU, checked on what it prints or writes; bad input to any of
+them is one line and exit status 2."""
+
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLES = ROOT / "examples"
+
+
+def run_script(script: str, *args: str, cwd: Path, check: bool = True) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, str(EXAMPLES / script), *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)  # fmt: skip
+    if check:
+        assert proc.returncode == 0, f"{script} {' '.join(args)} exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+    return proc
+
+
+def table_rows(stdout: str) -> list[list[str]]:
+    """The rows of the markdown table a script prints last, header and rule left out."""
+    lines = [line for line in stdout.splitlines() if line.startswith("|")]
+    return [[c.strip() for c in line.strip("|").split("|")] for line in lines[2:]]
+
+
+def test_every_example_has_a_smoke_test():
+    tested = set(re.findall(r'"(\w+\.py)"', Path(__file__).read_text(encoding="utf-8")))
+    assert {p.name for p in EXAMPLES.glob("*.py")} <= tested
+
+
+def test_taylor_green(tmp_path):
+    proc = run_script("taylor_green.py", "--device", "cpu", "--cells", "16", "32", "--t-end", "0.02", cwd=tmp_path)
+    rows = table_rows(proc.stdout)
+    assert [r[0] for r in rows] == ["16^2", "32^2"]
+    errors = [float(r[3]) for r in rows]
+    assert 0.0 < errors[1] < errors[0] < 2e-3
+    assert 1.3 < float(rows[1][4]) < 3.0  # second order, pre-asymptotic at 16^2
+    assert all(float(r[6]) < 1e-12 for r in rows)  # m4p remeshing conserves mass to rounding
+
+
+def test_poiseuille(tmp_path):
+    proc = run_script("poiseuille.py", "--device", "cpu", "--cells", "8", "16", "--t-end", "0.5", cwd=tmp_path)
+    rows = table_rows(proc.stdout)
+    assert [r[0] for r in rows] == ["8^2", "16^2"]
+    errors = [float(r[2]) for r in rows]
+    assert 0.0 < errors[1] < errors[0] < 5e-3  # against the start-up series, relative to the centre-line velocity
+    assert float(rows[1][3]) > 1.0
+
+
+def test_flow_past_body(tmp_path):
+    """A coarse cylinder started by a fast ramp: the drag pushes downstream, the lift is nil by symmetry, the pressure
+    is highest at the front stagnation point and lowest near the shoulders."""
+    summary = tmp_path / "summary.jsonl"
+    proc = run_script("flow_past_body.py", "--device", "cpu", "--set", "domain.cells=[48,24]",
+                      "--set", "domain.length=[12.0,6.0]", "--set", "bodies.0.center=[3.0,3.0]",
+                      "--set", "boundaries.sponge_length=2.0", "--set", "boundaries.ramp_time=0.5",
+                      "--set", "fluid.mach=0.2", "--set", "time.dt=none", "--t-end", "3", "--average-from", "2",
+                      "--json", str(summary), cwd=tmp_path)  # fmt: skip
+    res = json.loads(summary.read_text().splitlines()[-1])
+    printed = re.search(r"Cd = ([-\d.]+)", proc.stdout)
+    assert printed and abs(float(printed.group(1)) - res["cd_mean"]) < 1e-4
+    assert 0.5 < res["cd_mean"] < 20.0
+    assert res["cl_amplitude"] < 0.05 * res["cd_mean"]
+    assert math.isnan(res["strouhal"]) and "does not oscillate" in proc.stdout  # a short run says why St is nan
+    angle, cp = np.array(res["surface"]["angle_deg"]), np.array(res["surface"]["cp"])
+    assert abs(angle[np.argmax(cp)] - 180.0) < 30.0 and 0.5 < cp.max() < 3.0
+    assert 50.0 < min(angle[np.argmin(cp)], 360.0 - angle[np.argmin(cp)]) < 130.0
+
+
+def test_falling_sphere(tmp_path):
+    """Released from rest, the sphere first accelerates as (rho_s - rho_f) g / (rho_s + C rho_f), C the added mass
+    coefficient, 1/2 for a sphere in an unbounded fluid: below that without the added mass, above half of it."""
+    summary = tmp_path / "summary.jsonl"
+    t_end = 0.03
+    proc = run_script("falling_sphere.py", "--device", "cpu", "--set", "domain.cells=[18,36,18]",
+                      "--set", "domain.length=[3.0,6.0,3.0]", "--set", "bodies.0.center=[1.5,4.0,1.5]",
+                      "--t-end", str(t_end), "--json", str(summary), cwd=tmp_path)  # fmt: skip
+    res = json.loads(summary.read_text().splitlines()[-1])
+    rho_s, g = 1.041, 20.0
+    without_added_mass = (rho_s - 1.0) * g / rho_s * t_end
+    with_added_mass = (rho_s - 1.0) * g / (rho_s + 0.5) * t_end
+    assert 0.5 * with_added_mass < res["velocity_end"] < without_added_mass
+    assert f"U(t = {t_end:g}) = {res['velocity_end']:.4f}" in proc.stdout
+    assert res["max_lateral_velocity"] < 1e-3 * res["velocity_end"] and abs(res["mass_drift"]) < 1e-6
+
+
+def test_swimmer(tmp_path):
+    summary = tmp_path / "summary.jsonl"
+    proc = run_script("swimmer.py", "--scene", "swimmer-2d", "--device", "cpu", "--set", "domain.cells=[128,64]",
+                      "--set", "domain.length=[2.0,1.0]", "--set", "bodies.0.center=[1.0,0.5]", "--t-end", "0.05",
+                      "--json", str(summary), cwd=tmp_path)  # fmt: skip
+    res = json.loads(summary.read_text().splitlines()[-1])
+    assert res["nonfinite"] == 0 and abs(res["mass_drift"]) < 1e-3
+    assert 0.0 < res["tail_beat_amplitude"] < 0.2  # the paper's is 0.16 L once swimming
+    assert abs(res["forward_velocity"]) < 0.5 and math.isfinite(res["slip"])
+    assert f"U = {res['forward_velocity']:.4f}" in proc.stdout
+
+
+def test_wall_vorticity(tmp_path):
+    summary = tmp_path / "summary.jsonl"
+    proc = run_script("wall_vorticity.py", "--device", "cpu", "--cells", "16", "24", "36", "--t-end", "0.05",
+                      "--json", str(summary), cwd=tmp_path)  # fmt: skip
+    rows = json.loads(summary.read_text().splitlines()[-1])["rows"]
+    drag = [r["drag_over_mu_u"] for r in rows]
+    # Hasimoto's steady drag of this array is F / (mu U) = 15.4; the flow starting from rest is near it, converging
+    assert all(10.0 < f < 30.0 for f in drag) and abs(drag[2] - drag[1]) < abs(drag[1] - drag[0])
+    table = {r[0]: r[1:] for r in table_rows(proc.stdout)}
+    assert [float(v) for v in table["drag_over_mu_u"][:3]] == pytest.approx(drag, rel=1e-4)
+    assert all(r["rms_vorticity_0d"] > 0.0 for r in rows)
+
+
+ALL = ["taylor_green.py", "poiseuille.py", "flow_past_body.py", "falling_sphere.py", "swimmer.py",
+       "wall_vorticity.py"]  # fmt: skip
+
+
+@pytest.mark.parametrize("script", ALL)
+def test_a_bad_device_is_one_line(script, tmp_path):
+    proc = run_script(script, "--device", "cuda:97", cwd=tmp_path, check=False)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.splitlines() == [f"{script}: error: --device cuda:97: no such device on this machine "
+                                        f"(it has: {proc.stderr.split('(it has: ')[1].strip()}"]  # fmt: skip
+
+
+@pytest.mark.parametrize("script", ["flow_past_body.py", "swimmer.py"])
+def test_a_bad_scene_name_is_one_line(script, tmp_path):
+    proc = run_script(script, "--scene", "no-such-scene", "--device", "cpu", cwd=tmp_path, check=False)
+    assert proc.returncode == 2
+    lines = proc.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"{script}: error: scene 'no-such-scene' is neither a file")
