@@ -5,8 +5,8 @@ import h5py
 import pytest
 
 import warp_rsph as wr
-from warp_rsph.distributed import gather_rule
 from warp_rsph.io.checkpoint import restore_simulation, save_checkpoint
+from warp_rsph.outputs import gather_rule
 
 RIGID = {"state", "xb", "ub", "center", "pos", "body_u", "body_w", "interior_dp", "phi", "inside"}
 SWIMMER = {"state", "base", "acc", "xb", "ub", "center", "body_u", "mid_x", "mid_u", "interior_dp", "phi", "inside"}

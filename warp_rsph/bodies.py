@@ -5,6 +5,7 @@ coordinates are the fluid domain's, and the lattice origin (image layers before 
 """
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -12,9 +13,12 @@ import warp as wp
 
 from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_WALL, levelset_kernels
-from .kernels.smoothing import QUARTIC_SUPPORT
-from .scene import Body, Scene
+from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
+from .rigid import BodyMotion
+from .scene import Body, Scene, SceneError, StabilityWarning
 from .state import carried
+from .swimmer import SwimmerShape, SwimmerTable
+from .swimmer_motion import SwimmerMotion
 
 
 @dataclass
@@ -144,8 +148,6 @@ class ImmersedBodies:
         self.halo = solver.halo
         if scene.bodies[0].kind == "swimmer":  # the only body (scene validation)
             if self.halo is not None:
-                from .scene import SceneError
-
                 raise SceneError("bodies: a swimmer runs on one rank only (its boundary points move between slabs)")
             pts = self._swimmer_points(scene)
         else:
@@ -212,12 +214,8 @@ class ImmersedBodies:
         self.motion = None
         self.motion_name = "swimmer" if self.swimmer_table is not None else "motion"  # in the carried names
         if self.swimmer_table is not None:
-            from .swimmer_motion import SwimmerMotion
-
             self.motion = self.swimmer = SwimmerMotion(scene, self, self.swimmer_table)
         elif self.moving:
-            from .rigid import BodyMotion
-
             self.motion = BodyMotion(scene, self)
         # numerics.ib_normalise: the forcing uses dV_b / (A 1)_b (kernels/ib.py, ib_normalise_kernels);
         # fixed bodies compute it once, moving ones at every stage from the points' current positions
@@ -228,8 +226,6 @@ class ImmersedBodies:
             self._check_forcing_gain(scene)
         if self.normalise:
             if self.halo is not None:
-                from .scene import SceneError
-
                 raise SceneError("numerics.ib_normalise runs on one rank only (its row sums span the slabs)")
             self.dvb_forcing = wp.clone(self.dvb)
             self.row_sum = wp.zeros(pts.count, dtype=dtype, device=device)
@@ -239,8 +235,6 @@ class ImmersedBodies:
 
     def _swimmer_points(self, scene: Scene) -> BoundaryPoints:
         """Boundary points of a swimmer at t = 0 (scene coordinates) from its deformation table."""
-        from .swimmer import SwimmerShape, SwimmerTable
-
         b = scene.bodies[0]
         dim = scene.domain.dim
         table = SwimmerTable(SwimmerShape(length=b.length, period=b.period), dim, scene.domain.h)
@@ -253,16 +247,11 @@ class ImmersedBodies:
     def _check_forcing_gain(self, scene: Scene) -> None:
         """Warn (StabilityWarning) where the forcing passes amplify the slip: lambda_max of interpolation o
         spreading at or above FORCING_GAIN_LIMIT at the points' first positions (a host power iteration)."""
-        from .kernels.smoothing import IB_DELTA_NUMPY
-        from .scene import StabilityWarning
-
         lat = self.solver.state.lattice
         gain = forcing_gain(self.xb.numpy().astype(np.float64), self.dvb.numpy().astype(np.float64), lat.h,
                             lat.cells, IB_DELTA_NUMPY[self.delta])["plain"]  # fmt: skip
         self.forcing_gain = gain
         if gain >= FORCING_GAIN_LIMIT:
-            import warnings
-
             warnings.warn(f"bodies: the direct forcing's passes amplify the slip at the boundary points "
                           f"(largest eigenvalue of interpolation o spreading {gain:.3g} >= {FORCING_GAIN_LIMIT}: "
                           f"points of opposite faces share lattice nodes, a body thinner than ~2 h); set "
@@ -391,8 +380,6 @@ def interpolate_at(state, x: np.ndarray, values: np.ndarray | None = None, *, de
     """Host interpolation, volume-weighted as the IB's, of particle ``values`` (default: the velocity) at
     lattice-relative points x (tests, diagnostics), with the IB's delta function ``delta`` ("m4p" or "peskin4").
     ``values`` has shape (count,) or (count, k)."""
-    from .kernels.smoothing import IB_DELTA_NUMPY
-
     delta_1d = IB_DELTA_NUMPY[delta]
 
     lat = state.lattice
@@ -420,8 +407,6 @@ def interpolate_at(state, x: np.ndarray, values: np.ndarray | None = None, *, de
 def host_row_sums(sim) -> np.ndarray:
     """Host reference (tests) of the row sums that numerics.ib_normalise uses, (A 1)_b = sum_p v_p W_bp g_p / V_b
     with g_p = sum_c dV_c W_cp / V_c, for particles on their nodes (a remeshed state)."""
-    from .kernels.smoothing import IB_DELTA_NUMPY
-
     ib, lat = sim.solver.bodies, sim.state.lattice
     xb, dvb = ib.xb.numpy().astype(np.float64), ib.dvb.numpy().astype(np.float64)
     apply, vol = _forcing_operator(xb, lat.h, lat.cells, IB_DELTA_NUMPY[ib.delta])

@@ -91,7 +91,7 @@ def _run(args: argparse.Namespace) -> int:
 
 def _run_ranks(args: argparse.Namespace, comm) -> int:
     from .guard import BlowUpError
-    from .outputs import Outputs, StopOnInterrupt
+    from .outputs import GatheredOutputs, Outputs, StopOnInterrupt
     from .simulation import Simulation, taylor_green_error
 
     root = comm is None or comm.Get_rank() == 0
@@ -155,8 +155,6 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         with StopOnInterrupt(lambda msg: print(msg, file=sys.stderr)) as interrupt:
             # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
             if comm is not None:  # rank 0 writes one set of files from the gathered state
-                from .distributed import GatheredOutputs
-
                 outputs = GatheredOutputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
             else:
                 outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)

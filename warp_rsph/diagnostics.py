@@ -1,4 +1,5 @@
-"""Post-processing diagnostics of bodies: surface pressure coefficient, wall vorticity, Strouhal number.
+"""Post-processing diagnostics: the vorticity, and of bodies the surface pressure coefficient, wall vorticity and
+Strouhal number.
 
 Surface quantities are interpolated at the boundary points with the IB's own volume-weighted M4' weights,
 so they are the values the forcing sees: the pressure coefficient C_p = (p - p_inf) / (rho0 U^2 / 2) with
@@ -6,6 +7,23 @@ p - p_inf = c0^2 (rho - rho0), and the vorticity from the corrected SPH velocity
 """
 
 import numpy as np
+
+from .bodies import interpolate_at
+
+
+def vorticity(sim) -> np.ndarray:
+    """Vorticity of the current state [1/time] from the solver's corrected SPH gradient of each velocity component.
+
+    2D: omega_z = dv/dx - du/dy, shape (N,); 3D: curl u, shape (N, 3). One ``eval_operators`` launch per
+    velocity component (``Solver.apply_operators``).
+    """
+    u = sim.state.u.numpy()
+    dim = u.shape[1]
+    grads = [sim.solver.apply_operators(u[:, c], u)[0].astype(np.float64) for c in range(dim)]  # grads[c][:, a]
+    if dim == 2:
+        return grads[1][:, 0] - grads[0][:, 1]
+    return np.stack([grads[2][:, 1] - grads[1][:, 2], grads[0][:, 2] - grads[2][:, 0],
+                     grads[1][:, 0] - grads[0][:, 1]], axis=1)  # fmt: skip
 
 
 def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
@@ -17,9 +35,6 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
     wall value that changes with h. A sampled value reads the field 2 h around the point, and an SPH field such
     as the vorticity reads the particles 2.5 h around each node (the quartic kernel), so from an offset of
     about 4.5 h on it reads only fluid (docs/validation.md, Richardson)."""
-    from .bodies import interpolate_at
-    from .outputs import vorticity
-
     bodies = sim.solver.bodies
     if bodies is None:
         raise ValueError("surface_fields needs a scene with bodies")

@@ -16,8 +16,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .guard import BlowUpError
-from .scene import scene_from_dict
+from .scene import Body, load_scene, scene_from_dict
 from .simulation import Simulation, taylor_green_error
+from .swimmer import SwimmerShape, SwimmerTable
 
 EPS = {"float32": 2.0**-24, "float64": 2.0**-53}  # unit roundoff
 
@@ -333,8 +334,6 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
     2 U_b (potential flow reaches U_b, the boundary layer adds at most the body's velocity jump); the force is
     finite at every step.
     """
-    from .scene import Body
-
     if motion is None:
         motion = "prescribed" if "motion" in Body.model_fields else "fixed"
     res = CaseResult("translating body", dict(cells=cells, body_speed=body_speed, mach=mach, t_end=t_end,
@@ -459,9 +458,6 @@ def fast_swimmer(*, period: float = 0.5, cells: tuple[int, int] = (128, 64), t_e
     the paper's period); the fastest fluid particle under 3 times the fastest point of the body's deformation (the
     fluid is driven by the body; the deformation's peak speed is taken from the swimmer's own table); the swimmer's
     speed under the same bound; the density within rho0 (1 +- 2 V_max / c0)."""
-    from .scene import load_scene
-    from .swimmer import SwimmerShape, SwimmerTable
-
     res = CaseResult("fast swimmer", dict(period=period, cells=list(cells), t_end=t_end))
     scene = load_scene("swimmer-2d").replace(**{
         "domain.cells": list(cells), "domain.length": [2.0, 1.0], "bodies.0.center": [1.0, 0.5],
@@ -500,9 +496,6 @@ def thin_swimmer_3d(*, cells: tuple[int, int, int] = (264, 176, 176), t_end: flo
 
     Checks: finite; mass drift under 1e-4 (measured -4.9e-6 to t = 2.12 with the normalisation); the fastest fluid
     particle under 3 times the fastest point of the body's deformation."""
-    from .scene import load_scene
-    from .swimmer import SwimmerShape, SwimmerTable
-
     res = CaseResult("thin 3D swimmer", dict(cells=list(cells), t_end=t_end, normalise=normalise))
     scene = load_scene("swimmer-3d").replace(**{
         "domain.cells": list(cells), "numerics.ib_normalise": normalise, "output.diagnostics_every": 10,

@@ -6,6 +6,8 @@
     OUT/stage.usda         USD stage (+ OUT/stage_clips/), every usd_every steps (layout: warp_rsph/io/usd.py)
     OUT/checkpoints/       step_<n>.h5 and the pointer ``latest``, every checkpoint_every steps and at the end
 
+A run over several ranks writes the same files from rank 0 (``GatheredOutputs``).
+
     sim = Simulation(scene)
     outputs = Outputs(sim, "out")
     sim.run(outputs=outputs)       # outputs(sim, final) at every cadence boundary
@@ -21,29 +23,22 @@ import os
 import signal
 import sys
 import time as _time
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import warp as wp
 
-from .scene import SceneError
+from .bodies import body_mesh
+from .diagnostics import surface_fields, vorticity
+from .io.checkpoint import CheckpointSeries
+from .io.hdf5 import FieldsWriter, write_diagnostics
+from .io.usd import UsdWriter, colormap
+from .scene import SceneError, StabilityWarning, UnsafeSceneWarning
+from .simulation import Simulation
 
 OUTPUT_NAMES = ("diagnostics.h5", "fields.h5", "fields.xdmf", "stage.usda", "stage_clips", "checkpoints", "plots")
-
-
-def vorticity(sim) -> np.ndarray:
-    """Vorticity of the current state [1/time] from the solver's corrected SPH gradient of each velocity component.
-
-    2D: omega_z = dv/dx - du/dy, shape (N,); 3D: curl u, shape (N, 3). One ``eval_operators`` launch per
-    velocity component (``Solver.apply_operators``).
-    """
-    u = sim.state.u.numpy()
-    dim = u.shape[1]
-    grads = [sim.solver.apply_operators(u[:, c], u)[0].astype(np.float64) for c in range(dim)]  # grads[c][:, a]
-    if dim == 2:
-        return grads[1][:, 0] - grads[0][:, 1]
-    return np.stack([grads[2][:, 1] - grads[1][:, 2], grads[0][:, 2] - grads[2][:, 0],
-                     grads[1][:, 0] - grads[0][:, 1]], axis=1)  # fmt: skip
 
 
 def level_set(sim) -> np.ndarray | None:
@@ -62,8 +57,6 @@ def _pad3(a: np.ndarray) -> np.ndarray:
 
 def field_arrays(sim, omega: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The fields of one HDF5 frame (see warp_rsph/io/hdf5.py), in the run's precision."""
-    import warp as wp
-
     np_dtype = wp.dtype_to_numpy(sim.dtype)
     s = sim.state
     rho0 = sim.scene.fluid.density
@@ -99,8 +92,6 @@ def write_bodies_usd(sim, usd) -> None:
     (prescribed or free): its mesh once in the body frame and its pose (position, quaternion) every frame. The
     swimmer: its boundary points every frame as a deforming mesh (2D: the outline polygon; 3D: the surface rings
     stitched into triangles)."""
-    from .bodies import body_mesh
-
     bodies = sim.solver.bodies
     motion = bodies.motion if bodies is not None else None
     rigid = motion.state_numpy() if motion is not None and hasattr(motion, "rigid") else None
@@ -213,9 +204,6 @@ class Outputs:
 
     def __init__(self, sim, out: str | os.PathLike, *, restart_step: int | None = None, progress: bool = False,
                  interrupt: "StopOnInterrupt | None" = None):  # fmt: skip
-        from .io.checkpoint import CheckpointSeries
-        from .io.hdf5 import FieldsWriter
-
         self.sim = sim
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
@@ -243,8 +231,6 @@ class Outputs:
             self.fields = FieldsWriter(self.out / "fields.h5", attrs=self.attrs, truncate_after=restart_step)
         self.usd = None
         if o.usd_every:
-            from .io.usd import UsdWriter
-
             scale = 1.0 / (sim.dt * o.usd_every)
             truncate = None if restart_step is None else restart_step / o.usd_every + 1e-6
             self.usd = UsdWriter(self.out / "stage.usda", time_scale=scale, truncate_after=truncate)
@@ -297,16 +283,12 @@ class Outputs:
         return self._omega
 
     def write_fields(self, sim) -> None:
-        from .io.hdf5 import write_diagnostics
-
         self.fields.write_frame(sim.step_count, sim.time, field_arrays(sim, self._vorticity(sim)),
                                 sim.history_arrays())  # fmt: skip
         write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
         self._last["fields"] = sim.step_count
 
     def write_usd(self, sim) -> None:
-        from .io.usd import colormap
-
         o = self.cfg
         idx = self.usd_selection
         x = sim.state.positions()[idx]
@@ -328,8 +310,6 @@ class Outputs:
         self._last["usd"] = sim.step_count
 
     def write_checkpoint(self, sim) -> Path:
-        from .io.hdf5 import write_diagnostics
-
         path = self.checkpoints.write(sim)
         write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs)
         if self.fields is not None:
@@ -340,8 +320,6 @@ class Outputs:
     # --- the end ------------------------------------------------------------------------------------------
     def finish(self, sim, *, checkpoint: bool = True) -> Path | None:
         """Write the last checkpoint (unless one is already there for this step) and the diagnostics."""
-        from .io.hdf5 import write_diagnostics
-
         t0 = _time.perf_counter()
         if self.progress is not None:
             self.progress.close()
@@ -353,8 +331,6 @@ class Outputs:
                 path = self.write_checkpoint(sim)
         surface = None
         if sim.solver.bodies is not None and np.all(np.isfinite(sim.state.u.numpy())):
-            from .diagnostics import surface_fields
-
             surface = surface_fields(sim)
         write_diagnostics(self.out / "diagnostics.h5", sim.history_arrays(), attrs=self.attrs, surface=surface)
         if self.fields is not None:
@@ -410,8 +386,6 @@ def stage_callback(sim, path, *, every: int, color: str = "speed", color_range: 
     the particles coloured by ``color`` ("speed" or "vorticity") and the bodies (:func:`write_bodies_usd`), at step 0,
     then whenever a diagnostics record falls on a multiple of ``every`` steps, and at the end. Returns the callback
     (already called once for step 0); its ``writer`` attribute is the :class:`~warp_rsph.io.usd.UsdWriter`."""
-    from .io.usd import UsdWriter, colormap
-
     if color not in ("speed", "vorticity"):
         raise ValueError(f"color must be 'speed' or 'vorticity', got {color!r}")
     if every < 1:
@@ -440,3 +414,122 @@ def stage_callback(sim, path, *, every: int, color: str = "speed", color_range: 
     write.writer = writer
     write(sim)
     return write
+
+
+def gather_rule(name: str) -> str:
+    """How the gather for the outputs brings a carried array (``Simulation.carried_arrays``) of the ranks into rank
+    0's one-rank view: "owned" (particle rows: each rank's own, in rank order), "points" (each boundary point's
+    value, summed over the ranks that hold it), "sum" (summed in rank order), "same" (identical on every rank) or
+    "placed" (rebuilt in the view from the body state). A carried array without a rule is an error, not a silent
+    gap in the outputs."""
+    if name.startswith("state/"):
+        return "owned"
+    if name == "solver/bodies.force_acc":
+        return "points"
+    if name == "solver/bodies.motion.interior_dp":
+        return "sum"
+    if name in ("solver/open_x.clock", "solver/bodies.motion.state"):
+        return "same"
+    if name.startswith("solver/bodies.motion."):
+        return "placed"
+    raise RuntimeError(f"the gather over ranks has no rule for the carried array {name!r}")
+
+
+class GatheredOutputs:
+    """Outputs of a partitioned run: rank 0 writes one HDF5 file set and one USD stage from the gathered state.
+
+    Rank 0 keeps a one-rank :class:`~warp_rsph.simulation.Simulation` of the whole lattice (never stepped) as the
+    ``view`` the writers read; before every write each rank sends its own rows (``Partition.gather_owned``) and rank
+    0 copies them, the time, the step and the history into the view (only when a field frame, USD frame or
+    checkpoint is due: rank 0 decides and broadcasts). Called by ``Simulation.run`` like
+    :class:`Outputs` (collectively: every rank calls it at the same steps). The view lives on the
+    CPU: rank 0 holds the whole lattice once more, and computes the vorticity of a field frame there.
+    """
+
+    def __init__(self, sim, out, **kwargs):
+        self.sim = sim
+        self.part = sim.partition
+        self.view = None
+        self.outputs = None
+        cadences = None
+        if self.part.rank == 0:
+            with warnings.catch_warnings():  # the rank's own Simulation has warned already
+                warnings.simplefilter("ignore", (StabilityWarning, UnsafeSceneWarning))
+                self.view = Simulation(sim.scene, device="cpu", precision=sim.precision, unsafe=sim.unsafe,
+                                       graph=False)  # fmt: skip
+        self.sync()
+        if self.part.rank == 0:
+            self.outputs = Outputs(self.view, out, **kwargs)
+            cadences = self.outputs.cadences
+        self.cadences = self.part.comm.bcast(cadences, root=0)
+
+    @property
+    def output_time(self) -> float:
+        return self.outputs.output_time if self.outputs is not None else 0.0
+
+    @property
+    def fields(self):
+        return self.outputs.fields if self.outputs is not None else None
+
+    @property
+    def usd(self):
+        return self.outputs.usd if self.outputs is not None else None
+
+    @property
+    def stop_requested(self) -> bool:
+        return bool(self.part.comm.bcast(self.outputs.stop_requested if self.outputs is not None else False, root=0))
+
+    def sync(self, state: bool = True) -> None:
+        """Gather the carried arrays (``Simulation.carried_arrays``: the state, the bodies' step force and motion, the
+        open-boundary clock) into rank 0's view, by ``gather_rule``; with ``state`` False only the time, step and
+        history (collective either way: every rank passes the same ``state``)."""
+        sim, view = self.sim, self.view
+        if state:
+            self._gather_carried()
+        if view is not None:
+            view.time, view.step_count, view.wall_time, view.history = sim.time, sim.step_count, sim.wall_time, \
+                sim.history  # fmt: skip
+
+    def _gather_carried(self) -> None:
+        view = self.view
+        targets = view.carried_arrays() if view is not None else {}
+        rules = {name: gather_rule(name) for name in self.sim.carried_arrays()}
+        for name, a in self.sim.carried_arrays().items():  # the same names in the same order on every rank
+            full = self._gathered(rules[name], a, targets.get(name))
+            if view is not None and full is not None:
+                targets[name].assign(full)
+        if view is not None and "placed" in rules.values():  # the geometry placed from the body state
+            view.solver.bodies.motion.place(update_positions=True)
+            view.solver.bodies.levelset()
+
+    def _gathered(self, rule: str, a: wp.array, target: wp.array | None) -> np.ndarray | None:
+        """The view's value of one carried array on rank 0 (None elsewhere, and for "placed"); collective."""
+        part = self.part
+        if rule == "owned":
+            return part.gather_owned(a)
+        if rule == "points":  # each point's force: its owner's (fixed), the sum of its owners' stages (moving)
+            parts = part.comm.gather((self.sim.solver.bodies.point_index, a.numpy()), root=0)
+            if target is None:
+                return None
+            full = np.zeros_like(target.numpy())
+            for idx, f in parts:
+                full[idx] += f
+            return full
+        if rule == "sum":
+            return part.sum_in_rank_order(a.numpy())
+        return a.numpy() if rule == "same" else None
+
+    def __call__(self, sim, final: bool = False) -> bool:
+        due = self.outputs.due(sim.step_count, final) if self.outputs is not None else None
+        self.sync(state=bool(self.part.comm.bcast(bool(due), root=0)))  # gather only for a write
+        stop = self.outputs(self.view, final) if self.outputs is not None else None
+        return bool(self.part.comm.bcast(stop, root=0))
+
+    def finish(self, sim, *, checkpoint: bool = True):
+        self.sync()
+        path = self.outputs.finish(self.view, checkpoint=checkpoint) if self.outputs is not None else None
+        return self.part.comm.bcast(path, root=0)
+
+    @property
+    def checkpoints(self):
+        return self.outputs.checkpoints if self.outputs is not None else None

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io.hdf5 import read_fields
+
 
 class PlotError(ValueError):
     """Nothing to plot; the message names what is missing."""
@@ -30,8 +32,6 @@ def _diagnostics(out: Path) -> tuple[dict, dict]:
 def vorticity_image(fields_path: str | Path) -> tuple[np.ndarray, tuple[float, float, float, float], float]:
     """(image (ny, nx) of omega_z, extent (x0, x1, y0, y1), time) of the last frame; 3D: the middle z plane."""
     import h5py
-
-    from .io.hdf5 import read_fields
 
     fields, frame = read_fields(fields_path)
     with h5py.File(fields_path, "r") as f:

@@ -15,7 +15,9 @@ from collections.abc import Callable
 import numpy as np
 import warp as wp
 
-from .guard import BlowUpError, Guard
+from .bodies import reference_area
+from .distributed import Partition
+from .guard import BlowUpError, Guard, locate_blow_up
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
 from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
 from .solver import Solver
@@ -128,8 +130,6 @@ class Simulation:
             self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
         self.partition = None
         if comm is not None:
-            from .distributed import Partition
-
             self.partition = Partition(scene, scene_lattice(scene), comm)
         with wp.ScopedDevice(self.device):
             local = self.partition.local if self.partition is not None else None
@@ -261,8 +261,6 @@ class Simulation:
                 if self.step_count % every == 0 or done == total:
                     self.record(tot)
                     if guard is None and self.history["nonfinite"][-1] > 0:
-                        from .guard import locate_blow_up
-
                         what, p, pos, where = locate_blow_up(self)
                         raise BlowUpError(step=self.step_count, time=self.time, quantity="non-finite",
                                           detail=f"non-finite {what} ({int(self.history['nonfinite'][-1])} values, "
@@ -332,8 +330,6 @@ class Simulation:
 
     def force_coefficients(self, forces: np.ndarray) -> np.ndarray:
         """C = 2 F / (rho0 U^2 A) per body and axis, with A the diameter (2D) or frontal area (3D)."""
-        from .bodies import reference_area
-
         fl = self.scene.fluid
         areas = np.array([reference_area(b, self.scene.domain.dim) for b in self.scene.bodies])
         return 2.0 * forces / (fl.density * fl.velocity**2 * areas[:, None])

@@ -17,11 +17,14 @@ from collections import Counter
 import numpy as np
 import warp as wp
 
+from .bodies import ImmersedBodies
+from .boundaries import OpenBoundaryX
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .kernels.sph import MomentumTerms, sph_kernels
+from .rigid import fluid_counterweight
 from .scene import Scene, SceneError
 from .state import ParticleState, carried
 
@@ -52,8 +55,7 @@ class Solver:
         self.mu = dtype(fluid.density * fluid.kinematic_viscosity if scene.effects.viscosity else 0.0)
         body_force = scene.effects.body_force
         if scene.effects.gravity is not None and any(bd.motion == "free" for bd in scene.bodies):
-            from .rigid import fluid_counterweight  # the fluid balances the free bodies' net weight (issue 4)
-
+            # the fluid balances the free bodies' net weight
             counter = fluid_counterweight(scene)
             if counter is not None:
                 body_force = [f + c for f, c in zip(body_force or [0.0] * dim, counter, strict=True)]
@@ -147,13 +149,9 @@ class Solver:
             self.lattice_offsets = wp.array(lattice_offsets(dim, support + 1e-9), dtype=wp.vec3i, device=device)
         self.bodies = None
         if scene.bodies:
-            from .bodies import ImmersedBodies
-
             self.bodies = ImmersedBodies(scene, self)
         self.open_x = None
         if scene.boundaries.x == "inflow-outflow":
-            from .boundaries import OpenBoundaryX
-
             self.open_x = OpenBoundaryX(scene, self)
         # the device clock (start of the step) of time-dependent effects; a one-element placeholder otherwise
         self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=device)

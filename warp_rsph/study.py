@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .scene import DEFAULT_CFL_ACOUSTIC, SceneError, load_scene
+from .simulation import Simulation, taylor_green_error
 
 CASES = ("taylor-green", "cylinder")
 
@@ -203,8 +204,6 @@ def _settings(sim) -> dict:
 
 def run_taylor_green(cfg: Config, device: str | None) -> dict:
     """One Taylor-Green run: its settings, steps, wall and CPU seconds, and the L1 error of |u| at t_end."""
-    from .simulation import Simulation, taylor_green_error
-
     scene = load_scene("taylor-green").replace(**cfg.overrides, **{"output.fields_every": None})
     sim = Simulation(scene, device=device)
     wall, cpu = _timed_run(sim, history=False)
@@ -230,8 +229,6 @@ def _flow_past_body():
 
 def run_cylinder(cfg: Config, device: str | None) -> dict:
     """One cylinder run: Cd (mean) and St over the last third, and their errors against the reference values."""
-    from .simulation import Simulation
-
     fpb = _flow_past_body()
     scene = load_scene("cylinder").replace(**cfg.overrides, **{"output.fields_every": None})
     sim = Simulation(scene, device=device)

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..scene import SceneError, scene_from_dict
+from ..simulation import Simulation
 from ..state import ParticleState
 
 FORMAT = "warp-rsph checkpoint"
@@ -212,9 +214,6 @@ def restore_simulation(checkpoint: str | os.PathLike | Checkpoint, *, device: st
     dt is refused unless ``unsafe``. A setting that needs solver arrays the checkpoint lacks (or drops some it has)
     is refused by :func:`apply_checkpoint`.
     """
-    from ..scene import SceneError, scene_from_dict
-    from ..simulation import Simulation
-
     def matches(key, prefixes):
         return any(key == k or (k.endswith(".") and key.startswith(k)) for k in prefixes)
 
