@@ -22,16 +22,21 @@ step with the RK weights b_s.
 """
 
 from functools import cache
+from types import SimpleNamespace
 
 import warp as wp
 
+from .arguments import pass_structs
 from .neighbours import lattice_funcs
+from .rigid import rigid_funcs
 from .smoothing import smoothing_funcs
+from .swimmer import swimmer_geometry_kernels
 
 
 @cache
-def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
-    """The boundary point's stencil base (the 5^d block of home nodes around it) and the tensor weight W_bp."""
+def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p") -> SimpleNamespace:
+    """The boundary point's stencil (the 5^d block of home nodes around it: the kernel's 4^d plus one layer for
+    the particles' displacement) and the tensor weight W_bp."""
     if delta not in ("m4p", "peskin4"):
         raise ValueError(f"IB delta function must be 'm4p' or 'peskin4', got {delta!r}")
     lf = lattice_funcs(dim, dtype)
@@ -47,6 +52,12 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
         return c
 
     @wp.func
+    def stencil_node(base: wp.vec3i, k: int, n: wp.vec3i):
+        """Node k of the block (x fastest) and the lattice index of its particle."""
+        cq = base + wp.vec3i(k % 5, (k // 5) % 5, k // 25)
+        return cq, lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+
+    @wp.func
     def weight(xb: vec, c: wp.vec3i, dq: vec, h: dtype, inv_h: dtype) -> dtype:
         """Tensor weight (M4' or Peskin's delta) between the boundary point and the particle of (unwrapped) node c."""
         r = xb - lf.node_position(c, h) - dq
@@ -55,7 +66,61 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
             w = w * delta_1d(r[a] * inv_h)
         return w
 
-    return stencil_base, weight
+    return SimpleNamespace(nodes=5**dim, stencil_base=stencil_base, stencil_node=stencil_node, weight=weight)
+
+
+def _kernel(fn):
+    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
+
+
+@cache
+def ib_structs(dim: int, dtype) -> SimpleNamespace:
+    """The argument structs of the IB passes (with kernels/arguments.py's Lattice, Particles and StageWork)."""
+    vec = wp.types.vector(dim, dtype)
+    vec3 = wp.types.vector(3, dtype)
+
+    @wp.struct
+    class BoundaryPoints:
+        """xb: positions X_b (lattice-relative) [length]; ub: desired velocities [length/time]; dvb: the surface
+        elements the forcing uses [length^dim]; strength: f_b dV_b / V_b of the last pass; force_acc: the body
+        force accumulator (RK-weighted); stage_acc: the unweighted force of the stage (free bodies; else empty)."""
+
+        xb: wp.array(dtype=vec)
+        ub: wp.array(dtype=vec)
+        dvb: wp.array(dtype=dtype)
+        strength: wp.array(dtype=vec)
+        force_acc: wp.array(dtype=vec)
+        stage_acc: wp.array(dtype=vec)
+
+    @wp.struct
+    class StageForcing:
+        """rho0: rest density; c: the stage's coefficient of the right-hand side (u* = base + c rhs) [time];
+        b_weight: the stage's RK weight b_s; dt: the step [time]."""
+
+        rho0: dtype
+        c: dtype
+        b_weight: dtype
+        dt: dtype
+
+    @wp.struct
+    class Enclosed:
+        """The bodies as the interior forcing sees them. inside: the body that holds particle p, or -1; body_u,
+        body_w, body_x: each body's velocity, angular velocity and centre (lattice-relative); interior_force: the
+        RK-weighted interior forcing per body; moving bodies also: interior_dp, the RK-weighted rate of change of
+        the enclosed momentum, and stage_sum (free bodies: interior force, torque, rate of change of the enclosed
+        momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline."""
+
+        inside: wp.array(dtype=int)
+        body_u: wp.array(dtype=vec)
+        body_w: wp.array(dtype=vec3)
+        body_x: wp.array(dtype=vec)
+        interior_force: wp.array(dtype=vec)
+        interior_dp: wp.array(dtype=vec)
+        stage_sum: wp.array2d(dtype=wp.vec3d)
+        mid_x: wp.array(dtype=vec)
+        mid_u: wp.array(dtype=vec)
+
+    return SimpleNamespace(BoundaryPoints=BoundaryPoints, StageForcing=StageForcing, Enclosed=Enclosed)
 
 
 @cache
@@ -70,59 +135,48 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
     has points of opposite faces sharing nodes, r_b up to 2.5 and lambda_max = 2.1-2.5 with M4': every pass
     amplifies the slip. Scaled by 1 / r_b (the row sums of the scaled operator are 1): lambda_max = 1.00 for the
     cylinder with either delta, 1.41 for the swimmer with M4'."""
-    lf = lattice_funcs(dim, dtype)
-    vec = lf.vec
-    nz = 5 if dim == 3 else 1
-    stencil_base, weight = ib_stencil_funcs(dim, dtype, delta)
+    args = pass_structs(dim, dtype)
+    Lattice, Particles, vec = args.Lattice, args.Particles, args.vec
+    sf = ib_stencil_funcs(dim, dtype, delta)
 
     @wp.func
-    def point_volume(x: vec, n: wp.vec3i, h: dtype, inv_h: dtype, d: wp.array(dtype=vec),
-                     eps_v: wp.array(dtype=dtype)) -> dtype:  # fmt: skip
-        base = stencil_base(x, inv_h)
+    def point_volume(x: vec, lat: Lattice, parts: Particles) -> dtype:
+        base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
-        for kz in range(nz):
-            for ky in range(5):
-                for kx in range(5):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    vol += weight(x, cq, d[q], h, inv_h) * (dtype(1.0) + eps_v[q])
+        for k in range(sf.nodes):
+            cq, q = sf.stencil_node(base, k, lat.n)
+            vol += sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
         return vol
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_unit_spread(n: wp.vec3i, h: dtype, inv_h: dtype, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype),
-                       d: wp.array(dtype=vec), eps_v: wp.array(dtype=dtype), g: wp.array(dtype=dtype)):  # fmt: skip
+    @_kernel
+    def ib_unit_spread(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype), parts: Particles,
+                       g: wp.array(dtype=dtype)):  # fmt: skip
         """g_p += dV_b W_bp / V_b: the spreading of a unit force at every point."""
         b = wp.tid()
         x = xb[b]
-        s = dvb[b] / (point_volume(x, n, h, inv_h, d, eps_v) * wp.pow(h, dtype(dim)))
-        base = stencil_base(x, inv_h)
-        for kz in range(nz):
-            for ky in range(5):
-                for kx in range(5):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    w = weight(x, cq, d[q], h, inv_h)
-                    if w != dtype(0.0):
-                        wp.atomic_add(g, q, w * s)
+        s = dvb[b] / (point_volume(x, lat, parts) * wp.pow(lat.h, dtype(dim)))
+        base = sf.stencil_base(x, lat.inv_h)
+        for k in range(sf.nodes):
+            cq, q = sf.stencil_node(base, k, lat.n)
+            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+            if w != dtype(0.0):
+                wp.atomic_add(g, q, w * s)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_unit_gather(n: wp.vec3i, h: dtype, inv_h: dtype, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype),
-                       d: wp.array(dtype=vec), eps_v: wp.array(dtype=dtype), g: wp.array(dtype=dtype),
-                       row_sum: wp.array(dtype=dtype), dvb_eff: wp.array(dtype=dtype)):  # fmt: skip
+    @_kernel
+    def ib_unit_gather(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype), parts: Particles,
+                       g: wp.array(dtype=dtype), row_sum: wp.array(dtype=dtype),
+                       dvb_eff: wp.array(dtype=dtype)):  # fmt: skip
         """r_b = sum_p v_p W_bp g_p / V_b and dV_b,eff = dV_b / max(r_b, 0.1)."""
         b = wp.tid()
         x = xb[b]
-        base = stencil_base(x, inv_h)
+        base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
         r = dtype(0.0)
-        for kz in range(nz):
-            for ky in range(5):
-                for kx in range(5):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    vw = weight(x, cq, d[q], h, inv_h) * (dtype(1.0) + eps_v[q])
-                    vol += vw
-                    r += vw * g[q]
+        for k in range(sf.nodes):
+            cq, q = sf.stencil_node(base, k, lat.n)
+            vw = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
+            vol += vw
+            r += vw * g[q]
         r = r / vol
         row_sum[b] = r
         dvb_eff[b] = dvb[b] / wp.max(r, dtype(0.1))
@@ -132,275 +186,162 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
 
 @cache
 def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving: bool = False,
-               couple: bool = False, delta: str = "m4p"):  # fmt: skip
+               couple: bool = False, swimmer: bool = False, delta: str = "m4p"):  # fmt: skip
     """ib_interpolate / ib_spread / ib_interior for one place in the RK scheme (cached).
 
-    ``moving``: the variants for bodies that move (warp_rsph/rigid.py): the interior forcing drives the enclosed
-    particles to u + w x r and also accumulates the rate of change of the enclosed momentum (``interior_dp``,
-    weighted like the force), and ib_interpolate / ib_interior take extra trailing arguments. ``couple`` (free
-    bodies): they also write the unweighted force of the stage (``stage_acc`` per boundary point; ``stage_sum``
-    per body: interior force, torque, rate of change of enclosed momentum and angular momentum) for the body
-    equations. Without ``moving`` the kernels and their arguments are those of fixed bodies. ``delta``: the
+    ``moving``: bodies that move (warp_rsph/rigid.py): the interior forcing drives the enclosed particles to
+    u + w x r (r from the body centre) and also accumulates the rate of change of the enclosed momentum
+    (``interior_dp``, weighted like the force). ``couple`` (free bodies): the kernels also write the unweighted
+    force of the stage (``stage_acc`` per boundary point; ``stage_sum`` per body: interior force, torque, rate of
+    change of enclosed momentum and angular momentum) for the body equations. ``swimmer`` (a free, moving body;
+    warp_rsph/swimmer_motion.py): the enclosed particles are driven to the velocity of the nearest midline segment
+    moving rigidly, and the stage also sums the enclosed mass (slot 4 of ``stage_sum``). ``delta``: the
     one-dimensional factor of the interpolation/spreading weight, "m4p" (M4', the paper's, with negative lobes
     at 1 < |s| < 2) or "peskin4" (Peskin's positive four-point delta; numerics.ib_kernel)."""
+    if swimmer:
+        moving = couple = True
+    args = pass_structs(dim, dtype)
+    Lattice, Particles, StageWork, vec = args.Lattice, args.Particles, args.StageWork, args.vec
+    ibs = ib_structs(dim, dtype)
+    BoundaryPoints, StageForcing, Enclosed = ibs.BoundaryPoints, ibs.StageForcing, ibs.Enclosed
     lf = lattice_funcs(dim, dtype)
-    vec = lf.vec
-    vec3 = wp.types.vector(3, dtype)
-    nz = 5 if dim == 3 else 1
-    hd_dim = dim
-    stencil_base, weight = ib_stencil_funcs(dim, dtype, delta)
+    rf = rigid_funcs(dim, dtype)
+    sf = ib_stencil_funcs(dim, dtype, delta)
+    nearest_segment = swimmer_geometry_kernels(dim, dtype).nearest_segment if swimmer else None
 
     @wp.func
-    def interpolate_forcing(
-        b: int,
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        first_pass: int,
-        xb: wp.array(dtype=vec),
-        ub: wp.array(dtype=vec),
-        dvb: wp.array(dtype=dtype),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        strength: wp.array(dtype=vec),
-        force_acc: wp.array(dtype=vec),
-    ) -> vec:
-        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b and the body force accumulator; returns
-        the unweighted force of the fluid on the body from this point, -rho0 dV_b f_b."""
-        x = xb[b]
-        base = stencil_base(x, inv_h)
+    def tentative_velocity(q: int, co: StageForcing, parts: Particles, work: StageWork) -> vec:
+        """The velocity particle q would have after the stage without the forcing: base_q + c rhs_q."""
+        un = parts.u[q]
+        if wp.static(not first):
+            un = work.u0[q]
+        if wp.static(last and accumulate):
+            un = un + co.dt * work.acc_u[q]
+        return un
+
+    @_kernel
+    def ib_interpolate(lat: Lattice, co: StageForcing, first_pass: int, pts: BoundaryPoints, parts: Particles,
+                       work: StageWork):  # fmt: skip
+        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b and the body force accumulator; with
+        ``couple`` also the unweighted force of the fluid on the body from this point, -rho0 dV_b f_b, summed over
+        the passes of the stage."""
+        b = wp.tid()
+        x = pts.xb[b]
+        base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
         us = vec()
-        for kz in range(nz):
-            for ky in range(5):
-                for kx in range(5):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    w = weight(x, cq, d[q], h, inv_h)
-                    if w != dtype(0.0):
-                        vw = w * (dtype(1.0) + eps_v[q])
-                        un = u[q]
-                        if wp.static(not first):
-                            un = u0[q]
-                        if wp.static(last and accumulate):
-                            un = un + dt * acc_u[q]
-                        vol += vw
-                        us += vw * (un + c * dudt[q])
-        f = (ub[b] - us / vol) / c
-        strength[b] = f * (dvb[b] / (vol * wp.pow(h, dtype(hd_dim))))
-        contribution = (-rho0 * b_weight * dvb[b]) * f
+        for k in range(sf.nodes):
+            cq, q = sf.stencil_node(base, k, lat.n)
+            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+            if w != dtype(0.0):
+                vw = w * (dtype(1.0) + parts.eps_v[q])
+                un = tentative_velocity(q, co, parts, work)
+                vol += vw
+                us += vw * (un + co.c * work.dudt[q])
+        f = (pts.ub[b] - us / vol) / co.c
+        pts.strength[b] = f * (pts.dvb[b] / (vol * wp.pow(lat.h, dtype(dim))))
+        contribution = (-co.rho0 * co.b_weight * pts.dvb[b]) * f
         if wp.static(first):
             if first_pass == 1:
-                force_acc[b] = contribution
+                pts.force_acc[b] = contribution
             else:
-                force_acc[b] = force_acc[b] + contribution
+                pts.force_acc[b] = pts.force_acc[b] + contribution
         else:
-            force_acc[b] = force_acc[b] + contribution
-        return (-rho0 * dvb[b]) * f
-
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_interpolate(
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        first_pass: int,
-        xb: wp.array(dtype=vec),
-        ub: wp.array(dtype=vec),
-        dvb: wp.array(dtype=dtype),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        strength: wp.array(dtype=vec),
-        force_acc: wp.array(dtype=vec),
-    ):
-        """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b, and the body force accumulator."""
-        b = wp.tid()
-        interpolate_forcing(b, n, h, inv_h, rho0, c, b_weight, dt, first_pass, xb, ub, dvb, d, u, u0, acc_u, eps_v,
-                            dudt, strength, force_acc)  # fmt: skip
-
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_interpolate_moving(
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        first_pass: int,
-        xb: wp.array(dtype=vec),
-        ub: wp.array(dtype=vec),
-        dvb: wp.array(dtype=dtype),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        strength: wp.array(dtype=vec),
-        force_acc: wp.array(dtype=vec),
-        stage_acc: wp.array(dtype=vec),
-    ):
-        """ib_interpolate, and (couple) the unweighted force of the stage at the point, summed over the passes."""
-        b = wp.tid()
-        fb = interpolate_forcing(b, n, h, inv_h, rho0, c, b_weight, dt, first_pass, xb, ub, dvb, d, u, u0, acc_u,
-                                 eps_v, dudt, strength, force_acc)  # fmt: skip
+            pts.force_acc[b] = pts.force_acc[b] + contribution
         if wp.static(couple):
+            fb = (-co.rho0 * pts.dvb[b]) * f
             if first_pass == 1:
-                stage_acc[b] = fb
+                pts.stage_acc[b] = fb
             else:
-                stage_acc[b] = stage_acc[b] + fb
+                pts.stage_acc[b] = pts.stage_acc[b] + fb
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ib_spread(
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        xb: wp.array(dtype=vec),
-        d: wp.array(dtype=vec),
-        strength: wp.array(dtype=vec),
-        dudt: wp.array(dtype=vec),
-    ):
+    @_kernel
+    def ib_spread(lat: Lattice, pts: BoundaryPoints, parts: Particles, work: StageWork):
         """Step 3: dudt_p += strength_b W_bp for the particles around boundary point b."""
         b = wp.tid()
-        x = xb[b]
-        base = stencil_base(x, inv_h)
-        s = strength[b]
-        for kz in range(nz):
-            for ky in range(5):
-                for kx in range(5):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    w = weight(x, cq, d[q], h, inv_h)
-                    if w != dtype(0.0):
-                        wp.atomic_add(dudt, q, w * s)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def ib_interior(
-        h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        inside: wp.array(dtype=int),
-        body_u: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        interior_force: wp.array(dtype=vec),
-    ):
-        """Particles inside a body (phi < 0) are forced to the body's velocity: f_p = (u_body - u*_p) / c.
-
-        The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
-        the smoothed boundary); the level set identifies the enclosed particles."""
-        p = wp.tid()
-        bid = inside[p]
-        if bid < 0:
-            return
-        un = u[p]
-        if wp.static(not first):
-            un = u0[p]
-        if wp.static(last and accumulate):
-            un = un + dt * acc_u[p]
-        f = (body_u[bid] - (un + c * dudt[p])) / c
-        dudt[p] = dudt[p] + f
-        vol = wp.pow(h, dtype(hd_dim)) * (dtype(1.0) + eps_v[p])
-        wp.atomic_add(interior_force, bid, (-rho0 * b_weight * vol) * f)
+        x = pts.xb[b]
+        base = sf.stencil_base(x, lat.inv_h)
+        s = pts.strength[b]
+        for k in range(sf.nodes):
+            cq, q = sf.stencil_node(base, k, lat.n)
+            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+            if w != dtype(0.0):
+                wp.atomic_add(work.dudt, q, w * s)
 
     @wp.func
-    def to3d(v: vec) -> wp.vec3d:
-        if wp.static(dim == 2):
-            return wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(0.0))
-        else:
-            return wp.vec3d(wp.float64(v[0]), wp.float64(v[1]), wp.float64(v[2]))
+    def swimmer_velocity(x: vec, bodies: Enclosed, box: vec) -> vec:
+        """The velocity of the swimmer's nearest midline segment moving rigidly at x, u_k + t (u_k+1 - u_k) +
+        w_seg e_z x (x - q), w_seg = (r_k+1 - r_k) x (u_k+1 - u_k) / |r_k+1 - r_k|^2 (q: the segment's nearest
+        point)."""
+        ns = nearest_segment(x, bodies.mid_x, box)
+        k = int(ns[0])
+        t = dtype(ns[2])
+        a = lf.min_image(bodies.mid_x[k] - x, box)
+        ab = lf.min_image(bodies.mid_x[k + 1] - bodies.mid_x[k], box)
+        du = bodies.mid_u[k + 1] - bodies.mid_u[k]
+        wseg = (ab[0] * du[1] - ab[1] * du[0]) / (ab[0] * ab[0] + ab[1] * ab[1])
+        rq = -(a + t * ab)  # x - q
+        ub = bodies.mid_u[k] + t * du
+        ub[0] = ub[0] - wseg * rq[1]
+        ub[1] = ub[1] + wseg * rq[0]
+        return ub
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def ib_interior_moving(
-        h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        inside: wp.array(dtype=int),
-        body_u: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        interior_force: wp.array(dtype=vec),
-        n: wp.vec3i,
-        box: vec,
-        first_call: int,
-        body_x: wp.array(dtype=vec),
-        body_w: wp.array(dtype=vec3),
-        d: wp.array(dtype=vec),
-        interior_dp: wp.array(dtype=vec),
-        stage_sum: wp.array2d(dtype=wp.vec3d),
-    ):
-        """ib_interior for moving bodies: the enclosed particle p is forced to u_b = u + w x r (r from the body
-        centre). The first of the two calls of a stage also accumulates the rate of change of the enclosed
-        momentum, rho0 v (u_b - u_n) / c: the force on the body is the forcing plus that rate (paper Sec. 3.3)."""
+    @_kernel
+    def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
+                    work: StageWork):  # fmt: skip
+        """Particles inside a body (phi < 0) are forced to the body's velocity u_b: f_p = (u_b - u*_p) / c.
+
+        The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
+        the smoothed boundary); the level set identifies the enclosed particles. Moving bodies: u_b = u + w x r
+        (r from the body centre; the swimmer: its midline's velocity), and the first of the two calls of a stage
+        also accumulates the rate of change of the enclosed momentum, rho0 v (u_b - u_n) / c: the force on the body
+        is the forcing plus that rate (paper Sec. 3.3)."""
         p = wp.tid()
-        bid = inside[p]
+        bid = bodies.inside[p]
         if bid < 0:
             return
-        un = u[p]
-        if wp.static(not first):
-            un = u0[p]
-        if wp.static(last and accumulate):
-            un = un + dt * acc_u[p]
-        r = lf.min_image(lf.node_position(lf.lattice_coords(p, n), h) + d[p] - body_x[bid], box)
-        w = body_w[bid]
-        ub = body_u[bid]
-        if wp.static(dim == 2):
-            ub = ub + vec(-w[2] * r[1], w[2] * r[0])
+        un = tentative_velocity(p, co, parts, work)
+        ub = bodies.body_u[bid]
+        r = vec()
+        if wp.static(moving):
+            x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
+            r = lf.min_image(x - bodies.body_x[bid], lat.box)
+            if wp.static(swimmer):
+                ub = swimmer_velocity(x, bodies, lat.box)
+            elif wp.static(dim == 2):
+                w = bodies.body_w[bid]
+                ub = ub + vec(-w[2] * r[1], w[2] * r[0])
+            else:
+                ub = ub + wp.cross(bodies.body_w[bid], r)
+        f = (ub - (un + co.c * work.dudt[p])) / co.c
+        work.dudt[p] = work.dudt[p] + f
+        vol = dtype(0.0)
+        if wp.static(swimmer):  # the swimmer's particle volume as h h (1 + eps_v) [h]
+            vol = lat.h * lat.h * (dtype(1.0) + parts.eps_v[p])
+            if wp.static(dim == 3):
+                vol = vol * lat.h
         else:
-            ub = ub + wp.cross(w, r)
-        f = (ub - (un + c * dudt[p])) / c
-        dudt[p] = dudt[p] + f
-        vol = wp.pow(h, dtype(hd_dim)) * (dtype(1.0) + eps_v[p])
-        wp.atomic_add(interior_force, bid, (-rho0 * b_weight * vol) * f)
-        dp = vec()
-        if first_call == 1:
-            dp = (rho0 * vol / c) * (ub - un)
-            wp.atomic_add(interior_dp, bid, b_weight * dp)
-        if wp.static(couple):
-            fp = to3d((-rho0 * vol) * f)
-            r3 = to3d(r)
-            wp.atomic_add(stage_sum, bid, 0, fp)
-            wp.atomic_add(stage_sum, bid, 1, wp.cross(r3, fp))
+            vol = wp.pow(lat.h, dtype(dim)) * (dtype(1.0) + parts.eps_v[p])
+        wp.atomic_add(bodies.interior_force, bid, (-co.rho0 * co.b_weight * vol) * f)
+        if wp.static(moving):
+            dp = vec()
             if first_call == 1:
-                dp3 = to3d(dp)
-                wp.atomic_add(stage_sum, bid, 2, dp3)
-                wp.atomic_add(stage_sum, bid, 3, wp.cross(r3, dp3))
+                dp = (co.rho0 * vol / co.c) * (ub - un)
+                wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
+            if wp.static(couple):
+                fp = rf.to3d((-co.rho0 * vol) * f)
+                r3 = rf.to3d(r)
+                wp.atomic_add(bodies.stage_sum, bid, 0, fp)
+                wp.atomic_add(bodies.stage_sum, bid, 1, wp.cross(r3, fp))
+                if first_call == 1:
+                    if wp.static(swimmer):
+                        wp.atomic_add(bodies.stage_sum, bid, 4,
+                                      wp.vec3d(wp.float64(co.rho0 * vol), wp.float64(0.0), wp.float64(0.0)))
+                    dp3 = rf.to3d(dp)
+                    wp.atomic_add(bodies.stage_sum, bid, 2, dp3)
+                    wp.atomic_add(bodies.stage_sum, bid, 3, wp.cross(r3, dp3))
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    if moving:
-        k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate_moving, ib_spread, ib_interior_moving
-    else:
-        k.ib_interpolate, k.ib_spread, k.ib_interior = ib_interpolate, ib_spread, ib_interior
-    return k
+    return SimpleNamespace(ib_interpolate=ib_interpolate, ib_spread=ib_spread, ib_interior=ib_interior)
 
 
 @cache

@@ -289,7 +289,8 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
 
 @cache
 def swimmer_geometry_kernels(dim: int, dtype):
-    """Placement of the boundary points and midline, level set, interior forcing and fictitious frame force."""
+    """Placement of the boundary points and midline, level set and fictitious frame force (the interior forcing:
+    kernels/ib.py, ``ib_interior``)."""
     from .rigid import rigid_funcs
 
     rf = rigid_funcs(dim, dtype)
@@ -426,75 +427,6 @@ def swimmer_geometry_kernels(dim: int, dtype):
             which = 0
         inside[p] = which
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def swimmer_interior(
-        h: dtype,
-        rho0: dtype,
-        c: dtype,
-        b_weight: dtype,
-        dt: dtype,
-        inside: wp.array(dtype=int),
-        body_u: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        interior_force: wp.array(dtype=vec),
-        n: wp.vec3i,
-        box: vec,
-        first_call: int,
-        first: int,
-        last_accumulate: int,
-        body_x: wp.array(dtype=vec),
-        d: wp.array(dtype=vec),
-        interior_dp: wp.array(dtype=vec),
-        stage_sum: wp.array2d(dtype=wp.vec3d),
-        mid_x: wp.array(dtype=vec),
-        mid_u: wp.array(dtype=vec),
-    ):
-        """Interior forcing of the deforming body (as ib_interior_moving): the enclosed particle p is forced to the
-        velocity of the nearest midline segment moving rigidly, u_b = u_k + t (u_k+1 - u_k) + w_seg e_z x (x - q),
-        w_seg = (r_k+1 - r_k) x (u_k+1 - u_k) / |r_k+1 - r_k|^2 (q: the nearest point of the segment); the first
-        call of a stage also accumulates the enclosed momentum's rate rho0 v (u_b - u_n) / c."""
-        p = wp.tid()
-        if inside[p] < 0:
-            return
-        un = u[p]
-        if first == 0:
-            un = u0[p]
-        if last_accumulate == 1:
-            un = un + dt * acc_u[p]
-        x = lf.node_position(lf.lattice_coords(p, n), h) + d[p]
-        ns = nearest_segment(x, mid_x, box)
-        k = int(ns[0])
-        t = dtype(ns[2])
-        a = lf.min_image(mid_x[k] - x, box)
-        ab = lf.min_image(mid_x[k + 1] - mid_x[k], box)
-        du = mid_u[k + 1] - mid_u[k]
-        wseg = (ab[0] * du[1] - ab[1] * du[0]) / (ab[0] * ab[0] + ab[1] * ab[1])
-        rq = -(a + t * ab)  # x - q
-        ub = mid_u[k] + t * du
-        ub[0] = ub[0] - wseg * rq[1]
-        ub[1] = ub[1] + wseg * rq[0]
-        f = (ub - (un + c * dudt[p])) / c
-        dudt[p] = dudt[p] + f
-        vol = h * h * (dtype(1.0) + eps_v[p])
-        if wp.static(dim == 3):
-            vol = vol * h
-        wp.atomic_add(interior_force, 0, (-rho0 * b_weight * vol) * f)
-        r3 = rf.to3d(lf.min_image(x - body_x[0], box))
-        fp = rf.to3d((-rho0 * vol) * f)
-        wp.atomic_add(stage_sum, 0, 0, fp)
-        wp.atomic_add(stage_sum, 0, 1, wp.cross(r3, fp))
-        if first_call == 1:
-            wp.atomic_add(stage_sum, 0, 4, wp.vec3d(wp.float64(rho0 * vol), wp.float64(0.0), wp.float64(0.0)))
-            dp = (rho0 * vol / c) * (ub - un)
-            wp.atomic_add(interior_dp, 0, b_weight * dp)
-            dp3 = rf.to3d(dp)
-            wp.atomic_add(stage_sum, 0, 2, dp3)
-            wp.atomic_add(stage_sum, 0, 3, wp.cross(r3, dp3))
-
     @wp.kernel(module="unique", enable_backward=False)
     def frame_acceleration(state: wp.array(dtype=SwimmerState), dudt: wp.array(dtype=vec)):
         """Moving frame (paper Sec. 5.3): the fictitious force of the domain's acceleration, du/dt -= a_frame e_x."""
@@ -507,7 +439,6 @@ def swimmer_geometry_kernels(dim: int, dtype):
         pass
 
     k = Kernels()
-    k.place, k.levelset, k.interior, k.frame_acceleration = swimmer_place, swimmer_levelset, swimmer_interior, \
-        frame_acceleration  # fmt: skip
-    k.swimmer_distance = swimmer_distance
+    k.place, k.levelset, k.frame_acceleration = swimmer_place, swimmer_levelset, frame_acceleration
+    k.swimmer_distance, k.nearest_segment = swimmer_distance, nearest_segment
     return k

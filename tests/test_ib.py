@@ -31,13 +31,9 @@ def run_interpolation(sim: wr.Simulation, u: np.ndarray, dudt: np.ndarray, c: fl
     sv.dudt.assign(wp.array(dudt, dtype=s.vec, device=s.device))
     k = ib.stage_kernels[0]
     for _ in range(passes):
-        wp.launch(k.ib_interpolate, dim=ib.points.count,
-                  inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, sv.dtype(c), sv.dtype(1.0), sv.dtype(0.1), 1, ib.xb, ib.ub,
-                          ib.dvb_forcing, s.d, s.u, sv.u0, sv.acc_u, s.eps_v, sv.dudt],
-                  outputs=[ib.strength, ib.force_acc], device=s.device)  # fmt: skip
+        ib.interpolate(k, ib.stage_forcing(c, 1.0, 0.1), first_pass=True)
         f_b = -ib.force_acc.numpy() / (sim.scene.fluid.density * ib.dvb_forcing.numpy()[:, None])
-        wp.launch(k.ib_spread, dim=ib.points.count, inputs=[sv.n, sv.h, sv.inv_h, ib.xb, s.d, ib.strength],
-                  outputs=[sv.dudt], device=s.device)  # fmt: skip
+        ib.spread(k)
     return f_b, sv.dudt.numpy().astype(np.float64)
 
 

@@ -109,19 +109,21 @@ def test_moving_geometry_and_levelset_follow_the_body():
 
 
 def test_fixed_bodies_launch_no_motion_kernel():
-    """An effect that is off costs no launch: fixed bodies run the plain IB kernels and no body equation; moving
-    ones one rigid_stage and one place_points per stage (plus one placement at set-up)."""
+    """An effect that is off costs no launch: fixed bodies run the IB kernels built without motion and no body
+    equation; moving ones one rigid_stage and one place_points per stage (plus one placement at set-up)."""
     fixed = wr.Simulation(twin_scene(False, 1.0), device="cpu")
     fixed.step(2)
     counts = fixed.solver.launch_counts
     assert counts["ib_interpolate"] == 2 * 2 * 2 and counts["ib_interior"] == 2 * 2 * 2
-    assert not any(k.startswith(("rigid", "place_points")) or k.endswith("_moving") for k in counts), counts
+    assert not any(k.startswith(("rigid", "place_points")) for k in counts), counts
     assert fixed.solver.bodies.motion is None
     moving = wr.Simulation(twin_scene(True, 1.0), device="cpu")
     moving.step(2)
     counts = moving.solver.launch_counts
     assert counts["rigid_stage"] == 2 * 2 and counts["place_points"] == 2 * 2 + 1
-    assert counts["ib_interpolate_moving"] == 2 * 2 * 2 and "ib_interpolate" not in counts
+    assert counts["ib_interpolate"] == 2 * 2 * 2
+    # the two build different specialisations of the IB kernels (wp.static: the motion's code is absent when fixed)
+    assert fixed.solver.bodies.stage_kernels[0].ib_interior is not moving.solver.bodies.stage_kernels[0].ib_interior
 
 
 def falling_cylinder(remesh: str, ghost: bool) -> wr.Scene:

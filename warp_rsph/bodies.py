@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
+from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels, ib_structs
 from .kernels.levelset import BODY_BALL, BODY_WALL, levelset_kernels
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
@@ -176,7 +176,7 @@ class ImmersedBodies:
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         self.stage_kernels = [
             ib_kernels(dim, dtype, first=(st == 0), last=(st == tab.stages - 1), accumulate=tab.needs_accumulator,
-                       delta=self.delta, **moving_flags)
+                       swimmer=self.swimmer_table is not None, delta=self.delta, **moving_flags)
             for st in range(tab.stages)
         ]
         self.force_kernel = body_force_kernel(dim, dtype)
@@ -261,18 +261,17 @@ class ImmersedBodies:
     def update_point_weights(self) -> None:
         """numerics.ib_normalise: the row sums r_b of interpolation o spreading at the points' current positions,
         and the surface elements the forcing uses, dV_b / max(r_b, 0.1)."""
-        sv, s = self.solver, self.solver.state
+        sv = self.solver
         spread, gather = self.normalise_k
         self.unit_spread.zero_()
-        sv.launch(spread, dim=self.points.count, inputs=[sv.n, sv.h, sv.inv_h, self.xb, self.dvb, s.d, s.eps_v],
-                  outputs=[self.unit_spread])  # fmt: skip
-        sv.launch(gather, dim=self.points.count,
-                  inputs=[sv.n, sv.h, sv.inv_h, self.xb, self.dvb, s.d, s.eps_v, self.unit_spread],
+        lat, parts = sv.lattice_args(), sv.particle_args()
+        sv.launch(spread, dim=self.points.count, inputs=[lat, self.xb, self.dvb, parts], outputs=[self.unit_spread])
+        sv.launch(gather, dim=self.points.count, inputs=[lat, self.xb, self.dvb, parts, self.unit_spread],
                   outputs=[self.row_sum, self.dvb_forcing])  # fmt: skip
 
     def apply(self, stage: int, dt: float) -> None:
         """Add the direct forcing of every boundary point to the stage's right-hand side (solver.dudt)."""
-        sv, s = self.solver, self.solver.state
+        sv = self.solver
         if self.normalise and self.motion is not None:  # the points moved with the last stage
             self.update_point_weights()
         tab = sv.tableau
@@ -290,17 +289,12 @@ class ImmersedBodies:
         halo = self.halo
         if halo is not None:  # the stencils of points near a slab face read halo particles' du/dt
             sv.exchange_halo([sv.dudt])
-        extra = self.motion.interpolate_outputs() if self.motion is not None else []
+        forcing = self.stage_forcing(c, tab.b[stage], dt)
         for it in range(self.iterations):
-            sv.launch(k.ib_interpolate, dim=self.points.count,
-                      inputs=[sv.n, sv.h, sv.inv_h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt),
-                              1 if it == 0 else 0, self.xb, self.ub, self.dvb_forcing, s.d, s.u, sv.u0, sv.acc_u,
-                              s.eps_v, sv.dudt],
-                      outputs=[self.strength, self.force_acc, *extra])  # fmt: skip
+            self.interpolate(k, forcing, first_pass=it == 0)
             if halo is not None:  # the halo rows collect this rank's spreading only, which goes to their owners
                 halo.zero_halo([sv.dudt])
-            sv.launch(k.ib_spread, dim=self.points.count,
-                      inputs=[sv.n, sv.h, sv.inv_h, self.xb, s.d, self.strength], outputs=[sv.dudt])  # fmt: skip
+            self.spread(k)
             if halo is not None:
                 sv.launch_counts["halo_reverse_add"] += 1
                 halo.reverse_add([sv.dudt])
@@ -313,17 +307,50 @@ class ImmersedBodies:
         if self.motion is not None:
             self.motion.after_stage(stage, dt)  # body equations (free), new boundary velocity / positions
 
+    # --- the launches of the forcing (kernels/ib.py) ---------------------------------------------------------
+    def stage_forcing(self, c: float, b_weight: float, dt: float):
+        """The forcing's coefficients for a stage: u* = base + c rhs, RK weight b_weight, step dt."""
+        co = ib_structs(self.dim, self.dtype).StageForcing()
+        co.rho0, co.c, co.b_weight, co.dt = self.solver.rho0, self.dtype(c), self.dtype(b_weight), self.dtype(dt)
+        return co
+
+    def point_args(self):
+        """The boundary points' arrays (kernels/ib.py, BoundaryPoints)."""
+        pts = ib_structs(self.dim, self.dtype).BoundaryPoints()
+        pts.xb, pts.ub, pts.dvb, pts.strength, pts.force_acc = self.xb, self.ub, self.dvb_forcing, self.strength, \
+            self.force_acc  # fmt: skip
+        if self.motion is not None:
+            pts.stage_acc = self.motion.stage_acc
+        return pts
+
+    def enclosed_args(self):
+        """The bodies as the interior forcing sees them (kernels/ib.py, Enclosed)."""
+        enc = ib_structs(self.dim, self.dtype).Enclosed()
+        enc.inside, enc.body_u, enc.body_x, enc.interior_force = self.inside, self.body_u, self.center, \
+            self.interior_force  # fmt: skip
+        if self.motion is not None:
+            for name, array in self.motion.enclosed_arrays().items():
+                setattr(enc, name, array)
+        return enc
+
+    def interpolate(self, k, forcing, *, first_pass: bool) -> None:
+        """Steps 1-2 of one forcing pass: the points' strength and force from the tentative velocity."""
+        sv = self.solver
+        sv.launch(k.ib_interpolate, dim=self.points.count,
+                  inputs=[sv.lattice_args(), forcing, 1 if first_pass else 0, self.point_args(), sv.particle_args(),
+                          sv.work_args()])  # fmt: skip
+
+    def spread(self, k) -> None:
+        """Step 3 of one forcing pass: the points' strength onto du/dt."""
+        sv = self.solver
+        sv.launch(k.ib_spread, dim=self.points.count,
+                  inputs=[sv.lattice_args(), self.point_args(), sv.particle_args(), sv.work_args()])
+
     def _interior(self, k, c: float, stage: int, dt: float, first_call: bool = True) -> None:
-        sv, s, tab = self.solver, self.solver.state, self.solver.tableau
-        if self.swimmer is not None:
-            kernel, extra = self.swimmer.interior_kernel(k), self.swimmer.interior_args(first_call, stage)
-        else:
-            kernel = k.ib_interior
-            extra = self.motion.interior_args(first_call) if self.motion is not None else []
-        sv.launch(kernel, dim=s.count,
-                  inputs=[sv.h, sv.rho0, self.dtype(c), self.dtype(tab.b[stage]), self.dtype(dt), self.inside,
-                          self.body_u, s.u, sv.u0, sv.acc_u, s.eps_v],
-                  outputs=[sv.dudt, self.interior_force, *extra])  # fmt: skip
+        sv, tab = self.solver, self.solver.tableau
+        sv.launch(k.ib_interior, dim=sv.state.count,
+                  inputs=[sv.lattice_args(), self.stage_forcing(c, tab.b[stage], dt), 1 if first_call else 0,
+                          self.enclosed_args(), sv.particle_args(), sv.work_args()])  # fmt: skip
 
     # --- after remeshing ----------------------------------------------------------------------------------
     def levelset(self) -> None:

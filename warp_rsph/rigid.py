@@ -266,13 +266,9 @@ class BodyMotion:
                       outputs=[ib.xb, ib.center, ib.dvb])  # fmt: skip
 
     # --- arguments of the moving IB kernels -------------------------------------------------------------
-    def interpolate_outputs(self) -> list:
-        return [self.stage_acc]
-
-    def interior_args(self, first_call: bool) -> list:
-        sv = self.ib.solver
-        return [sv.n, sv.box, 1 if first_call else 0, self.ib.center, self.body_w, sv.state.d, self.interior_dp,
-                self.rigid.stage_sum]  # fmt: skip
+    def enclosed_arrays(self) -> dict:
+        """The moving bodies' fields of the interior forcing's Enclosed struct (kernels/ib.py)."""
+        return {"body_w": self.body_w, "interior_dp": self.interior_dp, "stage_sum": self.rigid.stage_sum}
 
     # --- per stage ---------------------------------------------------------------------------------------
     def after_stage(self, stage: int, dt: float) -> None:

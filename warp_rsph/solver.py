@@ -19,6 +19,7 @@ import warp as wp
 
 from .bodies import ImmersedBodies
 from .boundaries import OpenBoundaryX
+from .kernels.arguments import pass_structs
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
@@ -177,6 +178,31 @@ class Solver:
         if self.hash_grid is None:
             return [self.n, self.h, self.inv_eps, self.box, self.offsets, wp.uint64(0), self._empty_points]
         return [self.n, self.h, self.inv_eps, self.box, self.offsets, self.hash_grid.id, self.hash_grid.points]
+
+    # --- the argument structs of the particle passes (kernels/arguments.py) -----------------------------------
+    def lattice_args(self):
+        """The lattice and its neighbour search (fixed for the solver's life: built once)."""
+        if getattr(self, "_lattice_args", None) is None:
+            lat = pass_structs(self.dim, self.dtype).Lattice()
+            lat.n, lat.h, lat.inv_h, lat.inv_eps, lat.box = self.n, self.h, self.inv_h, self.inv_eps, self.box
+            lat.offsets = self.offsets
+            lat.grid = wp.uint64(0) if self.hash_grid is None else self.hash_grid.id
+            lat.points = self._empty_points if self.hash_grid is None else self.hash_grid.points
+            self._lattice_args = lat
+        return self._lattice_args
+
+    def particle_args(self):
+        """The particle state's arrays."""
+        s = self.state
+        parts = pass_structs(self.dim, self.dtype).Particles()
+        parts.d, parts.u, parts.drho0, parts.eps_v = s.d, s.u, s.drho0, s.eps_v
+        return parts
+
+    def work_args(self):
+        """The stage's work arrays."""
+        work = pass_structs(self.dim, self.dtype).StageWork()
+        work.div_u, work.dudt, work.u0, work.acc_u = self.div_u, self.dudt, self.u0, self.acc_u
+        return work
 
     # --- the algorithm -------------------------------------------------------------------------------
     def build_neighbours(self) -> None:

@@ -8,7 +8,7 @@ momentum). Every RK stage, on the device and without host synchronisation:
    Hermite in time) at the stage's time: X_b = x_c + R(theta) X'_b, and the desired velocity is the deformation
    velocity plus the rigid motion, u_desired = u_c + omega e_z x R X'_b + R V'_b;
 2. the direct forcing of the IB (kernels/ib.py) drives the fluid to u_desired; the particles enclosed by the body
-   are forced to the velocity of the nearest midline segment (``swimmer_interior``);
+   are forced to the velocity of the nearest midline segment (kernels/ib.py, ``ib_interior``);
 3. the stage's fluid force F and yaw torque M_z (forcing of the boundary points, interior forcing and the rate of
    change of the enclosed momentum, as for rigid bodies, warp_rsph/rigid.py) advance Newton's equations (paper
    Eq. 37-39): m du_c/dt = F,  d(I omega)/dt = M_z, i.e. d omega/dt = (M_z - dI/dt omega) / I, with I(t), dI/dt
@@ -108,18 +108,9 @@ class SwimmerMotion:
             sv = self.ib.solver
             sv.launch(self.k.frame_acceleration, dim=sv.state.count, inputs=[self.state], outputs=[sv.dudt])
 
-    def interpolate_outputs(self) -> list:
-        return [self.stage_acc]
-
-    def interior_kernel(self, k):
-        return self.k.interior
-
-    def interior_args(self, first_call: bool, stage: int) -> list:
-        sv, tab = self.ib.solver, self.ib.solver.tableau
-        last = stage == tab.stages - 1
-        return [sv.n, sv.box, 1 if first_call else 0, 1 if stage == 0 else 0,
-                1 if (last and tab.needs_accumulator) else 0, self.ib.center, sv.state.d, self.interior_dp,
-                self.stage_sum, self.mid_x, self.mid_u]  # fmt: skip
+    def enclosed_arrays(self) -> dict:
+        """The swimmer's fields of the interior forcing's Enclosed struct (kernels/ib.py)."""
+        return {"interior_dp": self.interior_dp, "stage_sum": self.stage_sum, "mid_x": self.mid_x, "mid_u": self.mid_u}
 
     def after_stage(self, stage: int, dt: float) -> None:
         """The swimmer's RK stage with the stage's force, then the points at the next stage's time."""
