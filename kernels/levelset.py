@@ -5,11 +5,14 @@ not advected: after every remeshing, when the particles sit on their nodes, it i
 geometry (analytic for cylinders, spheres and walls), which also serves moving and deforming bodies.
 
 Bodies are described by arrays (one entry per body, lattice-relative coordinates):
-    kind   int    0 cylinder/sphere (distance |x - c| - r), 1 wall (unsigned distance |x_axis - position|)
-    center vec    centre (ball) [length]
-    radius scalar radius (ball) [length]
+    kind   int    0 cylinder/sphere (distance |x - c| - r), 1 wall (unsigned distance |x_axis - position|),
+                  2 cylinder/sphere with the fluid inside (r - |x - c|), 3 slab (|k.(x - c)| / |k| - thickness / 2,
+                  k.(x - c) wrapped into [-1/2, 1/2): the layer repeats in the periodic box)
+    center vec    centre (ball), a point of the mid-plane (slab) [length]
+    radius scalar radius (ball), half the thickness (slab) [length]
     axis   int    wall normal axis
     pos    scalar wall coordinate [length]
+    normal vec    slab: k = (periods_a / L_a) [1/length]
 """
 
 from functools import cache
@@ -21,6 +24,8 @@ from .smoothing import QUARTIC_SUPPORT, smoothing_funcs
 
 BODY_BALL = 0
 BODY_WALL = 1
+BODY_BALL_INSIDE = 2
+BODY_SLAB = 3
 
 
 @cache
@@ -30,11 +35,33 @@ def levelset_kernels(dim: int, dtype):
     vec = lf.vec
 
     @wp.func
-    def body_distance(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, box: vec) -> dtype:
+    def body_geometry(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, k: vec, box: vec):
+        """(signed distance of x to the body's surface, positive in the fluid; unit normal there pointing into the
+        fluid) for one body. A thin wall's distance is unsigned, its normal points to x's side."""
+        nrm = vec()
         if kind == 1:
-            return wp.abs(x[axis] - pos)
+            s = x[axis] - pos
+            nrm[axis] = wp.sign(s)
+            return wp.abs(s), nrm
+        if kind == 3:
+            eta = wp.dot(k, x - center)
+            eta = eta - wp.floor(eta + dtype(0.5))
+            kk = wp.length(k)
+            nrm = k * (wp.sign(eta) / kk)
+            return wp.abs(eta) / kk - radius, nrm
         r = lf.min_image(x - center, box)
-        return wp.length(r) - radius
+        dist = wp.length(r)
+        if dist > dtype(0.0):
+            nrm = r / dist
+        if kind == 2:
+            return radius - dist, -nrm
+        return dist - radius, nrm
+
+    @wp.func
+    def body_distance(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, k: vec,
+                      box: vec) -> dtype:  # fmt: skip
+        dist, nrm = body_geometry(x, kind, center, radius, axis, pos, k, box)
+        return dist
 
     @wp.kernel(module="unique", enable_backward=False)
     def reset_levelset(
@@ -46,6 +73,7 @@ def levelset_kernels(dim: int, dtype):
         radius: wp.array(dtype=dtype),
         axis: wp.array(dtype=int),
         pos: wp.array(dtype=dtype),
+        normal: wp.array(dtype=vec),
         phi: wp.array(dtype=dtype),
         inside: wp.array(dtype=int),
     ):
@@ -56,7 +84,7 @@ def levelset_kernels(dim: int, dtype):
         best = dtype(1.0e30)
         which = int(-1)
         for b in range(kind.shape[0]):
-            dist = body_distance(x, kind[b], center[b], radius[b], axis[b], pos[b], box)
+            dist = body_distance(x, kind[b], center[b], radius[b], axis[b], pos[b], normal[b], box)
             if dist < best:
                 best = dist
                 which = b
@@ -103,4 +131,5 @@ def levelset_kernels(dim: int, dtype):
 
     k = Kernels()
     k.reset_levelset, k.ghost_density = reset_levelset, ghost_density
+    k.body_geometry = body_geometry
     return k

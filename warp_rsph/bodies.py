@@ -12,7 +12,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels, ib_structs
-from .kernels.levelset import BODY_BALL, BODY_WALL, levelset_kernels
+from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
 from .scene import Body, Scene, SceneError, StabilityWarning
@@ -73,16 +73,42 @@ def wall_points(axis: int, position: float, lengths, h: float, dim: int) -> tupl
     return grid, normal, np.full(len(grid), h ** (dim - 1))
 
 
+def slab_wavevector(body: Body, lengths) -> list[float]:
+    """k = (periods_a / L_a): the slab's mid-plane is k.(x - center) = integer [1/length]."""
+    return [p / L for p, L in zip(body.periods, lengths, strict=True)]
+
+
+def slab_points(body: Body, lengths, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Points spaced about h on both faces of a 2D slab over one period of its (wrapping) lines: a face closes
+    after the box vector (periods_1 L_0, -periods_0 L_1); normals point into the fluid."""
+    k = np.asarray(slab_wavevector(body, lengths))
+    n = k / np.linalg.norm(k)
+    period = np.array([body.periods[1] * lengths[0], -body.periods[0] * lengths[1]])
+    count = max(8, int(round(np.linalg.norm(period) / h)))
+    s = (np.arange(count) + 0.5) / count
+    xs, normals = [], []
+    for side in (1.0, -1.0):
+        x = np.asarray(body.center) + side * 0.5 * body.thickness * n + s[:, None] * period
+        xs.append(np.mod(x, np.asarray(lengths)))
+        normals.append(np.broadcast_to(side * n, x.shape))
+    area = np.full(2 * count, np.linalg.norm(period) / count)
+    return np.concatenate(xs), np.concatenate(normals), area
+
+
 def boundary_points(scene: Scene) -> BoundaryPoints:
     h, dim = scene.domain.h, scene.domain.dim
     parts = []
     for i, b in enumerate(scene.bodies):
-        if b.kind == "cylinder":
+        if b.kind == "slab":
+            x, nrm, area = slab_points(b, scene.domain.lengths, h)
+        elif b.kind == "cylinder":
             x, nrm, area = cylinder_points(b.center, b.diameter, h)
         elif b.kind == "sphere":
             x, nrm, area = sphere_points(b.center, b.diameter, h)
         else:
             x, nrm, area = wall_points(b.axis, b.position, scene.domain.lengths, h, dim)
+        if b.inside:  # the fluid is inside the surface: the normals point inwards
+            nrm = -nrm
         vel = np.broadcast_to(np.asarray(b.velocity or [0.0] * dim, dtype=np.float64), x.shape)
         parts.append((x, nrm, area, np.full(len(area), i, dtype=np.int32), vel))
     cat = [np.concatenate([p[k] for p in parts]) for k in range(5)]
@@ -126,7 +152,7 @@ def body_mesh(body: Body, domain, h: float) -> tuple[np.ndarray, np.ndarray]:
 
 def reference_area(body: Body, dim: int) -> float:
     """Frontal area (3D) or length (2D) that force coefficients are normalised with."""
-    if body.kind == "wall":
+    if body.kind in ("wall", "slab"):
         return 1.0
     if body.kind == "swimmer":  # its length (2D) or length squared (3D)
         return body.length ** (dim - 1)
@@ -182,16 +208,23 @@ class ImmersedBodies:
         self.force_kernel = body_force_kernel(dim, dtype)
 
         # level set
-        kinds, centers, radii, axes, positions = [], [], [], [], []
+        kinds, centers, radii, axes, positions, normals = [], [], [], [], [], []
         for b in scene.bodies:
-            if b.kind == "wall":
+            normals.append(slab_wavevector(b, scene.domain.lengths) if b.kind == "slab" else [0.0] * dim)
+            if b.kind == "slab":
+                kinds.append(BODY_SLAB)
+                centers.append(np.asarray(b.center) - origin)
+                radii.append(0.5 * b.thickness)
+                axes.append(0)
+                positions.append(0.0)
+            elif b.kind == "wall":
                 kinds.append(BODY_WALL)
                 centers.append([0.0] * dim)
                 radii.append(0.0)
                 axes.append(b.axis)
                 positions.append(b.position - origin[b.axis])
             else:  # (a swimmer's level set comes from its midline: SwimmerMotion.levelset)
-                kinds.append(BODY_BALL)
+                kinds.append(BODY_BALL_INSIDE if b.inside else BODY_BALL)
                 centers.append(np.asarray(b.center) - origin)
                 radii.append(0.5 * b.diameter if b.diameter is not None else 0.0)
                 axes.append(0)
@@ -201,6 +234,7 @@ class ImmersedBodies:
         self.radius = wp.array(np.asarray(radii, dtype=np_dtype), dtype=dtype, device=device)
         self.axis = wp.array(np.asarray(axes, dtype=np.int32), dtype=int, device=device)
         self.pos = wp.array(np.asarray(positions, dtype=np_dtype), dtype=dtype, device=device)
+        self.normal = wp.array(np.asarray(normals, dtype=np_dtype).reshape(-1, dim), dtype=vec, device=device)
         self.phi = wp.zeros(s.count, dtype=dtype, device=device)
         self.inside = wp.zeros(s.count, dtype=int, device=device)
         body_u = [list(b.velocity or [0.0] * dim) for b in scene.bodies]
@@ -217,6 +251,14 @@ class ImmersedBodies:
             self.motion = self.swimmer = SwimmerMotion(scene, self, self.swimmer_table)
         elif self.moving:
             self.motion = BodyMotion(scene, self)
+        # numerics.body_coupling = "ghost": ghost velocities for the operators instead of the surface forcing
+        self.ghost_velocities = None
+        if scene.numerics.body_coupling == "ghost":
+            if self.halo is not None:
+                raise SceneError("numerics.body_coupling = 'ghost' runs on one rank only")
+            from .ghost import GhostVelocities
+
+            self.ghost_velocities = GhostVelocities(self)
         # numerics.ib_normalise: the forcing uses dV_b / (A 1)_b (kernels/ib.py, ib_normalise_kernels);
         # fixed bodies compute it once, moving ones at every stage from the points' current positions
         self.dvb_forcing = self.dvb
@@ -290,7 +332,8 @@ class ImmersedBodies:
         if halo is not None:  # the stencils of points near a slab face read halo particles' du/dt
             sv.exchange_halo([sv.dudt])
         forcing = self.stage_forcing(c, tab.b[stage], dt)
-        for it in range(self.iterations):
+        passes = 0 if self.ghost_velocities is not None else self.iterations  # ghosts: no surface forcing
+        for it in range(passes):
             self.interpolate(k, forcing, first_pass=it == 0)
             if halo is not None:  # the halo rows collect this rank's spreading only, which goes to their owners
                 halo.zero_halo([sv.dudt])
@@ -299,7 +342,9 @@ class ImmersedBodies:
                 sv.launch_counts["halo_reverse_add"] += 1
                 halo.reverse_add([sv.dudt])
                 sv.exchange_halo([sv.dudt])
-        if self.interior_forcing:
+        if self.ghost_velocities is not None:  # no spreading: the band's ghosts end the stage at their ghost velocity
+            self.ghost_velocities.hold(stage, c, dt)
+        elif self.interior_forcing:
             # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
             self._interior(k, c, stage, dt, first_call=False)
             if halo is not None:  # halo du/dt as the owner's (the RK4 accumulator of halo particles reads it)
@@ -360,7 +405,8 @@ class ImmersedBodies:
             self.swimmer.levelset()
         else:
             sv.launch(self.ls.reset_levelset, dim=sv.state.count,
-                      inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos],
+                      inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos,
+                              self.normal],
                       outputs=[self.phi, self.inside])  # fmt: skip
 
     def reset_levelset(self) -> None:
@@ -382,7 +428,12 @@ class ImmersedBodies:
 
     # --- diagnostics ----------------------------------------------------------------------------------------
     def forces(self) -> np.ndarray:
-        """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]."""
+        """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]; with the
+        ghost coupling the surface integral of the fluid's stress now (``surface_forces_torques``)."""
+        if self.ghost_velocities is not None:
+            from .ghost import surface_forces_torques
+
+            return surface_forces_torques(self)[0]
         self.forces_buf.zero_()
         wp.launch(self.force_kernel, dim=self.points.count, inputs=[self.body_id, self.force_acc],
                   outputs=[self.forces_buf], device=self.device)  # fmt: skip
@@ -394,6 +445,22 @@ class ImmersedBodies:
         if self.halo is not None:  # each rank summed its own boundary points and enclosed particles
             forces = self.halo.allreduce(forces)
         return forces
+
+    def body_forces(self) -> np.ndarray:
+        """The coupling's own force on each body (``forces``)."""
+        return self.forces()
+
+    def surface_tractions(self) -> tuple[np.ndarray, np.ndarray]:
+        """Traction of the fluid at the boundary points and their surface elements (warp_rsph/ghost.py)."""
+        from .ghost import surface_tractions
+
+        return surface_tractions(self)
+
+    def surface_torques(self) -> np.ndarray:
+        """Torque of the fluid on each body about its centre from the surface traction (warp_rsph/ghost.py)."""
+        from .ghost import surface_forces_torques
+
+        return surface_forces_torques(self)[1]
 
     def interpolate_velocity(self) -> np.ndarray:
         """Velocity of the fluid at the boundary points now (the IB's delta, volume-weighted), host (count, dim)."""

@@ -182,15 +182,18 @@ class Effects(_Model):
 class Body(_Model):
     """An immersed body, enforced by direct forcing at boundary points on its surface (paper Eq. 20-25).
 
-    ``cylinder`` (2D) and ``sphere`` (3D): ``center`` and ``diameter``; ``wall``: the plane x_axis = position,
-    an infinitely thin no-slip wall (fluid on both sides). ``velocity``: prescribed translation (default: at rest).
+    ``cylinder`` (2D) and ``sphere`` (3D): ``center`` and ``diameter``; with ``inside = true`` the fluid is inside the
+    surface and the body is everything outside it (the outer cylinder of a circular Couette flow). ``wall``: the
+    plane x_axis = position, an infinitely thin no-slip wall (fluid on both sides). ``slab`` (2D): a solid layer of
+    ``thickness`` whose mid-line passes through ``center`` with the normal along (periods[0] / L_0, periods[1] / L_1),
+    integers, so that the layer repeats in the periodic box (periods = [-1, 1] in a box twice as long as high: a
+    slope of 1/2). ``velocity``: prescribed translation (default: at rest).
     """
 
-    kind: Literal["cylinder", "sphere", "wall", "swimmer"] = Field(description="'cylinder' (2D) or 'sphere' (3D): "
-                                                                   "center and diameter; 'wall': the plane x[axis] "
-                                                                   "= position, fluid on both sides; 'swimmer': the "
-                                                                   "anguilliform swimmer (center, length, period; "
-                                                                   "the scene's only body, motion = 'free').")
+    kind: Literal["cylinder", "sphere", "wall", "slab", "swimmer"] = Field(
+        description="'cylinder' (2D) or 'sphere' (3D): center and diameter; 'wall': the plane x[axis] = position, "
+        "fluid on both sides; 'slab' (2D): a solid layer (center, thickness, periods); 'swimmer': the anguilliform "
+        "swimmer (center, length, period; the scene's only body, motion = 'free').")
     name: str | None = Field(None, description="Name of the body in the outputs (USD prim /World/Bodies/<name>). "
                              "None: kind and index, e.g. cylinder0.")
     center: tuple[float, ...] | None = Field(None, description="Centre of a cylinder or sphere; a swimmer's centre of "
@@ -216,11 +219,28 @@ class Body(_Model):
                                  "towards -x). [length]")
     period: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A swimmer's undulation period T "
                                  "(the paper's midline kinematics). [time]")
+    inside: bool = Field(False, description="A cylinder or sphere with the fluid inside its surface and the body "
+                         "outside it (the outer cylinder of a circular Couette flow).")
+    thickness: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="A slab's thickness. [length]")
+    periods: tuple[int, ...] | None = Field(None, description="A slab's normal (periods[0] / L_0, periods[1] / L_1): "
+                                            "integers without a common factor, so the slab repeats in the box.")
 
     @model_validator(mode="after")
     def _geometry_given(self):
         if self.kind in ("cylinder", "sphere") and (self.center is None or self.diameter is None):
             raise ValueError(f"a {self.kind} needs center and diameter")
+        if self.inside and self.kind not in ("cylinder", "sphere"):
+            raise ValueError(f"inside = true needs a cylinder or a sphere, got kind = {self.kind!r}")
+        if self.inside and self.motion == "free":
+            raise ValueError("a body with the fluid inside (inside = true) cannot be free")
+        if self.kind == "slab":
+            if self.center is None or self.thickness is None or self.periods is None:
+                raise ValueError("a slab needs center, thickness and periods")
+            if self.motion != "fixed":
+                raise ValueError(f"a slab must be fixed (motion = 'fixed'), got {self.motion!r}")
+            if math.gcd(*self.periods) != 1:
+                raise ValueError(f"slab periods must be integers without a common factor (not all 0), got "
+                                 f"{list(self.periods)}")  # fmt: skip
         if self.kind == "swimmer" and (self.center is None or self.length is None or self.period is None):
             raise ValueError("a swimmer needs center, length and period")
         return self
@@ -326,6 +346,17 @@ class Numerics(_Model):
     wall_reflection: bool = Field(False, description="Fixed walls on lattice lines: in the viscous term a pair that "
                                   "straddles a wall sees the odd reflection of the particle's own side, which makes "
                                   "a wall with fluid on both sides second order instead of first.")
+    body_coupling: Literal["direct-forcing", "ghost"] = Field("direct-forcing", description="How bodies act on the "
+                                                              "fluid: 'direct-forcing' (the paper's: forcing at "
+                                                              "boundary points with the regularised delta) or 'ghost' "
+                                                              "(the particles inside a body near its surface carry the "
+                                                              "continuation of the fluid's velocity for the operators; "
+                                                              "forces from the surface stress; fixed and prescribed "
+                                                              "cylinders, spheres and slabs).")
+    ghost_extension: Literal["quadratic", "odd"] = Field("quadratic", description="The ghosts' velocity: 'quadratic' "
+                                                         "(the fluid's quadratic fit through the wall value, "
+                                                         "continued into the body) or 'odd' (2 u_wall - u(image "
+                                                         "across the surface), as wall_reflection).")
 
 
 class Output(_Model):
@@ -445,6 +476,17 @@ class Scene(_Model):
                 if not (0.0 <= b.position <= lengths[b.axis]):
                     raise ValueError(f"{where}: position {b.position} is outside [0, {lengths[b.axis]}]")
                 continue
+            if b.kind == "slab":
+                if dim != 2 or len(b.periods) != 2:
+                    raise ValueError(f"{where}: a slab needs domain.dim = 2 and two periods")
+                if self.boundaries.x != "periodic":
+                    raise ValueError(f"{where}: a slab needs boundaries.x = 'periodic'")
+                spacing = 1.0 / math.hypot(b.periods[0] / lengths[0], b.periods[1] / lengths[1])
+                margin = self.neighbour_reach * h
+                if not (2.0 * margin < b.thickness < spacing - 2.0 * margin):
+                    raise ValueError(f"{where}: thickness {b.thickness} must leave the kernel's margin {margin:.3g} "
+                                     f"on both sides within the slab's period {spacing:.4g}")  # fmt: skip
+                continue
             if b.kind == "swimmer":
                 if len(self.bodies) != 1 or b.motion != "free":
                     raise ValueError(f"{where}: a swimmer must be the scene's only body, with motion = 'free'")
@@ -466,6 +508,24 @@ class Scene(_Model):
                         f"{where}: the body is cut by the domain along axis {a} (center {b.center[a]}, radius {r}, "
                         f"domain [0, {lengths[a]}], margin {margin:.3g})"
                     )
+        return self
+
+    @model_validator(mode="after")
+    def _ghost_coupling_usable(self):
+        if self.numerics.body_coupling != "ghost":
+            return self
+        if not self.bodies:
+            raise ValueError("numerics.body_coupling = 'ghost' needs at least one body")
+        for i, b in enumerate(self.bodies):
+            if b.kind in ("wall", "swimmer") or b.motion == "free":
+                raise ValueError(f"bodies.{i} ({b.kind}, motion {b.motion!r}): numerics.body_coupling = 'ghost' "
+                                 f"serves fixed and prescribed cylinders, spheres and slabs (a thin wall has no "
+                                 f"inside to carry ghosts: use a slab or numerics.wall_reflection)")  # fmt: skip
+        if self.numerics.neighbours != "lattice":
+            raise ValueError("numerics.body_coupling = 'ghost' needs numerics.neighbours = 'lattice'")
+        if not self.numerics.ib_interior:
+            raise ValueError("numerics.body_coupling = 'ghost' needs numerics.ib_interior = true (the enclosed "
+                             "particles move with the body)")  # fmt: skip
         return self
 
     @model_validator(mode="after")
@@ -503,7 +563,7 @@ class Scene(_Model):
         names = {}
         for i, b in enumerate(self.bodies):
             vectors += [(f"bodies.{i}.{k}", getattr(b, k, None)) for k in ("center", "velocity", "angular_velocity")]
-            if b.center is not None and b.kind != "wall":
+            if b.center is not None and b.kind not in ("wall", "slab"):
                 for a in range(dim):
                     if not (0.0 <= b.center[a] <= lengths[a]):
                         raise ValueError(f"bodies.{i}.center[{a}] = {b.center[a]} is outside the domain "

@@ -211,12 +211,18 @@ class Solver:
             self.launch_counts["hash_grid_build"] += 1
             self.hash_grid.build(self.state.d, self.box)
 
+    def operator_velocity(self):
+        """The velocity the SPH operators read: the particles' own, or with the ghost coupling a copy with the ghost
+        velocities of the body band filled in (filled by ``fill_ghosts``)."""
+        gv = self.bodies.ghost_velocities if self.bodies is not None else None
+        return self.state.u if gv is None else gv.u_ops
+
     def eval_divergence(self) -> None:
         s = self.state
         self.launch(
             self.sph.eval_divergence,
             dim=s.count,
-            inputs=[*self._neighbour_args(), s.d, s.u, s.eps_v],
+            inputs=[*self._neighbour_args(), s.d, self.operator_velocity(), s.eps_v],
             outputs=[self.div_u],
         )
 
@@ -227,7 +233,8 @@ class Solver:
             dim=s.count,
             inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force, self.sponge,
                     self.sponge_ramp, self.clock,
-                    s.d, s.u, s.eps_v, s.drho0, self.div_u, self.reflect_walls, self.reflect_wall_u],  # fmt: skip
+                    s.d, self.operator_velocity(), s.eps_v, s.drho0, self.div_u, self.reflect_walls,
+                    self.reflect_wall_u],  # fmt: skip
             outputs=[self.dudt],
         )
 
@@ -284,7 +291,11 @@ class Solver:
             if halo is not None:
                 self.exchange_halo(self.state_arrays())
             self.build_neighbours()
+            if self.bodies is not None and self.bodies.ghost_velocities is not None:
+                self.bodies.ghost_velocities.fill()
             self.eval_divergence()
+            if self.bodies is not None and self.bodies.ghost_velocities is not None:
+                self.bodies.ghost_velocities.divergence()
             if halo is not None:
                 self.exchange_halo([self.div_u])
             self.eval_momentum_rhs()

@@ -1,0 +1,320 @@
+"""Ghost velocities in the body band (``numerics.body_coupling = "ghost"``; docs/method.md, "Body coupling").
+
+Every particle p inside a body within the operators' reach of its surface (-band < phi_p < 0) gets, for the SPH and
+PSE stencils of its fluid neighbours, the odd extension of the fluid across the surface along the normal:
+
+    u_ghost(x_p) = 2 u_wall(x_b) - u(x_image),   x_b = x_p + s n,   x_image = x_p + 2 s n,
+
+s = -phi(x_p) the depth, n the body's unit normal into the fluid (analytic geometry, kernels/levelset.py), u_wall
+the rigid velocity of the surface at x_b, and u(x_image) the value at x_image of a weighted linear least-squares fit
+over the fluid particles within IMAGE_RADIUS h of the image, with the wall point (x_b, u_wall) as one more sample
+(Tseng & Ferziger 2003; Mittal et al. 2008). This generalises ``numerics.wall_reflection`` (lattice-aligned walls,
+where the image is a node) to curved, off-lattice and moving surfaces; the ghost densities already extend the
+density evenly. The particles' own velocities are not changed: the operators read a copy of u with the ghosts
+filled in (``u_ops``), the enclosed particles keep moving with the body (interior forcing).
+"""
+
+from functools import cache
+
+import warp as wp
+
+from .levelset import levelset_kernels
+from .neighbours import lattice_funcs
+
+IMAGE_RADIUS = 2.0  # [h] the fit's reach around the image point
+BLOCK = 6  # nodes per axis of the block searched around the image (covers IMAGE_RADIUS plus a displacement)
+QUAD_RADIUS = 3.0  # [h] the quadratic fit's reach around the wall point
+QUAD_BLOCK = 8  # nodes per axis searched around the wall point
+
+
+@cache
+def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
+    """``extension``: "odd" (2 u_wall - u(image), the image from a linear fit) or "quadratic" (the fluid's
+    quadratic least-squares fit through the wall value, evaluated at the ghost: the smooth continuation)."""
+    if extension not in ("odd", "quadratic"):
+        raise ValueError(f"ghost extension must be 'odd' or 'quadratic', got {extension!r}")
+    quadratic = extension == "quadratic"
+    lf = lattice_funcs(dim, dtype)
+    ls = levelset_kernels(dim, dtype)
+    vec = lf.vec
+    vec3 = wp.types.vector(3, dtype)
+    nb = dim + 1
+    vec_b = wp.types.vector(nb, dtype)
+    nz = BLOCK if dim == 3 else 1
+    radius = dtype(IMAGE_RADIUS)
+    nq = dim + dim * (dim + 1) // 2  # gradient and Hessian entries
+    mat_q = wp.types.matrix((nq, nq), dtype)
+    vec_q = wp.types.vector(nq, dtype)
+    qz = QUAD_BLOCK if dim == 3 else 1
+    qradius = dtype(QUAD_RADIUS)
+
+    @wp.func
+    def quad_basis(r: vec) -> vec_q:
+        b = vec_q()
+        for a in range(dim):
+            b[a] = r[a]
+        i = dim
+        for a in range(dim):
+            for c in range(a, dim):
+                f = r[a] * r[c]
+                if a == c:
+                    f = dtype(0.5) * f
+                b[i] = f
+                i += 1
+        return b
+
+    @wp.func
+    def solve_spd(m: mat_q, rhs: vec_q) -> vec_q:
+        """m z = rhs by Cholesky (m symmetric positive definite, regularised by 1e-12 of its trace)."""
+        tr = dtype(0.0)
+        for i in range(nq):
+            tr += m[i, i]
+        reg = dtype(1.0e-12) * tr
+        low = mat_q()
+        for j in range(nq):
+            sj = m[j, j] + reg
+            for k in range(j):
+                sj -= low[j, k] * low[j, k]
+            ljj = wp.sqrt(wp.max(sj, reg))
+            low[j, j] = ljj
+            for i in range(j + 1, nq):
+                t = m[i, j]
+                for k in range(j):
+                    t -= low[i, k] * low[j, k]
+                low[i, j] = t / ljj
+        y = vec_q()
+        for i in range(nq):
+            t = rhs[i]
+            for k in range(i):
+                t -= low[i, k] * y[k]
+            y[i] = t / low[i, i]
+        z = vec_q()
+        for ii in range(nq):
+            i = nq - 1 - ii
+            t = y[i]
+            for k in range(i + 1, nq):
+                t -= low[k, i] * z[k]
+            z[i] = t / low[i, i]
+        return z
+
+    @wp.func
+    def quadratic_continuation(xg: vec, xb: vec, ub: vec, n: wp.vec3i, h: dtype, inv_h: dtype,
+                               phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                               u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+        """u at xg from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 (r = (x - xb) / h) over the
+        fluid particles within QUAD_RADIUS h of the wall point xb: the smooth continuation of the fluid."""
+        m = mat_q()
+        r0 = vec_q()
+        r1 = vec_q()
+        r2 = vec_q()
+        base = wp.vec3i(0, 0, 0)
+        for a in range(dim):
+            base[a] = int(wp.floor(xb[a] * inv_h)) - QUAD_BLOCK // 2 + 1
+        for kz in range(qz):
+            for ky in range(QUAD_BLOCK):
+                for kx in range(QUAD_BLOCK):
+                    cq = base + wp.vec3i(kx, ky, kz)
+                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+                    if phi[q] > dtype(0.0):
+                        r = (lf.node_position(cq, h) + d[q] - xb) * inv_h
+                        s2 = wp.dot(r, r) / (qradius * qradius)
+                        if s2 < dtype(1.0):
+                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
+                            bq = quad_basis(r)
+                            m = m + w * wp.outer(bq, bq)
+                            y = u[q] - ub
+                            r0 = r0 + (w * y[0]) * bq
+                            r1 = r1 + (w * y[1]) * bq
+                            if wp.static(dim == 3):
+                                r2 = r2 + (w * y[2]) * bq
+        z = solve_spd(m, quad_basis((xg - xb) * inv_h))
+        out = ub
+        out[0] = out[0] + wp.dot(z, r0)
+        out[1] = out[1] + wp.dot(z, r1)
+        if wp.static(dim == 3):
+            out[2] = out[2] + wp.dot(z, r2)
+        return out
+
+    @wp.func
+    def rigid_velocity(u: vec, w: vec3, r: vec) -> vec:
+        out = u
+        if wp.static(dim == 2):
+            out = out + vec(-w[2] * r[1], w[2] * r[0])
+        else:
+            out = out + wp.cross(w, r)
+        return out
+
+    @wp.func
+    def basis(r: vec) -> vec_b:
+        b = vec_b()
+        b[0] = dtype(1.0)
+        for a in range(dim):
+            b[a + 1] = r[a]
+        return b
+
+    @wp.func
+    def image_fit(xi: vec, xb: vec, ub: vec, n: wp.vec3i, h: dtype, inv_h: dtype, phi: wp.array(dtype=dtype),
+                  d: wp.array(dtype=vec), u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+        """The value at xi of the weighted linear least-squares fit to the fluid particles within IMAGE_RADIUS h of
+        xi and the wall sample (xb, ub) (coordinates in h around xi, weight (1 - (r / R)^2)^2, the wall's 1)."""
+        rb = (xb - xi) * inv_h
+        bb = basis(rb)
+        m = wp.outer(bb, bb)
+        rhs0 = bb * ub[0]
+        rhs1 = bb * ub[1]
+        rhs2 = vec_b()
+        if wp.static(dim == 3):
+            rhs2 = bb * ub[2]
+        base = wp.vec3i(0, 0, 0)
+        for a in range(dim):
+            base[a] = int(wp.floor(xi[a] * inv_h)) - BLOCK // 2 + 1
+        for kz in range(nz):
+            for ky in range(BLOCK):
+                for kx in range(BLOCK):
+                    cq = base + wp.vec3i(kx, ky, kz)
+                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+                    if phi[q] > dtype(0.0):
+                        r = (lf.node_position(cq, h) + d[q] - xi) * inv_h
+                        s2 = wp.dot(r, r) / (radius * radius)
+                        if s2 < dtype(1.0):
+                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
+                            bq = basis(r)
+                            m = m + w * wp.outer(bq, bq)
+                            uq = u[q]
+                            rhs0 = rhs0 + (w * uq[0]) * bq
+                            rhs1 = rhs1 + (w * uq[1]) * bq
+                            if wp.static(dim == 3):
+                                rhs2 = rhs2 + (w * uq[2]) * bq
+        minv = wp.inverse(m)
+        out = vec()
+        out[0] = (minv * rhs0)[0]
+        out[1] = (minv * rhs1)[0]
+        if wp.static(dim == 3):
+            out[2] = (minv * rhs2)[0]
+        return out
+
+    @wp.func
+    def scalar_fit(xi: vec, n: wp.vec3i, h: dtype, inv_h: dtype, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                   f: wp.array(dtype=dtype)) -> dtype:  # fmt: skip
+        """The value at xi of the weighted linear least-squares fit to f over the fluid particles near xi."""
+        m = wp.outer(vec_b(), vec_b())
+        rhs = vec_b()
+        base = wp.vec3i(0, 0, 0)
+        for a in range(dim):
+            base[a] = int(wp.floor(xi[a] * inv_h)) - BLOCK // 2 + 1
+        for kz in range(nz):
+            for ky in range(BLOCK):
+                for kx in range(BLOCK):
+                    cq = base + wp.vec3i(kx, ky, kz)
+                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
+                    if phi[q] > dtype(0.0):
+                        r = (lf.node_position(cq, h) + d[q] - xi) * inv_h
+                        s2 = wp.dot(r, r) / (radius * radius)
+                        if s2 < dtype(1.0):
+                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
+                            bq = basis(r)
+                            m = m + w * wp.outer(bq, bq)
+                            rhs = rhs + (w * f[q]) * bq
+        return (wp.inverse(m) * rhs)[0]
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ghost_velocity(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        box: vec,
+        band: dtype,
+        kind: wp.array(dtype=int),
+        center: wp.array(dtype=vec),
+        body_radius: wp.array(dtype=dtype),
+        axis: wp.array(dtype=int),
+        pos: wp.array(dtype=dtype),
+        normal: wp.array(dtype=vec),
+        body_u: wp.array(dtype=vec),
+        body_w: wp.array(dtype=vec3),
+        phi: wp.array(dtype=dtype),
+        inside: wp.array(dtype=int),
+        d: wp.array(dtype=vec),
+        u: wp.array(dtype=vec),
+        u_ops: wp.array(dtype=vec),
+    ):
+        """u_ops = u, with the ghost velocity at the enclosed particles within ``band`` of the surface."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0 or phi[p] <= -band:
+            u_ops[p] = u[p]
+            return
+        x = lf.node_position(lf.lattice_coords(p, n), h) + d[p]
+        dist, nrm = ls.body_geometry(x, kind[bid], center[bid], body_radius[bid], axis[bid], pos[bid], normal[bid],
+                                     box)  # fmt: skip
+        depth = wp.max(-dist, dtype(0.0))
+        xb = x + depth * nrm
+        xi = xb + depth * nrm
+        uw = rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - center[bid], box))
+        if wp.static(quadratic):
+            u_ops[p] = quadratic_continuation(x, xb, uw, n, h, inv_h, phi, d, u)
+        else:
+            ui = image_fit(xi, xb, uw, n, h, inv_h, phi, d, u)
+            u_ops[p] = dtype(2.0) * uw - ui
+
+    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    def ghost_divergence(
+        n: wp.vec3i,
+        h: dtype,
+        inv_h: dtype,
+        box: vec,
+        band: dtype,
+        kind: wp.array(dtype=int),
+        center: wp.array(dtype=vec),
+        body_radius: wp.array(dtype=dtype),
+        axis: wp.array(dtype=int),
+        pos: wp.array(dtype=dtype),
+        normal: wp.array(dtype=vec),
+        phi: wp.array(dtype=dtype),
+        inside: wp.array(dtype=int),
+        d: wp.array(dtype=vec),
+        div_u: wp.array(dtype=dtype),
+    ):
+        """The band's ghosts take the divergence at their image (the odd extension of u has an even divergence), from
+        the same fit as the velocity; their own stencil reaches the body's deeper particles, which carry no ghost."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0 or phi[p] <= -band:
+            return
+        x = lf.node_position(lf.lattice_coords(p, n), h) + d[p]
+        dist, nrm = ls.body_geometry(x, kind[bid], center[bid], body_radius[bid], axis[bid], pos[bid], normal[bid],
+                                     box)  # fmt: skip
+        depth = wp.max(-dist, dtype(0.0))
+        xi = x + dtype(2.0) * depth * nrm
+        div_u[p] = scalar_fit(xi, n, h, inv_h, phi, d, div_u)
+
+    class Kernels:
+        pass
+
+    k = Kernels()
+    k.ghost_velocity, k.ghost_divergence = ghost_velocity, ghost_divergence
+    return k
+
+
+@cache
+def ghost_hold_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The stage's acceleration of the band's ghosts that ends the stage at their ghost velocity: the ghosts then
+    move (and are remeshed) with the odd extension of the fluid, so the remeshing sees a field without the kink that
+    particles held at the body's velocity would leave at the surface."""
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def ghost_hold(c: dtype, dt: dtype, band: dtype, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
+                   u: wp.array(dtype=vec), u0: wp.array(dtype=vec), acc_u: wp.array(dtype=vec),
+                   u_ops: wp.array(dtype=vec), dudt: wp.array(dtype=vec)):  # fmt: skip
+        p = wp.tid()
+        if inside[p] < 0 or phi[p] <= -band:
+            return
+        un = u[p]
+        if wp.static(not first):
+            un = u0[p]
+        if wp.static(last and accumulate):
+            un = un + dt * acc_u[p]
+        dudt[p] = (u_ops[p] - un) / c
+
+    return ghost_hold

@@ -1,0 +1,214 @@
+"""Body flows with exact answers, for measuring the body coupling (tests/test_body_coupling.py, docs/method.md).
+
+* Circular Couette flow: fluid between a cylinder of radius R1 spinning at Omega and a fixed outer one of radius R2
+  (a cylinder with ``inside = true``), centre off the lattice nodes. u_theta = A r + B / r, A = -Omega R1^2 /
+  (R2^2 - R1^2), B = Omega R1^2 R2^2 / (R2^2 - R1^2); torque per unit length 4 pi mu B on each, opposite.
+* Inclined channel: plane Poiseuille flow between the faces of a slab at slope 1/2 (periods [-1, 1] in a box 1 x
+  1/2), driven by the acceleration G along the channel: u = G s (H - s) / (2 nu), wall shear mu G H / (2 nu).
+* Galilean pair: a cylinder moving at U through fluid at rest, and the same cylinder fixed in fluid streaming at -U
+  (the same flow in the body's frame), in the same periodic box.
+
+Steady cases start from the exact field and run a few viscous times of the gap, so the measured error is that of
+the discrete steady state.
+"""
+
+import math
+
+import numpy as np
+
+from .scene import Scene, scene_from_dict
+from .simulation import Simulation
+
+# geometry of the Couette case (box of side 1): centre off the nodes at every resolution used
+COUETTE_CENTER = (0.5 + 0.0123, 0.5 - 0.0171)
+COUETTE_R1, COUETTE_R2 = 0.15, 0.3
+COUETTE_NU = 0.1
+
+
+def couette_scene(cells: int, coupling: str = "direct-forcing", t_end: float = 0.1, mach: float = 0.1,
+                  **numerics) -> Scene:  # fmt: skip
+    """Inner cylinder of radius 0.15 at speed Omega R1 = 1, outer radius 0.3, nu = 0.1 (Re = 1.5 on the gap)."""
+    omega = 1.0 / COUETTE_R1
+    return scene_from_dict({
+        "name": "couette",
+        "domain": {"dim": 2, "cells": [cells, cells]},
+        "fluid": {"reynolds": 1.0 / COUETTE_NU, "mach": mach},
+        "initial": {"kind": "rest"},
+        "time": {"t_end": t_end},
+        "numerics": {"body_coupling": coupling, **numerics},
+        "bodies": [
+            {"kind": "cylinder", "name": "inner", "center": list(COUETTE_CENTER), "diameter": 2 * COUETTE_R1,
+             "motion": "prescribed", "velocity": [0.0, 0.0], "angular_velocity": [omega]},
+            {"kind": "cylinder", "name": "outer", "center": list(COUETTE_CENTER), "diameter": 2 * COUETTE_R2,
+             "inside": True},
+        ],
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+
+
+def couette_exact(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(u exact (n, 2), r, mask of the fluid) at the points x (scene coordinates)."""
+    omega = 1.0 / COUETTE_R1
+    r1, r2 = COUETTE_R1, COUETTE_R2
+    a = -omega * r1**2 / (r2**2 - r1**2)
+    b = omega * r1**2 * r2**2 / (r2**2 - r1**2)
+    rel = x - np.asarray(COUETTE_CENTER)
+    r = np.linalg.norm(rel, axis=1)
+    ut = a * r + b / np.maximum(r, 1e-12)
+    u = np.stack([-rel[:, 1], rel[:, 0]], axis=1) / np.maximum(r, 1e-12)[:, None] * ut[:, None]
+    return u, r, (r > r1) & (r < r2)
+
+
+def couette_torque_exact(mu: float) -> float:
+    omega = 1.0 / COUETTE_R1
+    r1, r2 = COUETTE_R1, COUETTE_R2
+    return 4.0 * math.pi * mu * omega * r1**2 * r2**2 / (r2**2 - r1**2)
+
+
+# the inclined channel: slab at slope 1/2 in the box 1 x 1/2; the channel (fluid) is H wide
+CHANNEL_WIDTH = 0.2
+CHANNEL_NU = 0.1
+CHANNEL_CENTER = (0.5 + 0.0117, 0.25 + 0.0063)  # a point of the slab's mid-line, off the nodes
+CHANNEL_PERIODS = (-1, 1)
+
+
+def channel_geometry() -> tuple[np.ndarray, np.ndarray, float, float]:
+    """(unit normal n, unit tangent t, spacing of the slab's repeats, slab thickness)."""
+    k = np.array([CHANNEL_PERIODS[0] / 1.0, CHANNEL_PERIODS[1] / 0.5])
+    n = k / np.linalg.norm(k)
+    t = np.array([n[1], -n[0]])
+    if t[0] < 0:
+        t = -t
+    spacing = 1.0 / np.linalg.norm(k)
+    return n, t, spacing, spacing - CHANNEL_WIDTH
+
+
+def channel_scene(cells: int, coupling: str = "direct-forcing", t_end: float = 0.15, mach: float = 0.1,
+                  **numerics) -> Scene:  # fmt: skip
+    """Box 1 x 1/2 of cells x cells/2 nodes; channel width 0.2, nu = 0.1, peak speed 1 (G = 8 nu / H^2)."""
+    n, t, spacing, thickness = channel_geometry()
+    g = 8.0 * CHANNEL_NU / CHANNEL_WIDTH**2
+    return scene_from_dict({
+        "name": "inclined-channel",
+        "domain": {"dim": 2, "cells": [cells, cells // 2], "length": [1.0, 0.5]},
+        "fluid": {"reynolds": 1.0 / CHANNEL_NU, "mach": mach},
+        "initial": {"kind": "rest"},
+        "effects": {"body_force": list(g * t)},
+        "time": {"t_end": t_end},
+        "numerics": {"body_coupling": coupling, **numerics},
+        "bodies": [{"kind": "slab", "center": list(CHANNEL_CENTER), "thickness": thickness,
+                    "periods": list(CHANNEL_PERIODS)}],
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+
+
+def channel_exact(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u exact (n, 2), mask of the fluid) at the points x: s is the distance from the face below the channel."""
+    n, t, spacing, thickness = channel_geometry()
+    eta = (x - np.asarray(CHANNEL_CENTER)) @ n / spacing
+    eta = eta - np.floor(eta)  # in [0, 1): the slab is within thickness / 2 of 0 and of 1
+    s = eta * spacing - 0.5 * thickness
+    fluid = (s > 0.0) & (s < CHANNEL_WIDTH)
+    g = 8.0 * CHANNEL_NU / CHANNEL_WIDTH**2
+    speed = np.where(fluid, g * s * (CHANNEL_WIDTH - s) / (2.0 * CHANNEL_NU), 0.0)
+    return speed[:, None] * t[None, :], fluid
+
+
+def channel_wall_shear_exact(mu: float) -> float:
+    g = 8.0 * CHANNEL_NU / CHANNEL_WIDTH**2
+    return mu * g * CHANNEL_WIDTH / (2.0 * CHANNEL_NU)
+
+
+def start_from(sim: Simulation, u: np.ndarray) -> Simulation:
+    """Set the initial velocity of the fluid (host array over all particles) and make the state consistent."""
+    sim.state.set(u=u)
+    sim.solver.prepare(sim.time)
+    return sim
+
+
+def run_couette(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
+    """Run the Couette case from the exact field; returns the velocity error (L-inf over the fluid / Omega R1), the
+    torques on both cylinders (surface traction) and their exact magnitude."""
+    scene = couette_scene(cells, coupling, **kw)
+    sim = Simulation(scene, device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    u0, _, fluid = couette_exact(x)
+    start_from(sim, np.where(fluid[:, None], u0, 0.0))
+    sim.run()
+    x = sim.state.lattice.node_positions() + sim.state.d.numpy()
+    exact, _, fluid = couette_exact(x)
+    err = float(np.abs(sim.velocities()[fluid] - exact[fluid]).max())
+    torques = sim.solver.bodies.surface_torques()
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    return {"cells": cells, "h": scene.domain.h, "error": err, "torque_inner": float(torques[0]),
+            "torque_outer": float(torques[1]), "torque_exact": couette_torque_exact(mu), "steps": sim.step_count}
+
+
+def run_channel(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
+    """Run the inclined channel from the exact field; returns the velocity error (L-inf over the fluid / peak) and
+    the mean wall shear along the channel on the two faces (surface traction) against the exact one."""
+    scene = channel_scene(cells, coupling, **kw)
+    sim = Simulation(scene, device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    u0, fluid = channel_exact(x)
+    start_from(sim, u0)
+    sim.run()
+    x = sim.state.lattice.node_positions() + sim.state.d.numpy()
+    exact, fluid = channel_exact(x)
+    err = float(np.abs(sim.velocities()[fluid] - exact[fluid]).max())
+    traction, area = sim.solver.bodies.surface_tractions()
+    n, t, spacing, thickness = channel_geometry()
+    shear = float((traction @ t * area).sum() / area.sum())
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    return {"cells": cells, "h": scene.domain.h, "error": err, "wall_shear": shear,
+            "wall_shear_exact": channel_wall_shear_exact(mu), "steps": sim.step_count}
+
+
+GALILEAN_D = 0.25
+GALILEAN_CENTER = (0.5 + 0.0123, 0.5 - 0.0171)
+
+
+def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t_end: float = 0.25,
+                   mach: float = 0.2, reynolds: float = 20.0, **numerics) -> Scene:  # fmt: skip
+    """A cylinder of d = 0.25 in the unit periodic box at Re = U d / nu = 20: moving at U = 1 through fluid at rest,
+    or fixed in fluid starting at -U."""
+    body = {"kind": "cylinder", "center": list(GALILEAN_CENTER), "diameter": GALILEAN_D}
+    if moving:
+        body.update(motion="prescribed", velocity=[1.0, 0.0])
+    initial = {"kind": "rest"} if moving else {"kind": "uniform", "velocity": [-1.0, 0.0]}
+    return scene_from_dict({
+        "name": "galilean",
+        "domain": {"dim": 2, "cells": [cells, cells]},
+        "fluid": {"reynolds": reynolds, "mach": mach, "length": GALILEAN_D},
+        "initial": initial,
+        "time": {"t_end": t_end},
+        "numerics": {"body_coupling": coupling, **numerics},
+        "bodies": [body],
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+
+
+def run_galilean(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
+    """Drag history of both; returns the mean drag over the second half of the run (moving: on the body along
+    +x; fixed: along -x, the same in the body's frame), their relative difference and the largest step-to-step
+    jump of the moving body's drag (the particles uncovered behind it)."""
+    out = {"cells": cells}
+    for moving in (True, False):
+        sim = Simulation(galilean_scene(cells, moving, coupling, **kw), device="cpu", precision="float64")
+        drag = []
+        t_end = sim.scene.time.t_end
+        while sim.time < t_end - 1e-12:
+            sim.step()
+            f = sim.solver.bodies.body_forces()[0, 0]
+            drag.append((sim.time, -f if moving else f))
+        drag = np.asarray(drag)
+        late = drag[:, 0] > 0.5 * t_end
+        key = "moving" if moving else "fixed"
+        out[key] = float(drag[late, 1].mean())
+        out[key + "_jump"] = float(np.abs(np.diff(drag[late, 1])).max())
+    out["difference"] = abs(out["moving"] - out["fixed"]) / abs(out["fixed"])
+    return out
+
+
+def observed_order(hs, errors) -> float:
+    return float(np.polyfit(np.log(hs), np.log(np.abs(errors)), 1)[0])
