@@ -294,27 +294,3 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
     k = Kernels()
     k.ghost_velocity, k.ghost_divergence = ghost_velocity, ghost_divergence
     return k
-
-
-@cache
-def ghost_hold_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
-    """The stage's acceleration of the band's ghosts that ends the stage at their ghost velocity: the ghosts then
-    move (and are remeshed) with the odd extension of the fluid, so the remeshing sees a field without the kink that
-    particles held at the body's velocity would leave at the surface."""
-    vec = wp.types.vector(dim, dtype)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def ghost_hold(c: dtype, dt: dtype, band: dtype, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
-                   u: wp.array(dtype=vec), u0: wp.array(dtype=vec), acc_u: wp.array(dtype=vec),
-                   u_ops: wp.array(dtype=vec), dudt: wp.array(dtype=vec)):  # fmt: skip
-        p = wp.tid()
-        if inside[p] < 0 or phi[p] <= -band:
-            return
-        un = u[p]
-        if wp.static(not first):
-            un = u0[p]
-        if wp.static(last and accumulate):
-            un = un + dt * acc_u[p]
-        dudt[p] = (u_ops[p] - un) / c
-
-    return ghost_hold

@@ -189,9 +189,9 @@ def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t
 
 
 def run_galilean(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
-    """Drag history of both; returns the mean drag over the second half of the run (moving: on the body along
-    +x; fixed: along -x, the same in the body's frame), their relative difference and the largest step-to-step
-    jump of the moving body's drag (the particles uncovered behind it)."""
+    """Drag history of both; returns the mean drag (the force along -x) over the second half of the run, their
+    relative difference and the largest step-to-step jump of each drag over that half (for the moving body: the
+    particles it uncovers)."""
     out = {"cells": cells}
     for moving in (True, False):
         sim = Simulation(galilean_scene(cells, moving, coupling, **kw), device="cpu", precision="float64")
@@ -200,7 +200,7 @@ def run_galilean(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
         while sim.time < t_end - 1e-12:
             sim.step()
             f = sim.solver.bodies.body_forces()[0, 0]
-            drag.append((sim.time, -f if moving else f))
+            drag.append((sim.time, -f))  # along -x in both: the body moves along +x, or the fluid along -x
         drag = np.asarray(drag)
         late = drag[:, 0] > 0.5 * t_end
         key = "moving" if moving else "fixed"

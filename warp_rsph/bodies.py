@@ -342,9 +342,7 @@ class ImmersedBodies:
                 sv.launch_counts["halo_reverse_add"] += 1
                 halo.reverse_add([sv.dudt])
                 sv.exchange_halo([sv.dudt])
-        if self.ghost_velocities is not None:  # no spreading: the band's ghosts end the stage at their ghost velocity
-            self.ghost_velocities.hold(stage, c, dt)
-        elif self.interior_forcing:
+        if self.interior_forcing and self.ghost_velocities is None:
             # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
             self._interior(k, c, stage, dt, first_call=False)
             if halo is not None:  # halo du/dt as the owner's (the RK4 accumulator of halo particles reads it)

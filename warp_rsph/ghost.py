@@ -11,7 +11,7 @@ points from a least-squares fit of the fluid particles.
 import numpy as np
 import warp as wp
 
-from .kernels.ghost import ghost_hold_kernel, ghost_kernels
+from .kernels.ghost import ghost_kernels
 
 TRACTION_RADIUS = 3.0  # [h] fluid particles within this distance of a boundary point enter its stress fit
 
@@ -28,10 +28,6 @@ class GhostVelocities:
         self.band = ib.dtype(sv.scene.neighbour_reach * s.lattice.h)
         vec3 = wp.types.vector(3, ib.dtype)
         self.fixed_w = wp.zeros(len(sv.scene.bodies), dtype=vec3, device=ib.device)
-        tab = sv.tableau
-        self.hold_kernels = [ghost_hold_kernel(ib.dim, ib.dtype, first=(st == 0), last=(st == tab.stages - 1),
-                                               accumulate=tab.needs_accumulator)
-                             for st in range(tab.stages)]  # fmt: skip
 
     def fill(self) -> None:
         ib, sv = self.ib, self.ib.solver
@@ -50,14 +46,6 @@ class GhostVelocities:
                   inputs=[sv.n, sv.h, sv.inv_h, sv.box, self.band, ib.kind, ib.center, ib.radius, ib.axis, ib.pos,
                           ib.normal, ib.phi, ib.inside, s.d],
                   outputs=[sv.div_u])  # fmt: skip
-
-    def hold(self, stage: int, c: float, dt: float) -> None:
-        """The band's ghosts end the stage at the ghost velocity of this stage (kernels/ghost.py, ghost_hold)."""
-        ib, sv = self.ib, self.ib.solver
-        sv.launch(self.hold_kernels[stage], dim=sv.state.count,
-                  inputs=[ib.dtype(c), ib.dtype(dt), self.band, ib.phi, ib.inside, sv.state.u, sv.u0, sv.acc_u,
-                          self.u_ops],
-                  outputs=[sv.dudt])  # fmt: skip
 
 
 def surface_tractions(ib) -> tuple[np.ndarray, np.ndarray]:

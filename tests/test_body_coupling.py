@@ -1,0 +1,110 @@
+"""Body coupling on flows with exact answers (warp_rsph/analytic_flows.py; docs/method.md, "Body coupling").
+
+Curved and off-lattice walls: circular Couette flow between a spinning cylinder and a fixed outer one (centre off
+the nodes) and plane Poiseuille flow in a channel at slope 1/2, each from the exact field to its discrete steady
+state at three resolutions, with ``numerics.body_coupling = "ghost"``.
+"""
+
+import numpy as np
+import pytest
+
+import warp_rsph as wr
+from warp_rsph import analytic_flows as af
+
+CELLS = (32, 48, 64)
+
+
+@pytest.fixture(scope="module")
+def couette_ghost():
+    return [af.run_couette(n, "ghost") for n in CELLS]
+
+
+@pytest.fixture(scope="module")
+def channel_ghost():
+    return [af.run_channel(n, "ghost") for n in CELLS]
+
+
+def test_couette_velocity_second_order(couette_ghost):
+    """L-inf velocity error over the fluid up to both walls (measured 2.42e-2, 8.48e-3, 3.58e-3 of Omega R1 at
+    h = 1/32-1/64: order 2.75; the direct forcing: 9.04e-2, 7.34e-2, 5.01e-2, order 0.83)."""
+    hs = [r["h"] for r in couette_ghost]
+    errors = [r["error"] for r in couette_ghost]
+    assert af.observed_order(hs, errors) >= 1.8, errors
+    assert errors[-1] < 5e-3, errors
+
+
+def test_couette_torques_converge(couette_ghost):
+    """Surface-stress torques on both cylinders against 4 pi mu Omega R1^2 R2^2 / (R2^2 - R1^2): orders >= 1.5
+    (measured 1.90 inner, 2.25 outer); they are opposite to 6.3%, 3.3%, 2.0% (the 1e-3 aimed at is not reached:
+    the stress fit's error, docs/method.md)."""
+    hs = [r["h"] for r in couette_ghost]
+    exact = couette_ghost[0]["torque_exact"]
+    inner = [abs(-r["torque_inner"] - exact) / exact for r in couette_ghost]
+    outer = [abs(r["torque_outer"] - exact) / exact for r in couette_ghost]
+    assert af.observed_order(hs, inner) >= 1.5, inner
+    assert af.observed_order(hs, outer) >= 1.5, outer
+    assert all(r["torque_inner"] < 0.0 < r["torque_outer"] for r in couette_ghost)  # the fluid brakes the inner one
+    mismatch = [abs(r["torque_inner"] + r["torque_outer"]) / exact for r in couette_ghost]
+    assert mismatch[-1] < mismatch[0] and mismatch[-1] < 0.025, mismatch
+
+
+def test_inclined_channel_second_order(channel_ghost):
+    """Poiseuille flow between the faces of a slab at slope 1/2 (walls on no lattice line): velocity error
+    (measured 5.39e-3, 2.79e-3, 1.65e-3 of the peak at h = 1/32-1/64, 7.8e-4 at 1/96: order 1.83 between the two
+    finest here, 1.84 over 1/48-1/96, 1.70 with the coarsest; the direct forcing 1.06e-1, 5.82e-2, 3.86e-2); the
+    wall shear's order >= 1.5 (relative errors 4.7e-4, 7.6e-5, 2.3e-5: 4.4)."""
+    hs = [r["h"] for r in channel_ghost]
+    errors = [r["error"] for r in channel_ghost]
+    shear = [abs(r["wall_shear"] - r["wall_shear_exact"]) / r["wall_shear_exact"] for r in channel_ghost]
+    assert af.observed_order(hs[1:], errors[1:]) >= 1.8, errors
+    assert af.observed_order(hs, shear) >= 1.5, shear
+    assert errors[-1] < 2e-3 and shear[-1] < 1e-4, (errors, shear)
+
+
+def test_ghost_coupling_off_costs_nothing():
+    """Without the option no ghost kernel is launched and no ghost array exists; with it the surface forcing's
+    passes are not launched."""
+    plain = wr.Simulation(af.channel_scene(32, t_end=0.001), device="cpu")
+    ghost = wr.Simulation(af.channel_scene(32, "ghost", t_end=0.001), device="cpu")
+    plain.step()
+    ghost.step()
+    assert plain.solver.bodies.ghost_velocities is None
+    assert not any(k in plain.solver.launch_counts for k in ("ghost_velocity", "ghost_divergence"))
+    stages = plain.solver.tableau.stages
+    assert ghost.solver.launch_counts["ghost_velocity"] == stages
+    assert ghost.solver.launch_counts["ib_interpolate"] == 0 and plain.solver.launch_counts["ib_interpolate"] > 0
+
+
+def test_levelset_of_slab_and_inside_cylinder():
+    """The slab's and the inner-fluid cylinder's level sets are the signed distances (positive in the fluid)."""
+    sim = wr.Simulation(af.channel_scene(32), device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    n, t, spacing, thickness = af.channel_geometry()
+    eta = (x - np.asarray(af.CHANNEL_CENTER)) @ n
+    eta -= spacing * np.round(eta / spacing)
+    np.testing.assert_allclose(sim.solver.bodies.phi.numpy(), np.abs(eta) - 0.5 * thickness, atol=1e-12)
+    sim = wr.Simulation(af.couette_scene(32), device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    rel = x - np.asarray(af.COUETTE_CENTER)
+    r = np.linalg.norm(rel - np.round(rel), axis=1)  # the nearest periodic image (unit box)
+    np.testing.assert_allclose(sim.solver.bodies.phi.numpy(), np.minimum(r - af.COUETTE_R1, af.COUETTE_R2 - r),
+                               atol=1e-12)  # fmt: skip
+
+
+@pytest.mark.parametrize("body, message", [
+    ({"kind": "wall", "axis": 1, "position": 0.25}, "a thin wall has no inside"),
+    ({"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3, "motion": "free"}, "serves fixed and prescribed"),
+])  # fmt: skip
+def test_ghost_coupling_refuses_what_it_cannot_do(body, message):
+    with pytest.raises(wr.SceneError, match=message):
+        wr.scene_from_dict({"numerics": {"body_coupling": "ghost"}, "bodies": [body]})
+
+
+@pytest.mark.parametrize("body, message", [
+    ({"kind": "slab", "center": [0.5, 0.5], "thickness": 0.2, "periods": [2, 2]}, "without a common factor"),
+    ({"kind": "slab", "center": [0.5, 0.5], "thickness": 0.01, "periods": [0, 1]}, "margin"),
+    ({"kind": "wall", "inside": True}, "inside = true needs a cylinder"),
+])  # fmt: skip
+def test_bad_slab_or_inside_is_refused(body, message):
+    with pytest.raises(wr.SceneError, match=message):
+        wr.scene_from_dict({"bodies": [body]})
