@@ -26,9 +26,11 @@ passes per RK stage).
 
 from dataclasses import dataclass
 from functools import cache
+from types import SimpleNamespace
 
 import warp as wp
 
+from .arguments import pass_structs
 from .neighbours import lattice_funcs
 from .smoothing import QUARTIC_SUPPORT, smoothing_funcs
 
@@ -86,64 +88,128 @@ def _kernel(fn):
 
 
 @cache
-def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms()):
-    """Build eval_divergence, eval_momentum_rhs and eval_operators for one configuration.
+def sph_structs(dim: int, dtype) -> SimpleNamespace:
+    """The argument structs of the SPH passes beside kernels/arguments.py's Lattice and Particles."""
+    vec = wp.types.vector(dim, dtype)
 
-    ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid).
+    @wp.struct
+    class Momentum:
+        """What eval_momentum_rhs reads beside the particles: div_u of the stage [1/time] and the output dudt;
+        rho0, c0_sq, mu: rest density, sound speed squared, dynamic viscosity (0 when off); body_force [length/time^2];
+        sponge = (x_start, 1 / length, sigma, U) and sponge_ramp [time] of the absorbing layer; clock: the device
+        time of the step's start (float64, one element); walls, wall_u: the walls the viscous stencil reflects
+        across, (axis, 2 x position in node units, -), and their velocities."""
+
+        div_u: wp.array(dtype=dtype)
+        rho0: dtype
+        c0_sq: dtype
+        mu: dtype
+        body_force: vec
+        sponge: wp.types.vector(4, dtype)
+        sponge_ramp: dtype
+        clock: wp.array(dtype=wp.float64)
+        walls: wp.array(dtype=wp.vec3i)
+        wall_u: wp.array(dtype=vec)
+        dudt: wp.array(dtype=vec)
+
+    @wp.struct
+    class Operators:
+        """eval_operators' fields f (scalar) and u (vector), and its outputs grad f, div u and lap u."""
+
+        f: wp.array(dtype=dtype)
+        u: wp.array(dtype=vec)
+        grad_f: wp.array(dtype=vec)
+        div_u: wp.array(dtype=dtype)
+        lap_u: wp.array(dtype=vec)
+
+    @wp.struct
+    class NeighbourList:
+        """list_neighbours' radius [length] and outputs: count[p] and the first neighbours.shape[1] of them."""
+
+        radius: dtype
+        count: wp.array(dtype=int)
+        neighbours: wp.array2d(dtype=int)
+
+    return SimpleNamespace(Momentum=Momentum, Operators=Operators, NeighbourList=NeighbourList)
+
+
+@cache
+def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms()):
+    """Build eval_divergence, eval_momentum_rhs, eval_operators and list_neighbours for one configuration.
+
+    ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid). Every kernel takes the
+    Lattice, the Particles and one struct of its own (kernels/arguments.py, ``sph_structs``).
     """
     if neighbours not in ("lattice", "hashgrid"):
         raise ValueError(f"neighbours must be 'lattice' or 'hashgrid', got {neighbours!r}")
     use_hash = neighbours == "hashgrid"
     lf = lattice_funcs(dim, dtype)
     pf = pair_funcs(dim, dtype)
+    args = pass_structs(dim, dtype)
+    Lattice, Particles, StageWork = args.Lattice, args.Particles, args.StageWork
+    ss = sph_structs(dim, dtype)
+    Momentum, Operators, NeighbourList = ss.Momentum, ss.Operators, ss.NeighbourList
     vec = lf.vec
-    vec3 = wp.types.vector(3, dtype)
     mat = wp.types.matrix((dim, dim), dtype)
     support = dtype(QUARTIC_SUPPORT)
     two_d = dtype(2 * dim)
 
+    def neighbour_sum(Args, Sums, pair):
+        """The loop over the neighbours q of particle p (the offset table, or the hash grid within ``radius``):
+        sums = pair(sums, lat, parts, args, cp, o, q, r) for each, r = x_p - x_q, cp = p's node, o = q's node
+        offset from it (zero on the hash grid). One loop, rolled (max_unroll = 1), for every pass."""
+
+        @wp.func
+        def loop(lat: Lattice, parts: Particles, args: Args, p: int, radius: dtype, sums: Sums) -> Sums:
+            cp = lf.lattice_coords(p, lat.n)
+            dp = parts.d[p]
+            if wp.static(use_hash):
+                query = wp.hash_grid_query(lat.grid, lat.points[p], radius)
+                q = int(0)
+                while wp.hash_grid_query_next(query, q):
+                    if q != p:
+                        r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, lat.n), dp, parts.d[q], lat.h,
+                                                         lat.box)  # fmt: skip
+                        sums = pair(sums, lat, parts, args, cp, wp.vec3i(0, 0, 0), q, r)
+            else:
+                for k in range(lat.offsets.shape[0]):
+                    o = lat.offsets[k]
+                    q = lf.neighbour_index(cp, o, lat.n)
+                    r = dp - parts.d[q] - lf.offset_vector(o, lat.h)
+                    sums = pair(sums, lat, parts, args, cp, o, q, r)
+            return sums
+
+        return loop
+
+    # --- eval_divergence ----------------------------------------------------------------------------------------
+    @wp.struct
+    class DivergenceSums:
+        B: mat
+        S: mat
+        up: vec
+
     @wp.func
-    def div_pair(B: mat, S: mat, r: vec, wq: dtype, du: vec, inv_eps: dtype):
-        g = pf.grad_weight(r, inv_eps)
-        return B + wq * wp.outer(-r * inv_eps, g), S + wq * wp.outer(du, g)
+    def div_pair(sums: DivergenceSums, lat: Lattice, parts: Particles, work: StageWork, cp: wp.vec3i, o: wp.vec3i,
+                 q: int, r: vec) -> DivergenceSums:  # fmt: skip
+        g = pf.grad_weight(r, lat.inv_eps)
+        wq = dtype(1.0) + parts.eps_v[q]
+        sums.B = sums.B + wq * wp.outer(-r * lat.inv_eps, g)
+        sums.S = sums.S + wq * wp.outer(parts.u[q] - sums.up, g)
+        return sums
+
+    divergence_sum = neighbour_sum(StageWork, DivergenceSums, div_pair)
 
     @_kernel
-    def eval_divergence(
-        n: wp.vec3i,
-        h: dtype,
-        inv_eps: dtype,
-        box: vec,
-        offsets: wp.array(dtype=wp.vec3i),
-        grid: wp.uint64,
-        points: wp.array(dtype=vec3),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        div_u: wp.array(dtype=dtype),
-    ):
+    def eval_divergence(lat: Lattice, parts: Particles, work: StageWork):
         """div_u[p] = trace(<grad u>_p)  [1/time]."""
         p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p]
-        up = u[p]
-        B = mat()
-        S = mat()
-        if wp.static(use_hash):
-            query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
-            while wp.hash_grid_query_next(query, q):
-                if q != p:
-                    r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
-                    B, S = div_pair(B, S, r, dtype(1.0) + eps_v[q], u[q] - up, inv_eps)
-        else:
-            for k in range(offsets.shape[0]):
-                o = offsets[k]
-                q = lf.neighbour_index(cp, o, n)
-                r = dp - d[q] - lf.offset_vector(o, h)
-                B, S = div_pair(B, S, r, dtype(1.0) + eps_v[q], u[q] - up, inv_eps)
-        grad_u = S * wp.inverse(B) * inv_eps
-        div_u[p] = wp.trace(grad_u)
+        sums = DivergenceSums()
+        sums.up = parts.u[p]
+        sums = divergence_sum(lat, parts, work, p, support / lat.inv_eps, sums)
+        grad_u = sums.S * wp.inverse(sums.B) * lat.inv_eps
+        work.div_u[p] = wp.trace(grad_u)
 
+    # --- eval_momentum_rhs --------------------------------------------------------------------------------------
     @wp.func
     def reflected_velocity(cp: wp.vec3i, o: wp.vec3i, n: wp.vec3i, walls: wp.array(dtype=wp.vec3i),
                            wall_u: wp.array(dtype=vec), u: wp.array(dtype=vec), uq: vec):  # fmt: skip
@@ -169,219 +235,139 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                 out = dtype(2.0) * wall_u[w] - u[m]
         return out
 
+    @wp.struct
+    class MomentumSums:
+        B: mat
+        g_rho: vec
+        lap: vec
+        m2: dtype
+        g_div: vec
+        up: vec
+        rp: dtype
+        divp: dtype
+
     @wp.func
-    def mom_pair(
-        B: mat,
-        g_rho: vec,
-        lap: vec,
-        m2: dtype,
-        g_div: vec,
-        r: vec,
-        wq: dtype,
-        drho: dtype,
-        du: vec,
-        ddiv: dtype,
-        inv_eps: dtype,
-    ):
-        g = pf.grad_weight(r, inv_eps)
-        B = B + wq * wp.outer(-r * inv_eps, g)
-        g_rho = g_rho + (wq * drho) * g
+    def mom_pair(sums: MomentumSums, lat: Lattice, parts: Particles, mom: Momentum, cp: wp.vec3i, o: wp.vec3i,
+                 q: int, r: vec) -> MomentumSums:  # fmt: skip
+        ev = parts.eps_v[q]
+        uq = parts.u[q]
+        if wp.static(terms.wall_reflection and not use_hash):
+            uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
+        wq = dtype(1.0) + ev
+        g = pf.grad_weight(r, lat.inv_eps)
+        sums.B = sums.B + wq * wp.outer(-r * lat.inv_eps, g)
+        sums.g_rho = sums.g_rho + (wq * (pf.density_pert(parts.drho0[q], ev, mom.rho0) - sums.rp)) * g
         if wp.static(terms.viscosity):
-            eta = pf.pse_weight(r, inv_eps)
-            rs = r * inv_eps
-            lap = lap + (wq * eta) * du
-            m2 = m2 + wq * eta * wp.dot(rs, rs)
-            g_div = g_div + (wq * ddiv) * g
-        return B, g_rho, lap, m2, g_div
+            eta = pf.pse_weight(r, lat.inv_eps)
+            rs = r * lat.inv_eps
+            sums.lap = sums.lap + (wq * eta) * (uq - sums.up)
+            sums.m2 = sums.m2 + wq * eta * wp.dot(rs, rs)
+            sums.g_div = sums.g_div + (wq * (mom.div_u[q] - sums.divp)) * g
+        return sums
+
+    momentum_sum = neighbour_sum(Momentum, MomentumSums, mom_pair)
 
     @_kernel
-    def eval_momentum_rhs(
-        n: wp.vec3i,
-        h: dtype,
-        inv_eps: dtype,
-        box: vec,
-        offsets: wp.array(dtype=wp.vec3i),
-        grid: wp.uint64,
-        points: wp.array(dtype=vec3),
-        rho0: dtype,
-        c0_sq: dtype,
-        mu: dtype,
-        body_force: vec,
-        sponge: wp.types.vector(4, dtype),
-        sponge_ramp: dtype,
-        clock: wp.array(dtype=wp.float64),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        drho0: wp.array(dtype=dtype),
-        div_u: wp.array(dtype=dtype),
-        walls: wp.array(dtype=wp.vec3i),
-        wall_u: wp.array(dtype=vec),
-        dudt: wp.array(dtype=vec),
-    ):
+    def eval_momentum_rhs(lat: Lattice, parts: Particles, mom: Momentum):
         """du/dt = (-c0^2 <grad rho> + mu (<lap u> + <grad div u> / 3)) / rho + f   (paper Eq. 28)."""
         p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p]
-        up = u[p]
-        rp = pf.density_pert(drho0[p], eps_v[p], rho0)
-        divp = div_u[p]
-        B = mat()
-        g_rho = vec()
-        lap = vec()
-        m2 = dtype(0.0)
-        g_div = vec()
-        if wp.static(use_hash):
-            query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
-            while wp.hash_grid_query_next(query, q):
-                if q != p:
-                    r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
-                    ev = eps_v[q]
-                    B, g_rho, lap, m2, g_div = mom_pair(
-                        B, g_rho, lap, m2, g_div, r, dtype(1.0) + ev,
-                        pf.density_pert(drho0[q], ev, rho0) - rp, u[q] - up, div_u[q] - divp, inv_eps,
-                    )  # fmt: skip
-        else:
-            for k in range(offsets.shape[0]):
-                o = offsets[k]
-                q = lf.neighbour_index(cp, o, n)
-                r = dp - d[q] - lf.offset_vector(o, h)
-                ev = eps_v[q]
-                uq = u[q]
-                if wp.static(terms.wall_reflection):
-                    uq = reflected_velocity(cp, o, n, walls, wall_u, u, uq)
-                B, g_rho, lap, m2, g_div = mom_pair(
-                    B, g_rho, lap, m2, g_div, r, dtype(1.0) + ev,
-                    pf.density_pert(drho0[q], ev, rho0) - rp, uq - up, div_u[q] - divp, inv_eps,
-                )  # fmt: skip
-        b_inv_t = wp.inverse(wp.transpose(B)) * inv_eps
-        force = -c0_sq * (b_inv_t * g_rho)
+        inv_eps = lat.inv_eps
+        sums = MomentumSums()
+        sums.up = parts.u[p]
+        sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+        sums.divp = mom.div_u[p]
+        sums = momentum_sum(lat, parts, mom, p, support / inv_eps, sums)
+        up = sums.up
+        rp = sums.rp
+        b_inv_t = wp.inverse(wp.transpose(sums.B)) * inv_eps
+        force = -mom.c0_sq * (b_inv_t * sums.g_rho)
         if wp.static(terms.viscosity):
-            lap_u = lap * (two_d * inv_eps * inv_eps / m2)
-            force = force + mu * (lap_u + (b_inv_t * g_div) / dtype(3.0))
-        acc = force / (rho0 + rp)
+            lap_u = sums.lap * (two_d * inv_eps * inv_eps / sums.m2)
+            force = force + mom.mu * (lap_u + (b_inv_t * sums.g_div) / dtype(3.0))
+        acc = force / (mom.rho0 + rp)
         if wp.static(terms.body_force):
-            acc = acc + body_force
+            acc = acc + mom.body_force
         if wp.static(terms.sponge):
             # sponge = (x_start, 1 / length, sigma, U), lattice-relative x; U follows the inflow's ramp
-            s = (dtype(cp[0]) * h + dp[0] - sponge[0]) * sponge[1]
+            sponge = mom.sponge
+            s = (dtype(lf.lattice_coords(p, lat.n)[0]) * lat.h + parts.d[p][0] - sponge[0]) * sponge[1]
             if s > dtype(0.0):
                 target = vec()
                 target[0] = sponge[3]
-                t = dtype(clock[0])
-                if t < sponge_ramp:
-                    ramp = wp.sin(dtype(0.5 * wp.pi) * t / sponge_ramp)
+                t = dtype(mom.clock[0])
+                if t < mom.sponge_ramp:
+                    ramp = wp.sin(dtype(0.5 * wp.pi) * t / mom.sponge_ramp)
                     target[0] = sponge[3] * ramp * ramp
                 acc = acc - (sponge[2] * wp.min(s, dtype(1.0)) * wp.min(s, dtype(1.0))) * (up - target)
-        dudt[p] = acc
+        mom.dudt[p] = acc
+
+    # --- eval_operators -----------------------------------------------------------------------------------------
+    @wp.struct
+    class OperatorSums:
+        B: mat
+        S: mat
+        g_f: vec
+        lap: vec
+        m2: dtype
+        up: vec
+        fp: dtype
 
     @wp.func
-    def ops_pair(B: mat, S: mat, g_f: vec, lap: vec, m2: dtype, r: vec, wq: dtype, df: dtype, du: vec, inv_eps: dtype):
-        g = pf.grad_weight(r, inv_eps)
-        rs = r * inv_eps
-        eta = pf.pse_weight(r, inv_eps)
-        B = B + wq * wp.outer(-rs, g)
-        S = S + wq * wp.outer(du, g)
-        g_f = g_f + (wq * df) * g
-        lap = lap + (wq * eta) * du
-        m2 = m2 + wq * eta * wp.dot(rs, rs)
-        return B, S, g_f, lap, m2
+    def ops_pair(sums: OperatorSums, lat: Lattice, parts: Particles, ops: Operators, cp: wp.vec3i, o: wp.vec3i,
+                 q: int, r: vec) -> OperatorSums:  # fmt: skip
+        wq = dtype(1.0) + parts.eps_v[q]
+        du = ops.u[q] - sums.up
+        g = pf.grad_weight(r, lat.inv_eps)
+        rs = r * lat.inv_eps
+        eta = pf.pse_weight(r, lat.inv_eps)
+        sums.B = sums.B + wq * wp.outer(-rs, g)
+        sums.S = sums.S + wq * wp.outer(du, g)
+        sums.g_f = sums.g_f + (wq * (ops.f[q] - sums.fp)) * g
+        sums.lap = sums.lap + (wq * eta) * du
+        sums.m2 = sums.m2 + wq * eta * wp.dot(rs, rs)
+        return sums
+
+    operator_sum = neighbour_sum(Operators, OperatorSums, ops_pair)
 
     @_kernel
-    def eval_operators(
-        n: wp.vec3i,
-        h: dtype,
-        inv_eps: dtype,
-        box: vec,
-        offsets: wp.array(dtype=wp.vec3i),
-        grid: wp.uint64,
-        points: wp.array(dtype=vec3),
-        d: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        f: wp.array(dtype=dtype),
-        u: wp.array(dtype=vec),
-        grad_f: wp.array(dtype=vec),
-        div_u: wp.array(dtype=dtype),
-        lap_u: wp.array(dtype=vec),
-    ):
+    def eval_operators(lat: Lattice, parts: Particles, ops: Operators):
         """Stand-alone corrected gradient, divergence and PSE Laplacian (tests, post-processing)."""
         p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p]
-        up = u[p]
-        fp = f[p]
-        B = mat()
-        S = mat()
-        g_f = vec()
-        lap = vec()
-        m2 = dtype(0.0)
-        if wp.static(use_hash):
-            query = wp.hash_grid_query(grid, points[p], support / inv_eps)
-            q = int(0)
-            while wp.hash_grid_query_next(query, q):
-                if q != p:
-                    r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
-                    B, S, g_f, lap, m2 = ops_pair(
-                        B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
-                    )
-        else:
-            for k in range(offsets.shape[0]):
-                o = offsets[k]
-                q = lf.neighbour_index(cp, o, n)
-                r = dp - d[q] - lf.offset_vector(o, h)
-                B, S, g_f, lap, m2 = ops_pair(
-                    B, S, g_f, lap, m2, r, dtype(1.0) + eps_v[q], f[q] - fp, u[q] - up, inv_eps
-                )
-        b_inv = wp.inverse(B)
-        grad_f[p] = wp.transpose(b_inv) * g_f * inv_eps
-        div_u[p] = wp.trace(S * b_inv) * inv_eps
-        lap_u[p] = lap * (two_d * inv_eps * inv_eps / m2)
+        inv_eps = lat.inv_eps
+        sums = OperatorSums()
+        sums.up = ops.u[p]
+        sums.fp = ops.f[p]
+        sums = operator_sum(lat, parts, ops, p, support / inv_eps, sums)
+        b_inv = wp.inverse(sums.B)
+        ops.grad_f[p] = wp.transpose(b_inv) * sums.g_f * inv_eps
+        ops.div_u[p] = wp.trace(sums.S * b_inv) * inv_eps
+        ops.lap_u[p] = sums.lap * (two_d * inv_eps * inv_eps / sums.m2)
+
+    # --- list_neighbours ----------------------------------------------------------------------------------------
+    @wp.struct
+    class ListSums:
+        p: int
+        count: int
+
+    @wp.func
+    def list_pair(sums: ListSums, lat: Lattice, parts: Particles, out: NeighbourList, cp: wp.vec3i, o: wp.vec3i,
+                  q: int, r: vec) -> ListSums:  # fmt: skip
+        if wp.length(r) < out.radius:
+            if sums.count < out.neighbours.shape[1]:
+                out.neighbours[sums.p, sums.count] = q
+            sums.count = sums.count + 1
+        return sums
+
+    list_sum = neighbour_sum(NeighbourList, ListSums, list_pair)
 
     @_kernel
-    def list_neighbours(
-        n: wp.vec3i,
-        h: dtype,
-        radius: dtype,
-        box: vec,
-        offsets: wp.array(dtype=wp.vec3i),
-        grid: wp.uint64,
-        points: wp.array(dtype=vec3),
-        d: wp.array(dtype=vec),
-        count: wp.array(dtype=int),
-        neighbours: wp.array2d(dtype=int),
-    ):
+    def list_neighbours(lat: Lattice, parts: Particles, out: NeighbourList):
         """The particles q != p with |x_p - x_q| < radius, as the operators see them (tests)."""
         p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p]
-        c = int(0)
-        cap = neighbours.shape[1]
-        if wp.static(use_hash):
-            query = wp.hash_grid_query(grid, points[p], radius)
-            q = int(0)
-            while wp.hash_grid_query_next(query, q):
-                if q != p:
-                    r = lf.pair_displacement_wrapped(cp, lf.lattice_coords(q, n), dp, d[q], h, box)
-                    if wp.length(r) < radius:
-                        if c < cap:
-                            neighbours[p, c] = q
-                        c += 1
-        else:
-            for k in range(offsets.shape[0]):
-                o = offsets[k]
-                q = lf.neighbour_index(cp, o, n)
-                r = dp - d[q] - lf.offset_vector(o, h)
-                if wp.length(r) < radius:
-                    if c < cap:
-                        neighbours[p, c] = q
-                    c += 1
-        count[p] = c
+        sums = ListSums()
+        sums.p = p
+        sums = list_sum(lat, parts, out, p, out.radius, sums)
+        out.count[p] = sums.count
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.eval_divergence, k.eval_momentum_rhs, k.eval_operators = eval_divergence, eval_momentum_rhs, eval_operators
-    k.list_neighbours = list_neighbours
-    return k
+    return SimpleNamespace(eval_divergence=eval_divergence, eval_momentum_rhs=eval_momentum_rhs,
+                           eval_operators=eval_operators, list_neighbours=list_neighbours)

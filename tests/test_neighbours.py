@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from warp_rsph.kernels.arguments import pass_structs
 from warp_rsph.kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from warp_rsph.kernels.sph import sph_kernels
+from warp_rsph.kernels.sph import sph_kernels, sph_structs
 
 from warp_rsph.state import Lattice
 
@@ -73,12 +74,17 @@ def list_neighbours(lat, d, radius, path, device, table_radius=None):
         hg = PeriodicHashGrid(dim=lat.dim, cells=lat.cells, h=lat.h, radius=radius, dtype=dtype, device=device)
         hg.build(d_arr, box)
         grid, points = hg.id, hg.points
-    count = wp.zeros(lat.count, dtype=int, device=device)
-    nbrs = wp.full((lat.count, CAP), -1, dtype=int, device=device)
-    wp.launch(kernels.list_neighbours, dim=lat.count,
-              inputs=[lat.n, dtype(lat.h), dtype(radius), box, offsets, grid, points, d_arr],
-              outputs=[count, nbrs], device=device)  # fmt: skip
-    count, nbrs = count.numpy(), nbrs.numpy()
+    args = pass_structs(lat.dim, dtype)
+    geometry, parts = args.Lattice(), args.Particles()
+    geometry.n, geometry.h, geometry.box = lat.n, dtype(lat.h), box
+    geometry.offsets, geometry.grid, geometry.points = offsets, grid, points
+    parts.d = d_arr
+    listing = sph_structs(lat.dim, dtype).NeighbourList()
+    listing.radius = dtype(radius)
+    listing.count = wp.zeros(lat.count, dtype=int, device=device)
+    listing.neighbours = wp.full((lat.count, CAP), -1, dtype=int, device=device)
+    wp.launch(kernels.list_neighbours, dim=lat.count, inputs=[geometry, parts, listing], device=device)
+    count, nbrs = listing.count.numpy(), listing.neighbours.numpy()
     assert count.max() <= CAP
     out = []
     for p in range(lat.count):

@@ -149,13 +149,13 @@ def test_effects_off_launch_and_allocate_nothing(generated_code):
                       "remesh_scatter_m4p": 1, "remesh_finalize": 1}, counts  # fmt: skip
     src, body = generated_code(sim.solver.sph.eval_momentum_rhs)
     assert not any("eta_profile" in ln for ln in src)
-    assert [ln for ln in body if "var_body_force" in ln and "_wp_args" not in ln] == []
+    assert [ln for ln in body if ".body_force" in ln] == []
     # the variants with the effects on do contain them
     full = wr.Simulation(tg2d(16, **{"effects.body_force": [0.0, -1.0]}), device="cpu")
     full.step(1)
     src, body = generated_code(full.solver.sph.eval_momentum_rhs)
     assert any("eta_profile" in ln for ln in src)
-    assert any("var_body_force" in ln and "_wp_args" not in ln for ln in body)
+    assert any(".body_force" in ln for ln in body)
     assert dict(full.solver.launch_counts) == counts  # fused: no launch of their own either
     # RK2 (midpoint) needs no stage accumulator, m4p no volume buffer, lattice path no hash grid
     s = sim.solver

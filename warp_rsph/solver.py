@@ -24,7 +24,7 @@ from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
-from .kernels.sph import MomentumTerms, sph_kernels
+from .kernels.sph import MomentumTerms, sph_kernels, sph_structs
 from .rigid import fluid_counterweight
 from .scene import Scene, SceneError
 from .state import ParticleState, carried
@@ -174,11 +174,6 @@ class Solver:
                   self.node_mom, self.node_dvol, self.offsets]  # fmt: skip
         return sum(a.capacity for a in arrays if a is not None)
 
-    def _neighbour_args(self) -> list:
-        if self.hash_grid is None:
-            return [self.n, self.h, self.inv_eps, self.box, self.offsets, wp.uint64(0), self._empty_points]
-        return [self.n, self.h, self.inv_eps, self.box, self.offsets, self.hash_grid.id, self.hash_grid.points]
-
     # --- the argument structs of the particle passes (kernels/arguments.py) -----------------------------------
     def lattice_args(self):
         """The lattice and its neighbour search (fixed for the solver's life: built once)."""
@@ -191,11 +186,11 @@ class Solver:
             self._lattice_args = lat
         return self._lattice_args
 
-    def particle_args(self):
-        """The particle state's arrays."""
+    def particle_args(self, u=None):
+        """The particle state's arrays (with ``u`` in place of the state's velocity where given)."""
         s = self.state
         parts = pass_structs(self.dim, self.dtype).Particles()
-        parts.d, parts.u, parts.drho0, parts.eps_v = s.d, s.u, s.drho0, s.eps_v
+        parts.d, parts.u, parts.drho0, parts.eps_v = s.d, s.u if u is None else u, s.drho0, s.eps_v
         return parts
 
     def work_args(self):
@@ -203,6 +198,15 @@ class Solver:
         work = pass_structs(self.dim, self.dtype).StageWork()
         work.div_u, work.dudt, work.u0, work.acc_u = self.div_u, self.dudt, self.u0, self.acc_u
         return work
+
+    def momentum_args(self):
+        """What eval_momentum_rhs reads beside the particles (kernels/sph.py, Momentum)."""
+        mom = sph_structs(self.dim, self.dtype).Momentum()
+        mom.div_u, mom.dudt, mom.rho0, mom.c0_sq, mom.mu = self.div_u, self.dudt, self.rho0, self.c0_sq, self.mu
+        mom.body_force, mom.sponge, mom.sponge_ramp, mom.clock = self.body_force, self.sponge, self.sponge_ramp, \
+            self.clock  # fmt: skip
+        mom.walls, mom.wall_u = self.reflect_walls, self.reflect_wall_u
+        return mom
 
     # --- the algorithm -------------------------------------------------------------------------------
     def build_neighbours(self) -> None:
@@ -218,25 +222,13 @@ class Solver:
         return self.state.u if gv is None else gv.u_ops
 
     def eval_divergence(self) -> None:
-        s = self.state
-        self.launch(
-            self.sph.eval_divergence,
-            dim=s.count,
-            inputs=[*self._neighbour_args(), s.d, self.operator_velocity(), s.eps_v],
-            outputs=[self.div_u],
-        )
+        self.launch(self.sph.eval_divergence, dim=self.state.count,
+                    inputs=[self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()])
 
     def eval_momentum_rhs(self) -> None:
-        s = self.state
-        self.launch(
-            self.sph.eval_momentum_rhs,
-            dim=s.count,
-            inputs=[*self._neighbour_args(), self.rho0, self.c0_sq, self.mu, self.body_force, self.sponge,
-                    self.sponge_ramp, self.clock,
-                    s.d, self.operator_velocity(), s.eps_v, s.drho0, self.div_u, self.reflect_walls,
-                    self.reflect_wall_u],  # fmt: skip
-            outputs=[self.dudt],
-        )
+        self.launch(self.sph.eval_momentum_rhs, dim=self.state.count,
+                    inputs=[self.lattice_args(), self.particle_args(u=self.operator_velocity()),
+                            self.momentum_args()])  # fmt: skip
 
     def rk_stage_update(self, stage: int, dt: float) -> None:
         s = self.state
@@ -332,10 +324,7 @@ class Solver:
         div_u = wp.zeros(s.count, dtype=self.dtype, device=self.device)
         lap_u = wp.zeros(s.count, dtype=s.vec, device=self.device)
         self.build_neighbours()
-        self.launch(
-            self.sph.eval_operators,
-            dim=s.count,
-            inputs=[*self._neighbour_args(), s.d, s.eps_v, f_arr, u_arr],
-            outputs=[grad_f, div_u, lap_u],
-        )
+        ops = sph_structs(self.dim, self.dtype).Operators()
+        ops.f, ops.u, ops.grad_f, ops.div_u, ops.lap_u = f_arr, u_arr, grad_f, div_u, lap_u
+        self.launch(self.sph.eval_operators, dim=s.count, inputs=[self.lattice_args(), self.particle_args(), ops])
         return grad_f.numpy(), div_u.numpy(), lap_u.numpy()
