@@ -1,5 +1,6 @@
 """Checkpoint and restart (warp_rsph/io/checkpoint.py): bit-exact continuation on CPU, crash-safe writes."""
 
+import errno
 import math
 import os
 import signal
@@ -13,6 +14,7 @@ import pytest
 
 import warp_rsph as wr
 from warp_rsph.io import checkpoint as ckpt
+from warp_rsph.io import files
 from warp_rsph.io.checkpoint import (
     CheckpointError,
     CheckpointSeries,
@@ -164,18 +166,16 @@ def test_failed_write_keeps_the_previous_checkpoint(tmp_path, monkeypatch):
     good = series.write(sim)
     sim.step(5)
 
-    real = ckpt._write_arrays
+    real = files.os.fsync
 
-    def dies_midway(f, s):
-        f.create_group("state").create_dataset("d", data=s.state.d.numpy())
-        f.flush()
+    def dies_midway(fd):  # the temporary file is on disk, partly written, when the disk fills up
         assert (tmp_path / "checkpoints" / "step_00000010.h5.tmp").exists()
-        raise OSError("No space left on device")
+        raise OSError(errno.ENOSPC, "No space left on device")
 
-    monkeypatch.setattr(ckpt, "_write_arrays", dies_midway)
-    with pytest.raises(OSError, match="No space left"):
+    monkeypatch.setattr(files.os, "fsync", dies_midway)
+    with pytest.raises(files.OutputError, match=r"step_00000010\.h5: no space left"):
         series.write(sim)
-    monkeypatch.setattr(ckpt, "_write_arrays", real)
+    monkeypatch.setattr(files.os, "fsync", real)
 
     assert series.latest == good and good.exists()
     assert sorted(p.name for p in series.folder.iterdir()) == ["latest", "step_00000005.h5"]  # no partial file left
@@ -191,19 +191,17 @@ KILLED_WRITER = textwrap.dedent(
     import warp as wp
     wp.config.log_level = wp.LOG_WARNING
     import warp_rsph as wr
-    from warp_rsph.io import checkpoint as ckpt
+    from warp_rsph.io import checkpoint as ckpt, files
     scene = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
     sim = wr.Simulation(scene, device="cpu")
     series = ckpt.CheckpointSeries(sys.argv[1], keep=2)
     sim.step(3)
     series.write(sim)
     sim.step(3)
-    def slow(f, s):
-        f.create_group("state").create_dataset("d", data=s.state.d.numpy())
-        f.flush()
+    def slow(fd):  # the temporary file written, not yet flushed to disk nor renamed
         print("WRITING", flush=True)
         time.sleep(120)
-    ckpt._write_arrays = slow
+    files.os.fsync = slow
     series.write(sim)
     """
 )

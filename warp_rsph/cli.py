@@ -10,7 +10,6 @@
 import argparse
 import json
 import math
-import shutil
 import sys
 import warnings
 from pathlib import Path
@@ -22,23 +21,26 @@ class CliError(Exception):
     """Bad command-line input; printed as one line, exit status 2."""
 
 
-def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False) -> None:
-    """An output folder that is new, empty, the run being continued, or whose outputs --overwrite replaces."""
-    from .outputs import OUTPUT_NAMES
+def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False):
+    """Take the lock of an output folder that is new, empty, the run being continued, or whose outputs --overwrite
+    replaces (only the files a run writes: anything else in it stays); returns the lock
+    (:class:`~warp_rsph.io.files.RunLock`), held for the run's life."""
+    from .io.files import RunLock
+    from .outputs import folder_is_empty, remove_outputs
 
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()) and not continuing:
-        if not overwrite:
-            raise CliError(f"output folder {out} exists and is not empty; pass --overwrite to replace its outputs "
-                           f"or choose another --out")  # fmt: skip
-        for name in OUTPUT_NAMES:
-            p = out / name
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.exists():
-                p.unlink()
-    out.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(out)  # before anything is removed: a folder another run is writing is refused
+    try:
+        if not continuing and not folder_is_empty(out):
+            if not overwrite:
+                raise CliError(f"output folder {out} exists and is not empty; pass --overwrite to replace its "
+                               f"outputs or choose another --out")  # fmt: skip
+            remove_outputs(out)
+    except BaseException:
+        lock.release()
+        raise
+    return lock
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -90,12 +92,9 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_ranks(args: argparse.Namespace, comm) -> int:
-    from .guard import BlowUpError
-    from .outputs import GatheredOutputs, Outputs, StopOnInterrupt
-    from .simulation import Simulation, taylor_green_error
+    from .simulation import Simulation
 
     root = comm is None or comm.Get_rank() == 0
-
     overrides = dict(parse_override(s) for s in args.set or [])
     if args.precision:
         overrides["numerics.precision"] = args.precision
@@ -121,7 +120,10 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         sim = restore_simulation(ck, device=args.device, overrides=overrides, unsafe=args.unsafe,
                                  branch=args.branch)  # fmt: skip
         scene = sim.scene
-        _prepare_out(out, args.overwrite, continuing=continuing)
+        if args.t_end is not None and args.t_end < sim.time:
+            raise CliError(f"--t-end {args.t_end:g} is before the checkpoint's time {sim.time:.6g} (step "
+                           f"{sim.step_count}): give a later end time")  # fmt: skip
+        lock = _prepare_out(out, args.overwrite, continuing=continuing)
         restart_step = sim.step_count if continuing else None
     else:
         scene = load_scene(args.scene or "taylor-green")
@@ -130,9 +132,10 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         out = Path(args.out or "warp-rsph-out")
         sim = Simulation(scene, device=args.device, unsafe=args.unsafe, comm=comm)
         failed = None
+        lock = None
         if root:  # rank 0 writes the outputs; the other ranks learn whether it could prepare the folder
             try:
-                _prepare_out(out, args.overwrite)
+                lock = _prepare_out(out, args.overwrite)
             except (CliError, OSError) as err:
                 failed = err
         if comm is not None:
@@ -141,7 +144,21 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
                 failed = CliError(message)
         if failed is not None:
             raise failed
+    try:
+        return _run_in(args, comm, sim, scene, out, restart_step, lock)
+    finally:
+        if lock is not None:
+            lock.release()
 
+
+def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step: int | None, lock) -> int:
+    """The run itself, in its prepared and locked folder ``out``; returns the exit status."""
+    from .guard import BlowUpError
+    from .io.files import OutputError
+    from .outputs import GatheredOutputs, Outputs, StopOnInterrupt
+    from .simulation import taylor_green_error
+
+    root = comm is None or comm.Get_rank() == 0
     t_end = scene.time.t_end
     say = (lambda *a, **k: None) if args.quiet or not root else print
     steps = max(0, math.ceil(t_end / sim.dt - 1e-9) - sim.step_count)  # as Simulation.run
@@ -155,10 +172,22 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         with StopOnInterrupt(lambda msg: print(msg, file=sys.stderr)) as interrupt:
             # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
             if comm is not None:  # rank 0 writes one set of files from the gathered state
-                outputs = GatheredOutputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
+                outputs = GatheredOutputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt,
+                                          lock=lock)  # fmt: skip
             else:
-                outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt)
+                outputs = Outputs(sim, out, restart_step=restart_step, progress=show_bar, interrupt=interrupt,
+                                  lock=lock)  # fmt: skip
             sim.run(t_end, outputs=outputs)
+    except OutputError as err:  # a full disk: stop, keep what is written, try to checkpoint the current state
+        if "outputs" not in locals():
+            raise
+        try:
+            path = outputs.finish(sim)
+        except OutputError:
+            path = outputs.checkpoints.latest if outputs.checkpoints is not None else None
+        print(f"warp-rsph: error: {err}; stopped at step {sim.step_count} (t = {sim.time:.6g}); latest checkpoint "
+              f"{path}; make room, then continue with warp-rsph run --restart {out}", file=sys.stderr)  # fmt: skip
+        return 1
     except BlowUpError as err:  # the simulation holds the last good state: write it as a checkpoint
         err.checkpoint = outputs.finish(sim, checkpoint=err.last_good_step is not None)
         if err.checkpoint is None:
@@ -168,10 +197,13 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
             print(f"warp-rsph: error: {err}", file=sys.stderr)
         return 3
     if outputs.stop_requested:
+        import signal
+
         path = outputs.finish(sim)
-        print(f"warp-rsph: stopped at step {sim.step_count} (t = {sim.time:.6g}); checkpoint {path}; continue with "
+        how = "terminated (SIGTERM)" if interrupt.signal == signal.SIGTERM else "stopped"
+        print(f"warp-rsph: {how} at step {sim.step_count} (t = {sim.time:.6g}); checkpoint {path}; continue with "
               f"warp-rsph run --restart {out}", file=sys.stderr)  # fmt: skip
-        return 130
+        return 143 if interrupt.signal == signal.SIGTERM else 130
     path = outputs.finish(sim)
     if not root:
         return 0
@@ -186,7 +218,7 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
         f"{hist['kinetic_energy'][-1]:.6g}; max |u| {hist['max_speed'][-1]:.6g}")  # fmt: skip
     if scene.initial.kind == "taylor-green" and not scene.bodies and scene.boundaries.x == "periodic":
         err = taylor_green_error(sim)
-        print(f"Taylor-Green L1 error of |u| against the exact solution: {err:.4e}")
+        say(f"Taylor-Green L1 error of |u| against the exact solution: {err:.4e}")
     say(f"wrote {out / 'diagnostics.h5'}" + (f", {out / 'fields.h5'}" if outputs.fields else "")
         + (f", {out / 'stage.usda'}" if outputs.usd else "") + f"; checkpoint {path}")  # fmt: skip
     return 0
@@ -309,24 +341,32 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
-    args.argv = list(sys.argv[1:] if argv is None else argv)  # for --ranks, which re-launches the command
-    import warp as wp
-
-    wp.config.log_level = wp.LOG_WARNING  # no per-module compile lines on the terminal
-    from .io.checkpoint import CheckpointError
-
+    """The command line; returns the exit status: 0 done, 1 an output could not be written (full disk), 2 bad
+    input or a refusal (one line naming the field or file), 3 a blow-up, 130 Ctrl-C, 143 SIGTERM."""
     try:
-        return args.func(args)
-    except (SceneError, CliError, CheckpointError) as err:
-        from .distributed import launched_rank
+        args = build_parser().parse_args(argv)
+        args.argv = list(sys.argv[1:] if argv is None else argv)  # for --ranks, which re-launches the command
+        import warp as wp
 
-        if launched_rank() == 0:  # every rank of an MPI launch finds the same bad input: one line, from rank 0
+        wp.config.log_level = wp.LOG_WARNING  # no per-module compile lines on the terminal
+        from .io.checkpoint import CheckpointError
+        from .io.files import OutputError, OutputInUse
+
+        try:
+            return args.func(args)
+        except (SceneError, CliError, CheckpointError, OutputInUse) as err:
+            from .distributed import launched_rank
+
+            if launched_rank() == 0:  # every rank of an MPI launch finds the same bad input: one line, from rank 0
+                print(f"warp-rsph: error: {err}", file=sys.stderr)
+            return 2
+        except OutputError as err:
             print(f"warp-rsph: error: {err}", file=sys.stderr)
-        return 2
-    except OSError as err:
-        print(f"warp-rsph: error: {err}", file=sys.stderr)
-        return 1
+            return 1
+        except OSError as err:
+            where = f" ({err.filename})" if err.filename and str(err.filename) not in str(err) else ""
+            print(f"warp-rsph: error: {err}{where}", file=sys.stderr)
+            return 1
     except KeyboardInterrupt:
         print("warp-rsph: interrupted", file=sys.stderr)
         return 130

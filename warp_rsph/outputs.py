@@ -20,6 +20,7 @@ an uninterrupted run.
 
 import math
 import os
+import re
 import signal
 import sys
 import time as _time
@@ -33,12 +34,44 @@ import warp as wp
 from .bodies import body_mesh
 from .diagnostics import surface_fields, vorticity
 from .io.checkpoint import CheckpointSeries
+from .io.files import LOCK_NAME, RunLock
 from .io.hdf5 import FieldsWriter, write_diagnostics
-from .io.usd import UsdWriter, colormap
+from .io.usd import CLIP_FILES, UsdWriter, colormap
 from .scene import SceneError, StabilityWarning, UnsafeSceneWarning
 from .simulation import Simulation
 
 OUTPUT_NAMES = ("diagnostics.h5", "fields.h5", "fields.xdmf", "stage.usda", "stage_clips", "checkpoints", "plots")
+# the files a run (and ``warp-rsph plot``) writes into each of those folders: --overwrite removes these only
+OUTPUT_FILES = {
+    ".": r"(diagnostics\.h5|fields\.h5|fields\.xdmf|stage\.usda|stage\.tmp\.usda)(\.tmp)?",
+    "checkpoints": r"(step_\d+\.h5|latest)(\.tmp)?",
+    "stage_clips": CLIP_FILES,
+    "plots": r"(energy|mass|forces|vorticity)\.png",
+}
+
+
+def remove_outputs(out: str | os.PathLike) -> list[Path]:
+    """Remove the files a run wrote into ``out`` (``OUTPUT_FILES``) and the folders they leave empty; any other
+    file (the user's, in ``out`` or in ``plots/``, ``checkpoints/``, ...) stays. Returns what was removed."""
+    out = Path(out)
+    removed = []
+    for sub, pattern in OUTPUT_FILES.items():
+        folder = out if sub == "." else out / sub
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        ours = re.compile(pattern)
+        for p in sorted(folder.iterdir()):
+            if ours.fullmatch(p.name) and (p.is_file() or p.is_symlink()):
+                p.unlink()
+                removed.append(p)
+        if sub != "." and not any(folder.iterdir()):
+            folder.rmdir()
+    return removed
+
+
+def folder_is_empty(out: str | os.PathLike) -> bool:
+    """True when ``out`` holds nothing but a run lock (a run that ended leaves its unlocked lock file)."""
+    return all(p.name == LOCK_NAME for p in Path(out).iterdir())
 
 
 def level_set(sim) -> np.ndarray | None:
@@ -196,17 +229,27 @@ class Outputs:
         out: the output folder (created if needed).
         restart_step: continue the outputs of an interrupted run in ``out`` from this step (see the module doc).
         progress: show a progress bar (tqdm) on stderr.
-        interrupt: a :class:`StopOnInterrupt` whose Ctrl-C stops the run.
+        interrupt: a :class:`StopOnInterrupt` whose Ctrl-C or SIGTERM stops the run.
+        lock: the :class:`~warp_rsph.io.files.RunLock` of ``out`` if the caller holds it already; else it is taken
+            here (a folder another run is writing is refused with ``OutputInUse``) and released by :meth:`finish`.
 
     ``usd_frame_hooks``: callables ``hook(sim, usd_writer)`` run after the particles of each USD frame, e.g. to
     write bodies with ``usd_writer.write_body_frame(name, sim.time, ...)``.
     """
 
     def __init__(self, sim, out: str | os.PathLike, *, restart_step: int | None = None, progress: bool = False,
-                 interrupt: "StopOnInterrupt | None" = None):  # fmt: skip
+                 interrupt: "StopOnInterrupt | None" = None, lock=None):  # fmt: skip
         self.sim = sim
         self.out = Path(out)
-        self.out.mkdir(parents=True, exist_ok=True)
+        self.progress = None
+        self.lock = lock if lock is not None else RunLock(self.out)
+        try:
+            self._open(sim, restart_step, progress, interrupt)
+        except BaseException:
+            self.close()
+            raise
+
+    def _open(self, sim, restart_step, progress, interrupt) -> None:
         o = sim.scene.output
         self.cfg = o
         self.cadences = tuple(c for c in (o.fields_every, o.usd_every, o.checkpoint_every) if c)
@@ -234,12 +277,30 @@ class Outputs:
             scale = 1.0 / (sim.dt * o.usd_every)
             truncate = None if restart_step is None else restart_step / o.usd_every + 1e-6
             self.usd = UsdWriter(self.out / "stage.usda", time_scale=scale, truncate_after=truncate)
-        self.progress = None
         if progress:
             total = max(0, int(math.ceil(sim.scene.time.t_end / sim.dt - 1e-9)) - sim.step_count)
             self.progress = Progress(sim, total)
         if restart_step is None:  # the initial frames
             self._write(sim, step0=True)
+        else:  # frames due at the restart step that the interrupted run did not write (a full disk stopped it)
+            self._fill_missing(sim, restart_step)
+
+    def _fill_missing(self, sim, step: int) -> None:
+        o = self.cfg
+        if self.fields is not None and step % o.fields_every == 0 and all(
+                fr["step"] != step for fr in self.fields.frames):  # fmt: skip
+            self.write_fields(sim)
+        if self.usd is not None and step % o.usd_every == 0 and self.usd.frame_count < step // o.usd_every + 1:
+            self.write_usd(sim)
+        self._last["fields"] = self._last["usd"] = step
+
+    def close(self) -> None:
+        """Release the folder's lock (and close the progress bar) without writing anything more."""
+        if self.progress is not None:
+            self.progress.close()
+            self.progress = None
+        if getattr(self, "lock", None) is not None:
+            self.lock.release()
 
     @property
     def stop_requested(self) -> bool:
@@ -338,6 +399,7 @@ class Outputs:
         if self.usd is not None:
             self.usd.close()
         self.output_time += _time.perf_counter() - t0
+        self.close()
         return path
 
 
@@ -359,26 +421,33 @@ class WallClock:
 
 
 class StopOnInterrupt:
-    """A context manager for a run's Ctrl-C: the first SIGINT sets ``requested`` (the run stops at the next batch
-    boundary, never mid-step, and writes a checkpoint); a second one raises KeyboardInterrupt at once."""
+    """A context manager for a run's Ctrl-C and SIGTERM (what a batch scheduler sends before it kills a job): the
+    first one sets ``requested`` and ``signal`` (the run stops at the next batch boundary, never mid-step, and
+    writes a checkpoint); a second one raises KeyboardInterrupt at once."""
+
+    NAMES = {signal.SIGINT: "interrupted (Ctrl-C)", signal.SIGTERM: "terminated (SIGTERM)"}
 
     def __init__(self, say: Callable[[str], None] = print):
         self.say = say
         self.requested = False
+        self.signal = None
 
     def _handler(self, signum, frame):
         if self.requested:
             raise KeyboardInterrupt
         self.requested = True
-        self.say("warp-rsph: interrupted: stopping after this step and writing a checkpoint "
-                 "(Ctrl-C again to quit without one)")  # fmt: skip
+        self.signal = signum
+        again = "Ctrl-C" if signum == signal.SIGINT else "the signal"
+        self.say(f"warp-rsph: {self.NAMES.get(signum, 'stopped')}: stopping after this step and writing a "
+                 f"checkpoint ({again} again to quit without one)")  # fmt: skip
 
     def __enter__(self):
-        self._previous = signal.signal(signal.SIGINT, self._handler)
+        self._previous = {sig: signal.signal(sig, self._handler) for sig in self.NAMES}
         return self
 
     def __exit__(self, *exc):
-        signal.signal(signal.SIGINT, self._previous)
+        for sig, previous in self._previous.items():
+            signal.signal(sig, previous)
 
 
 def stage_callback(sim, path, *, every: int, color: str = "speed", color_range: float | None = None):

@@ -11,6 +11,11 @@ A checkpoint is one HDF5 file holding everything a run needs to continue bit for
                         clock, bodies' force and motion), if any
     /history/<key>      the diagnostics time series recorded so far (as in diagnostics.h5)
 
+The attribute ``checksum`` (format_version 2) is the SHA-256 of the datasets and the attributes that define the
+state (:func:`checksum`): a damaged file is refused with a CheckpointError instead of continuing a different run.
+Loading also checks that the parts fit together (the arrays' shapes and types against ``cells`` and ``precision``,
+``time`` = ``step_count`` x ``dt``, history series of one length).
+
 A run writes its checkpoints into ``OUT/checkpoints/`` as ``step_<8 digits>.h5``, each first to
 ``step_<...>.h5.tmp`` (flushed and fsync'ed) and then renamed; only then is the pointer file
 ``OUT/checkpoints/latest`` (the file name of the newest checkpoint, itself written to a temporary name and
@@ -19,7 +24,10 @@ therefore leaves ``latest`` naming a complete checkpoint. ``--restart`` takes a 
 folder or a run folder (the last two through ``latest``).
 """
 
+import hashlib
+import io
 import json
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,9 +37,10 @@ import numpy as np
 from ..scene import SceneError, scene_from_dict
 from ..simulation import Simulation
 from ..state import ParticleState
+from .files import write_atomic
 
 FORMAT = "warp-rsph checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 STATE_ARRAYS = ParticleState.CARRIED  # the datasets of /state
 LATEST = "latest"
 
@@ -62,19 +71,6 @@ class Checkpoint:
                 **{f"solver/{k}": a for k, a in self.solver_arrays.items()}}  # fmt: skip
 
 
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def _write_arrays(f, sim) -> None:
     """The carried arrays (``Simulation.carried_arrays``, named by their dataset paths) and the history (split out
     so that tests can make a write fail midway)."""
@@ -90,13 +86,13 @@ def _write_arrays(f, sim) -> None:
 def save_checkpoint(path: str | os.PathLike, sim) -> Path:
     """Write the full state of ``sim`` (a :class:`warp_rsph.Simulation`) to ``path``, atomically.
 
-    The file is written as ``path + ".tmp"``, flushed to disk, then renamed over ``path``; if the write fails
-    the temporary file is removed and ``path`` is untouched.
+    The file is built in memory with its checksum (:func:`checksum`), written as ``path + ".tmp"``, flushed to
+    disk, then renamed over ``path``; if the write fails (a full disk) the temporary file is removed, ``path`` is
+    untouched and :class:`~warp_rsph.io.files.OutputError` names it.
     """
     import h5py
 
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
     lat = sim.state.lattice
     attrs = {
         "format": FORMAT,
@@ -109,20 +105,36 @@ def save_checkpoint(path: str | os.PathLike, sim) -> Path:
         "warp_rsph_version": __import__("warp_rsph").__version__,
         "device": str(sim.device),
     }
-    try:
-        with h5py.File(tmp, "w") as f:
-            for key, value in attrs.items():
-                f.attrs[key] = value
-            _write_arrays(f, sim)
-            f.flush()
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-    return path
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
+        for key, value in attrs.items():
+            f.attrs[key] = value
+        _write_arrays(f, sim)
+        f.attrs["checksum"] = checksum(f)
+    return write_atomic(path, buf.getvalue(), "the checkpoint", fsync=True)
+
+
+# the attributes the checksum covers (warp_rsph_version and device say where a file came from, not what it holds)
+CHECKED_ATTRS = ("format", "format_version", "scene", "precision", "time", "step_count", "dt", "wall_time", "dim",
+                 "cells")  # fmt: skip
+
+
+def checksum(f) -> str:
+    """SHA-256 of a checkpoint's content: every dataset (name, type, shape, bytes, in name order) and the attributes
+    ``CHECKED_ATTRS``; stored as the attribute ``checksum`` so that a damaged file is found before it is used."""
+    h = hashlib.sha256()
+    for key in CHECKED_ATTRS:
+        value = f.attrs.get(key)
+        h.update(key.encode())
+        h.update(np.asarray(value).tobytes() if not isinstance(value, (str, bytes)) else
+                 (value if isinstance(value, bytes) else value.encode()))  # fmt: skip
+    names = []
+    f.visititems(lambda name, obj: names.append(name) if hasattr(obj, "dtype") else None)
+    for name in sorted(names):
+        data = np.ascontiguousarray(f[name][()])
+        h.update(f"{name}|{data.dtype.str}|{data.shape}".encode())
+        h.update(data.tobytes())
+    return "sha256:" + h.hexdigest()
 
 
 def resolve_checkpoint(path: str | os.PathLike) -> Path:
@@ -134,7 +146,13 @@ def resolve_checkpoint(path: str | os.PathLike) -> Path:
         for folder in (path, path / "checkpoints"):
             pointer = folder / LATEST
             if pointer.is_file():
-                target = folder / pointer.read_text().strip()
+                try:
+                    name = pointer.read_text(errors="strict").strip()
+                except (OSError, UnicodeDecodeError):
+                    raise CheckpointError(f"{pointer} is not readable") from None
+                if not name or "/" in name or len(name) > 255:
+                    raise CheckpointError(f"{pointer} does not name a checkpoint file")
+                target = folder / name
                 if not target.is_file():
                     raise CheckpointError(f"{pointer} names {target.name}, which does not exist")
                 return target
@@ -143,7 +161,8 @@ def resolve_checkpoint(path: str | os.PathLike) -> Path:
 
 
 def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
-    """Read a checkpoint (file, checkpoints folder or run folder); CheckpointError if it is not a valid one."""
+    """Read a checkpoint (file, checkpoints folder or run folder); CheckpointError if it is not a valid one: not a
+    checkpoint, damaged (its checksum), or inconsistent (shapes, step, time)."""
     import h5py
 
     path = resolve_checkpoint(path)
@@ -152,27 +171,104 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT:
                 raise CheckpointError(f"{path} is not a warp-rsph checkpoint (no format = '{FORMAT}' attribute)")
-            missing = [f"state/{n}" for n in STATE_ARRAYS if f"state/{n}" not in f]
+            stored = attrs.get("checksum")
+            if stored is None and _version(attrs) >= 2:
+                raise CheckpointError(f"{path} has no checksum attribute (a damaged or foreign file)")
+            if stored is not None and stored != checksum(f):
+                raise CheckpointError(f"{path} is damaged: its content does not match its checksum")
+            missing = [f"state/{n}" for n in STATE_ARRAYS if not isinstance(f.get(f"state/{n}"), h5py.Dataset)]
             if missing:
                 raise CheckpointError(f"{path} is incomplete: missing {', '.join(missing)}")
             arrays = {n: f["state"][n][()] for n in STATE_ARRAYS}
-            solver = {k: f["solver"][k][()] for k in f.get("solver", {})}
-            history = {k: f["history"][k][()] for k in f.get("history", {})}
+            solver = {k: f["solver"][k][()] for k in _datasets(f, "solver")}
+            history = {k: f["history"][k][()] for k in _datasets(f, "history")}
     except OSError as err:
-        raise CheckpointError(f"{path} is not a readable checkpoint ({err})") from None
-    return Checkpoint(
-        path=path,
-        scene=json.loads(attrs["scene"]),
-        precision=str(attrs["precision"]),
-        time=float(attrs["time"]),
-        step_count=int(attrs["step_count"]),
-        dt=float(attrs["dt"]),
-        wall_time=float(attrs.get("wall_time", 0.0)),
-        arrays=arrays,
-        history=history,
-        solver_arrays=solver,
-        attrs=attrs,
-    )
+        raise CheckpointError(f"{path} is not a readable checkpoint ({str(err).splitlines()[0][:160]})") from None
+    except (KeyError, ValueError, TypeError, AttributeError, RuntimeError) as err:
+        raise CheckpointError(f"{path} is not a valid checkpoint ({type(err).__name__}: {err})") from None
+    return _checked(path, attrs, arrays, history, solver)
+
+
+def _version(attrs: dict) -> int:
+    try:
+        return int(attrs.get("format_version", 1))
+    except (TypeError, ValueError):
+        return 0
+
+
+def _datasets(f, group: str) -> list[str]:
+    g = f.get(group)
+    if g is None:
+        return []
+    if not hasattr(g, "keys"):
+        raise CheckpointError(f"{f.filename}: /{group} is not a group")
+    return [k for k in g if hasattr(g[k], "dtype")]
+
+
+def _checked(path: Path, attrs: dict, arrays: dict, history: dict, solver: dict) -> Checkpoint:
+    """The Checkpoint of what was read, after checking that its parts fit together (CheckpointError naming the
+    part that does not)."""
+
+    def bad(what: str):
+        raise CheckpointError(f"{path}: {what}")
+
+    def number(key, kind=float):
+        value = attrs.get(key)
+        if value is None:
+            bad(f"attribute {key} is missing")
+        try:
+            v = np.asarray(value).item() if np.size(value) == 1 else None
+            v = kind(v) if v is not None and not isinstance(v, (str, bytes)) else None
+        except (TypeError, ValueError, OverflowError):
+            v = None
+        if v is None or (kind is float and not math.isfinite(v)):
+            bad(f"attribute {key} = {value!r} is not a finite {'number' if kind is float else 'integer'}")
+        return v
+
+    if _version(attrs) not in (1, FORMAT_VERSION):
+        bad(f"format_version = {attrs.get('format_version')!r} is not one this version reads (1 or {FORMAT_VERSION})")
+    try:
+        scene = json.loads(attrs.get("scene"))
+    except (TypeError, ValueError) as err:
+        bad(f"attribute scene is not JSON ({err})")
+    if not isinstance(scene, dict):
+        bad("attribute scene is not a JSON table")
+    precision = str(attrs.get("precision"))
+    if precision not in ("float32", "float64"):
+        bad(f"precision = {attrs.get('precision')!r} (float32 or float64)")
+    time, dt, wall = number("time"), number("dt"), float(attrs.get("wall_time", 0.0))
+    step = number("step_count", int)
+    if step < 0:
+        bad(f"step_count = {step} is negative")
+    if not dt > 0.0:
+        bad(f"dt = {dt} is not positive")
+    if not abs(time - step * dt) <= 1e-9 * max(1.0, abs(time)):
+        bad(f"time = {time!r} is not step_count x dt = {step * dt!r}")
+    if not (math.isfinite(wall) and wall >= 0.0):
+        bad(f"wall_time = {wall!r} is not a finite time >= 0")
+    cells = np.atleast_1d(np.asarray(attrs.get("cells", []))).astype(np.int64, casting="unsafe")
+    dim = number("dim", int) if "dim" in attrs else len(cells)
+    if dim not in (2, 3) or len(cells) != dim or np.any(cells < 1):
+        bad(f"cells = {cells.tolist()} is not a {dim}D lattice")
+    n = int(np.prod(cells))
+    want = np.float32 if precision == "float32" else np.float64
+    for name, shape in (("d", (n, dim)), ("u", (n, dim)), ("drho0", (n,)), ("eps_v", (n,))):
+        a = arrays[name]
+        if a.shape != shape or a.dtype != want:
+            bad(f"state/{name} has shape {a.shape} and type {a.dtype}; the {cells.tolist()} {precision} lattice "
+                f"needs {shape} {np.dtype(want)}")  # fmt: skip
+    lengths = {k: (len(v) if v.ndim else -1) for k, v in history.items()}
+    if len(set(lengths.values())) > 1:
+        bad(f"the history series have different lengths {lengths}")
+    if "step" in history and len(history["step"]):
+        steps = np.asarray(history["step"])
+        if steps.dtype.kind not in "iu" or np.any(np.diff(steps) < 0) or steps[-1] > step or steps[0] < 0:
+            bad(f"history/step is not a rising list of steps up to step_count = {step}")
+    for k, v in {**history, **solver}.items():
+        if v.dtype.kind not in "biuf" and v.dtype.names is None:
+            bad(f"dataset {k} holds {v.dtype}, not numbers")
+    return Checkpoint(path=path, scene=scene, precision=precision, time=time, step_count=step, dt=dt,
+                      wall_time=wall, arrays=arrays, history=history, solver_arrays=solver, attrs=attrs)  # fmt: skip
 
 
 def apply_checkpoint(sim, ck: Checkpoint) -> None:
@@ -188,6 +284,11 @@ def apply_checkpoint(sim, ck: Checkpoint) -> None:
         theirs, ours = ([k.removeprefix("solver/") for k in sorted(d) if k.startswith("solver/")]
                         for d in (stored, arrays))  # fmt: skip
         raise CheckpointError(f"{ck.path} holds solver arrays {theirs}; this run has {ours}")
+    for name, arr in arrays.items():
+        held, want = stored[name], arr.numpy()
+        if held.shape != want.shape or held.dtype != want.dtype:
+            raise CheckpointError(f"{ck.path}: {name} has shape {held.shape} and type {held.dtype}; this run "
+                                  f"needs {want.shape} {want.dtype}")  # fmt: skip
     for name, arr in arrays.items():
         arr.assign(stored[name])
     for name in sim.carried_scalars():
@@ -263,33 +364,33 @@ class CheckpointSeries:
         self._prune(path)
         return path
 
+    def steps(self) -> list[tuple[int, Path]]:
+        """(step, file) of the complete checkpoints in the folder, in step order (by number: a name of more than 8
+        digits sorts after the 8-digit ones)."""
+        found = []
+        for p in self.folder.glob("step_*.h5"):
+            digits = p.stem.removeprefix("step_")
+            if digits.isdigit() and p.is_file():
+                found.append((int(digits), p))
+        return sorted(found)
+
     def drop_after(self, step: int) -> None:
         """Remove the checkpoints after ``step`` (a run continued from it rewrites them) and point ``latest`` at
         the newest one left."""
-        for p in self.folder.glob("step_*.h5"):
-            try:
-                later = int(p.stem.removeprefix("step_")) > step
-            except ValueError:
-                continue
-            if later:
+        for n, p in self.steps():
+            if n > step:
                 p.unlink()
-        left = sorted(p for p in self.folder.glob("step_*.h5") if p.is_file())
+        left = self.steps()
         if left:
-            self._point_to(left[-1])
+            self._point_to(left[-1][1])
         else:
             (self.folder / LATEST).unlink(missing_ok=True)
 
     def _point_to(self, path: Path) -> None:
-        tmp = self.folder / (LATEST + ".tmp")
-        with open(tmp, "w") as fh:
-            fh.write(path.name + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, self.folder / LATEST)
-        _fsync_dir(self.folder)
+        write_atomic(self.folder / LATEST, (path.name + "\n").encode(), "the latest-checkpoint pointer", fsync=True)
 
     def _prune(self, newest: Path) -> None:
-        done = sorted(p for p in self.folder.glob("step_*.h5") if p.is_file())
-        for p in done[: max(0, len(done) - self.keep)]:
+        done = self.steps()
+        for _, p in done[: max(0, len(done) - self.keep)]:
             if p != newest:
                 p.unlink(missing_ok=True)

@@ -31,12 +31,17 @@ p = i + n_x (j + n_y k))::
 ParaView open the frames: File > Open > fields.xdmf (the "Xdmf3 Reader").
 """
 
+import errno
+import io
 import json
 import os
+import warnings
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
+
+from .files import OutputError, OutputInUse, describe, reserve, write_atomic
 
 FIELDS_FORMAT = "warp-rsph fields"
 FIELDS_FORMAT_VERSION = 1
@@ -45,21 +50,20 @@ FIELD_NAMES = ("position", "velocity", "density", "volume", "vorticity", "phi")
 
 def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | None = None,
                       surface: dict | None = None) -> Path:  # fmt: skip
-    """Write the diagnostics time series to ``path`` (through a temporary file, then renamed); with bodies,
-    ``surface`` (warp_rsph.diagnostics.surface_fields of the last state) goes to the group /surface."""
+    """Write the diagnostics time series to ``path`` (built in memory, then written through a temporary file and
+    renamed: a full disk leaves the earlier file); with bodies, ``surface`` (warp_rsph.diagnostics.surface_fields
+    of the last state) goes to the group /surface."""
     import h5py
 
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with h5py.File(tmp, "w") as f:
+    buf = io.BytesIO()
+    with h5py.File(buf, "w") as f:
         _write_attrs(f, attrs or {})
         _write_history(f, history)
         if surface:
             g = f.create_group("surface")
             for key, value in surface.items():
                 g.create_dataset(key, data=np.asarray(value))
-    os.replace(tmp, path)
-    return path
+    return write_atomic(path, buf.getvalue(), "the diagnostics")
 
 
 def _write_attrs(f, attrs: dict) -> None:
@@ -96,54 +100,117 @@ class FieldsWriter:
     """Appends field frames to ``fields.h5`` and keeps ``fields.xdmf`` beside it up to date.
 
     The file is opened for each frame and closed after it, so between frames it is complete on disk; the XDMF
-    sidecar is rewritten (temporary name, then renamed) after every frame.
+    sidecar is rewritten (temporary name, then renamed) after every frame. The room for each frame is allocated
+    before the HDF5 library writes it (:func:`warp_rsph.io.files.reserve`): on a full disk the frame is not
+    written, the file keeps the earlier frames and :class:`~warp_rsph.io.files.OutputError` names it.
 
     Args:
         path: the HDF5 file.
         attrs: attributes of ``/`` (dict values are stored as JSON).
         truncate_after: continue an existing file (restart): drop the frames after this step and keep the rest.
             None: start a new file.
+
+    A file another program holds open (HDF5's file lock) is an OutputError, and nothing is changed. A file that
+    cannot be opened for appending (a run killed while writing a frame) is rebuilt from the frames that can still be
+    read, and kept aside as ``fields.h5.broken`` (``.broken-2``, ... if that name is taken).
     """
 
     def __init__(self, path: str | os.PathLike, *, attrs: dict | None = None, truncate_after: int | None = None):
-        import h5py
-
         self.path = Path(path)
         self.xdmf_path = self.path.with_suffix(".xdmf")
         attrs = {"format": FIELDS_FORMAT, "format_version": FIELDS_FORMAT_VERSION, **(attrs or {})}
         if truncate_after is not None and self.path.exists():
-            try:
-                with h5py.File(self.path, "a") as f:
-                    for name in list(f.get("fields", {})):
-                        if f["fields"][name].attrs["step"] > truncate_after:
-                            del f["fields"][name]
-                    restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
-                    _write_attrs(f, attrs)
-                    f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
-            except OSError:  # a run killed while writing a frame can leave a broken file: keep it aside
-                os.replace(self.path, self.path.with_name(self.path.name + ".broken"))
-                truncate_after = None
-        if truncate_after is None or not self.path.exists():
-            with h5py.File(self.path, "w") as f:
-                _write_attrs(f, attrs)
-                f.create_group("fields")
+            self._continue(attrs, truncate_after)
+        else:
+            self._create(attrs)
         self.frames = frame_index(self.path)  # kept in memory, so the sidecar costs no re-read of the file
         self.write_xdmf()
 
-    def write_frame(self, step: int, time: float, fields: dict, history: dict | None = None) -> str:
-        """Write one frame (``fields``: name -> array, see the layout) and the diagnostics; returns its group."""
+    def _create(self, attrs: dict) -> None:
         import h5py
 
+        buf = io.BytesIO()
+        with h5py.File(buf, "w") as f:
+            _write_attrs(f, attrs)
+            f.create_group("fields")
+        _refuse_if_locked(self.path)
+        write_atomic(self.path, buf.getvalue(), "the field frames file")
+
+    def _continue(self, attrs: dict, truncate_after: int) -> None:
+        import h5py
+
+        try:
+            f = h5py.File(self.path, "a")
+        except OSError as err:
+            if _is_lock_error(err):
+                raise _locked(self.path) from None
+            self._rebuild(attrs, truncate_after, err)
+            return
+        with f:
+            for name in list(f.get("fields", {})):
+                if f["fields"][name].attrs["step"] > truncate_after:
+                    del f["fields"][name]
+            restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
+            _write_attrs(f, attrs)
+            f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
+
+    def _rebuild(self, attrs: dict, truncate_after: int, err: OSError) -> None:
+        """A new file with the readable frames up to ``truncate_after`` of a broken one, which is kept aside."""
+        import h5py
+
+        aside = self.path.with_name(self.path.name + ".broken")
+        k = 1
+        while aside.exists():
+            k += 1
+            aside = self.path.with_name(f"{self.path.name}.broken-{k}")
+        os.replace(self.path, aside)
+        kept = 0
+        buf = io.BytesIO()
+        with h5py.File(buf, "w") as out:
+            _write_attrs(out, attrs)
+            frames = out.create_group("fields")
+            out.attrs["restarts"] = np.asarray([truncate_after], dtype=np.int64)
+            try:
+                with h5py.File(aside, "r") as old:
+                    for name, g in old.get("fields", {}).items():
+                        try:
+                            if int(g.attrs["step"]) <= truncate_after:
+                                old.copy(g, frames, name=name)
+                                kept += 1
+                        except (OSError, KeyError, RuntimeError):
+                            continue
+            except OSError:
+                pass
+        write_atomic(self.path, buf.getvalue(), "the field frames file")
+        warnings.warn(f"{self.path} could not be opened ({str(err).splitlines()[0][:120]}): kept aside as "
+                      f"{aside.name}; {kept} frame(s) up to step {truncate_after} copied from it", OutputWarning,
+                      stacklevel=3)  # fmt: skip
+
+    def _open_for(self, nbytes: int, what: str):
+        import h5py
+
+        reserve(self.path, nbytes, what)
+        try:
+            return h5py.File(self.path, "a")
+        except OSError as err:
+            if _is_lock_error(err):
+                raise _locked(self.path) from None
+            raise OutputError(err.errno or 0, f"cannot write {what} to {self.path}: {describe(err)}") from None
+
+    def write_frame(self, step: int, time: float, fields: dict, history: dict | None = None) -> str:
+        """Write one frame (``fields``: name -> array, see the layout) and the diagnostics; returns its group."""
         name = frame_name(step)
-        with h5py.File(self.path, "a") as f:
+        arrays = {k: np.asarray(v) for k, v in fields.items()}
+        nbytes = _room(arrays.values(), history)
+        with self._open_for(nbytes, f"the field frame of step {step}") as f:
             frames = f.require_group("fields")
             if name in frames:
                 del frames[name]
             g = frames.create_group(name)
             g.attrs["step"] = int(step)
             g.attrs["time"] = float(time)
-            for key, value in fields.items():
-                g.create_dataset(key, data=np.asarray(value))
+            for key, value in arrays.items():
+                g.create_dataset(key, data=value)
             if history is not None:
                 _write_history(f, history)
             entry = _frame_entry(g)
@@ -152,13 +219,46 @@ class FieldsWriter:
         return f"/fields/{name}"
 
     def write_history(self, history: dict) -> None:
-        import h5py
-
-        with h5py.File(self.path, "a") as f:
+        with self._open_for(_room((), history), "the diagnostics") as f:
             _write_history(f, history)
 
     def write_xdmf(self) -> Path:
         return write_xdmf(self.path, self.xdmf_path, frames=self.frames)
+
+
+class OutputWarning(UserWarning):
+    """An output file was found damaged and repaired (the message says what was kept)."""
+
+
+def _room(arrays, history: dict | None) -> int:
+    """Bytes to allocate before a write: the arrays, the history and room for HDF5's own metadata."""
+    n = sum(a.nbytes for a in arrays)
+    if history is not None:
+        n += sum(np.asarray(v, dtype=np.float64 if np.asarray(v).dtype == object else None).nbytes
+                 for v in history.values())  # fmt: skip
+    return int(n * 1.25) + 64 * 1024
+
+
+def _is_lock_error(err: OSError) -> bool:
+    return err.errno == errno.EAGAIN or "unable to lock file" in str(err)
+
+
+def _locked(path: Path) -> OutputInUse:
+    return OutputInUse(errno.EAGAIN, f"{path} is open in another program (HDF5 file lock): close it there and "
+                                     f"run again; nothing was changed")  # fmt: skip
+
+
+def _refuse_if_locked(path: Path) -> None:
+    """OutputError when another program holds ``path`` open through HDF5 (its lock), before it is replaced."""
+    import h5py
+
+    if not path.exists():
+        return
+    try:
+        h5py.File(path, "a").close()
+    except OSError as err:
+        if _is_lock_error(err):
+            raise _locked(path) from None
 
 
 def _frame_entry(g) -> dict:
@@ -221,8 +321,5 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike, frames:
             attr = ET.SubElement(grid, "Attribute", Name=key, AttributeType=kind, Center="Node")
             item(attr, f"{base}/{key}", shape, dtype)
     ET.indent(root)
-    tmp = xdmf_path.with_name(xdmf_path.name + ".tmp")
     header = '<?xml version="1.0" ?>\n<!DOCTYPE Xdmf SYSTEM "Xdmf.dtd" []>\n'
-    tmp.write_text(header + ET.tostring(root, "unicode") + "\n")
-    os.replace(tmp, xdmf_path)
-    return xdmf_path
+    return write_atomic(xdmf_path, (header + ET.tostring(root, "unicode") + "\n").encode(), "the XDMF sidecar")

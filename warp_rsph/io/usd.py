@@ -22,7 +22,6 @@ it so that frames fall on 0, 1, 2, ...); ``timeCodesPerSecond`` sets the playbac
 """
 
 import os
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +43,21 @@ def colormap(values: np.ndarray, lo: float, hi: float, name: str = "viridis") ->
     i = np.minimum(s.astype(np.int64), len(stops) - 2)
     f = (s - i)[:, None]
     return ((1.0 - f) * stops[i] + f * stops[i + 1]).astype(np.float32)
+
+
+CLIP_FILES = r"[^/]+\.(\d{6}(\.tmp)?\.usdc|manifest\.usda)"  # what a writer puts into the clips folder
+
+
+def remove_clips(folder: Path) -> None:
+    """Remove the clip layers a writer made in ``folder``; any other file there stays."""
+    import re
+
+    if not folder.is_dir():
+        return
+    ours = re.compile(CLIP_FILES)
+    for p in folder.iterdir():
+        if ours.fullmatch(p.name) and p.is_file():
+            p.unlink()
 
 
 def _pad3(points) -> np.ndarray:
@@ -121,8 +135,7 @@ class UsdWriter:
             self.time_scale = float(layer.customLayerData.get("warp_rsph:time_scale", self.time_scale))
             self._reopen(float(truncate_after))
         else:
-            if self.clip_dir.exists():
-                shutil.rmtree(self.clip_dir)
+            remove_clips(self.clip_dir)
             self.stage = Usd.Stage.CreateInMemory()
             UsdGeom.SetStageUpAxis(self.stage, UsdGeom.Tokens.y)
             UsdGeom.SetStageMetersPerUnit(self.stage, 1.0)
