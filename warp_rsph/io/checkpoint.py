@@ -171,6 +171,9 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT:
                 raise CheckpointError(f"{path} is not a warp-rsph checkpoint (no format = '{FORMAT}' attribute)")
+            if _version(attrs) not in (1, FORMAT_VERSION):
+                raise CheckpointError(f"{path}: format_version = {_shown(attrs.get('format_version'))} is not one "
+                                      f"this version reads (1 or {FORMAT_VERSION})")  # fmt: skip
             stored = attrs.get("checksum")
             if stored is None and _version(attrs) >= 2:
                 raise CheckpointError(f"{path} has no checksum attribute (a damaged or foreign file)")
@@ -182,11 +185,23 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
             arrays = {n: f["state"][n][()] for n in STATE_ARRAYS}
             solver = {k: f["solver"][k][()] for k in _datasets(f, "solver")}
             history = {k: f["history"][k][()] for k in _datasets(f, "history")}
+    except CheckpointError:
+        raise
     except OSError as err:
         raise CheckpointError(f"{path} is not a readable checkpoint ({str(err).splitlines()[0][:160]})") from None
     except (KeyError, ValueError, TypeError, AttributeError, RuntimeError) as err:
         raise CheckpointError(f"{path} is not a valid checkpoint ({type(err).__name__}: {err})") from None
     return _checked(path, attrs, arrays, history, solver)
+
+
+def _shown(value) -> str:
+    """A stored value as a short Python literal (numpy scalars as plain numbers)."""
+    try:
+        value = np.asarray(value).tolist()
+    except (TypeError, ValueError):
+        pass
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
 
 
 def _version(attrs: dict) -> int:
@@ -222,11 +237,9 @@ def _checked(path: Path, attrs: dict, arrays: dict, history: dict, solver: dict)
         except (TypeError, ValueError, OverflowError):
             v = None
         if v is None or (kind is float and not math.isfinite(v)):
-            bad(f"attribute {key} = {value!r} is not a finite {'number' if kind is float else 'integer'}")
+            bad(f"attribute {key} = {_shown(value)} is not a finite {'number' if kind is float else 'integer'}")
         return v
 
-    if _version(attrs) not in (1, FORMAT_VERSION):
-        bad(f"format_version = {attrs.get('format_version')!r} is not one this version reads (1 or {FORMAT_VERSION})")
     try:
         scene = json.loads(attrs.get("scene"))
     except (TypeError, ValueError) as err:
@@ -235,7 +248,7 @@ def _checked(path: Path, attrs: dict, arrays: dict, history: dict, solver: dict)
         bad("attribute scene is not a JSON table")
     precision = str(attrs.get("precision"))
     if precision not in ("float32", "float64"):
-        bad(f"precision = {attrs.get('precision')!r} (float32 or float64)")
+        bad(f"precision = {_shown(attrs.get('precision'))} (float32 or float64)")
     time, dt, wall = number("time"), number("dt"), float(attrs.get("wall_time", 0.0))
     step = number("step_count", int)
     if step < 0:
