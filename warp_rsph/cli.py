@@ -30,12 +30,13 @@ def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False):
 
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out} exists and is not a folder")
+    busy = not continuing and out.is_dir() and not folder_is_empty(out)
+    if busy and not overwrite:  # refused before the lock file is made: the folder is left as it was
+        raise CliError(f"output folder {out} exists and is not empty; pass --overwrite to replace its outputs or "
+                       f"choose another --out")  # fmt: skip
     lock = RunLock(out)  # before anything is removed: a folder another run is writing is refused
     try:
-        if not continuing and not folder_is_empty(out):
-            if not overwrite:
-                raise CliError(f"output folder {out} exists and is not empty; pass --overwrite to replace its "
-                               f"outputs or choose another --out")  # fmt: skip
+        if busy:
             remove_outputs(out)
     except BaseException:
         lock.release()
