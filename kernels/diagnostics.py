@@ -15,6 +15,8 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import pass_structs
+
 TOTALS_SIZE = 8
 
 
@@ -45,20 +47,13 @@ def acoustic_energy_density(x: wp.float64) -> wp.float64:
 
 @cache
 def totals_kernel(dim: int, dtype):
-    vec = wp.types.vector(dim, dtype)
+    Particles = pass_structs(dim, dtype).Particles
 
     @wp.kernel(module="unique", enable_backward=False)
-    def reduce_totals(
-        rho0: dtype,
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-        totals: wp.array(dtype=wp.float64),
-    ):
+    def reduce_totals(rho0: dtype, parts: Particles, totals: wp.array(dtype=wp.float64)):
         p = wp.tid()
-        up = u[p]
-        dr = drho0[p]
+        up = parts.u[p]
+        dr = parts.drho0[p]
         m = wp.float64(rho0) + wp.float64(dr)  # mass / h^d
         wp.atomic_add(totals, 0, wp.float64(dr))
         u2 = wp.float64(0.0)
@@ -67,15 +62,15 @@ def totals_kernel(dim: int, dtype):
             ua = wp.float64(up[a])
             wp.atomic_add(totals, 1 + a, m * ua)
             u2 = u2 + ua * ua
-            if not wp.isfinite(up[a]) or not wp.isfinite(d[p][a]):
+            if not wp.isfinite(up[a]) or not wp.isfinite(parts.d[p][a]):
                 bad += 1
         wp.atomic_add(totals, 4, wp.float64(0.5) * m * u2)
         wp.atomic_max(totals, 5, u2)
-        ev = wp.float64(eps_v[p])
+        ev = wp.float64(parts.eps_v[p])
         r0 = wp.float64(rho0)
         x = (wp.float64(dr) - r0 * ev) / ((wp.float64(1.0) + ev) * r0)
         wp.atomic_add(totals, 7, (wp.float64(1.0) + ev) * r0 * acoustic_energy_density(x))
-        if not wp.isfinite(dr) or not wp.isfinite(eps_v[p]):
+        if not wp.isfinite(dr) or not wp.isfinite(parts.eps_v[p]):
             bad += 1
         if bad > 0:
             wp.atomic_add(totals, 6, wp.float64(bad))

@@ -27,14 +27,50 @@ buffers it has read, so the next scatter needs no separate clearing pass.
 """
 
 from functools import cache
+from types import SimpleNamespace
 
 import warp as wp
 
+from .arguments import pass_structs
 from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
 REMESH_SCHEMES = ("m4p", "m4p-eq17")
 FILTER_MASK_RAMP = 2.0  # [h] width over which a body-masked filter's mask rises from 0 to 1
+
+
+def _kernel(fn):
+    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
+
+
+def _kernel4(fn):
+    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 4})
+
+
+@cache
+def remesh_structs(dim: int, dtype) -> SimpleNamespace:
+    """The node sums of the scatter and the filter's mask (with kernels/arguments.py's Lattice and Particles)."""
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.struct
+    class NodeSums:
+        """Per node, divided by h^d: drho, the mass perturbation; mom, the momentum; dvol, the volume minus h^d
+        (Eq. 17 only; else empty)."""
+
+        drho: wp.array(dtype=dtype)
+        mom: wp.array(dtype=vec)
+        dvol: wp.array(dtype=dtype)
+
+    @wp.struct
+    class FilterMask:
+        """The masked filter's mask (effects.filter_body_band): phi, the nodes' level set; 0 within lo of a body,
+        rising linearly to 1 over 1 / inv_width [length]."""
+
+        phi: wp.array(dtype=dtype)
+        lo: dtype
+        inv_width: dtype
+
+    return SimpleNamespace(NodeSums=NodeSums, FilterMask=FilterMask)
 
 
 @cache
@@ -54,6 +90,17 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     sf = smoothing_funcs(dtype)
     vec = lf.vec
     vec4 = wp.types.vector(4, dtype)
+    args = pass_structs(dim, dtype)
+    Lattice, Particles = args.Lattice, args.Particles
+    rs = remesh_structs(dim, dtype)
+    NodeSums, FilterMask = rs.NodeSums, rs.FilterMask
+
+    @wp.func
+    def clear_nodes(nodes: NodeSums, j: int):
+        nodes.drho[j] = dtype(0.0)
+        nodes.mom[j] = vec()
+        if wp.static(eq17):
+            nodes.dvol[j] = dtype(0.0)
 
     @wp.func
     def axis_weights(delta: dtype):
@@ -77,35 +124,39 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             t = t + ez + t * ez
         return t
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 4})
-    def remesh_scatter_m4p(
-        n: wp.vec3i,
-        inv_h: dtype,
-        rho0: dtype,
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-        node_drho: wp.array(dtype=dtype),
-        node_mom: wp.array(dtype=vec),
-        node_dvol: wp.array(dtype=dtype),
-    ):
-        """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16)."""
-        p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p] * inv_h
-        dr = drho0[p]
-        mom = (rho0 + dr) * u[p]
-        ev = eps_v[p]
+    @wp.func
+    def particle_weights(dp: vec):
+        """The particle's 4^d stencil from its displacement dp (in h): base offset, the weights of each axis, the
+        home node's slot per axis (or -1) and the home node's W - 1."""
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
         bz = int(0)
         wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
         hz = int(0)
         ez = dtype(0.0)
-        nz = 1
         if wp.static(dim == 3):
             bz, wz, hz, ez = axis_weights(dp[2])
+        return wp.vec3i(bx, by, bz), wx, wy, wz, wp.vec3i(hx, hy, hz), home_defect(ex, ey, ez)
+
+    @wp.func
+    def node_share(w: dtype, w_minus_delta: dtype, dr: dtype, ev: dtype, mom: vec, rho0: dtype):
+        """What a particle (density perturbation dr, volume strain ev, momentum mom per h^d) gives a node of weight
+        w: (to node_drho, to node_mom, to node_dvol), Eq. 16 (and 17)."""
+        if wp.static(eq17):
+            return (dr - rho0 * ev) * w, w * mom, ev * w + w_minus_delta
+        return dr * w + rho0 * w_minus_delta, w * mom, dtype(0.0)
+
+    @_kernel4
+    def remesh_scatter_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
+        """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16)."""
+        p = wp.tid()
+        cp = lf.lattice_coords(p, lat.n)
+        dr = parts.drho0[p]
+        mom = (rho0 + dr) * parts.u[p]
+        ev = parts.eps_v[p]
+        base, wx, wy, wz, home, home_w_minus_delta = particle_weights(parts.d[p] * lat.inv_h)
+        nz = 1
+        if wp.static(dim == 3):
             nz = 4
         home_seen = bool(False)
         for c in range(nz):
@@ -113,24 +164,22 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                 wyz = wy[b] * wz[c]
                 for a in range(4):
                     w = wx[a] * wyz
-                    o = wp.vec3i(bx + a, by + b, bz + c)
-                    j = lf.neighbour_index_any(cp, o, n)
+                    j = lf.neighbour_index_any(cp, base + wp.vec3i(a, b, c), lat.n)
                     w_minus_delta = w
-                    if a == hx and b == hy and c == hz:
-                        w_minus_delta = home_defect(ex, ey, ez)
+                    if a == home[0] and b == home[1] and c == home[2]:
+                        w_minus_delta = home_w_minus_delta
                         home_seen = True
-                    wp.atomic_add(node_mom, j, w * mom)
+                    to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, mom, rho0)
+                    wp.atomic_add(nodes.mom, j, to_mom)
+                    wp.atomic_add(nodes.drho, j, to_drho)
                     if wp.static(eq17):
-                        wp.atomic_add(node_drho, j, (dr - rho0 * ev) * w)
-                        wp.atomic_add(node_dvol, j, ev * w + w_minus_delta)
-                    else:
-                        wp.atomic_add(node_drho, j, dr * w + rho0 * w_minus_delta)
+                        wp.atomic_add(nodes.dvol, j, to_dvol)
         if not home_seen:
             # a particle displaced by two cells or more: its home node still owes the -delta_pj terms
             if wp.static(eq17):
-                wp.atomic_add(node_dvol, p, dtype(-1.0))
+                wp.atomic_add(nodes.dvol, p, dtype(-1.0))
             else:
-                wp.atomic_add(node_drho, p, -rho0)
+                wp.atomic_add(nodes.drho, p, -rho0)
 
     @wp.func
     def gather_weight(k: int, delta: dtype) -> dtype:
@@ -145,24 +194,13 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             return dtype(0.0)
         return sf.m4p_offset(k, delta)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def remesh_gather_m4p(
-        n: wp.vec3i,
-        inv_h: dtype,
-        rho0: dtype,
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-        node_drho: wp.array(dtype=dtype),
-        node_mom: wp.array(dtype=vec),
-        node_dvol: wp.array(dtype=dtype),
-    ):
+    @_kernel
+    def remesh_gather_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
         """The scatter's sums (Eq. 16), formed per node from the particles of the 5^d nodes around it: no
         atomics, a fixed order of summation, so CUDA runs are reproducible bit for bit. Exact for displacements
         under one cell (the scene's max_displacement is at most 0.5 h); the scatter handles any displacement."""
         j = wp.tid()
-        cj = lf.lattice_coords(j, n)
+        cj = lf.lattice_coords(j, lat.n)
         acc_drho = dtype(0.0)
         acc_dvol = dtype(0.0)
         acc_mom = vec()
@@ -176,8 +214,8 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             for b in range(5):
                 for a in range(5):
                     o = wp.vec3i(a - 2, b - 2, oz)
-                    p = lf.neighbour_index_any(cj, o, n)
-                    dp = d[p] * inv_h
+                    p = lf.neighbour_index_any(cj, o, lat.n)
+                    dp = parts.d[p] * lat.inv_h
                     # node j sits -o steps from particle p's home node
                     w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
                     if wp.static(dim == 3):
@@ -189,45 +227,41 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                             ez = sf.m4p_defect0(dp[2])
                         w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
                     if w != dtype(0.0) or w_minus_delta != dtype(0.0):
-                        dr = drho0[p]
-                        acc_mom += w * ((rho0 + dr) * u[p])
+                        dr = parts.drho0[p]
+                        ev = dtype(0.0)
                         if wp.static(eq17):
-                            ev = eps_v[p]
-                            acc_drho += (dr - rho0 * ev) * w
-                            acc_dvol += ev * w + w_minus_delta
-                        else:
-                            acc_drho += dr * w + rho0 * w_minus_delta
-        node_drho[j] = acc_drho
-        node_mom[j] = acc_mom
+                            ev = parts.eps_v[p]
+                        to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
+                        acc_mom += to_mom
+                        acc_drho += to_drho
+                        if wp.static(eq17):
+                            acc_dvol += to_dvol
+        nodes.drho[j] = acc_drho
+        nodes.mom[j] = acc_mom
         if wp.static(eq17):
-            node_dvol[j] = acc_dvol
+            nodes.dvol[j] = acc_dvol
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def remesh_finalize(
-        rho0: dtype,
-        node_drho: wp.array(dtype=dtype),
-        node_mom: wp.array(dtype=vec),
-        node_dvol: wp.array(dtype=dtype),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-    ):
-        """New particles on the nodes: density and velocity from the scattered sums (Eq. 17)."""
+    @wp.func
+    def new_particle(parts: Particles, j: int, u: vec, dr: dtype):
+        """The new particle j on its node (d = 0, eps_v = 0) with velocity u and density perturbation dr."""
+        parts.u[j] = u
+        parts.drho0[j] = dr
+        parts.d[j] = vec()
+        parts.eps_v[j] = dtype(0.0)
+
+    @_kernel
+    def remesh_finalize(rho0: dtype, nodes: NodeSums, parts: Particles):
+        """New particles on the nodes: density and velocity from the scattered sums (Eq. 17); the sums are
+        cleared for the next scatter."""
         j = wp.tid()
-        dr = node_drho[j]
+        dr = nodes.drho[j]
         if wp.static(eq17):
-            dv = node_dvol[j]
+            dv = nodes.dvol[j]
             dr = dr / (dtype(1.0) + dv)
-            u[j] = node_mom[j] / ((rho0 + dr) * (dtype(1.0) + dv))
-            node_dvol[j] = dtype(0.0)
+            new_particle(parts, j, nodes.mom[j] / ((rho0 + dr) * (dtype(1.0) + dv)), dr)
         else:
-            u[j] = node_mom[j] / (rho0 + dr)
-        drho0[j] = dr
-        d[j] = vec()
-        eps_v[j] = dtype(0.0)
-        node_drho[j] = dtype(0.0)
-        node_mom[j] = vec()
+            new_particle(parts, j, nodes.mom[j] / (rho0 + dr), dr)
+        clear_nodes(nodes, j)
 
     fw_edge, fw_next, fw_mid = dtype(fw5[0]), dtype(fw5[1]), dtype(fw5[2])
 
@@ -244,39 +278,26 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         """The masked filter's weight of a node: 0 within lo of a body, rising linearly to 1 over 1 / inv_width."""
         return wp.clamp((phi - lo) * inv_width, dtype(0.0), dtype(1.0))
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def remesh_finalize_filtered(
-        n: wp.vec3i,
-        rho0: dtype,
-        node_drho: wp.array(dtype=dtype),
-        node_mom: wp.array(dtype=vec),
-        node_dvol: wp.array(dtype=dtype),
-        phi: wp.array(dtype=dtype),
-        mask_lo: dtype,
-        mask_inv_width: dtype,
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-    ):
+    @_kernel
+    def remesh_finalize_filtered(lat: Lattice, rho0: dtype, nodes: NodeSums, mask: FilterMask, parts: Particles):
         """As remesh_finalize, with the scattered mass, momentum (and volume) filtered first by the tensor
         product of (1/4, 1/2, 1/4) (second order, the paper's) or (-1, 4, 10, 4, -1)/16 (fourth order):
         conservative (the weights sum to one over every node and every source), and both remove the
         odd-even lattice mode that the centred operators do not see.
 
-        Masked (``filter_masked``; phi, mask_lo, mask_inv_width are read only then): with the mask
-        m_j = clamp((phi_j - mask_lo) mask_inv_width, 0, 1), 0 inside and near the bodies, the filter is
+        Masked (``filter_masked``; the mask is read only then): with m_j = clamp((phi_j - lo) inv_width, 0, 1),
+        0 inside and near the bodies, the filter is
         applied in exchange form, f'_j = f_j + m_j sum_q w_(q-j) m_q (f_q - f_j). Every pair exchanges
         equal and opposite amounts (w is symmetric), so total mass, momentum and volume stay conserved to
         rounding; a node with m = 0 neither changes nor feeds its neighbours, and where m = 1 over the
         stencil it is the plain filter (the weights sum to one)."""
         j = wp.tid()
-        cj = lf.lattice_coords(j, n)
-        dr_plain = node_drho[j]
-        mom_plain = node_mom[j]
+        cj = lf.lattice_coords(j, lat.n)
+        dr_plain = nodes.drho[j]
+        mom_plain = nodes.mom[j]
         dv_plain = dtype(0.0)
         if wp.static(eq17):
-            dv_plain = node_dvol[j]
+            dv_plain = nodes.dvol[j]
         dr = dtype(0.0)
         dv = dtype(0.0)
         mom = vec()
@@ -291,20 +312,20 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                     if wp.static(dim == 3):
                         w = w * filter_weight(c)
                         oz = c - 2
-                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), n)
+                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), lat.n)
                     if wp.static(filter_masked):
-                        w = w * filter_mask(phi[q], mask_lo, mask_inv_width)
-                        dr += w * (node_drho[q] - dr_plain)
-                        mom += w * (node_mom[q] - mom_plain)
+                        w = w * filter_mask(mask.phi[q], mask.lo, mask.inv_width)
+                        dr += w * (nodes.drho[q] - dr_plain)
+                        mom += w * (nodes.mom[q] - mom_plain)
                         if wp.static(eq17):
-                            dv += w * (node_dvol[q] - dv_plain)
+                            dv += w * (nodes.dvol[q] - dv_plain)
                     else:
-                        dr += w * node_drho[q]
-                        mom += w * node_mom[q]
+                        dr += w * nodes.drho[q]
+                        mom += w * nodes.mom[q]
                         if wp.static(eq17):
-                            dv += w * node_dvol[q]
+                            dv += w * nodes.dvol[q]
         if wp.static(filter_masked):
-            m_j = filter_mask(phi[j], mask_lo, mask_inv_width)
+            m_j = filter_mask(mask.phi[j], mask.lo, mask.inv_width)
             dr = dr_plain + m_j * dr
             mom = mom_plain + m_j * mom
             dv = dv_plain + m_j * dv
@@ -316,57 +337,33 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             dr_u = dr
             dv_u = dv
         if wp.static(eq17):
-            u[j] = mom / ((rho0 + dr_u / (dtype(1.0) + dv_u)) * (dtype(1.0) + dv_u))
-            dr = dr / (dtype(1.0) + dv)
+            u_new = mom / ((rho0 + dr_u / (dtype(1.0) + dv_u)) * (dtype(1.0) + dv_u))
+            new_particle(parts, j, u_new, dr / (dtype(1.0) + dv))
         else:
-            u[j] = mom / (rho0 + dr_u)
-        drho0[j] = dr
-        d[j] = vec()
-        eps_v[j] = dtype(0.0)
+            new_particle(parts, j, mom / (rho0 + dr_u), dr)
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def remesh_clear(node_drho: wp.array(dtype=dtype), node_mom: wp.array(dtype=vec), node_dvol: wp.array(dtype=dtype)):
-        j = wp.tid()
-        node_drho[j] = dtype(0.0)
-        node_mom[j] = vec()
-        if wp.static(eq17):
-            node_dvol[j] = dtype(0.0)
+    @_kernel
+    def remesh_clear(nodes: NodeSums):
+        clear_nodes(nodes, wp.tid())
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 4})
-    def interpolate_m4p(
-        n: wp.vec3i,
-        inv_h: dtype,
-        d: wp.array(dtype=vec),
-        node_f: wp.array(dtype=dtype),
-        f: wp.array(dtype=dtype),
-    ):
+    @_kernel4
+    def interpolate_m4p(lat: Lattice, d: wp.array(dtype=vec), node_f: wp.array(dtype=dtype), f: wp.array(dtype=dtype)):
         """f_p = sum_j node_f[j] M4'(x_p - X_j): node-to-particle interpolation, the adjoint of the scatter."""
         p = wp.tid()
-        cp = lf.lattice_coords(p, n)
-        dp = d[p] * inv_h
-        bx, wx, hx, ex = axis_weights(dp[0])
-        by, wy, hy, ey = axis_weights(dp[1])
-        bz = int(0)
-        wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
+        cp = lf.lattice_coords(p, lat.n)
+        base, wx, wy, wz, home, home_w_minus_delta = particle_weights(d[p] * lat.inv_h)
         nz = 1
         if wp.static(dim == 3):
-            bz, wz, hz, ez = axis_weights(dp[2])
             nz = 4
         acc = dtype(0.0)
         for c in range(nz):
             for b in range(4):
                 for a in range(4):
-                    j = lf.neighbour_index_any(cp, wp.vec3i(bx + a, by + b, bz + c), n)
+                    j = lf.neighbour_index_any(cp, base + wp.vec3i(a, b, c), lat.n)
                     acc = acc + wx[a] * wy[b] * wz[c] * node_f[j]
         f[p] = acc
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.remesh_scatter_m4p, k.remesh_finalize, k.interpolate_m4p = remesh_scatter_m4p, remesh_finalize, interpolate_m4p
-    k.remesh_finalize_filtered, k.remesh_clear = remesh_finalize_filtered, remesh_clear
-    k.remesh_gather_m4p = remesh_gather_m4p
-    k.eq17 = eq17
-    k.filter_masked = filter_masked
-    return k
+    return SimpleNamespace(remesh_scatter_m4p=remesh_scatter_m4p, remesh_gather_m4p=remesh_gather_m4p,
+                           remesh_finalize=remesh_finalize, remesh_finalize_filtered=remesh_finalize_filtered,
+                           remesh_clear=remesh_clear, interpolate_m4p=interpolate_m4p, eq17=eq17,
+                           filter_masked=filter_masked)

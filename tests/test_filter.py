@@ -185,7 +185,7 @@ def test_unmasked_filter_reads_no_level_set(generated_code):
         sim.step(1)
         counts[name] = dict(sim.solver.launch_counts)
         _, body = generated_code(sim.solver.remesh_k.remesh_finalize_filtered)
-        uses = [ln for ln in body if ("var_phi" in ln or "var_mask_lo" in ln) and "_wp_args" not in ln]
+        uses = [ln for ln in body if (".phi" in ln or ".lo" in ln) and "_wp_args" not in ln]
         assert (len(uses) > 0) == (name == "masked"), uses
     assert counts["plain"] == counts["masked"] and counts["plain"]["remesh_finalize_filtered"] == 1
 

@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 import warp as wp
+from warp_rsph.kernels.arguments import pass_structs
 from warp_rsph.kernels.remesh import remesh_kernels
 
 import warp_rsph as wr
@@ -113,9 +114,11 @@ def test_interpolate_m4p_is_exact_for_quadratics(device, dim, n):
 
     def interpolate(node_values):
         out = wp.zeros(lat.count, dtype=dtype, device=device)
+        geometry = pass_structs(dim, dtype).Lattice()
+        geometry.n, geometry.h, geometry.inv_h = lat.n, dtype(lat.h), dtype(1.0 / lat.h)
         wp.launch(kernel, dim=lat.count,
-                  inputs=[lat.n, dtype(1.0 / lat.h), wp.array(d, dtype=vec, device=device),
-                          wp.array(node_values, dtype=dtype, device=device)],
+                  inputs=[geometry, wp.array(d, dtype=vec, device=device), wp.array(node_values, dtype=dtype,
+                                                                                      device=device)],
                   outputs=[out], device=device)  # fmt: skip
         return out.numpy()
 

@@ -18,6 +18,7 @@ import warp as wp
 from .bodies import reference_area
 from .distributed import Partition
 from .guard import BlowUpError, Guard, locate_blow_up
+from .kernels.arguments import pass_structs
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
 from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
 from .solver import Solver
@@ -285,8 +286,10 @@ class Simulation:
         if part is not None:  # the own rows of this rank, then the sum over ranks
             arrays = [a[part.owned.start : part.owned.stop] for a in arrays]
             count = part.owned.stop - part.owned.start
-        wp.launch(self._totals_kernel, dim=count, inputs=[self.solver.rho0, *arrays],
-                  outputs=[self._totals], device=self.device)  # fmt: skip
+        parts = pass_structs(s.lattice.dim, self.dtype).Particles()
+        parts.d, parts.u, parts.drho0, parts.eps_v = arrays
+        wp.launch(self._totals_kernel, dim=count, inputs=[self.solver.rho0, parts], outputs=[self._totals],
+                  device=self.device)  # fmt: skip
         t = self._totals.numpy()
         if part is not None:
             t = part.allreduce_totals(t)

@@ -22,7 +22,7 @@ from .boundaries import OpenBoundaryX
 from .kernels.arguments import pass_structs
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
+from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels, remesh_structs
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .kernels.sph import MomentumTerms, sph_kernels, sph_structs
 from .rigid import fluid_counterweight
@@ -242,30 +242,32 @@ class Solver:
         )
 
     def remesh(self, *, filtered: bool = False) -> None:
-        s = self.state
-        k = self.remesh_k
-        self.launch(
-            k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p,
-            dim=s.count,
-            inputs=[self.n, self.inv_h, self.rho0, s.d, s.u, s.drho0, s.eps_v],
-            outputs=[self.node_drho, self.node_mom, self.node_dvol],
-        )
-        self.launch(
-            k.remesh_finalize_filtered if filtered else k.remesh_finalize,
-            dim=s.count,
-            inputs=[self.n, self.rho0, self.node_drho, self.node_mom, self.node_dvol, *self._filter_mask()] if filtered
-            else [self.rho0, self.node_drho, self.node_mom, self.node_dvol],
-            outputs=[s.d, s.u, s.drho0, s.eps_v],
-        )
+        k, count = self.remesh_k, self.state.count
+        lat, parts, nodes = self.lattice_args(), self.particle_args(), self.node_args()
+        self.launch(k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p, dim=count,
+                    inputs=[lat, self.rho0, parts, nodes])  # fmt: skip
+        if filtered:
+            self.launch(k.remesh_finalize_filtered, dim=count,
+                        inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
+        else:
+            self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, parts])
         if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
             # overwrites the node sums, so it needs no clearing
-            self.launch(k.remesh_clear, dim=s.count, inputs=[self.node_drho, self.node_mom, self.node_dvol])
+            self.launch(k.remesh_clear, dim=count, inputs=[nodes])
 
-    def _filter_mask(self) -> list:
-        """The filtered finalisation's mask arguments: the level set of the nodes (one step old: particles sit on
-        the nodes after remeshing, and bodies move far less than h per step) where the scene spares the bodies."""
-        phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
-        return [phi, *self.filter_mask_args]
+    def node_args(self):
+        """The remeshing's node sums (kernels/remesh.py, NodeSums)."""
+        nodes = remesh_structs(self.dim, self.dtype).NodeSums()
+        nodes.drho, nodes.mom, nodes.dvol = self.node_drho, self.node_mom, self.node_dvol
+        return nodes
+
+    def _filter_mask(self):
+        """The filtered finalisation's mask: the level set of the nodes (one step old: particles sit on the nodes
+        after remeshing, and bodies move far less than h per step) where the scene spares the bodies."""
+        mask = remesh_structs(self.dim, self.dtype).FilterMask()
+        mask.phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
+        mask.lo, mask.inv_width = self.filter_mask_args
+        return mask
 
     def exchange_halo(self, arrays) -> None:
         """Several ranks only: fill the halo rows of ``arrays`` from the ranks that own them."""
