@@ -8,7 +8,8 @@ positional lists, so that a launch cannot pair a value with the wrong parameter:
     Particles   the particle state (lattice order)
     StageWork   the solver's per-stage work arrays
 
-``Solver.lattice_args``, ``Solver.particle_args`` and ``Solver.work_args`` fill them.
+``Solver.lattice_args``, ``Solver.particle_args`` and ``Solver.work_args`` fill them. ``rolled_kernel`` and
+``named`` are the kernel factories' shared plumbing.
 """
 
 from functools import cache
@@ -17,8 +18,22 @@ from types import SimpleNamespace
 import warp as wp
 
 
+def rolled_kernel(fn):
+    """A kernel of its own module whose loops stay rolled (max_unroll = 1): the neighbour and stencil loops run over
+    tens to hundreds of entries, and unrolled nested loops compile for minutes on the CPU."""
+    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
+
+
+def named(*items, **values) -> SimpleNamespace:
+    """The Warp functions, kernels and structs ``items`` under their Python names, plus ``values``."""
+    def name(item):
+        return item.cls.__name__ if hasattr(item, "cls") else item.func.__name__  # a struct; a function or kernel
+
+    return SimpleNamespace(**{name(item): item for item in items}, **values)
+
+
 @cache
-def pass_structs(dim: int, dtype) -> SimpleNamespace:
+def pass_structs(dim: int, dtype):
     vec = wp.types.vector(dim, dtype)
     vec3 = wp.types.vector(3, dtype)
 
@@ -58,4 +73,4 @@ def pass_structs(dim: int, dtype) -> SimpleNamespace:
         u0: wp.array(dtype=vec)
         acc_u: wp.array(dtype=vec)
 
-    return SimpleNamespace(vec=vec, vec3=vec3, Lattice=Lattice, Particles=Particles, StageWork=StageWork)
+    return named(Lattice, Particles, StageWork, vec=vec, vec3=vec3)

@@ -23,6 +23,7 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import named
 from .neighbours import lattice_funcs
 from .sph import pair_funcs
 
@@ -83,9 +84,4 @@ def open_boundary_kernels(dim: int, dtype):
     def advance_clock(clock: wp.array(dtype=wp.float64), dt: wp.float64):
         clock[0] = clock[0] + dt
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.apply_open_boundary, k.advance_clock = apply_open_boundary, advance_clock
-    return k
+    return named(apply_open_boundary, advance_clock)

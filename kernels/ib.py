@@ -22,11 +22,10 @@ step with the RK weights b_s.
 """
 
 from functools import cache
-from types import SimpleNamespace
 
 import warp as wp
 
-from .arguments import pass_structs
+from .arguments import named, pass_structs, rolled_kernel
 from .neighbours import lattice_funcs
 from .rigid import rigid_funcs
 from .smoothing import smoothing_funcs
@@ -34,7 +33,7 @@ from .swimmer import swimmer_geometry_kernels
 
 
 @cache
-def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p") -> SimpleNamespace:
+def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
     """The boundary point's stencil (the 5^d block of home nodes around it: the kernel's 4^d plus one layer for
     the particles' displacement) and the tensor weight W_bp."""
     if delta not in ("m4p", "peskin4"):
@@ -54,7 +53,7 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p") -> SimpleNamespace:
     @wp.func
     def stencil_node(base: wp.vec3i, k: int, n: wp.vec3i):
         """Node k of the block (x fastest) and the lattice index of its particle."""
-        cq = base + wp.vec3i(k % 5, (k // 5) % 5, k // 25)
+        cq = base + lf.block_node(k, 5)
         return cq, lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
 
     @wp.func
@@ -66,15 +65,11 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p") -> SimpleNamespace:
             w = w * delta_1d(r[a] * inv_h)
         return w
 
-    return SimpleNamespace(nodes=5**dim, stencil_base=stencil_base, stencil_node=stencil_node, weight=weight)
-
-
-def _kernel(fn):
-    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    return named(stencil_base, stencil_node, weight, nodes=5**dim)
 
 
 @cache
-def ib_structs(dim: int, dtype) -> SimpleNamespace:
+def ib_structs(dim: int, dtype):
     """The argument structs of the IB passes (with kernels/arguments.py's Lattice, Particles and StageWork)."""
     vec = wp.types.vector(dim, dtype)
     vec3 = wp.types.vector(3, dtype)
@@ -120,7 +115,7 @@ def ib_structs(dim: int, dtype) -> SimpleNamespace:
         mid_x: wp.array(dtype=vec)
         mid_u: wp.array(dtype=vec)
 
-    return SimpleNamespace(BoundaryPoints=BoundaryPoints, StageForcing=StageForcing, Enclosed=Enclosed)
+    return named(BoundaryPoints, StageForcing, Enclosed)
 
 
 @cache
@@ -148,7 +143,7 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
             vol += sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
         return vol
 
-    @_kernel
+    @rolled_kernel
     def ib_unit_spread(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype), parts: Particles,
                        g: wp.array(dtype=dtype)):  # fmt: skip
         """g_p += dV_b W_bp / V_b: the spreading of a unit force at every point."""
@@ -162,7 +157,7 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
             if w != dtype(0.0):
                 wp.atomic_add(g, q, w * s)
 
-    @_kernel
+    @rolled_kernel
     def ib_unit_gather(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype), parts: Particles,
                        g: wp.array(dtype=dtype), row_sum: wp.array(dtype=dtype),
                        dvb_eff: wp.array(dtype=dtype)):  # fmt: skip
@@ -219,7 +214,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             un = un + co.dt * work.acc_u[q]
         return un
 
-    @_kernel
+    @rolled_kernel
     def ib_interpolate(lat: Lattice, co: StageForcing, first_pass: int, pts: BoundaryPoints, parts: Particles,
                        work: StageWork):  # fmt: skip
         """Steps 1-2 at boundary point b: strength_b = f_b dV_b / V_b and the body force accumulator; with
@@ -255,7 +250,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             else:
                 pts.stage_acc[b] = pts.stage_acc[b] + fb
 
-    @_kernel
+    @rolled_kernel
     def ib_spread(lat: Lattice, pts: BoundaryPoints, parts: Particles, work: StageWork):
         """Step 3: dudt_p += strength_b W_bp for the particles around boundary point b."""
         b = wp.tid()
@@ -286,7 +281,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         ub[1] = ub[1] + wseg * rq[0]
         return ub
 
-    @_kernel
+    @rolled_kernel
     def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
                     work: StageWork):  # fmt: skip
         """Particles inside a body (phi < 0) are forced to the body's velocity u_b: f_p = (u_b - u*_p) / c.
@@ -341,7 +336,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                     wp.atomic_add(bodies.stage_sum, bid, 2, dp3)
                     wp.atomic_add(bodies.stage_sum, bid, 3, wp.cross(r3, dp3))
 
-    return SimpleNamespace(ib_interpolate=ib_interpolate, ib_spread=ib_spread, ib_interior=ib_interior)
+    return named(ib_interpolate, ib_spread, ib_interior)
 
 
 @cache

@@ -19,6 +19,7 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import named
 from .neighbours import lattice_funcs
 from .smoothing import QUARTIC_SUPPORT, smoothing_funcs
 
@@ -126,10 +127,4 @@ def levelset_kernels(dim: int, dtype):
         if den > dtype(0.0):
             drho0[p] = num / den
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.reset_levelset, k.ghost_density = reset_levelset, ghost_density
-    k.body_geometry = body_geometry
-    return k
+    return named(reset_levelset, ghost_density, body_geometry)

@@ -14,10 +14,11 @@ box visits the cells at the opposite face, and the minimum image is taken on the
 
 import math
 from functools import cache
-from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
+
+from .arguments import named
 
 
 def lattice_offsets(dim: int, radius: float) -> np.ndarray:
@@ -38,7 +39,7 @@ def lattice_offsets(dim: int, radius: float) -> np.ndarray:
 
 
 @cache
-def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
+def lattice_funcs(dim: int, dtype):
     """``@wp.func`` helpers for lattice indexing in ``dim`` dimensions (cached per dim and dtype)."""
     vec = wp.types.vector(dim, dtype)
 
@@ -76,6 +77,11 @@ def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
     def neighbour_index_any(c: wp.vec3i, o: wp.vec3i, n: wp.vec3i) -> int:
         """Lattice index of the node c + o for any offset (remeshing of far-displaced particles)."""
         return wrap_any(c[0] + o[0], n[0]) + n[0] * (wrap_any(c[1] + o[1], n[1]) + n[1] * wrap_any(c[2] + o[2], n[2]))
+
+    @wp.func
+    def block_node(k: int, width: int) -> wp.vec3i:
+        """Node k of a block of width^dim nodes, x fastest (z = 0 in 2D, where k < width^2)."""
+        return wp.vec3i(k % width, (k // width) % width, k // (width * width))
 
     @wp.func
     def offset_vector(o: wp.vec3i, h: dtype) -> vec:
@@ -116,18 +122,8 @@ def lattice_funcs(dim: int, dtype) -> SimpleNamespace:
         else:
             return vec3(x[0], x[1], x[2])
 
-    return SimpleNamespace(
-        vec=vec,
-        lattice_coords=lattice_coords,
-        wrap=wrap,
-        neighbour_index=neighbour_index,
-        neighbour_index_any=neighbour_index_any,
-        offset_vector=offset_vector,
-        node_position=node_position,
-        min_image=min_image,
-        pair_displacement_wrapped=pair_displacement_wrapped,
-        to_vec3=to_vec3,
-    )
+    return named(lattice_coords, wrap, neighbour_index, neighbour_index_any, offset_vector, node_position,
+                 min_image, pair_displacement_wrapped, to_vec3, block_node, vec=vec)
 
 
 @cache

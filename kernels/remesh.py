@@ -27,11 +27,10 @@ buffers it has read, so the next scatter needs no separate clearing pass.
 """
 
 from functools import cache
-from types import SimpleNamespace
 
 import warp as wp
 
-from .arguments import pass_structs
+from .arguments import named, pass_structs, rolled_kernel
 from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
@@ -39,16 +38,12 @@ REMESH_SCHEMES = ("m4p", "m4p-eq17")
 FILTER_MASK_RAMP = 2.0  # [h] width over which a body-masked filter's mask rises from 0 to 1
 
 
-def _kernel(fn):
-    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
-
-
 def _kernel4(fn):
     return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 4})
 
 
 @cache
-def remesh_structs(dim: int, dtype) -> SimpleNamespace:
+def remesh_structs(dim: int, dtype):
     """The node sums of the scatter and the filter's mask (with kernels/arguments.py's Lattice and Particles)."""
     vec = wp.types.vector(dim, dtype)
 
@@ -70,7 +65,7 @@ def remesh_structs(dim: int, dtype) -> SimpleNamespace:
         lo: dtype
         inv_width: dtype
 
-    return SimpleNamespace(NodeSums=NodeSums, FilterMask=FilterMask)
+    return named(NodeSums, FilterMask)
 
 
 @cache
@@ -94,6 +89,9 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     Lattice, Particles = args.Lattice, args.Particles
     rs = remesh_structs(dim, dtype)
     NodeSums, FilterMask = rs.NodeSums, rs.FilterMask
+
+    block5 = 5**dim  # the 5^d block of nodes around a node (the gather, the filter)
+    block5_centre = wp.vec3i(2, 2, 2 if dim == 3 else 0)
 
     @wp.func
     def clear_nodes(nodes: NodeSums, j: int):
@@ -194,7 +192,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
             return dtype(0.0)
         return sf.m4p_offset(k, delta)
 
-    @_kernel
+    @rolled_kernel
     def remesh_gather_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
         """The scatter's sums (Eq. 16), formed per node from the particles of the 5^d nodes around it: no
         atomics, a fixed order of summation, so CUDA runs are reproducible bit for bit. Exact for displacements
@@ -204,38 +202,30 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         acc_drho = dtype(0.0)
         acc_dvol = dtype(0.0)
         acc_mom = vec()
-        kz = 1
-        if wp.static(dim == 3):
-            kz = 5
-        for c in range(kz):
-            oz = 0
+        for k in range(block5):
+            o = lf.block_node(k, 5) - block5_centre
+            p = lf.neighbour_index_any(cj, o, lat.n)
+            dp = parts.d[p] * lat.inv_h
+            # node j sits -o steps from particle p's home node
+            w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
             if wp.static(dim == 3):
-                oz = c - 2
-            for b in range(5):
-                for a in range(5):
-                    o = wp.vec3i(a - 2, b - 2, oz)
-                    p = lf.neighbour_index_any(cj, o, lat.n)
-                    dp = parts.d[p] * lat.inv_h
-                    # node j sits -o steps from particle p's home node
-                    w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
-                    if wp.static(dim == 3):
-                        w = w * gather_weight(-o[2], dp[2])
-                    w_minus_delta = w
-                    if o[0] == 0 and o[1] == 0 and o[2] == 0:
-                        ez = dtype(0.0)
-                        if wp.static(dim == 3):
-                            ez = sf.m4p_defect0(dp[2])
-                        w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
-                    if w != dtype(0.0) or w_minus_delta != dtype(0.0):
-                        dr = parts.drho0[p]
-                        ev = dtype(0.0)
-                        if wp.static(eq17):
-                            ev = parts.eps_v[p]
-                        to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
-                        acc_mom += to_mom
-                        acc_drho += to_drho
-                        if wp.static(eq17):
-                            acc_dvol += to_dvol
+                w = w * gather_weight(-o[2], dp[2])
+            w_minus_delta = w
+            if o[0] == 0 and o[1] == 0 and o[2] == 0:
+                ez = dtype(0.0)
+                if wp.static(dim == 3):
+                    ez = sf.m4p_defect0(dp[2])
+                w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
+            if w != dtype(0.0) or w_minus_delta != dtype(0.0):
+                dr = parts.drho0[p]
+                ev = dtype(0.0)
+                if wp.static(eq17):
+                    ev = parts.eps_v[p]
+                to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
+                acc_mom += to_mom
+                acc_drho += to_drho
+                if wp.static(eq17):
+                    acc_dvol += to_dvol
         nodes.drho[j] = acc_drho
         nodes.mom[j] = acc_mom
         if wp.static(eq17):
@@ -249,7 +239,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         parts.d[j] = vec()
         parts.eps_v[j] = dtype(0.0)
 
-    @_kernel
+    @rolled_kernel
     def remesh_finalize(rho0: dtype, nodes: NodeSums, parts: Particles):
         """New particles on the nodes: density and velocity from the scattered sums (Eq. 17); the sums are
         cleared for the next scatter."""
@@ -278,7 +268,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         """The masked filter's weight of a node: 0 within lo of a body, rising linearly to 1 over 1 / inv_width."""
         return wp.clamp((phi - lo) * inv_width, dtype(0.0), dtype(1.0))
 
-    @_kernel
+    @rolled_kernel
     def remesh_finalize_filtered(lat: Lattice, rho0: dtype, nodes: NodeSums, mask: FilterMask, parts: Particles):
         """As remesh_finalize, with the scattered mass, momentum (and volume) filtered first by the tensor
         product of (1/4, 1/2, 1/4) (second order, the paper's) or (-1, 4, 10, 4, -1)/16 (fourth order):
@@ -301,29 +291,23 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         dr = dtype(0.0)
         dv = dtype(0.0)
         mom = vec()
-        kz = 1
-        if wp.static(dim == 3):
-            kz = 5
-        for c in range(kz):
-            for b in range(5):
-                for a in range(5):
-                    w = filter_weight(a) * filter_weight(b)
-                    oz = 0
-                    if wp.static(dim == 3):
-                        w = w * filter_weight(c)
-                        oz = c - 2
-                    q = lf.neighbour_index_any(cj, wp.vec3i(a - 2, b - 2, oz), lat.n)
-                    if wp.static(filter_masked):
-                        w = w * filter_mask(mask.phi[q], mask.lo, mask.inv_width)
-                        dr += w * (nodes.drho[q] - dr_plain)
-                        mom += w * (nodes.mom[q] - mom_plain)
-                        if wp.static(eq17):
-                            dv += w * (nodes.dvol[q] - dv_plain)
-                    else:
-                        dr += w * nodes.drho[q]
-                        mom += w * nodes.mom[q]
-                        if wp.static(eq17):
-                            dv += w * nodes.dvol[q]
+        for k in range(block5):
+            c = lf.block_node(k, 5)
+            w = filter_weight(c[0]) * filter_weight(c[1])
+            if wp.static(dim == 3):
+                w = w * filter_weight(c[2])
+            q = lf.neighbour_index_any(cj, c - block5_centre, lat.n)
+            if wp.static(filter_masked):
+                w = w * filter_mask(mask.phi[q], mask.lo, mask.inv_width)
+                dr += w * (nodes.drho[q] - dr_plain)
+                mom += w * (nodes.mom[q] - mom_plain)
+                if wp.static(eq17):
+                    dv += w * (nodes.dvol[q] - dv_plain)
+            else:
+                dr += w * nodes.drho[q]
+                mom += w * nodes.mom[q]
+                if wp.static(eq17):
+                    dv += w * nodes.dvol[q]
         if wp.static(filter_masked):
             m_j = filter_mask(mask.phi[j], mask.lo, mask.inv_width)
             dr = dr_plain + m_j * dr
@@ -342,7 +326,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         else:
             new_particle(parts, j, mom / (rho0 + dr_u), dr)
 
-    @_kernel
+    @rolled_kernel
     def remesh_clear(nodes: NodeSums):
         clear_nodes(nodes, wp.tid())
 
@@ -363,7 +347,5 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                     acc = acc + wx[a] * wy[b] * wz[c] * node_f[j]
         f[p] = acc
 
-    return SimpleNamespace(remesh_scatter_m4p=remesh_scatter_m4p, remesh_gather_m4p=remesh_gather_m4p,
-                           remesh_finalize=remesh_finalize, remesh_finalize_filtered=remesh_finalize_filtered,
-                           remesh_clear=remesh_clear, interpolate_m4p=interpolate_m4p, eq17=eq17,
-                           filter_masked=filter_masked)
+    return named(remesh_scatter_m4p, remesh_gather_m4p, remesh_finalize, remesh_finalize_filtered, remesh_clear,
+                 interpolate_m4p, eq17=eq17, filter_masked=filter_masked)

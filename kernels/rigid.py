@@ -21,6 +21,8 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import named
+
 MOTION_FIXED = 0
 MOTION_PRESCRIBED = 1
 MOTION_FREE = 2
@@ -66,12 +68,7 @@ def rigid_funcs(dim: int, dtype):
         else:
             return vec(dtype(v[0]), dtype(v[1]), dtype(v[2]))
 
-    class Funcs:
-        pass
-
-    f = Funcs()
-    f.vec, f.to3d, f.from3d = vec, to3d, from3d
-    return f
+    return named(to3d, from3d, vec=vec)
 
 
 @cache

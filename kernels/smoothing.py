@@ -19,11 +19,12 @@ constants (second moment 2) are computed on the host by exact polynomial integra
 
 import math
 from functools import cache
-from types import SimpleNamespace
 
 import numpy as np
 import warp as wp
 from numpy.polynomial import Polynomial as P
+
+from .arguments import named
 
 QUARTIC_SUPPORT = 2.5
 """Support radius of the quartic spline, in units of eps."""
@@ -95,7 +96,7 @@ IB_DELTA_NUMPY = {"m4p": m4p_numpy, "peskin4": peskin4_numpy}
 
 
 @cache
-def smoothing_funcs(dtype) -> SimpleNamespace:
+def smoothing_funcs(dtype):
     """The ``@wp.func`` smoothing functions for one scalar type (cached).
 
     Rational constants are written ``(dtype(a) / dtype(b))``: inside a Warp function ``dtype(a / b)``
@@ -198,15 +199,7 @@ def smoothing_funcs(dtype) -> SimpleNamespace:
         s4 = s2 * s2
         return dtype(1.0) / (s4 * s4 * s2 + dtype(1.0))
 
-    return SimpleNamespace(
-        quartic=quartic,
-        quartic_ds=quartic_ds,
-        m4p=m4p,
-        peskin4=peskin4,
-        m4p_offset=m4p_offset,
-        m4p_defect0=m4p_defect0,
-        eta_profile=eta_profile,
-    )
+    return named(quartic, quartic_ds, m4p, peskin4, m4p_offset, m4p_defect0, eta_profile)
 
 
 @cache

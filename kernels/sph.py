@@ -26,11 +26,10 @@ passes per RK stage).
 
 from dataclasses import dataclass
 from functools import cache
-from types import SimpleNamespace
 
 import warp as wp
 
-from .arguments import pass_structs
+from .arguments import named, pass_structs, rolled_kernel
 from .neighbours import lattice_funcs
 from .smoothing import QUARTIC_SUPPORT, smoothing_funcs
 
@@ -75,20 +74,11 @@ def pair_funcs(dim: int, dtype) -> "object":
         """rho - rho0 from the start-of-step perturbation and the volume strain."""
         return (drho0 - rho0 * eps_v) / (dtype(1.0) + eps_v)
 
-    class Funcs:
-        pass
-
-    f = Funcs()
-    f.grad_weight, f.pse_weight, f.density_pert = grad_weight, pse_weight, density_pert
-    return f
-
-
-def _kernel(fn):
-    return wp.kernel(fn, module="unique", enable_backward=False, module_options={"max_unroll": 1})
+    return named(grad_weight, pse_weight, density_pert)
 
 
 @cache
-def sph_structs(dim: int, dtype) -> SimpleNamespace:
+def sph_structs(dim: int, dtype):
     """The argument structs of the SPH passes beside kernels/arguments.py's Lattice and Particles."""
     vec = wp.types.vector(dim, dtype)
 
@@ -130,7 +120,7 @@ def sph_structs(dim: int, dtype) -> SimpleNamespace:
         count: wp.array(dtype=int)
         neighbours: wp.array2d(dtype=int)
 
-    return SimpleNamespace(Momentum=Momentum, Operators=Operators, NeighbourList=NeighbourList)
+    return named(Momentum, Operators, NeighbourList)
 
 
 @cache
@@ -181,6 +171,19 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
 
         return loop
 
+    @wp.func
+    def correction_pair(B: mat, r: vec, wq: dtype, inv_eps: dtype):
+        """The pair's part of the correction matrix B_p, and its kernel gradient g_pq."""
+        g = pf.grad_weight(r, inv_eps)
+        return B + wq * wp.outer(-r * inv_eps, g), g
+
+    @wp.func
+    def pse_pair(lap: vec, m2: dtype, r: vec, wq: dtype, du: vec, inv_eps: dtype):
+        """The pair's parts of the PSE sum and of its normalising second moment (Eq. 29-30)."""
+        eta = pf.pse_weight(r, inv_eps)
+        rs = r * inv_eps
+        return lap + (wq * eta) * du, m2 + wq * eta * wp.dot(rs, rs)
+
     # --- eval_divergence ----------------------------------------------------------------------------------------
     @wp.struct
     class DivergenceSums:
@@ -191,15 +194,15 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
     @wp.func
     def div_pair(sums: DivergenceSums, lat: Lattice, parts: Particles, work: StageWork, cp: wp.vec3i, o: wp.vec3i,
                  q: int, r: vec) -> DivergenceSums:  # fmt: skip
-        g = pf.grad_weight(r, lat.inv_eps)
         wq = dtype(1.0) + parts.eps_v[q]
-        sums.B = sums.B + wq * wp.outer(-r * lat.inv_eps, g)
+        B, g = correction_pair(sums.B, r, wq, lat.inv_eps)
+        sums.B = B
         sums.S = sums.S + wq * wp.outer(parts.u[q] - sums.up, g)
         return sums
 
     divergence_sum = neighbour_sum(StageWork, DivergenceSums, div_pair)
 
-    @_kernel
+    @rolled_kernel
     def eval_divergence(lat: Lattice, parts: Particles, work: StageWork):
         """div_u[p] = trace(<grad u>_p)  [1/time]."""
         p = wp.tid()
@@ -254,20 +257,19 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         if wp.static(terms.wall_reflection and not use_hash):
             uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
         wq = dtype(1.0) + ev
-        g = pf.grad_weight(r, lat.inv_eps)
-        sums.B = sums.B + wq * wp.outer(-r * lat.inv_eps, g)
+        B, g = correction_pair(sums.B, r, wq, lat.inv_eps)
+        sums.B = B
         sums.g_rho = sums.g_rho + (wq * (pf.density_pert(parts.drho0[q], ev, mom.rho0) - sums.rp)) * g
         if wp.static(terms.viscosity):
-            eta = pf.pse_weight(r, lat.inv_eps)
-            rs = r * lat.inv_eps
-            sums.lap = sums.lap + (wq * eta) * (uq - sums.up)
-            sums.m2 = sums.m2 + wq * eta * wp.dot(rs, rs)
+            lap, m2 = pse_pair(sums.lap, sums.m2, r, wq, uq - sums.up, lat.inv_eps)
+            sums.lap = lap
+            sums.m2 = m2
             sums.g_div = sums.g_div + (wq * (mom.div_u[q] - sums.divp)) * g
         return sums
 
     momentum_sum = neighbour_sum(Momentum, MomentumSums, mom_pair)
 
-    @_kernel
+    @rolled_kernel
     def eval_momentum_rhs(lat: Lattice, parts: Particles, mom: Momentum):
         """du/dt = (-c0^2 <grad rho> + mu (<lap u> + <grad div u> / 3)) / rho + f   (paper Eq. 28)."""
         p = wp.tid()
@@ -317,19 +319,18 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                  q: int, r: vec) -> OperatorSums:  # fmt: skip
         wq = dtype(1.0) + parts.eps_v[q]
         du = ops.u[q] - sums.up
-        g = pf.grad_weight(r, lat.inv_eps)
-        rs = r * lat.inv_eps
-        eta = pf.pse_weight(r, lat.inv_eps)
-        sums.B = sums.B + wq * wp.outer(-rs, g)
+        B, g = correction_pair(sums.B, r, wq, lat.inv_eps)
+        sums.B = B
         sums.S = sums.S + wq * wp.outer(du, g)
         sums.g_f = sums.g_f + (wq * (ops.f[q] - sums.fp)) * g
-        sums.lap = sums.lap + (wq * eta) * du
-        sums.m2 = sums.m2 + wq * eta * wp.dot(rs, rs)
+        lap, m2 = pse_pair(sums.lap, sums.m2, r, wq, du, lat.inv_eps)
+        sums.lap = lap
+        sums.m2 = m2
         return sums
 
     operator_sum = neighbour_sum(Operators, OperatorSums, ops_pair)
 
-    @_kernel
+    @rolled_kernel
     def eval_operators(lat: Lattice, parts: Particles, ops: Operators):
         """Stand-alone corrected gradient, divergence and PSE Laplacian (tests, post-processing)."""
         p = wp.tid()
@@ -360,7 +361,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
 
     list_sum = neighbour_sum(NeighbourList, ListSums, list_pair)
 
-    @_kernel
+    @rolled_kernel
     def list_neighbours(lat: Lattice, parts: Particles, out: NeighbourList):
         """The particles q != p with |x_p - x_q| < radius, as the operators see them (tests)."""
         p = wp.tid()
@@ -369,5 +370,4 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums = list_sum(lat, parts, out, p, out.radius, sums)
         out.count[p] = sums.count
 
-    return SimpleNamespace(eval_divergence=eval_divergence, eval_momentum_rhs=eval_momentum_rhs,
-                           eval_operators=eval_operators, list_neighbours=list_neighbours)
+    return named(eval_divergence, eval_momentum_rhs, eval_operators, list_neighbours)

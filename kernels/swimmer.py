@@ -10,6 +10,7 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import named
 from .neighbours import lattice_funcs
 
 
@@ -73,13 +74,7 @@ def polygon_levelset_kernels(dtype):
             which = body
         inside[p] = which
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.polygon_distance, k.polygon_distance_at, k.polygon_levelset = polygon_distance, polygon_distance_at, \
-        polygon_levelset  # fmt: skip
-    return k
+    return named(polygon_distance, polygon_distance_at, polygon_levelset)
 
 
 # --- the coupled swimmer (warp_rsph/swimmer_motion.py) ------------------------------------------------------------
@@ -435,10 +430,4 @@ def swimmer_geometry_kernels(dim: int, dtype):
         a[0] = a[0] - dtype(state[0].frame_a)
         dudt[p] = a
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.place, k.levelset, k.frame_acceleration = swimmer_place, swimmer_levelset, frame_acceleration
-    k.swimmer_distance, k.nearest_segment = swimmer_distance, nearest_segment
-    return k
+    return named(swimmer_distance, nearest_segment, frame_acceleration, place=swimmer_place, levelset=swimmer_levelset)
