@@ -31,7 +31,8 @@ def run(args) -> list[dict]:
         overrides = {"domain.cells": [n] * args.dim, "time.integrator": args.integrator, "fluid.mach": args.mach,
                      "fluid.reynolds": args.reynolds, "time.t_end": args.t_end, "numerics.remesh": args.remesh,
                      "numerics.kernel_width": args.kernel_width,
-                     "output.diagnostics_every": args.frame_every}  # fmt: skip
+                     "output.diagnostics_every": args.frame_every,
+                     **dict(wr.parse_override(o) for o in args.set)}  # fmt: skip
         scene = base.replace(**overrides)
         sim = wr.Simulation(scene, device=args.device, precision=args.precision)
         if args.stage_path is not None and n == args.cells[-1]:
@@ -73,6 +74,8 @@ def main():
     p.add_argument("--remesh", default="m4p", choices=["m4p", "m4p-eq17"])
     p.add_argument("--kernel-width", type=float, default=1.0)
     p.add_argument("--precision", default=None, choices=["float32", "float64"])
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override any other scene key (TOML value), e.g. --set time.cfl_acoustic=0.1")
     p.add_argument("--stage-path", default=None, help="USD stage of the finest run (default None: no USD)")
     p.add_argument("--frame-every", type=int, default=10, help="steps between USD frames and diagnostics records")
     p.add_argument("--headless", action="store_true")

@@ -133,3 +133,22 @@ def test_a_bad_scene_name_is_one_line(script, tmp_path):
     assert proc.returncode == 2
     lines = proc.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"{script}: error: scene 'no-such-scene' is neither a file")
+
+
+def test_the_readme_script(tmp_path):
+    """The Python script of README.md runs and prints what the README says it prints, which is right: a small
+    error against the exact Taylor-Green solution and its energy decay."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    section = readme.split("## From Python", 1)[1]
+    script = section.split("```python\n", 1)[1].split("```", 1)[0]
+    claimed = re.search(r"It ends with `([^`]+)` and `([^`]+)`", section)
+    assert len(script.strip().splitlines()) <= 12 and claimed
+    (tmp_path / "readme_script.py").write_text(script)
+    proc = subprocess.run([sys.executable, "readme_script.py"], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=600)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lines = proc.stdout.strip().splitlines()
+    assert lines[-2:] == [claimed.group(1), claimed.group(2)]
+    error = float(re.search(r"L1 error of \|u\| ([\d.e+-]+)", lines[-2]).group(1))
+    ours, exact = map(float, re.search(r"E/E0 = ([\d.]+), exact ([\d.]+)", lines[-1]).groups())
+    assert error < 1e-3 and abs(ours / exact - 1.0) < 2e-3
