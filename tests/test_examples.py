@@ -152,3 +152,20 @@ def test_the_readme_script(tmp_path):
     error = float(re.search(r"L1 error of \|u\| ([\d.e+-]+)", lines[-2]).group(1))
     ours, exact = map(float, re.search(r"E/E0 = ([\d.]+), exact ([\d.]+)", lines[-1]).groups())
     assert error < 1e-3 and abs(ours / exact - 1.0) < 2e-3
+
+
+def test_the_readme_figures_are_those_of_the_records():
+    """Every number of README.md's headline table is in docs/validation.md or docs/performance.md, with a card."""
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    records = " ".join((ROOT / "docs" / name).read_text(encoding="utf-8") for name in ("validation.md",
+                                                                                      "performance.md"))  # fmt: skip
+    section = readme.split("## Headline figures", 1)[1].split("\n## ", 1)[0]
+    rows = [[c.strip() for c in line.strip("|").split("|")] for line in section.splitlines() if line.startswith("|")]
+    assert len(rows) > 8
+    checked = 0
+    for row in rows[2:]:
+        assert row[-1] in ("CPU", "H100", "H200"), row
+        for number in re.findall(r"[-+]?\d+\.\d+(?:e[-+]?\d+)?|\d+e\d+", " ".join(row[1:-1])):
+            assert re.search(rf"(?<![\d.]){re.escape(number)}(?![\d])", records), f"{row[0]}: {number}"
+            checked += 1
+    assert checked > 20
