@@ -65,12 +65,14 @@ def pass_structs(dim: int, dtype):
     @wp.struct
     class StageWork:
         """div_u: <div u> of the stage [1/time]; dudt: the momentum right-hand side [length/time^2]; u0: the
-        velocity at the start of the step (schemes of several stages); acc_u: the RK accumulator of du/dt (schemes
-        that need one; empty otherwise)."""
+        velocity at the start of the step (schemes of several stages); acc_d, acc_u, acc_e: the RK accumulators
+        sum_s b_s k_s of d, u and eps_v (schemes that need them; empty otherwise)."""
 
         div_u: wp.array(dtype=dtype)
         dudt: wp.array(dtype=vec)
         u0: wp.array(dtype=vec)
+        acc_d: wp.array(dtype=vec)
         acc_u: wp.array(dtype=vec)
+        acc_e: wp.array(dtype=dtype)
 
     return named(Lattice, Particles, StageWork, vec=vec, vec3=vec3)

@@ -13,8 +13,11 @@ y_n = (d = 0, u_n, eps_v = 0) and only u_n needs a copy (written by the first st
 
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import warp as wp
+
+from .arguments import pass_structs
 
 
 @dataclass(frozen=True)
@@ -44,57 +47,69 @@ INTEGRATORS = {
 
 
 @cache
-def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
-    """One stage update, specialised for its place in the scheme (no runtime branch on the stage)."""
-    vec = wp.types.vector(dim, dtype)
+def rk_increment_func(*, first: bool, last: bool, accumulate: bool):
+    """The stage's Runge-Kutta combination of one quantity y with rate k (the fluid's particles, the rigid bodies,
+    the swimmer): rk_increment(acc, k, b, dt, dt_a) -> (y_{s+1} - y_n, the accumulator of sum_s b_s k_s after the
+    stage), with dt_a = a_{s+1} dt. ``acc`` is read only where the scheme keeps an accumulator (and not by its
+    first stage); the returned one is meant to be stored only then."""
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def rk_stage_update(
-        dt_a: dtype,
-        dt_b: dtype,
-        b: dtype,
-        div_u: wp.array(dtype=dtype),
-        dudt: wp.array(dtype=vec),
-        u0: wp.array(dtype=vec),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        eps_v: wp.array(dtype=dtype),
-        acc_d: wp.array(dtype=vec),
-        acc_u: wp.array(dtype=vec),
-        acc_e: wp.array(dtype=dtype),
-    ):
-        """Advance (d, u, eps_v) of one particle by one stage: dt_a = a_{s+1} dt, dt_b = dt (last stage)."""
-        p = wp.tid()
-        kd = u[p]
-        ku = dudt[p]
-        ke = (dtype(1.0) + eps_v[p]) * div_u[p]
-        un = kd
-        if wp.static(first):
-            if wp.static(not last):  # a one-stage scheme keeps no copy
-                u0[p] = un
-        else:
-            un = u0[p]
+    @wp.func
+    def rk_increment(acc: Any, k: Any, b: Any, dt: Any, dt_a: Any):
+        a = acc
         if wp.static(last):
             if wp.static(accumulate):
-                d[p] = dt_b * (acc_d[p] + b * kd)
-                u[p] = un + dt_b * (acc_u[p] + b * ku)
-                eps_v[p] = dt_b * (acc_e[p] + b * ke)
+                inc = dt * (acc + b * k)
             else:
-                d[p] = dt_b * kd
-                u[p] = un + dt_b * ku
-                eps_v[p] = dt_b * ke
+                inc = dt * k
         else:
             if wp.static(accumulate):
                 if wp.static(first):
-                    acc_d[p] = b * kd
-                    acc_u[p] = b * ku
-                    acc_e[p] = b * ke
+                    a = b * k
                 else:
-                    acc_d[p] = acc_d[p] + b * kd
-                    acc_u[p] = acc_u[p] + b * ku
-                    acc_e[p] = acc_e[p] + b * ke
-            d[p] = dt_a * kd
-            u[p] = un + dt_a * ku
-            eps_v[p] = dt_a * ke
+                    a = acc + b * k
+            inc = dt_a * k
+        return inc, a
+
+    return rk_increment
+
+
+@cache
+def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """One stage update, specialised for its place in the scheme (no runtime branch on the stage)."""
+    args = pass_structs(dim, dtype)
+    Particles, StageWork, vec = args.Particles, args.StageWork, args.vec
+    rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
+    reads_acc = accumulate and not (first and not last)  # the first stage of several starts the sums
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def rk_stage_update(dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
+        """Advance (d, u, eps_v) of one particle by one stage: dt_a = a_{s+1} dt, dt_b = dt (last stage)."""
+        p = wp.tid()
+        kd = parts.u[p]
+        ku = work.dudt[p]
+        ke = (dtype(1.0) + parts.eps_v[p]) * work.div_u[p]
+        un = kd
+        if wp.static(first):
+            if wp.static(not last):  # a one-stage scheme keeps no copy
+                work.u0[p] = un
+        else:
+            un = work.u0[p]
+        acc_d = vec()
+        acc_u = vec()
+        acc_e = dtype(0.0)
+        if wp.static(reads_acc):
+            acc_d = work.acc_d[p]
+            acc_u = work.acc_u[p]
+            acc_e = work.acc_e[p]
+        inc_d, acc_d = rk(acc_d, kd, b, dt_b, dt_a)
+        inc_u, acc_u = rk(acc_u, ku, b, dt_b, dt_a)
+        inc_e, acc_e = rk(acc_e, ke, b, dt_b, dt_a)
+        if wp.static(accumulate and not last):
+            work.acc_d[p] = acc_d
+            work.acc_u[p] = acc_u
+            work.acc_e[p] = acc_e
+        parts.d[p] = inc_d
+        parts.u[p] = un + inc_u
+        parts.eps_v[p] = inc_e
 
     return rk_stage_update

@@ -21,7 +21,8 @@ from functools import cache
 
 import warp as wp
 
-from .arguments import named
+from .arguments import named, rolled_kernel
+from .integrate import rk_increment_func
 
 MOTION_FIXED = 0
 MOTION_PRESCRIBED = 1
@@ -51,7 +52,8 @@ def rotation_exp(theta: wp.vec3d) -> wp.quatd:
 
 @cache
 def rigid_funcs(dim: int, dtype):
-    """Conversions between the fluid's vectors (dim, dtype) and the bodies' float64 3-vectors."""
+    """Conversions between the fluid's vectors (dim, dtype) and the bodies' float64 3-vectors, the periodic fold of
+    a body position, and the stage's force and torque on a body from the forcing."""
     vec = wp.types.vector(dim, dtype)
 
     @wp.func
@@ -68,59 +70,97 @@ def rigid_funcs(dim: int, dtype):
         else:
             return vec(dtype(v[0]), dtype(v[1]), dtype(v[2]))
 
-    return named(to3d, from3d, vec=vec)
+    @wp.func
+    def wrapped(x: wp.vec3d, origin: wp.vec3d, box: wp.vec3d) -> wp.vec3d:
+        """Lattice-relative position folded into the periodic box [0, box)."""
+        r = x - origin
+        for a in range(dim):
+            r[a] = r[a] - box[a] * wp.floor(r[a] / box[a])
+        return r
+
+    @wp.struct
+    class StageForces:
+        """The stage's forcing as the body equations read it. xb: the boundary points (lattice-relative, as the
+        torque arms see them); center: the body centres; stage_acc: the points' unweighted force of the stage;
+        stage_sum[body]: (interior force, interior torque, rate of change of the enclosed momentum, of its moment,
+        [the swimmer:] enclosed mass), read and cleared by the stage."""
+
+        xb: wp.array(dtype=vec)
+        center: wp.array(dtype=vec)
+        stage_acc: wp.array(dtype=vec)
+        stage_sum: wp.array2d(dtype=wp.vec3d)
+
+    @wp.func
+    def stage_force(i: int, start: int, end: int, forces: StageForces):
+        """Body i's force and torque about its centre: its points start..end-1 and its interior sums."""
+        f = forces.stage_sum[i, 0] + forces.stage_sum[i, 2]
+        t = forces.stage_sum[i, 1] + forces.stage_sum[i, 3]
+        c = forces.center[i]
+        for p in range(start, end):
+            fp = to3d(forces.stage_acc[p])
+            f = f + fp
+            t = t + wp.cross(to3d(forces.xb[p] - c), fp)
+        return f, t
+
+    @wp.func
+    def clear_stage_sum(i: int, forces: StageForces):
+        zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+        for k in range(forces.stage_sum.shape[1]):
+            forces.stage_sum[i, k] = zero
+
+    return named(to3d, from3d, wrapped, stage_force, clear_stage_sum, StageForces, vec=vec)
+
+
+@wp.struct
+class StageStep:
+    """One RK stage of the body equations: dt_a = a_{s+1} dt, dt, and the stage's weight b_s (float64)."""
+
+    dt_a: wp.float64
+    dt: wp.float64
+    b: wp.float64
+
+
+@wp.struct
+class RigidBodyArrays:
+    """Per body: motion code; 1 / mass and 1 / moment of inertia; the acceleration of gravity with buoyancy;
+    the range [point_start, point_end) of its boundary points."""
+
+    motion: wp.array(dtype=int)
+    inv_mass: wp.array(dtype=wp.float64)
+    inv_inertia: wp.array(dtype=wp.float64)
+    accel: wp.array(dtype=wp.vec3d)
+    point_start: wp.array(dtype=int)
+    point_end: wp.array(dtype=int)
 
 
 @cache
 def rigid_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
     """One RK stage of the body equations, specialised for its place in the scheme (cached)."""
     rf = rigid_funcs(dim, dtype)
-    vec = rf.vec
+    StageForces = rf.StageForces
+    rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def rigid_stage(
-        dt_a: wp.float64,
-        dt: wp.float64,
-        b: wp.float64,
-        motion: wp.array(dtype=int),
-        inv_mass: wp.array(dtype=wp.float64),
-        inv_inertia: wp.array(dtype=wp.float64),
-        accel: wp.array(dtype=wp.vec3d),
-        point_start: wp.array(dtype=int),
-        point_end: wp.array(dtype=int),
-        xb: wp.array(dtype=vec),
-        center: wp.array(dtype=vec),
-        stage_acc: wp.array(dtype=vec),
-        stage_sum: wp.array2d(dtype=wp.vec3d),
-        state: wp.array(dtype=RigidState),
-        base: wp.array(dtype=RigidState),
-        acc: wp.array(dtype=RigidState),
-    ):
+    @rolled_kernel
+    def rigid_stage(step: StageStep, bodies: RigidBodyArrays, forces: StageForces, state: wp.array(dtype=RigidState),
+                    base: wp.array(dtype=RigidState), acc: wp.array(dtype=RigidState)):  # fmt: skip
         """Body i: rates from the stage's force and torque, then y_{s+1} = y_n + a dt k_s (or the final update).
 
         The force of a free body is the sum of its boundary points' stage forcing ``stage_acc`` (torque about the
         centre of the step, ``center``) and of ``stage_sum[i]`` = (interior force, interior torque, rate of change
         of the enclosed momentum, of the enclosed angular momentum), which this kernel reads and clears."""
         i = wp.tid()
-        m = motion[i]
+        m = bodies.motion[i]
         s = state[i]
         zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
         ku = zero
         kw = zero
         if m == MOTION_FREE:
-            f = stage_sum[i, 0] + stage_sum[i, 2]
-            t = stage_sum[i, 1] + stage_sum[i, 3]
-            c = center[i]
-            for p in range(point_start[i], point_end[i]):
-                fp = rf.to3d(stage_acc[p])
-                f = f + fp
-                t = t + wp.cross(rf.to3d(xb[p] - c), fp)
-            ku = f * inv_mass[i] + accel[i]
-            kw = t * inv_inertia[i]
+            f, t = rf.stage_force(i, bodies.point_start[i], bodies.point_end[i], forces)
+            ku = f * bodies.inv_mass[i] + bodies.accel[i]
+            kw = t * bodies.inv_inertia[i]
             if wp.static(dim == 2):
                 kw = wp.vec3d(wp.float64(0.0), wp.float64(0.0), kw[2])
-        for k in range(4):
-            stage_sum[i, k] = zero
+        rf.clear_stage_sum(i, forces)
         kx = s.u
         kang = s.w
         if m == MOTION_FIXED:
@@ -131,37 +171,20 @@ def rigid_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: 
             base[i] = s
         else:
             b0 = base[i]
-        rot = zero
-        if wp.static(last):
-            if wp.static(accumulate):
-                a = acc[i]
-                s.x = b0.x + dt * (a.x + b * kx)
-                s.u = b0.u + dt * (a.u + b * ku)
-                s.w = b0.w + dt * (a.w + b * kw)
-                rot = dt * (a.ang + b * kang)
-            else:
-                s.x = b0.x + dt * kx
-                s.u = b0.u + dt * ku
-                s.w = b0.w + dt * kw
-                rot = dt * kang
-        else:
-            if wp.static(accumulate):
-                a = acc[i]
-                if wp.static(first):
-                    a.x = b * kx
-                    a.u = b * ku
-                    a.w = b * kw
-                    a.ang = b * kang
-                else:
-                    a.x = a.x + b * kx
-                    a.u = a.u + b * ku
-                    a.w = a.w + b * kw
-                    a.ang = a.ang + b * kang
-                acc[i] = a
-            s.x = b0.x + dt_a * kx
-            s.u = b0.u + dt_a * ku
-            s.w = b0.w + dt_a * kw
-            rot = dt_a * kang
+        a = acc[i]
+        inc_x, acc_x = rk(a.x, kx, step.b, step.dt, step.dt_a)
+        inc_u, acc_u = rk(a.u, ku, step.b, step.dt, step.dt_a)
+        inc_w, acc_w = rk(a.w, kw, step.b, step.dt, step.dt_a)
+        rot, acc_ang = rk(a.ang, kang, step.b, step.dt, step.dt_a)
+        if wp.static(accumulate and not last):
+            a.x = acc_x
+            a.u = acc_u
+            a.w = acc_w
+            a.ang = acc_ang
+            acc[i] = a
+        s.x = b0.x + inc_x
+        s.u = b0.u + inc_u
+        s.w = b0.w + inc_w
         s.ang = b0.ang + rot
         s.q = wp.normalize(rotation_exp(rot) * b0.q)
         state[i] = s
@@ -170,19 +193,32 @@ def rigid_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: 
 
 
 @cache
+def placement_struct(dim: int, dtype):
+    """What a placement of the boundary points writes (kernels/rigid.py place_points, kernels/swimmer.py
+    swimmer_place): the points' positions xb and desired velocities ub, the bodies' centres, velocities body_u and
+    angular velocities body_w, the walls' positions wall_pos; the swimmer's midline mid_x, mid_u."""
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.struct
+    class Placed:
+        xb: wp.array(dtype=vec)
+        ub: wp.array(dtype=vec)
+        center: wp.array(dtype=vec)
+        body_u: wp.array(dtype=vec)
+        body_w: wp.array(dtype=wp.types.vector(3, dtype))
+        wall_pos: wp.array(dtype=dtype)
+        mid_x: wp.array(dtype=vec)
+        mid_u: wp.array(dtype=vec)
+
+    return Placed
+
+
+@cache
 def place_points_kernel(dim: int, dtype):
     """Boundary points and body arrays of the IB from the body state (cached)."""
     rf = rigid_funcs(dim, dtype)
-    vec = rf.vec
     vec3 = wp.types.vector(3, dtype)
-
-    @wp.func
-    def wrapped(x: wp.vec3d, origin: wp.vec3d, box: wp.vec3d) -> wp.vec3d:
-        """Lattice-relative position folded into the periodic box [0, box)."""
-        r = x - origin
-        for a in range(dim):
-            r[a] = r[a] - box[a] * wp.floor(r[a] / box[a])
-        return r
+    Placed = placement_struct(dim, dtype)
 
     @wp.kernel(module="unique", enable_backward=False)
     def place_points(
@@ -197,12 +233,7 @@ def place_points_kernel(dim: int, dtype):
         state: wp.array(dtype=RigidState),
         r_ref: wp.array(dtype=wp.vec3d),
         body_id: wp.array(dtype=int),
-        xb: wp.array(dtype=vec),
-        ub: wp.array(dtype=vec),
-        center: wp.array(dtype=vec),
-        wall_pos: wp.array(dtype=dtype),
-        body_u: wp.array(dtype=vec),
-        body_w: wp.array(dtype=vec3),
+        out: Placed,
     ):
         """Point p of a moving body: u_desired = u + w x r with r = R(q) r_ref; with update_positions also
         X_p = x + r (and the body's level-set centre / wall position). Thread i < n_bodies also writes the body's
@@ -212,22 +243,34 @@ def place_points_kernel(dim: int, dtype):
             s = state[t]
             if motion[t] != MOTION_FIXED:
                 if update_positions == 1:
-                    c = wrapped(s.x, origin, box)
-                    center[t] = rf.from3d(c)
+                    c = rf.wrapped(s.x, origin, box)
+                    out.center[t] = rf.from3d(c)
                     if is_wall[t] == 1:
-                        wall_pos[t] = dtype(c[wall_axis[t]])
-                body_u[t] = rf.from3d(s.u)
-                body_w[t] = vec3(dtype(s.w[0]), dtype(s.w[1]), dtype(s.w[2]))
+                        out.wall_pos[t] = dtype(c[wall_axis[t]])
+                out.body_u[t] = rf.from3d(s.u)
+                out.body_w[t] = vec3(dtype(s.w[0]), dtype(s.w[1]), dtype(s.w[2]))
         if t < n_points:
             i = body_id[t]
             if motion[i] != MOTION_FIXED:
                 s = state[i]
                 r = wp.quat_rotate(s.q, r_ref[t])
                 if update_positions == 1:
-                    xb[t] = rf.from3d(wrapped(s.x, origin, box) + r)
-                ub[t] = rf.from3d(s.u + wp.cross(s.w, r))
+                    out.xb[t] = rf.from3d(rf.wrapped(s.x, origin, box) + r)
+                out.ub[t] = rf.from3d(s.u + wp.cross(s.w, r))
 
     return place_points
+
+
+@wp.struct
+class Slab:
+    """This rank's slab of the global lattice: rows [start, stop) along ``axis``, spacing h; the local lattice's
+    origin is the global one + shift."""
+
+    axis: int
+    start: int
+    stop: int
+    h: wp.float64
+    shift: wp.vec3d
 
 
 @cache
@@ -240,12 +283,8 @@ def localize_points_kernel(dim: int, dtype):
     def localize_points(
         n_bodies: int,
         n_points: int,
-        axis: int,
-        start: int,
-        stop: int,
-        h: wp.float64,
+        slab: Slab,
         box: wp.vec3d,
-        shift: wp.vec3d,
         xb_global: wp.array(dtype=vec),
         center_global: wp.array(dtype=vec),
         dvb_full: wp.array(dtype=dtype),
@@ -254,11 +293,12 @@ def localize_points_kernel(dim: int, dtype):
         dvb: wp.array(dtype=dtype),
     ):
         """Point p (global lattice-relative X_p, as one rank places it): folded into the periodic box, its row
-        along ``axis`` decides the owner (rows [start, stop) are this rank's); the local position is X_p - shift
-        (the local lattice's origin is the global one + shift). A point this rank does not own gets dV_b = 0: its
-        interpolation, strength, force and spreading are all zero here (its owner does them). Thread
-        i < n_bodies: the body's local centre (level set, interior forcing)."""
+        along ``slab.axis`` decides the owner (rows [start, stop) are this rank's); the local position is
+        X_p - shift. A point this rank does not own gets dV_b = 0: its interpolation, strength, force and spreading
+        are all zero here (its owner does them). Thread i < n_bodies: the body's local centre (level set, interior
+        forcing)."""
         t = wp.tid()
+        shift = slab.shift
         if t < n_bodies:
             center[t] = rf.from3d(rf.to3d(center_global[t]) - shift)
         if t < n_points:
@@ -267,9 +307,9 @@ def localize_points_kernel(dim: int, dtype):
                 x[a] = x[a] - box[a] * wp.floor(x[a] / box[a])
                 if x[a] >= box[a]:  # a point a rounding below 0 folds onto box itself
                     x[a] = x[a] - box[a]
-            row = int(wp.floor(x[axis] / h))
+            row = int(wp.floor(x[slab.axis] / slab.h))
             xb[t] = rf.from3d(x - shift)
-            if row >= start and row < stop:
+            if row >= slab.start and row < slab.stop:
                 dvb[t] = dvb_full[t]
             else:
                 dvb[t] = dtype(0.0)

@@ -11,7 +11,9 @@ from functools import cache
 import warp as wp
 
 from .arguments import named
+from .integrate import rk_increment_func
 from .neighbours import lattice_funcs
+from .rigid import StageStep, placement_struct, rigid_funcs
 
 
 @cache
@@ -148,34 +150,31 @@ def table_inertia(t: wp.float64, period: wp.float64, samples: int, inertia: wp.a
     return wp.vec2d(val, rate)
 
 
+@wp.struct
+class SwimmerBody:
+    """The swimmer's constants for its body equations: mass, the added mass of the stabilisation and the fluid's
+    mass in the body's volume [mass]; the deformation's period [time], its table's samples and the sampled
+    (I, dI/dt) of the yaw inertia."""
+
+    mass: wp.float64
+    added_mass: wp.float64
+    fluid_mass: wp.float64
+    period: wp.float64
+    samples: int
+    inertia: wp.array(dtype=wp.vec2d)
+
+
 @cache
 def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving_frame: bool):
     """One RK stage of the swimmer's body equations (cached per place in the scheme)."""
-    from .rigid import rigid_funcs
-
     rf = rigid_funcs(dim, dtype)
-    vec = rf.vec
+    StageForces = rf.StageForces
+    rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def swimmer_stage(
-        dt_a: wp.float64,
-        dt: wp.float64,
-        b: wp.float64,
-        mass: wp.float64,
-        added_mass: wp.float64,
-        fluid_mass: wp.float64,
-        period: wp.float64,
-        samples: int,
-        inertia: wp.array(dtype=wp.vec2d),
-        n_points: int,
-        xb: wp.array(dtype=vec),
-        center: wp.array(dtype=vec),
-        stage_acc: wp.array(dtype=vec),
-        stage_sum: wp.array2d(dtype=wp.vec3d),
-        state: wp.array(dtype=SwimmerState),
-        base: wp.array(dtype=SwimmerState),
-        acc: wp.array(dtype=SwimmerState),
-    ):
+    def swimmer_stage(step: StageStep, body: SwimmerBody, n_points: int, forces: StageForces,
+                      state: wp.array(dtype=SwimmerState), base: wp.array(dtype=SwimmerState),
+                      acc: wp.array(dtype=SwimmerState)):  # fmt: skip
         """Rates of the stage, then y_{s+1} = y_n + a dt k_s (or the final update), for
 
             dx/dt = u,  m du/dt = F,  dtheta/dt = omega,  d(I omega)/dt = M_z  (dI/dt from the deformation),
@@ -191,22 +190,17 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
         whose fixed point is Newton's law; it damps the stage-to-stage oscillation of the explicit scheme when the
         fluid the forcing accelerates outweighs the body (neutrally buoyant thin swimmers)."""
         s = state[0]
-        f = stage_sum[0, 0] + stage_sum[0, 2]
-        tq = stage_sum[0, 1] + stage_sum[0, 3]
-        c = center[0]
-        for p in range(n_points):
-            fp = rf.to3d(stage_acc[p])
-            f = f + fp
-            tq = tq + wp.cross(rf.to3d(xb[p] - c), fp)
-        enclosed_mass = stage_sum[0, 4][0]
-        zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
-        for k in range(5):
-            stage_sum[0, k] = zero
+        b = step.b
+        mass = body.mass
+        added_mass = body.added_mass
+        f, tq = rf.stage_force(0, 0, n_points, forces)
+        enclosed_mass = forces.stage_sum[0, 4][0]
+        rf.clear_stage_sum(0, forces)
         if wp.static(moving_frame):
             # the interior forcing cancelled the fictitious force -a on exactly the enclosed particles: add their
             # mass times a back (the smooth body's rho_f V, fluid_mass, differs from it by O(h))
             f = f + wp.vec3d(enclosed_mass * s.frame_a, wp.float64(0.0), wp.float64(0.0))
-        iw = table_inertia(s.t, period, samples, inertia)
+        iw = table_inertia(s.t, body.period, body.samples, body.inertia)
         ia = iw[0] * added_mass / mass
         ku = (f + added_mass * s.ku) / (mass + added_mass)
         if wp.static(dim == 2):
@@ -235,48 +229,31 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
             base[0] = s
         else:
             b0 = base[0]
+        a = acc[0]
+        inc_x, acc_x = rk(a.x, kx, b, step.dt, step.dt_a)
+        inc_u, acc_u = rk(a.u, kuu, b, step.dt, step.dt_a)
+        inc_th, acc_th = rk(a.theta, kth, b, step.dt, step.dt_a)
+        inc_om, acc_om = rk(a.omega, kw, b, step.dt, step.dt_a)
+        inc_fx, acc_fx = rk(a.frame_x, kfx, b, step.dt, step.dt_a)
+        inc_fu, acc_fu = rk(a.frame_u, kfu, b, step.dt, step.dt_a)
+        if wp.static(accumulate and not last):
+            a.x = acc_x
+            a.u = acc_u
+            a.theta = acc_th
+            a.omega = acc_om
+            a.frame_x = acc_fx
+            a.frame_u = acc_fu
+            acc[0] = a
+        s.x = b0.x + inc_x
+        s.u = b0.u + inc_u
+        s.theta = b0.theta + inc_th
+        s.omega = b0.omega + inc_om
+        s.frame_x = b0.frame_x + inc_fx
+        s.frame_u = b0.frame_u + inc_fu
         if wp.static(last):
-            if wp.static(accumulate):
-                a = acc[0]
-                s.x = b0.x + dt * (a.x + b * kx)
-                s.u = b0.u + dt * (a.u + b * kuu)
-                s.theta = b0.theta + dt * (a.theta + b * kth)
-                s.omega = b0.omega + dt * (a.omega + b * kw)
-                s.frame_x = b0.frame_x + dt * (a.frame_x + b * kfx)
-                s.frame_u = b0.frame_u + dt * (a.frame_u + b * kfu)
-            else:
-                s.x = b0.x + dt * kx
-                s.u = b0.u + dt * kuu
-                s.theta = b0.theta + dt * kth
-                s.omega = b0.omega + dt * kw
-                s.frame_x = b0.frame_x + dt * kfx
-                s.frame_u = b0.frame_u + dt * kfu
-            s.t = b0.t + dt
+            s.t = b0.t + step.dt
         else:
-            if wp.static(accumulate):
-                a = acc[0]
-                if wp.static(first):
-                    a.x = b * kx
-                    a.u = b * kuu
-                    a.theta = b * kth
-                    a.omega = b * kw
-                    a.frame_x = b * kfx
-                    a.frame_u = b * kfu
-                else:
-                    a.x = a.x + b * kx
-                    a.u = a.u + b * kuu
-                    a.theta = a.theta + b * kth
-                    a.omega = a.omega + b * kw
-                    a.frame_x = a.frame_x + b * kfx
-                    a.frame_u = a.frame_u + b * kfu
-                acc[0] = a
-            s.x = b0.x + dt_a * kx
-            s.u = b0.u + dt_a * kuu
-            s.theta = b0.theta + dt_a * kth
-            s.omega = b0.omega + dt_a * kw
-            s.frame_x = b0.frame_x + dt_a * kfx
-            s.frame_u = b0.frame_u + dt_a * kfu
-            s.t = b0.t + dt_a
+            s.t = b0.t + step.dt_a
         state[0] = s
 
     return swimmer_stage
@@ -286,18 +263,10 @@ def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate
 def swimmer_geometry_kernels(dim: int, dtype):
     """Placement of the boundary points and midline, level set and fictitious frame force (the interior forcing:
     kernels/ib.py, ``ib_interior``)."""
-    from .rigid import rigid_funcs
-
     rf = rigid_funcs(dim, dtype)
     lf = lattice_funcs(dim, dtype)
     vec = rf.vec
-
-    @wp.func
-    def wrapped(x: wp.vec3d, origin: wp.vec3d, box: wp.vec3d) -> wp.vec3d:
-        r = x - origin
-        for a in range(dim):
-            r[a] = r[a] - box[a] * wp.floor(r[a] / box[a])
-        return r
+    Placed = placement_struct(dim, dtype)
 
     @wp.kernel(module="unique", enable_backward=False)
     def swimmer_place(
@@ -310,22 +279,17 @@ def swimmer_geometry_kernels(dim: int, dtype):
         tab_x: wp.array(dtype=wp.vec3d),
         tab_v: wp.array(dtype=wp.vec3d),
         state: wp.array(dtype=SwimmerState),
-        xb: wp.array(dtype=vec),
-        ub: wp.array(dtype=vec),
-        mid_x: wp.array(dtype=vec),
-        mid_u: wp.array(dtype=vec),
-        center: wp.array(dtype=vec),
-        body_u: wp.array(dtype=vec),
+        out: Placed,
     ):
         """Point p at the state's time t: X' and V' by Hermite interpolation of the table, then
         X_p = x_c + R(theta) X',  u_desired = u + omega e_z x R(theta) X' + R(theta) V'  (lattice-relative X_p).
         Boundary points write xb, ub; midline nodes mid_x, mid_u; thread 0 also the centre and velocity."""
         p = wp.tid()
         s = state[0]
-        c = wrapped(s.x, origin, box)
+        c = rf.wrapped(s.x, origin, box)
         if p == 0:
-            center[0] = rf.from3d(c)
-            body_u[0] = rf.from3d(s.u)
+            out.center[0] = rf.from3d(c)
+            out.body_u[0] = rf.from3d(s.u)
         ph = hermite_phase(s.t, period, samples)
         i = int(ph[0]) % samples
         j = (i + 1) % samples
@@ -344,11 +308,11 @@ def swimmer_geometry_kernels(dim: int, dtype):
         rv = wp.vec3d(cs * vl[0] - sn * vl[1], sn * vl[0] + cs * vl[1], vl[2])
         uu = s.u + wp.vec3d(-s.omega * r[1], s.omega * r[0], wp.float64(0.0)) + rv
         if p < n_points:
-            xb[p] = rf.from3d(c + r)
-            ub[p] = rf.from3d(uu)
+            out.xb[p] = rf.from3d(c + r)
+            out.ub[p] = rf.from3d(uu)
         else:
-            mid_x[p - n_points] = rf.from3d(c + r)
-            mid_u[p - n_points] = rf.from3d(uu)
+            out.mid_x[p - n_points] = rf.from3d(c + r)
+            out.mid_u[p - n_points] = rf.from3d(uu)
 
     @wp.func
     def nearest_segment(x: vec, mid_x: wp.array(dtype=vec), box: vec) -> wp.vec3:

@@ -45,9 +45,14 @@ from .kernels.rigid import (
     MOTION_FIXED,
     MOTION_FREE,
     MOTION_PRESCRIBED,
+    RigidBodyArrays,
     RigidState,
+    Slab,
+    StageStep,
     localize_points_kernel,
     place_points_kernel,
+    placement_struct,
+    rigid_funcs,
     rigid_stage_kernel,  # fmt: skip
 )
 from .scene import Body, Scene
@@ -160,9 +165,16 @@ class RigidBodies:
                         for s in range(n)]  # fmt: skip
 
     def _launch(self, kernel, dt_a: float, dt: float, b: float, launch) -> None:
-        inputs = [wp.float64(dt_a), wp.float64(dt), wp.float64(b), self.motion, self.inv_mass, self.inv_inertia,
-                  self.accel, self.point_start, self.point_end, self.xb, self.center, self.stage_acc,
-                  self.stage_sum, self.state, self.base, self.acc]  # fmt: skip
+        step = StageStep()
+        step.dt_a, step.dt, step.b = dt_a, dt, b
+        bodies = RigidBodyArrays()
+        bodies.motion, bodies.inv_mass, bodies.inv_inertia, bodies.accel = self.motion, self.inv_mass, \
+            self.inv_inertia, self.accel  # fmt: skip
+        bodies.point_start, bodies.point_end = self.point_start, self.point_end
+        forces = rigid_funcs(self.dim, self.dtype).StageForces()
+        forces.xb, forces.center, forces.stage_acc, forces.stage_sum = self.xb, self.center, self.stage_acc, \
+            self.stage_sum  # fmt: skip
+        inputs = [step, bodies, forces, self.state, self.base, self.acc]
         if launch is None:
             wp.launch(kernel, dim=self.count, inputs=inputs, device=self.device)
         else:
@@ -253,16 +265,19 @@ class BodyMotion:
 
     def place(self, update_positions: bool) -> None:
         ib, sv, halo = self.ib, self.ib.solver, self.halo
-        xb, center = (ib.xb, ib.center) if halo is None else (self.xb_global, self.center_global)
+        out = placement_struct(self.dim, ib.dtype)()
+        out.xb, out.center = (ib.xb, ib.center) if halo is None else (self.xb_global, self.center_global)
+        out.ub, out.wall_pos, out.body_u, out.body_w = ib.ub, ib.pos, ib.body_u, self.body_w
         sv.launch(self.place_kernel, dim=self.launch_dim,
                   inputs=[1 if update_positions else 0, self.rigid.count, ib.points.count, self.origin, self.box,
-                          self.rigid.motion, self.is_wall, ib.axis, self.rigid.state, self.r_ref, ib.body_id],
-                  outputs=[xb, ib.ub, center, ib.pos, ib.body_u, self.body_w])  # fmt: skip
+                          self.rigid.motion, self.is_wall, ib.axis, self.rigid.state, self.r_ref, ib.body_id, out])
         if halo is not None and update_positions:  # ownership follows the points: each placement decides it again
+            slab = Slab()
+            slab.axis, slab.start, slab.stop = halo.axis, halo.start, halo.stop
+            slab.h, slab.shift = halo.global_lattice.h, wp.vec3d(*halo.shift)
             sv.launch(self.localize_kernel, dim=self.launch_dim,
-                      inputs=[self.rigid.count, ib.points.count, halo.axis, halo.start, halo.stop,
-                              wp.float64(halo.global_lattice.h), self.box, wp.vec3d(*halo.shift), self.xb_global,
-                              self.center_global, self.dvb_full],
+                      inputs=[self.rigid.count, ib.points.count, slab, self.box, self.xb_global, self.center_global,
+                              self.dvb_full],
                       outputs=[ib.xb, ib.center, ib.dvb])  # fmt: skip
 
     # --- arguments of the moving IB kernels -------------------------------------------------------------

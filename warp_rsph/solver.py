@@ -196,7 +196,8 @@ class Solver:
     def work_args(self):
         """The stage's work arrays."""
         work = pass_structs(self.dim, self.dtype).StageWork()
-        work.div_u, work.dudt, work.u0, work.acc_u = self.div_u, self.dudt, self.u0, self.acc_u
+        work.div_u, work.dudt, work.u0 = self.div_u, self.dudt, self.u0
+        work.acc_d, work.acc_u, work.acc_e = self.acc_d, self.acc_u, self.acc_e
         return work
 
     def momentum_args(self):
@@ -234,12 +235,9 @@ class Solver:
         s = self.state
         tab = self.tableau
         a_next = tab.a[stage] if stage < tab.stages - 1 else 0.0
-        self.launch(
-            self.stage_kernels[stage],
-            dim=s.count,
-            inputs=[self.dtype(a_next * dt), self.dtype(dt), self.dtype(tab.b[stage]), self.div_u, self.dudt],
-            outputs=[self.u0, s.d, s.u, s.eps_v, self.acc_d, self.acc_u, self.acc_e],
-        )
+        self.launch(self.stage_kernels[stage], dim=s.count,
+                    inputs=[self.dtype(a_next * dt), self.dtype(dt), self.dtype(tab.b[stage]), self.particle_args(),
+                            self.work_args()])  # fmt: skip
 
     def remesh(self, *, filtered: bool = False) -> None:
         k, count = self.remesh_k, self.state.count

@@ -34,7 +34,8 @@ import math
 import numpy as np
 import warp as wp
 
-from .kernels.swimmer import SwimmerState, swimmer_geometry_kernels, swimmer_stage_kernel
+from .kernels.rigid import StageStep, placement_struct, rigid_funcs
+from .kernels.swimmer import SwimmerBody, SwimmerState, swimmer_geometry_kernels, swimmer_stage_kernel
 from .scene import Scene
 from .swimmer import SwimmerShape, SwimmerTable
 
@@ -97,10 +98,12 @@ class SwimmerMotion:
     # --- per stage ---------------------------------------------------------------------------------------
     def place(self) -> None:
         ib, sv = self.ib, self.ib.solver
+        out = placement_struct(self.dim, self.dtype)()
+        out.xb, out.ub, out.center, out.body_u, out.mid_x, out.mid_u = ib.xb, ib.ub, ib.center, ib.body_u, \
+            self.mid_x, self.mid_u  # fmt: skip
         sv.launch(self.k.place, dim=self.n_all,
                   inputs=[self.origin, self.box, wp.float64(self.period), self.table.samples, self.n_points,
-                          self.n_all, self.tab_x, self.tab_v, self.state],
-                  outputs=[ib.xb, ib.ub, self.mid_x, self.mid_u, ib.center, ib.body_u])  # fmt: skip
+                          self.n_all, self.tab_x, self.tab_v, self.state, out])  # fmt: skip
 
     def before_stage(self, stage: int) -> None:
         """The fictitious force of the moving frame on the fluid (before the IB forcing reads du/dt)."""
@@ -117,11 +120,17 @@ class SwimmerMotion:
         sv, tab = self.ib.solver, self.ib.solver.tableau
         last = stage == tab.stages - 1
         a_next = 0.0 if last else tab.a[stage]
+        step = StageStep()
+        step.dt_a, step.dt, step.b = a_next * dt, dt, tab.b[stage]
+        body = SwimmerBody()
+        body.mass, body.added_mass, body.fluid_mass, body.period = self.mass, self.added_mass, self.fluid_mass, \
+            self.period  # fmt: skip
+        body.samples, body.inertia = self.table.samples, self.inertia
+        forces = rigid_funcs(self.dim, self.dtype).StageForces()
+        forces.xb, forces.center, forces.stage_acc, forces.stage_sum = self.ib.xb, self.ib.center, self.stage_acc, \
+            self.stage_sum  # fmt: skip
         sv.launch(self.stage_kernels[stage], dim=1,
-                  inputs=[wp.float64(a_next * dt), wp.float64(dt), wp.float64(tab.b[stage]), wp.float64(self.mass),
-                          wp.float64(self.added_mass), wp.float64(self.fluid_mass), wp.float64(self.period),
-                          self.table.samples, self.inertia, self.n_points, self.ib.xb, self.ib.center, self.stage_acc,
-                          self.stage_sum, self.state, self.base, self.acc])  # fmt: skip
+                  inputs=[step, body, self.n_points, forces, self.state, self.base, self.acc])
         self.place()
 
     # --- after remeshing -----------------------------------------------------------------------------------
