@@ -23,7 +23,7 @@ from functools import cache
 
 import warp as wp
 
-from .arguments import named
+from .arguments import named, pass_structs
 from .neighbours import lattice_funcs
 from .sph import pair_funcs
 
@@ -33,26 +33,34 @@ def open_boundary_kernels(dim: int, dtype):
     lf = lattice_funcs(dim, dtype)
     pf = pair_funcs(dim, dtype)
     vec = lf.vec
+    args = pass_structs(dim, dtype)
+    Lattice, Particles = args.Lattice, args.Particles
+
+    @wp.struct
+    class Inflow:
+        """layers: the image layers at each end; nx_fluid: the fluid's nodes along x; inflow_u, ramp_time: the inflow
+        speed and its sin^2 ramp; perturbation, perturbation_period, perturbation_until: the transverse kick
+        (fraction of inflow_u, period, end time); rho0, c0: rest density and sound speed."""
+
+        layers: int
+        nx_fluid: int
+        inflow_u: dtype
+        ramp_time: dtype
+        perturbation: dtype
+        perturbation_period: dtype
+        perturbation_until: dtype
+        rho0: dtype
+        c0: dtype
 
     @wp.kernel(module="unique", enable_backward=False)
-    def apply_open_boundary(
-        n: wp.vec3i,
-        layers: int,
-        nx_fluid: int,
-        t_offset: wp.float64,
-        clock: wp.array(dtype=wp.float64),
-        inflow_u: dtype,
-        ramp_time: dtype,
-        perturbation: dtype,
-        perturbation_period: dtype,
-        perturbation_until: dtype,
-        rho0: dtype,
-        c0: dtype,
-        u: wp.array(dtype=vec),
-        drho0: wp.array(dtype=dtype),
-        eps_v: wp.array(dtype=dtype),
-    ):
+    def apply_open_boundary(lat: Lattice, inflow: Inflow, t_offset: wp.float64, clock: wp.array(dtype=wp.float64),
+                            parts: Particles):  # fmt: skip
         """Reset the image particles (launched over 2 G n_y n_z threads)."""
+        n = lat.n
+        layers, nx_fluid, inflow_u, ramp_time = inflow.layers, inflow.nx_fluid, inflow.inflow_u, inflow.ramp_time
+        perturbation, perturbation_period = inflow.perturbation, inflow.perturbation_period
+        rho0, c0 = inflow.rho0, inflow.c0
+        u, drho0, eps_v = parts.u, parts.drho0, parts.eps_v
         tid = wp.tid()
         slot = tid % (2 * layers)
         row = tid // (2 * layers)
@@ -68,7 +76,7 @@ def open_boundary_kernels(dim: int, dtype):
             rho_src = pf.density_pert(drho0[src], eps_v[src], rho0)
             uin = vec()
             uin[0] = speed - c0 * rho_src / rho0
-            if t < perturbation_until:
+            if t < inflow.perturbation_until:
                 uin[1] = perturbation * inflow_u * wp.sin(dtype(2.0 * wp.pi) * t / perturbation_period)
             u[p] = uin
             drho0[p] = rho_src
@@ -84,4 +92,4 @@ def open_boundary_kernels(dim: int, dtype):
     def advance_clock(clock: wp.array(dtype=wp.float64), dt: wp.float64):
         clock[0] = clock[0] + dt
 
-    return named(apply_open_boundary, advance_clock)
+    return named(apply_open_boundary, advance_clock, Inflow)

@@ -18,6 +18,7 @@ from functools import cache
 
 import warp as wp
 
+from .arguments import named, pass_structs, rolled_kernel
 from .levelset import levelset_kernels
 from .neighbours import lattice_funcs
 
@@ -36,17 +37,42 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
     quadratic = extension == "quadratic"
     lf = lattice_funcs(dim, dtype)
     ls = levelset_kernels(dim, dtype)
+    args = pass_structs(dim, dtype)
+    Lattice, Particles, BodyShapes = args.Lattice, args.Particles, ls.BodyShapes
     vec = lf.vec
     vec3 = wp.types.vector(3, dtype)
     nb = dim + 1
     vec_b = wp.types.vector(nb, dtype)
-    nz = BLOCK if dim == 3 else 1
     radius = dtype(IMAGE_RADIUS)
     nq = dim + dim * (dim + 1) // 2  # gradient and Hessian entries
     mat_q = wp.types.matrix((nq, nq), dtype)
     vec_q = wp.types.vector(nq, dtype)
-    qz = QUAD_BLOCK if dim == 3 else 1
     qradius = dtype(QUAD_RADIUS)
+    image_nodes, quad_nodes = BLOCK**dim, QUAD_BLOCK**dim  # the blocks the fits search
+
+    @wp.func
+    def fit_block_base(x: vec, inv_h: dtype, width: int) -> wp.vec3i:
+        """The first node of the block of width^dim nodes searched around x."""
+        base = wp.vec3i(0, 0, 0)
+        for a in range(dim):
+            base[a] = int(wp.floor(x[a] * inv_h)) - width // 2 + 1
+        return base
+
+    @wp.func
+    def fit_sample(base: wp.vec3i, k: int, width: int, x0: vec, reach: dtype, lat: Lattice,
+                   phi: wp.array(dtype=dtype), d: wp.array(dtype=vec)):  # fmt: skip
+        """Node k of the block: its particle q, the offset r = (x_q - x0) / h and the fit's weight
+        (1 - (r / reach)^2)^2, 0 for a particle in a body or beyond reach."""
+        cq = base + lf.block_node(k, width)
+        q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), lat.n)
+        r = vec()
+        w = dtype(0.0)
+        if phi[q] > dtype(0.0):
+            r = (lf.node_position(cq, lat.h) + d[q] - x0) * lat.inv_h
+            s2 = wp.dot(r, r) / (reach * reach)
+            if s2 < dtype(1.0):
+                w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
+        return q, r, w
 
     @wp.func
     def quad_basis(r: vec) -> vec_q:
@@ -98,36 +124,26 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         return z
 
     @wp.func
-    def quadratic_continuation(xg: vec, xb: vec, ub: vec, n: wp.vec3i, h: dtype, inv_h: dtype,
-                               phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
-                               u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+    def quadratic_continuation(xg: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype),
+                               d: wp.array(dtype=vec), u: wp.array(dtype=vec)) -> vec:  # fmt: skip
         """u at xg from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 (r = (x - xb) / h) over the
         fluid particles within QUAD_RADIUS h of the wall point xb: the smooth continuation of the fluid."""
         m = mat_q()
         r0 = vec_q()
         r1 = vec_q()
         r2 = vec_q()
-        base = wp.vec3i(0, 0, 0)
-        for a in range(dim):
-            base[a] = int(wp.floor(xb[a] * inv_h)) - QUAD_BLOCK // 2 + 1
-        for kz in range(qz):
-            for ky in range(QUAD_BLOCK):
-                for kx in range(QUAD_BLOCK):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    if phi[q] > dtype(0.0):
-                        r = (lf.node_position(cq, h) + d[q] - xb) * inv_h
-                        s2 = wp.dot(r, r) / (qradius * qradius)
-                        if s2 < dtype(1.0):
-                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
-                            bq = quad_basis(r)
-                            m = m + w * wp.outer(bq, bq)
-                            y = u[q] - ub
-                            r0 = r0 + (w * y[0]) * bq
-                            r1 = r1 + (w * y[1]) * bq
-                            if wp.static(dim == 3):
-                                r2 = r2 + (w * y[2]) * bq
-        z = solve_spd(m, quad_basis((xg - xb) * inv_h))
+        base = fit_block_base(xb, lat.inv_h, QUAD_BLOCK)
+        for k in range(quad_nodes):
+            q, r, w = fit_sample(base, k, QUAD_BLOCK, xb, qradius, lat, phi, d)
+            if w > dtype(0.0):
+                bq = quad_basis(r)
+                m = m + w * wp.outer(bq, bq)
+                y = u[q] - ub
+                r0 = r0 + (w * y[0]) * bq
+                r1 = r1 + (w * y[1]) * bq
+                if wp.static(dim == 3):
+                    r2 = r2 + (w * y[2]) * bq
+        z = solve_spd(m, quad_basis((xg - xb) * lat.inv_h))
         out = ub
         out[0] = out[0] + wp.dot(z, r0)
         out[1] = out[1] + wp.dot(z, r1)
@@ -153,11 +169,11 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         return b
 
     @wp.func
-    def image_fit(xi: vec, xb: vec, ub: vec, n: wp.vec3i, h: dtype, inv_h: dtype, phi: wp.array(dtype=dtype),
-                  d: wp.array(dtype=vec), u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+    def image_fit(xi: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                  u: wp.array(dtype=vec)) -> vec:  # fmt: skip
         """The value at xi of the weighted linear least-squares fit to the fluid particles within IMAGE_RADIUS h of
         xi and the wall sample (xb, ub) (coordinates in h around xi, weight (1 - (r / R)^2)^2, the wall's 1)."""
-        rb = (xb - xi) * inv_h
+        rb = (xb - xi) * lat.inv_h
         bb = basis(rb)
         m = wp.outer(bb, bb)
         rhs0 = bb * ub[0]
@@ -165,26 +181,17 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         rhs2 = vec_b()
         if wp.static(dim == 3):
             rhs2 = bb * ub[2]
-        base = wp.vec3i(0, 0, 0)
-        for a in range(dim):
-            base[a] = int(wp.floor(xi[a] * inv_h)) - BLOCK // 2 + 1
-        for kz in range(nz):
-            for ky in range(BLOCK):
-                for kx in range(BLOCK):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    if phi[q] > dtype(0.0):
-                        r = (lf.node_position(cq, h) + d[q] - xi) * inv_h
-                        s2 = wp.dot(r, r) / (radius * radius)
-                        if s2 < dtype(1.0):
-                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
-                            bq = basis(r)
-                            m = m + w * wp.outer(bq, bq)
-                            uq = u[q]
-                            rhs0 = rhs0 + (w * uq[0]) * bq
-                            rhs1 = rhs1 + (w * uq[1]) * bq
-                            if wp.static(dim == 3):
-                                rhs2 = rhs2 + (w * uq[2]) * bq
+        base = fit_block_base(xi, lat.inv_h, BLOCK)
+        for k in range(image_nodes):
+            q, r, w = fit_sample(base, k, BLOCK, xi, radius, lat, phi, d)
+            if w > dtype(0.0):
+                bq = basis(r)
+                m = m + w * wp.outer(bq, bq)
+                uq = u[q]
+                rhs0 = rhs0 + (w * uq[0]) * bq
+                rhs1 = rhs1 + (w * uq[1]) * bq
+                if wp.static(dim == 3):
+                    rhs2 = rhs2 + (w * uq[2]) * bq
         minv = wp.inverse(m)
         out = vec()
         out[0] = (minv * rhs0)[0]
@@ -194,103 +201,57 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         return out
 
     @wp.func
-    def scalar_fit(xi: vec, n: wp.vec3i, h: dtype, inv_h: dtype, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+    def scalar_fit(xi: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
                    f: wp.array(dtype=dtype)) -> dtype:  # fmt: skip
         """The value at xi of the weighted linear least-squares fit to f over the fluid particles near xi."""
         m = wp.outer(vec_b(), vec_b())
         rhs = vec_b()
-        base = wp.vec3i(0, 0, 0)
-        for a in range(dim):
-            base[a] = int(wp.floor(xi[a] * inv_h)) - BLOCK // 2 + 1
-        for kz in range(nz):
-            for ky in range(BLOCK):
-                for kx in range(BLOCK):
-                    cq = base + wp.vec3i(kx, ky, kz)
-                    q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
-                    if phi[q] > dtype(0.0):
-                        r = (lf.node_position(cq, h) + d[q] - xi) * inv_h
-                        s2 = wp.dot(r, r) / (radius * radius)
-                        if s2 < dtype(1.0):
-                            w = (dtype(1.0) - s2) * (dtype(1.0) - s2)
-                            bq = basis(r)
-                            m = m + w * wp.outer(bq, bq)
-                            rhs = rhs + (w * f[q]) * bq
+        base = fit_block_base(xi, lat.inv_h, BLOCK)
+        for k in range(image_nodes):
+            q, r, w = fit_sample(base, k, BLOCK, xi, radius, lat, phi, d)
+            if w > dtype(0.0):
+                bq = basis(r)
+                m = m + w * wp.outer(bq, bq)
+                rhs = rhs + (w * f[q]) * bq
         return (wp.inverse(m) * rhs)[0]
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ghost_velocity(
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        box: vec,
-        band: dtype,
-        kind: wp.array(dtype=int),
-        center: wp.array(dtype=vec),
-        body_radius: wp.array(dtype=dtype),
-        axis: wp.array(dtype=int),
-        pos: wp.array(dtype=dtype),
-        normal: wp.array(dtype=vec),
-        body_u: wp.array(dtype=vec),
-        body_w: wp.array(dtype=vec3),
-        phi: wp.array(dtype=dtype),
-        inside: wp.array(dtype=int),
-        d: wp.array(dtype=vec),
-        u: wp.array(dtype=vec),
-        u_ops: wp.array(dtype=vec),
-    ):
+    @rolled_kernel
+    def ghost_velocity(lat: Lattice, band: dtype, shapes: BodyShapes, body_u: wp.array(dtype=vec),
+                       body_w: wp.array(dtype=vec3), phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
+                       parts: Particles, u_ops: wp.array(dtype=vec)):  # fmt: skip
         """u_ops = u, with the ghost velocity at the enclosed particles within ``band`` of the surface."""
         p = wp.tid()
         bid = inside[p]
+        d = parts.d
+        u = parts.u
         if bid < 0 or phi[p] <= -band:
             u_ops[p] = u[p]
             return
-        x = lf.node_position(lf.lattice_coords(p, n), h) + d[p]
-        dist, nrm = ls.body_geometry(x, kind[bid], center[bid], body_radius[bid], axis[bid], pos[bid], normal[bid],
-                                     box)  # fmt: skip
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
         depth = wp.max(-dist, dtype(0.0))
         xb = x + depth * nrm
         xi = xb + depth * nrm
-        uw = rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - center[bid], box))
+        uw = rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
         if wp.static(quadratic):
-            u_ops[p] = quadratic_continuation(x, xb, uw, n, h, inv_h, phi, d, u)
+            u_ops[p] = quadratic_continuation(x, xb, uw, lat, phi, d, u)
         else:
-            ui = image_fit(xi, xb, uw, n, h, inv_h, phi, d, u)
+            ui = image_fit(xi, xb, uw, lat, phi, d, u)
             u_ops[p] = dtype(2.0) * uw - ui
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ghost_divergence(
-        n: wp.vec3i,
-        h: dtype,
-        inv_h: dtype,
-        box: vec,
-        band: dtype,
-        kind: wp.array(dtype=int),
-        center: wp.array(dtype=vec),
-        body_radius: wp.array(dtype=dtype),
-        axis: wp.array(dtype=int),
-        pos: wp.array(dtype=dtype),
-        normal: wp.array(dtype=vec),
-        phi: wp.array(dtype=dtype),
-        inside: wp.array(dtype=int),
-        d: wp.array(dtype=vec),
-        div_u: wp.array(dtype=dtype),
-    ):
+    @rolled_kernel
+    def ghost_divergence(lat: Lattice, band: dtype, shapes: BodyShapes, phi: wp.array(dtype=dtype),
+                         inside: wp.array(dtype=int), parts: Particles, div_u: wp.array(dtype=dtype)):  # fmt: skip
         """The band's ghosts take the divergence at their image (the odd extension of u has an even divergence), from
         the same fit as the velocity; their own stencil reaches the body's deeper particles, which carry no ghost."""
         p = wp.tid()
         bid = inside[p]
         if bid < 0 or phi[p] <= -band:
             return
-        x = lf.node_position(lf.lattice_coords(p, n), h) + d[p]
-        dist, nrm = ls.body_geometry(x, kind[bid], center[bid], body_radius[bid], axis[bid], pos[bid], normal[bid],
-                                     box)  # fmt: skip
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
         depth = wp.max(-dist, dtype(0.0))
         xi = x + dtype(2.0) * depth * nrm
-        div_u[p] = scalar_fit(xi, n, h, inv_h, phi, d, div_u)
+        div_u[p] = scalar_fit(xi, lat, phi, parts.d, div_u)
 
-    class Kernels:
-        pass
-
-    k = Kernels()
-    k.ghost_velocity, k.ghost_divergence = ghost_velocity, ghost_divergence
-    return k
+    return named(ghost_velocity, ghost_divergence)

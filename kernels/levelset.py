@@ -19,7 +19,7 @@ from functools import cache
 
 import warp as wp
 
-from .arguments import named
+from .arguments import named, pass_structs, rolled_kernel
 from .neighbours import lattice_funcs
 from .smoothing import QUARTIC_SUPPORT, smoothing_funcs
 
@@ -30,10 +30,30 @@ BODY_SLAB = 3
 
 
 @cache
+def body_shapes_struct(dim: int, dtype):
+    """The bodies' shapes as the level set reads them (one entry per body; the fields of the module docstring, and
+    normal: a slab's wave vector)."""
+    vec = wp.types.vector(dim, dtype)
+
+    @wp.struct
+    class BodyShapes:
+        kind: wp.array(dtype=int)
+        center: wp.array(dtype=vec)
+        radius: wp.array(dtype=dtype)
+        axis: wp.array(dtype=int)
+        pos: wp.array(dtype=dtype)
+        normal: wp.array(dtype=vec)
+
+    return BodyShapes
+
+
+@cache
 def levelset_kernels(dim: int, dtype):
     lf = lattice_funcs(dim, dtype)
     sf = smoothing_funcs(dtype)
     vec = lf.vec
+    Lattice = pass_structs(dim, dtype).Lattice
+    BodyShapes = body_shapes_struct(dim, dtype)
 
     @wp.func
     def body_geometry(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, k: vec, box: vec):
@@ -59,33 +79,21 @@ def levelset_kernels(dim: int, dtype):
         return dist - radius, nrm
 
     @wp.func
-    def body_distance(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, k: vec,
-                      box: vec) -> dtype:  # fmt: skip
-        dist, nrm = body_geometry(x, kind, center, radius, axis, pos, k, box)
-        return dist
+    def shape_geometry(x: vec, shapes: BodyShapes, b: int, box: vec):
+        """body_geometry of body b."""
+        return body_geometry(x, shapes.kind[b], shapes.center[b], shapes.radius[b], shapes.axis[b], shapes.pos[b],
+                             shapes.normal[b], box)  # fmt: skip
 
     @wp.kernel(module="unique", enable_backward=False)
-    def reset_levelset(
-        n: wp.vec3i,
-        h: dtype,
-        box: vec,
-        kind: wp.array(dtype=int),
-        center: wp.array(dtype=vec),
-        radius: wp.array(dtype=dtype),
-        axis: wp.array(dtype=int),
-        pos: wp.array(dtype=dtype),
-        normal: wp.array(dtype=vec),
-        phi: wp.array(dtype=dtype),
-        inside: wp.array(dtype=int),
-    ):
+    def reset_levelset(lat: Lattice, shapes: BodyShapes, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int)):
         """phi[p] = min over bodies of the signed distance of node p (particles sit on nodes after remeshing);
         inside[p] = the body that contains node p, or -1."""
         p = wp.tid()
-        x = lf.node_position(lf.lattice_coords(p, n), h)
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h)
         best = dtype(1.0e30)
         which = int(-1)
-        for b in range(kind.shape[0]):
-            dist = body_distance(x, kind[b], center[b], radius[b], axis[b], pos[b], normal[b], box)
+        for b in range(shapes.kind.shape[0]):
+            dist, nrm = shape_geometry(x, shapes, b, lat.box)
             if dist < best:
                 best = dist
                 which = b
@@ -94,16 +102,9 @@ def levelset_kernels(dim: int, dtype):
             which = -1
         inside[p] = which
 
-    @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def ghost_density(
-        n: wp.vec3i,
-        h: dtype,
-        inv_eps: dtype,
-        band: dtype,
-        offsets: wp.array(dtype=wp.vec3i),
-        phi: wp.array(dtype=dtype),
-        drho0: wp.array(dtype=dtype),
-    ):
+    @rolled_kernel
+    def ghost_density(lat: Lattice, band: dtype, offsets: wp.array(dtype=wp.vec3i), phi: wp.array(dtype=dtype),
+                      drho0: wp.array(dtype=dtype)):  # fmt: skip
         """Particles with -band < phi < 0 take the kernel-weighted mean density of their fluid neighbours.
 
         Only fluid particles (phi > 0) are read and only ghosts are written, so the update is in place.
@@ -112,14 +113,14 @@ def levelset_kernels(dim: int, dtype):
         ph = phi[p]
         if ph >= dtype(0.0) or ph <= -band:
             return
-        cp = lf.lattice_coords(p, n)
+        cp = lf.lattice_coords(p, lat.n)
         num = dtype(0.0)
         den = dtype(0.0)
         for k in range(offsets.shape[0]):
             o = offsets[k]
-            q = lf.neighbour_index(cp, o, n)
+            q = lf.neighbour_index(cp, o, lat.n)
             if phi[q] > dtype(0.0):
-                s = wp.length(lf.offset_vector(o, h)) * inv_eps
+                s = wp.length(lf.offset_vector(o, lat.h)) * lat.inv_eps
                 if s < dtype(QUARTIC_SUPPORT):
                     w = sf.quartic(s)
                     num += w * drho0[q]
@@ -127,4 +128,4 @@ def levelset_kernels(dim: int, dtype):
         if den > dtype(0.0):
             drho0[p] = num / den
 
-    return named(reset_levelset, ghost_density, body_geometry)
+    return named(reset_levelset, ghost_density, body_geometry, shape_geometry, BodyShapes)

@@ -4,8 +4,6 @@ argument lists (docs/architecture.md, 'Layers')."""
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "warp_rsph"
 KERNELS = ROOT / "kernels"  # installed as warp_rsph.kernels
@@ -157,8 +155,6 @@ def test_launch_list_finder():
     assert sorted(launch_lists(ast.parse(src))) == [(3, "inputs", 3), (3, "outputs", 2), (4, "inputs", 1)]
 
 
-@pytest.mark.skip(reason="waits for the argument structs of the kernels (kernels/arguments.py), which replace the "
-                  "long positional launches of solver.py, bodies.py, rigid.py and swimmer_motion.py")  # fmt: skip
 def test_no_long_launch_argument_list():
     long = [f"{p.relative_to(ROOT)}:{line} {key} ({n})"
             for p in sorted([*PACKAGE.rglob("*.py"), *KERNELS.rglob("*.py")])

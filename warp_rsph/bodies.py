@@ -402,10 +402,15 @@ class ImmersedBodies:
         if self.swimmer is not None:
             self.swimmer.levelset()
         else:
-            sv.launch(self.ls.reset_levelset, dim=sv.state.count,
-                      inputs=[sv.n, sv.h, sv.box, self.kind, self.center, self.radius, self.axis, self.pos,
-                              self.normal],
+            sv.launch(self.ls.reset_levelset, dim=sv.state.count, inputs=[sv.lattice_args(), self.shape_args()],
                       outputs=[self.phi, self.inside])  # fmt: skip
+
+    def shape_args(self):
+        """The bodies' shapes for the level set (kernels/levelset.py, BodyShapes)."""
+        shapes = self.ls.BodyShapes()
+        shapes.kind, shapes.center, shapes.radius, shapes.axis, shapes.pos, shapes.normal = self.kind, self.center, \
+            self.radius, self.axis, self.pos, self.normal  # fmt: skip
+        return shapes
 
     def reset_levelset(self) -> None:
         sv = self.solver
@@ -414,7 +419,7 @@ class ImmersedBodies:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])
             sv.launch(self.ls.ghost_density, dim=sv.state.count,
-                      inputs=[sv.n, sv.h, sv.inv_eps, self.ghost_band, sv.lattice_offsets, self.phi],
+                      inputs=[sv.lattice_args(), self.ghost_band, sv.lattice_offsets, self.phi],
                       outputs=[sv.state.drho0])  # fmt: skip
         if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
             self.halo.fill_halo(self.inside, -1)

@@ -16,11 +16,12 @@ class OpenBoundaryX:
         self.nx_fluid = lat.fluid_cells[0]
         self.rows = lat.count // lat.cells[0]
         b = scene.boundaries
-        dt = solver.dtype
-        self.params = [dt(b.inflow_velocity), dt(b.ramp_time), dt(b.perturbation), dt(b.perturbation_period),
-                       dt(b.perturbation_until)]  # fmt: skip
-        self.c0 = dt(scene.fluid.sound_speed)
         self.kernels = open_boundary_kernels(lat.dim, solver.dtype)
+        inflow = self.inflow = self.kernels.Inflow()
+        inflow.layers, inflow.nx_fluid = self.layers, self.nx_fluid
+        inflow.inflow_u, inflow.ramp_time, inflow.perturbation = b.inflow_velocity, b.ramp_time, b.perturbation
+        inflow.perturbation_period, inflow.perturbation_until = b.perturbation_period, b.perturbation_until
+        inflow.rho0, inflow.c0 = solver.rho0, scene.fluid.sound_speed
         self.clock = wp.zeros(1, dtype=wp.float64, device=solver.device)
 
     def carried_arrays(self) -> dict:
@@ -29,11 +30,9 @@ class OpenBoundaryX:
 
     def apply(self, t_offset: float) -> None:
         """Set the images for the time clock + t_offset (the clock holds the start of the step)."""
-        sv, s = self.solver, self.solver.state
+        sv = self.solver
         sv.launch(self.kernels.apply_open_boundary, dim=2 * self.layers * self.rows,
-                  inputs=[sv.n, self.layers, self.nx_fluid, wp.float64(t_offset), self.clock, *self.params, sv.rho0,
-                          self.c0],
-                  outputs=[s.u, s.drho0, s.eps_v])  # fmt: skip
+                  inputs=[sv.lattice_args(), self.inflow, wp.float64(t_offset), self.clock, sv.particle_args()])
 
     def advance_clock(self, dt: float) -> None:
         self.solver.launch(self.kernels.advance_clock, dim=1, inputs=[self.clock, wp.float64(dt)])

@@ -34,8 +34,8 @@ class GhostVelocities:
         s = sv.state
         body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
         sv.launch(self.k.ghost_velocity, dim=s.count,
-                  inputs=[sv.n, sv.h, sv.inv_h, sv.box, self.band, ib.kind, ib.center, ib.radius, ib.axis, ib.pos,
-                          ib.normal, ib.body_u, body_w, ib.phi, ib.inside, s.d, s.u],
+                  inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.body_u, body_w, ib.phi, ib.inside,
+                          sv.particle_args()],
                   outputs=[self.u_ops])  # fmt: skip
 
     def divergence(self) -> None:
@@ -43,8 +43,7 @@ class GhostVelocities:
         ib, sv = self.ib, self.ib.solver
         s = sv.state
         sv.launch(self.k.ghost_divergence, dim=s.count,
-                  inputs=[sv.n, sv.h, sv.inv_h, sv.box, self.band, ib.kind, ib.center, ib.radius, ib.axis, ib.pos,
-                          ib.normal, ib.phi, ib.inside, s.d],
+                  inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args()],
                   outputs=[sv.div_u])  # fmt: skip
 
 
