@@ -8,8 +8,10 @@ positional lists, so that a launch cannot pair a value with the wrong parameter:
     Particles   the particle state (lattice order)
     StageWork   the solver's per-stage work arrays
 
-``Solver.lattice_args``, ``Solver.particle_args`` and ``Solver.work_args`` fill them. ``rolled_kernel`` and
-``named`` are the kernel factories' shared plumbing.
+``Solver.lattice_args``, ``Solver.particle_args`` and ``Solver.work_args`` fill them. Every other pass takes one
+struct of its own, declared here too (``pass_structs``; the float64 ones of the body equations at module level),
+so that all launch arguments are declared in one place. ``rolled_kernel`` and ``named`` are the kernel
+factories' shared plumbing.
 """
 
 from functools import cache
@@ -75,4 +77,215 @@ def pass_structs(dim: int, dtype):
         acc_u: wp.array(dtype=vec)
         acc_e: wp.array(dtype=dtype)
 
-    return named(Lattice, Particles, StageWork, vec=vec, vec3=vec3)
+    # --- the SPH passes (kernels/sph.py) --------------------------------------------------------------------------
+
+    @wp.struct
+    class Momentum:
+        """What eval_momentum_rhs reads beside the particles: div_u of the stage [1/time] and the output dudt;
+        rho0, c0_sq, mu: rest density, sound speed squared, dynamic viscosity (0 when off); body_force [length/time^2];
+        sponge = (x_start, 1 / length, sigma, U) and sponge_ramp [time] of the absorbing layer; clock: the device
+        time of the step's start (float64, one element); walls, wall_u: the walls the viscous stencil reflects
+        across, (axis, 2 x position in node units, -), and their velocities."""
+
+        div_u: wp.array(dtype=dtype)
+        rho0: dtype
+        c0_sq: dtype
+        mu: dtype
+        body_force: vec
+        sponge: wp.types.vector(4, dtype)
+        sponge_ramp: dtype
+        clock: wp.array(dtype=wp.float64)
+        walls: wp.array(dtype=wp.vec3i)
+        wall_u: wp.array(dtype=vec)
+        dudt: wp.array(dtype=vec)
+
+    @wp.struct
+    class Operators:
+        """eval_operators' fields f (scalar) and u (vector), and its outputs grad f, div u and lap u."""
+
+        f: wp.array(dtype=dtype)
+        u: wp.array(dtype=vec)
+        grad_f: wp.array(dtype=vec)
+        div_u: wp.array(dtype=dtype)
+        lap_u: wp.array(dtype=vec)
+
+    @wp.struct
+    class NeighbourList:
+        """list_neighbours' radius [length] and outputs: count[p] and the first neighbours.shape[1] of them."""
+
+        radius: dtype
+        count: wp.array(dtype=int)
+        neighbours: wp.array2d(dtype=int)
+
+    # --- remeshing (kernels/remesh.py) ----------------------------------------------------------------------------
+
+    @wp.struct
+    class NodeSums:
+        """Per node, divided by h^d: drho, the mass perturbation; mom, the momentum; dvol, the volume minus h^d
+        (Eq. 17 only; else empty)."""
+
+        drho: wp.array(dtype=dtype)
+        mom: wp.array(dtype=vec)
+        dvol: wp.array(dtype=dtype)
+
+    @wp.struct
+    class FilterMask:
+        """The masked filter's mask (effects.filter_body_band): phi, the nodes' level set; 0 within lo of a body,
+        rising linearly to 1 over 1 / inv_width [length]."""
+
+        phi: wp.array(dtype=dtype)
+        lo: dtype
+        inv_width: dtype
+
+    # --- the immersed boundary (kernels/ib.py) and the level set (kernels/levelset.py) ----------------------------
+
+    @wp.struct
+    class BoundaryPoints:
+        """xb: positions X_b (lattice-relative) [length]; ub: desired velocities [length/time]; dvb: the surface
+        elements the forcing uses [length^dim]; strength: f_b dV_b / V_b of the last pass; force_acc: the body
+        force accumulator (RK-weighted); stage_acc: the unweighted force of the stage (free bodies; else empty)."""
+
+        xb: wp.array(dtype=vec)
+        ub: wp.array(dtype=vec)
+        dvb: wp.array(dtype=dtype)
+        strength: wp.array(dtype=vec)
+        force_acc: wp.array(dtype=vec)
+        stage_acc: wp.array(dtype=vec)
+
+    @wp.struct
+    class StageForcing:
+        """rho0: rest density; c: the stage's coefficient of the right-hand side (u* = base + c rhs) [time];
+        b_weight: the stage's RK weight b_s; dt: the step [time]."""
+
+        rho0: dtype
+        c: dtype
+        b_weight: dtype
+        dt: dtype
+
+    @wp.struct
+    class Enclosed:
+        """The bodies as the interior forcing sees them. inside: the body that holds particle p, or -1; body_u,
+        body_w, body_x: each body's velocity, angular velocity and centre (lattice-relative); interior_force: the
+        RK-weighted interior forcing per body; moving bodies also: interior_dp, the RK-weighted rate of change of
+        the enclosed momentum, and stage_sum (free bodies: interior force, torque, rate of change of the enclosed
+        momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline."""
+
+        inside: wp.array(dtype=int)
+        body_u: wp.array(dtype=vec)
+        body_w: wp.array(dtype=vec3)
+        body_x: wp.array(dtype=vec)
+        interior_force: wp.array(dtype=vec)
+        interior_dp: wp.array(dtype=vec)
+        stage_sum: wp.array2d(dtype=wp.vec3d)
+        mid_x: wp.array(dtype=vec)
+        mid_u: wp.array(dtype=vec)
+
+    @wp.struct
+    class BodyShapes:
+        """The bodies' shapes as the level set reads them, one entry per body (kernels/levelset.py): kind, center,
+        radius, wall axis and position, and normal (a slab's wave vector)."""
+
+        kind: wp.array(dtype=int)
+        center: wp.array(dtype=vec)
+        radius: wp.array(dtype=dtype)
+        axis: wp.array(dtype=int)
+        pos: wp.array(dtype=dtype)
+        normal: wp.array(dtype=vec)
+
+    # --- the bodies' motion (kernels/rigid.py, kernels/swimmer.py) ------------------------------------------------
+
+    @wp.struct
+    class StageForces:
+        """The stage's forcing as the body equations read it. xb: the boundary points (lattice-relative, as the
+        torque arms see them); center: the body centres; stage_acc: the points' unweighted force of the stage;
+        stage_sum[body]: (interior force, interior torque, rate of change of the enclosed momentum, of its moment,
+        [the swimmer:] enclosed mass), read and cleared by the stage."""
+
+        xb: wp.array(dtype=vec)
+        center: wp.array(dtype=vec)
+        stage_acc: wp.array(dtype=vec)
+        stage_sum: wp.array2d(dtype=wp.vec3d)
+
+    @wp.struct
+    class Placed:
+        """What a placement of the boundary points writes (kernels/rigid.py place_points, kernels/swimmer.py
+        swimmer_place): the points' positions xb and desired velocities ub, the bodies' centres, velocities body_u and
+        angular velocities body_w, the walls' positions wall_pos; the swimmer's midline mid_x, mid_u."""
+
+        xb: wp.array(dtype=vec)
+        ub: wp.array(dtype=vec)
+        center: wp.array(dtype=vec)
+        body_u: wp.array(dtype=vec)
+        body_w: wp.array(dtype=wp.types.vector(3, dtype))
+        wall_pos: wp.array(dtype=dtype)
+        mid_x: wp.array(dtype=vec)
+        mid_u: wp.array(dtype=vec)
+
+    # --- the open boundary (kernels/boundaries.py) ----------------------------------------------------------------
+
+    @wp.struct
+    class Inflow:
+        """layers: the image layers at each end; nx_fluid: the fluid's nodes along x; inflow_u, ramp_time: the inflow
+        speed and its sin^2 ramp; perturbation, perturbation_period, perturbation_until: the transverse kick
+        (fraction of inflow_u, period, end time); rho0, c0: rest density and sound speed."""
+
+        layers: int
+        nx_fluid: int
+        inflow_u: dtype
+        ramp_time: dtype
+        perturbation: dtype
+        perturbation_period: dtype
+        perturbation_until: dtype
+        rho0: dtype
+        c0: dtype
+
+    return named(Lattice, Particles, StageWork, Momentum, Operators, NeighbourList, NodeSums, FilterMask,
+                 BoundaryPoints, StageForcing, Enclosed, BodyShapes, StageForces, Placed, Inflow, vec=vec, vec3=vec3)
+
+
+@wp.struct
+class StageStep:
+    """One RK stage of the body equations: dt_a = a_{s+1} dt, dt, and the stage's weight b_s (float64)."""
+
+    dt_a: wp.float64
+    dt: wp.float64
+    b: wp.float64
+
+
+@wp.struct
+class RigidBodyArrays:
+    """Per body: motion code; 1 / mass and 1 / moment of inertia; the acceleration of gravity with buoyancy;
+    the range [point_start, point_end) of its boundary points."""
+
+    motion: wp.array(dtype=int)
+    inv_mass: wp.array(dtype=wp.float64)
+    inv_inertia: wp.array(dtype=wp.float64)
+    accel: wp.array(dtype=wp.vec3d)
+    point_start: wp.array(dtype=int)
+    point_end: wp.array(dtype=int)
+
+
+@wp.struct
+class Slab:
+    """This rank's slab of the global lattice: rows [start, stop) along ``axis``, spacing h; the local lattice's
+    origin is the global one + shift."""
+
+    axis: int
+    start: int
+    stop: int
+    h: wp.float64
+    shift: wp.vec3d
+
+
+@wp.struct
+class SwimmerBody:
+    """The swimmer's constants for its body equations: mass, the added mass of the stabilisation and the fluid's
+    mass in the body's volume [mass]; the deformation's period [time], its table's samples and the sampled
+    (I, dI/dt) of the yaw inertia."""
+
+    mass: wp.float64
+    added_mass: wp.float64
+    fluid_mass: wp.float64
+    period: wp.float64
+    samples: int
+    inertia: wp.array(dtype=wp.vec2d)

@@ -34,23 +34,7 @@ def open_boundary_kernels(dim: int, dtype):
     pf = pair_funcs(dim, dtype)
     vec = lf.vec
     args = pass_structs(dim, dtype)
-    Lattice, Particles = args.Lattice, args.Particles
-
-    @wp.struct
-    class Inflow:
-        """layers: the image layers at each end; nx_fluid: the fluid's nodes along x; inflow_u, ramp_time: the inflow
-        speed and its sin^2 ramp; perturbation, perturbation_period, perturbation_until: the transverse kick
-        (fraction of inflow_u, period, end time); rho0, c0: rest density and sound speed."""
-
-        layers: int
-        nx_fluid: int
-        inflow_u: dtype
-        ramp_time: dtype
-        perturbation: dtype
-        perturbation_period: dtype
-        perturbation_until: dtype
-        rho0: dtype
-        c0: dtype
+    Lattice, Particles, Inflow = args.Lattice, args.Particles, args.Inflow
 
     @wp.kernel(module="unique", enable_backward=False)
     def apply_open_boundary(lat: Lattice, inflow: Inflow, t_offset: wp.float64, clock: wp.array(dtype=wp.float64),
@@ -92,4 +76,4 @@ def open_boundary_kernels(dim: int, dtype):
     def advance_clock(clock: wp.array(dtype=wp.float64), dt: wp.float64):
         clock[0] = clock[0] + dt
 
-    return named(apply_open_boundary, advance_clock, Inflow)
+    return named(apply_open_boundary, advance_clock)

@@ -69,56 +69,6 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
 
 
 @cache
-def ib_structs(dim: int, dtype):
-    """The argument structs of the IB passes (with kernels/arguments.py's Lattice, Particles and StageWork)."""
-    vec = wp.types.vector(dim, dtype)
-    vec3 = wp.types.vector(3, dtype)
-
-    @wp.struct
-    class BoundaryPoints:
-        """xb: positions X_b (lattice-relative) [length]; ub: desired velocities [length/time]; dvb: the surface
-        elements the forcing uses [length^dim]; strength: f_b dV_b / V_b of the last pass; force_acc: the body
-        force accumulator (RK-weighted); stage_acc: the unweighted force of the stage (free bodies; else empty)."""
-
-        xb: wp.array(dtype=vec)
-        ub: wp.array(dtype=vec)
-        dvb: wp.array(dtype=dtype)
-        strength: wp.array(dtype=vec)
-        force_acc: wp.array(dtype=vec)
-        stage_acc: wp.array(dtype=vec)
-
-    @wp.struct
-    class StageForcing:
-        """rho0: rest density; c: the stage's coefficient of the right-hand side (u* = base + c rhs) [time];
-        b_weight: the stage's RK weight b_s; dt: the step [time]."""
-
-        rho0: dtype
-        c: dtype
-        b_weight: dtype
-        dt: dtype
-
-    @wp.struct
-    class Enclosed:
-        """The bodies as the interior forcing sees them. inside: the body that holds particle p, or -1; body_u,
-        body_w, body_x: each body's velocity, angular velocity and centre (lattice-relative); interior_force: the
-        RK-weighted interior forcing per body; moving bodies also: interior_dp, the RK-weighted rate of change of
-        the enclosed momentum, and stage_sum (free bodies: interior force, torque, rate of change of the enclosed
-        momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline."""
-
-        inside: wp.array(dtype=int)
-        body_u: wp.array(dtype=vec)
-        body_w: wp.array(dtype=vec3)
-        body_x: wp.array(dtype=vec)
-        interior_force: wp.array(dtype=vec)
-        interior_dp: wp.array(dtype=vec)
-        stage_sum: wp.array2d(dtype=wp.vec3d)
-        mid_x: wp.array(dtype=vec)
-        mid_u: wp.array(dtype=vec)
-
-    return named(BoundaryPoints, StageForcing, Enclosed)
-
-
-@cache
 def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
     """The row sums r_b = (A 1)_b of the forcing operator A = interpolation o spreading, and the surface elements
     scaled by 1 / r_b (``numerics.ib_normalise``; r_b bounded below by 0.1 for points that carry no surface).
@@ -197,8 +147,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         moving = couple = True
     args = pass_structs(dim, dtype)
     Lattice, Particles, StageWork, vec = args.Lattice, args.Particles, args.StageWork, args.vec
-    ibs = ib_structs(dim, dtype)
-    BoundaryPoints, StageForcing, Enclosed = ibs.BoundaryPoints, ibs.StageForcing, ibs.Enclosed
+    BoundaryPoints, StageForcing, Enclosed = args.BoundaryPoints, args.StageForcing, args.Enclosed
     lf = lattice_funcs(dim, dtype)
     rf = rigid_funcs(dim, dtype)
     sf = ib_stencil_funcs(dim, dtype, delta)

@@ -30,30 +30,12 @@ BODY_SLAB = 3
 
 
 @cache
-def body_shapes_struct(dim: int, dtype):
-    """The bodies' shapes as the level set reads them (one entry per body; the fields of the module docstring, and
-    normal: a slab's wave vector)."""
-    vec = wp.types.vector(dim, dtype)
-
-    @wp.struct
-    class BodyShapes:
-        kind: wp.array(dtype=int)
-        center: wp.array(dtype=vec)
-        radius: wp.array(dtype=dtype)
-        axis: wp.array(dtype=int)
-        pos: wp.array(dtype=dtype)
-        normal: wp.array(dtype=vec)
-
-    return BodyShapes
-
-
-@cache
 def levelset_kernels(dim: int, dtype):
     lf = lattice_funcs(dim, dtype)
     sf = smoothing_funcs(dtype)
     vec = lf.vec
-    Lattice = pass_structs(dim, dtype).Lattice
-    BodyShapes = body_shapes_struct(dim, dtype)
+    args = pass_structs(dim, dtype)
+    Lattice, BodyShapes = args.Lattice, args.BodyShapes
 
     @wp.func
     def body_geometry(x: vec, kind: int, center: vec, radius: dtype, axis: int, pos: dtype, k: vec, box: vec):
@@ -128,4 +110,4 @@ def levelset_kernels(dim: int, dtype):
         if den > dtype(0.0):
             drho0[p] = num / den
 
-    return named(reset_levelset, ghost_density, body_geometry, shape_geometry, BodyShapes)
+    return named(reset_levelset, ghost_density, body_geometry, shape_geometry)

@@ -43,32 +43,6 @@ def _kernel4(fn):
 
 
 @cache
-def remesh_structs(dim: int, dtype):
-    """The node sums of the scatter and the filter's mask (with kernels/arguments.py's Lattice and Particles)."""
-    vec = wp.types.vector(dim, dtype)
-
-    @wp.struct
-    class NodeSums:
-        """Per node, divided by h^d: drho, the mass perturbation; mom, the momentum; dvol, the volume minus h^d
-        (Eq. 17 only; else empty)."""
-
-        drho: wp.array(dtype=dtype)
-        mom: wp.array(dtype=vec)
-        dvol: wp.array(dtype=dtype)
-
-    @wp.struct
-    class FilterMask:
-        """The masked filter's mask (effects.filter_body_band): phi, the nodes' level set; 0 within lo of a body,
-        rising linearly to 1 over 1 / inv_width [length]."""
-
-        phi: wp.array(dtype=dtype)
-        lo: dtype
-        inv_width: dtype
-
-    return named(NodeSums, FilterMask)
-
-
-@cache
 def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2,
                    filter_masked: bool = False):
     """remesh_scatter_m4p and remesh_finalize for one configuration (cached). ``filter_masked``: the filter
@@ -87,8 +61,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     vec4 = wp.types.vector(4, dtype)
     args = pass_structs(dim, dtype)
     Lattice, Particles = args.Lattice, args.Particles
-    rs = remesh_structs(dim, dtype)
-    NodeSums, FilterMask = rs.NodeSums, rs.FilterMask
+    NodeSums, FilterMask = args.NodeSums, args.FilterMask
 
     block5 = 5**dim  # the 5^d block of nodes around a node (the gather, the filter)
     block5_centre = wp.vec3i(2, 2, 2 if dim == 3 else 0)

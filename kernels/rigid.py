@@ -21,7 +21,7 @@ from functools import cache
 
 import warp as wp
 
-from .arguments import named, rolled_kernel
+from .arguments import RigidBodyArrays, Slab, StageStep, named, pass_structs, rolled_kernel
 from .integrate import rk_increment_func
 
 MOTION_FIXED = 0
@@ -55,6 +55,7 @@ def rigid_funcs(dim: int, dtype):
     """Conversions between the fluid's vectors (dim, dtype) and the bodies' float64 3-vectors, the periodic fold of
     a body position, and the stage's force and torque on a body from the forcing."""
     vec = wp.types.vector(dim, dtype)
+    StageForces = pass_structs(dim, dtype).StageForces
 
     @wp.func
     def to3d(v: vec) -> wp.vec3d:
@@ -78,18 +79,6 @@ def rigid_funcs(dim: int, dtype):
             r[a] = r[a] - box[a] * wp.floor(r[a] / box[a])
         return r
 
-    @wp.struct
-    class StageForces:
-        """The stage's forcing as the body equations read it. xb: the boundary points (lattice-relative, as the
-        torque arms see them); center: the body centres; stage_acc: the points' unweighted force of the stage;
-        stage_sum[body]: (interior force, interior torque, rate of change of the enclosed momentum, of its moment,
-        [the swimmer:] enclosed mass), read and cleared by the stage."""
-
-        xb: wp.array(dtype=vec)
-        center: wp.array(dtype=vec)
-        stage_acc: wp.array(dtype=vec)
-        stage_sum: wp.array2d(dtype=wp.vec3d)
-
     @wp.func
     def stage_force(i: int, start: int, end: int, forces: StageForces):
         """Body i's force and torque about its centre: its points start..end-1 and its interior sums."""
@@ -108,36 +97,14 @@ def rigid_funcs(dim: int, dtype):
         for k in range(forces.stage_sum.shape[1]):
             forces.stage_sum[i, k] = zero
 
-    return named(to3d, from3d, wrapped, stage_force, clear_stage_sum, StageForces, vec=vec)
-
-
-@wp.struct
-class StageStep:
-    """One RK stage of the body equations: dt_a = a_{s+1} dt, dt, and the stage's weight b_s (float64)."""
-
-    dt_a: wp.float64
-    dt: wp.float64
-    b: wp.float64
-
-
-@wp.struct
-class RigidBodyArrays:
-    """Per body: motion code; 1 / mass and 1 / moment of inertia; the acceleration of gravity with buoyancy;
-    the range [point_start, point_end) of its boundary points."""
-
-    motion: wp.array(dtype=int)
-    inv_mass: wp.array(dtype=wp.float64)
-    inv_inertia: wp.array(dtype=wp.float64)
-    accel: wp.array(dtype=wp.vec3d)
-    point_start: wp.array(dtype=int)
-    point_end: wp.array(dtype=int)
+    return named(to3d, from3d, wrapped, stage_force, clear_stage_sum, vec=vec)
 
 
 @cache
 def rigid_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
     """One RK stage of the body equations, specialised for its place in the scheme (cached)."""
     rf = rigid_funcs(dim, dtype)
-    StageForces = rf.StageForces
+    StageForces = pass_structs(dim, dtype).StageForces
     rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
 
     @rolled_kernel
@@ -193,32 +160,11 @@ def rigid_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: 
 
 
 @cache
-def placement_struct(dim: int, dtype):
-    """What a placement of the boundary points writes (kernels/rigid.py place_points, kernels/swimmer.py
-    swimmer_place): the points' positions xb and desired velocities ub, the bodies' centres, velocities body_u and
-    angular velocities body_w, the walls' positions wall_pos; the swimmer's midline mid_x, mid_u."""
-    vec = wp.types.vector(dim, dtype)
-
-    @wp.struct
-    class Placed:
-        xb: wp.array(dtype=vec)
-        ub: wp.array(dtype=vec)
-        center: wp.array(dtype=vec)
-        body_u: wp.array(dtype=vec)
-        body_w: wp.array(dtype=wp.types.vector(3, dtype))
-        wall_pos: wp.array(dtype=dtype)
-        mid_x: wp.array(dtype=vec)
-        mid_u: wp.array(dtype=vec)
-
-    return Placed
-
-
-@cache
 def place_points_kernel(dim: int, dtype):
     """Boundary points and body arrays of the IB from the body state (cached)."""
     rf = rigid_funcs(dim, dtype)
     vec3 = wp.types.vector(3, dtype)
-    Placed = placement_struct(dim, dtype)
+    Placed = pass_structs(dim, dtype).Placed
 
     @wp.kernel(module="unique", enable_backward=False)
     def place_points(
@@ -259,18 +205,6 @@ def place_points_kernel(dim: int, dtype):
                 out.ub[t] = rf.from3d(s.u + wp.cross(s.w, r))
 
     return place_points
-
-
-@wp.struct
-class Slab:
-    """This rank's slab of the global lattice: rows [start, stop) along ``axis``, spacing h; the local lattice's
-    origin is the global one + shift."""
-
-    axis: int
-    start: int
-    stop: int
-    h: wp.float64
-    shift: wp.vec3d
 
 
 @cache

@@ -78,57 +78,11 @@ def pair_funcs(dim: int, dtype) -> "object":
 
 
 @cache
-def sph_structs(dim: int, dtype):
-    """The argument structs of the SPH passes beside kernels/arguments.py's Lattice and Particles."""
-    vec = wp.types.vector(dim, dtype)
-
-    @wp.struct
-    class Momentum:
-        """What eval_momentum_rhs reads beside the particles: div_u of the stage [1/time] and the output dudt;
-        rho0, c0_sq, mu: rest density, sound speed squared, dynamic viscosity (0 when off); body_force [length/time^2];
-        sponge = (x_start, 1 / length, sigma, U) and sponge_ramp [time] of the absorbing layer; clock: the device
-        time of the step's start (float64, one element); walls, wall_u: the walls the viscous stencil reflects
-        across, (axis, 2 x position in node units, -), and their velocities."""
-
-        div_u: wp.array(dtype=dtype)
-        rho0: dtype
-        c0_sq: dtype
-        mu: dtype
-        body_force: vec
-        sponge: wp.types.vector(4, dtype)
-        sponge_ramp: dtype
-        clock: wp.array(dtype=wp.float64)
-        walls: wp.array(dtype=wp.vec3i)
-        wall_u: wp.array(dtype=vec)
-        dudt: wp.array(dtype=vec)
-
-    @wp.struct
-    class Operators:
-        """eval_operators' fields f (scalar) and u (vector), and its outputs grad f, div u and lap u."""
-
-        f: wp.array(dtype=dtype)
-        u: wp.array(dtype=vec)
-        grad_f: wp.array(dtype=vec)
-        div_u: wp.array(dtype=dtype)
-        lap_u: wp.array(dtype=vec)
-
-    @wp.struct
-    class NeighbourList:
-        """list_neighbours' radius [length] and outputs: count[p] and the first neighbours.shape[1] of them."""
-
-        radius: dtype
-        count: wp.array(dtype=int)
-        neighbours: wp.array2d(dtype=int)
-
-    return named(Momentum, Operators, NeighbourList)
-
-
-@cache
 def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms()):
     """Build eval_divergence, eval_momentum_rhs, eval_operators and list_neighbours for one configuration.
 
     ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid). Every kernel takes the
-    Lattice, the Particles and one struct of its own (kernels/arguments.py, ``sph_structs``).
+    Lattice, the Particles and one struct of its own (kernels/arguments.py).
     """
     if neighbours not in ("lattice", "hashgrid"):
         raise ValueError(f"neighbours must be 'lattice' or 'hashgrid', got {neighbours!r}")
@@ -137,8 +91,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
     pf = pair_funcs(dim, dtype)
     args = pass_structs(dim, dtype)
     Lattice, Particles, StageWork = args.Lattice, args.Particles, args.StageWork
-    ss = sph_structs(dim, dtype)
-    Momentum, Operators, NeighbourList = ss.Momentum, ss.Operators, ss.NeighbourList
+    Momentum, Operators, NeighbourList = args.Momentum, args.Operators, args.NeighbourList
     vec = lf.vec
     mat = wp.types.matrix((dim, dim), dtype)
     support = dtype(QUARTIC_SUPPORT)

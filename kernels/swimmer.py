@@ -10,10 +10,10 @@ from functools import cache
 
 import warp as wp
 
-from .arguments import named
+from .arguments import StageStep, SwimmerBody, named, pass_structs
 from .integrate import rk_increment_func
 from .neighbours import lattice_funcs
-from .rigid import StageStep, placement_struct, rigid_funcs
+from .rigid import rigid_funcs
 
 
 @cache
@@ -150,25 +150,11 @@ def table_inertia(t: wp.float64, period: wp.float64, samples: int, inertia: wp.a
     return wp.vec2d(val, rate)
 
 
-@wp.struct
-class SwimmerBody:
-    """The swimmer's constants for its body equations: mass, the added mass of the stabilisation and the fluid's
-    mass in the body's volume [mass]; the deformation's period [time], its table's samples and the sampled
-    (I, dI/dt) of the yaw inertia."""
-
-    mass: wp.float64
-    added_mass: wp.float64
-    fluid_mass: wp.float64
-    period: wp.float64
-    samples: int
-    inertia: wp.array(dtype=wp.vec2d)
-
-
 @cache
 def swimmer_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving_frame: bool):
     """One RK stage of the swimmer's body equations (cached per place in the scheme)."""
     rf = rigid_funcs(dim, dtype)
-    StageForces = rf.StageForces
+    StageForces = pass_structs(dim, dtype).StageForces
     rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
@@ -266,7 +252,7 @@ def swimmer_geometry_kernels(dim: int, dtype):
     rf = rigid_funcs(dim, dtype)
     lf = lattice_funcs(dim, dtype)
     vec = rf.vec
-    Placed = placement_struct(dim, dtype)
+    Placed = pass_structs(dim, dtype).Placed
 
     @wp.kernel(module="unique", enable_backward=False)
     def swimmer_place(

@@ -13,7 +13,7 @@ import pytest
 import warp as wp
 from warp_rsph.kernels.arguments import pass_structs
 from warp_rsph.kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from warp_rsph.kernels.sph import sph_kernels, sph_structs
+from warp_rsph.kernels.sph import sph_kernels
 
 from warp_rsph.state import Lattice
 
@@ -79,7 +79,7 @@ def list_neighbours(lat, d, radius, path, device, table_radius=None):
     geometry.n, geometry.h, geometry.box = lat.n, dtype(lat.h), box
     geometry.offsets, geometry.grid, geometry.points = offsets, grid, points
     parts.d = d_arr
-    listing = sph_structs(lat.dim, dtype).NeighbourList()
+    listing = args.NeighbourList()
     listing.radius = dtype(radius)
     listing.count = wp.zeros(lat.count, dtype=int, device=device)
     listing.neighbours = wp.full((lat.count, CAP), -1, dtype=int, device=device)

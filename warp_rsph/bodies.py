@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels, ib_structs
+from .kernels.arguments import pass_structs
+from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
@@ -353,13 +354,13 @@ class ImmersedBodies:
     # --- the launches of the forcing (kernels/ib.py) ---------------------------------------------------------
     def stage_forcing(self, c: float, b_weight: float, dt: float):
         """The forcing's coefficients for a stage: u* = base + c rhs, RK weight b_weight, step dt."""
-        co = ib_structs(self.dim, self.dtype).StageForcing()
+        co = pass_structs(self.dim, self.dtype).StageForcing()
         co.rho0, co.c, co.b_weight, co.dt = self.solver.rho0, self.dtype(c), self.dtype(b_weight), self.dtype(dt)
         return co
 
     def point_args(self):
         """The boundary points' arrays (kernels/ib.py, BoundaryPoints)."""
-        pts = ib_structs(self.dim, self.dtype).BoundaryPoints()
+        pts = pass_structs(self.dim, self.dtype).BoundaryPoints()
         pts.xb, pts.ub, pts.dvb, pts.strength, pts.force_acc = self.xb, self.ub, self.dvb_forcing, self.strength, \
             self.force_acc  # fmt: skip
         if self.motion is not None:
@@ -368,7 +369,7 @@ class ImmersedBodies:
 
     def enclosed_args(self):
         """The bodies as the interior forcing sees them (kernels/ib.py, Enclosed)."""
-        enc = ib_structs(self.dim, self.dtype).Enclosed()
+        enc = pass_structs(self.dim, self.dtype).Enclosed()
         enc.inside, enc.body_u, enc.body_x, enc.interior_force = self.inside, self.body_u, self.center, \
             self.interior_force  # fmt: skip
         if self.motion is not None:
@@ -407,7 +408,7 @@ class ImmersedBodies:
 
     def shape_args(self):
         """The bodies' shapes for the level set (kernels/levelset.py, BodyShapes)."""
-        shapes = self.ls.BodyShapes()
+        shapes = pass_structs(self.dim, self.dtype).BodyShapes()
         shapes.kind, shapes.center, shapes.radius, shapes.axis, shapes.pos, shapes.normal = self.kind, self.center, \
             self.radius, self.axis, self.pos, self.normal  # fmt: skip
         return shapes

@@ -2,6 +2,7 @@
 
 import warp as wp
 
+from .kernels.arguments import pass_structs
 from .kernels.boundaries import open_boundary_kernels
 from .scene import Scene
 
@@ -17,7 +18,7 @@ class OpenBoundaryX:
         self.rows = lat.count // lat.cells[0]
         b = scene.boundaries
         self.kernels = open_boundary_kernels(lat.dim, solver.dtype)
-        inflow = self.inflow = self.kernels.Inflow()
+        inflow = self.inflow = pass_structs(lat.dim, solver.dtype).Inflow()
         inflow.layers, inflow.nx_fluid = self.layers, self.nx_fluid
         inflow.inflow_u, inflow.ramp_time, inflow.perturbation = b.inflow_velocity, b.ramp_time, b.perturbation
         inflow.perturbation_period, inflow.perturbation_until = b.perturbation_period, b.perturbation_until

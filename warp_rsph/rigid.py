@@ -41,18 +41,14 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .kernels.arguments import RigidBodyArrays, Slab, StageStep, pass_structs
 from .kernels.rigid import (
     MOTION_FIXED,
     MOTION_FREE,
     MOTION_PRESCRIBED,
-    RigidBodyArrays,
     RigidState,
-    Slab,
-    StageStep,
     localize_points_kernel,
     place_points_kernel,
-    placement_struct,
-    rigid_funcs,
     rigid_stage_kernel,  # fmt: skip
 )
 from .scene import Body, Scene
@@ -171,7 +167,7 @@ class RigidBodies:
         bodies.motion, bodies.inv_mass, bodies.inv_inertia, bodies.accel = self.motion, self.inv_mass, \
             self.inv_inertia, self.accel  # fmt: skip
         bodies.point_start, bodies.point_end = self.point_start, self.point_end
-        forces = rigid_funcs(self.dim, self.dtype).StageForces()
+        forces = pass_structs(self.dim, self.dtype).StageForces()
         forces.xb, forces.center, forces.stage_acc, forces.stage_sum = self.xb, self.center, self.stage_acc, \
             self.stage_sum  # fmt: skip
         inputs = [step, bodies, forces, self.state, self.base, self.acc]
@@ -265,7 +261,7 @@ class BodyMotion:
 
     def place(self, update_positions: bool) -> None:
         ib, sv, halo = self.ib, self.ib.solver, self.halo
-        out = placement_struct(self.dim, ib.dtype)()
+        out = pass_structs(self.dim, ib.dtype).Placed()
         out.xb, out.center = (ib.xb, ib.center) if halo is None else (self.xb_global, self.center_global)
         out.ub, out.wall_pos, out.body_u, out.body_w = ib.ub, ib.pos, ib.body_u, self.body_w
         sv.launch(self.place_kernel, dim=self.launch_dim,

@@ -22,9 +22,9 @@ from .boundaries import OpenBoundaryX
 from .kernels.arguments import pass_structs
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels, remesh_structs
+from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
-from .kernels.sph import MomentumTerms, sph_kernels, sph_structs
+from .kernels.sph import MomentumTerms, sph_kernels
 from .rigid import fluid_counterweight
 from .scene import Scene, SceneError
 from .state import ParticleState, carried
@@ -202,7 +202,7 @@ class Solver:
 
     def momentum_args(self):
         """What eval_momentum_rhs reads beside the particles (kernels/sph.py, Momentum)."""
-        mom = sph_structs(self.dim, self.dtype).Momentum()
+        mom = pass_structs(self.dim, self.dtype).Momentum()
         mom.div_u, mom.dudt, mom.rho0, mom.c0_sq, mom.mu = self.div_u, self.dudt, self.rho0, self.c0_sq, self.mu
         mom.body_force, mom.sponge, mom.sponge_ramp, mom.clock = self.body_force, self.sponge, self.sponge_ramp, \
             self.clock  # fmt: skip
@@ -255,14 +255,14 @@ class Solver:
 
     def node_args(self):
         """The remeshing's node sums (kernels/remesh.py, NodeSums)."""
-        nodes = remesh_structs(self.dim, self.dtype).NodeSums()
+        nodes = pass_structs(self.dim, self.dtype).NodeSums()
         nodes.drho, nodes.mom, nodes.dvol = self.node_drho, self.node_mom, self.node_dvol
         return nodes
 
     def _filter_mask(self):
         """The filtered finalisation's mask: the level set of the nodes (one step old: particles sit on the nodes
         after remeshing, and bodies move far less than h per step) where the scene spares the bodies."""
-        mask = remesh_structs(self.dim, self.dtype).FilterMask()
+        mask = pass_structs(self.dim, self.dtype).FilterMask()
         mask.phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
         mask.lo, mask.inv_width = self.filter_mask_args
         return mask
@@ -324,7 +324,7 @@ class Solver:
         div_u = wp.zeros(s.count, dtype=self.dtype, device=self.device)
         lap_u = wp.zeros(s.count, dtype=s.vec, device=self.device)
         self.build_neighbours()
-        ops = sph_structs(self.dim, self.dtype).Operators()
+        ops = pass_structs(self.dim, self.dtype).Operators()
         ops.f, ops.u, ops.grad_f, ops.div_u, ops.lap_u = f_arr, u_arr, grad_f, div_u, lap_u
         self.launch(self.sph.eval_operators, dim=s.count, inputs=[self.lattice_args(), self.particle_args(), ops])
         return grad_f.numpy(), div_u.numpy(), lap_u.numpy()

@@ -34,8 +34,8 @@ import math
 import numpy as np
 import warp as wp
 
-from .kernels.rigid import StageStep, placement_struct, rigid_funcs
-from .kernels.swimmer import SwimmerBody, SwimmerState, swimmer_geometry_kernels, swimmer_stage_kernel
+from .kernels.arguments import StageStep, SwimmerBody, pass_structs
+from .kernels.swimmer import SwimmerState, swimmer_geometry_kernels, swimmer_stage_kernel
 from .scene import Scene
 from .swimmer import SwimmerShape, SwimmerTable
 
@@ -98,7 +98,7 @@ class SwimmerMotion:
     # --- per stage ---------------------------------------------------------------------------------------
     def place(self) -> None:
         ib, sv = self.ib, self.ib.solver
-        out = placement_struct(self.dim, self.dtype)()
+        out = pass_structs(self.dim, self.dtype).Placed()
         out.xb, out.ub, out.center, out.body_u, out.mid_x, out.mid_u = ib.xb, ib.ub, ib.center, ib.body_u, \
             self.mid_x, self.mid_u  # fmt: skip
         sv.launch(self.k.place, dim=self.n_all,
@@ -126,7 +126,7 @@ class SwimmerMotion:
         body.mass, body.added_mass, body.fluid_mass, body.period = self.mass, self.added_mass, self.fluid_mass, \
             self.period  # fmt: skip
         body.samples, body.inertia = self.table.samples, self.inertia
-        forces = rigid_funcs(self.dim, self.dtype).StageForces()
+        forces = pass_structs(self.dim, self.dtype).StageForces()
         forces.xb, forces.center, forces.stage_acc, forces.stage_sum = self.ib.xb, self.ib.center, self.stage_acc, \
             self.stage_sum  # fmt: skip
         sv.launch(self.stage_kernels[stage], dim=1,
