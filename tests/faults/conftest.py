@@ -11,7 +11,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from faultlib import cli, run_args, wait_started  # noqa: E402
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def reference(tmp_path_factory) -> Path:
     """The uninterrupted run of SCENE."""
     out = tmp_path_factory.mktemp("faults") / "reference"
