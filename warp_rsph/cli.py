@@ -190,6 +190,9 @@ def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step:
               f"{path}; make room, then continue with warp-rsph run --restart {out}", file=sys.stderr)  # fmt: skip
         return 1
     except BlowUpError as err:  # the simulation holds the last good state: write it as a checkpoint
+        if "outputs" not in locals():  # the starting state fails the guard: nothing is written
+            print(f"warp-rsph: error: {err}", file=sys.stderr)
+            return 3
         err.checkpoint = outputs.finish(sim, checkpoint=err.last_good_step is not None)
         if err.checkpoint is None:
             latest = outputs.checkpoints.latest if outputs.checkpoints is not None else None

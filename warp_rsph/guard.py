@@ -13,7 +13,12 @@ between checks. It fails on
   with U the scene's largest prescribed speed (``Scene.max_speed``), V the volume of all particles and W the work
   of the constant body force so far, the integral of g . P dt over the momentum P seen by the checks (trapezoidal).
   A physical run stays near or below E_ref (viscosity, remeshing and the sponge remove energy; the inflow holds
-  the flow near U); a numerical instability grows through any multiple of it.
+  the flow near U); a numerical instability grows through any multiple of it;
+* exponential growth of max |u| below that bound: by at least ``output.guard_growth`` per step over
+  ``GROWTH_CHECKS`` checks in a row, up to at least half the reference speed U_ref = max(U, sqrt(2 E_ref / (rho0
+  V))). A flow that starts from rest or is switched on grows like a power of time, whose growth per step falls
+  below 1.25 within a few steps; an instability keeps its rate until it overflows. ``Simulation.run`` checks at
+  least ``MIN_CHECKS`` times per run so that a short run has the checks to see it.
 
 After each check that passes the guard copies the arrays a checkpoint holds (``Simulation.carried_arrays``: the
 particle state and the solver's carried arrays) into device buffers: the last good state. On failure it finds where
@@ -21,6 +26,8 @@ particle state and the solver's carried arrays) into device buffers: the last go
 (state, step, time and the diagnostics recorded up to it) and raises :class:`BlowUpError`, which names the step,
 time, quantity and location. ``warp-rsph run`` then writes that state as a checkpoint and exits with status 3.
 """
+
+import math
 
 import numpy as np
 import warp as wp
@@ -36,10 +43,11 @@ class BlowUpError(RuntimeError):
     """
 
     def __init__(self, *, step: int, time: float, quantity: str, detail: str, particle: int, position,
-                 last_good_step: int | None, last_good_time: float | None):  # fmt: skip
+                 last_good_step: int | None, last_good_time: float | None, guard_on: bool = False):  # fmt: skip
         self.step, self.time, self.quantity, self.detail = step, time, quantity, detail
         self.particle, self.position = particle, tuple(float(c) for c in position)
         self.last_good_step, self.last_good_time = last_good_step, last_good_time
+        self.guard_on = guard_on
         self.checkpoint = None
         super().__init__(self._message())
 
@@ -47,6 +55,8 @@ class BlowUpError(RuntimeError):
         pos = ", ".join(f"{c:.6g}" for c in self.position)
         msg = (f"blow-up at step {self.step} (t = {self.time:.6g}): {self.detail}; first in lattice order: particle "
                f"{self.particle} near x = ({pos})")  # fmt: skip
+        if self.last_good_step is None and self.guard_on:
+            return msg + "; the state the run started from already fails the check (no good state to go back to)"
         if self.last_good_step is None:
             return msg + "; no last good state was kept (output.guard_every is off)"
         return msg + f"; last good state: step {self.last_good_step} (t = {self.last_good_time:.6g})"
@@ -131,6 +141,10 @@ def locate_blow_up(sim, last_good: tuple[np.ndarray, np.ndarray] | None = None) 
     return "", p, node[p] + d[p], f"fastest particle |u| = {speed[p]:.4g}"
 
 
+GROWTH_CHECKS = 4  # intervals between checks in a row over which max |u| must grow for the growth check
+MIN_CHECKS = 16  # Simulation.run checks at least this often per run (a short run's guard interval shrinks)
+
+
 class Guard:
     """The blow-up check of one :class:`warp_rsph.Simulation` and its last good state (see the module doc)."""
 
@@ -139,11 +153,14 @@ class Guard:
         o = sim.scene.output
         self.every = o.guard_every
         self.energy_factor = o.guard_energy
+        self.growth_factor = o.guard_growth
+        self._speeds: list[tuple[int, float]] = []  # (step, max |u|) of the checks of this run
         fl = sim.scene.fluid
         part = getattr(sim, "partition", None)  # several ranks: the energies are totals over the whole lattice
         lat = sim.state.lattice if part is None else part.global_lattice
         volume = lat.count * lat.h**lat.dim
         self.flow_energy = 0.5 * fl.density * sim.scene.max_speed**2 * volume  # 1/2 rho0 U^2 V
+        self.flow_mass = fl.density * volume
         g = sim.scene.effects.body_force
         self.body_force = None if g is None else np.asarray(g, dtype=np.float64)
         self.work = None  # work of the body force so far; None until the first check
@@ -204,7 +221,31 @@ class Guard:
                 self._fail("energy", f"runaway energy: kinetic + acoustic {energy:.4g} exceeds output.guard_energy = "
                                      f"{self.energy_factor:g} x the reference {limit / self.energy_factor:.4g} "
                                      f"({where})", p, pos)  # fmt: skip
+        self._check_growth(sim.step_count, tot["max_speed"], energy)
         self._keep()
+
+    def reference_speed(self) -> float:
+        """U_ref = max(U, sqrt(2 E_ref / (rho0 V))): the speed a physical run of this scene reaches."""
+        return max(self.sim.scene.max_speed, math.sqrt(2.0 * self.reference_energy() / self.flow_mass))
+
+    def _check_growth(self, step: int, speed: float, energy: float) -> None:
+        if self.growth_factor is None:
+            return
+        if self._speeds and step <= self._speeds[-1][0]:  # a check again at the same step, or after a restore
+            self._speeds = [s for s in self._speeds if s[0] < step]
+        self._speeds.append((step, float(speed)))
+        window = self._speeds[-(GROWTH_CHECKS + 1):]
+        if len(window) < GROWTH_CHECKS + 1 or not speed >= 0.5 * self.reference_speed():
+            return
+        rates = [(v1 / v0) ** (1.0 / (s1 - s0)) if v0 > 0.0 else 0.0
+                 for (s0, v0), (s1, v1) in zip(window, window[1:], strict=False)]  # fmt: skip
+        if min(rates) >= self.growth_factor:
+            (s0, v0), (s1, v1) = window[0], window[-1]
+            rate = (v1 / v0) ** (1.0 / (s1 - s0))
+            _, p, pos, where = locate_blow_up(self.sim)
+            self._fail("growth", f"exponential growth: max |u| grew x{rate:.3g} per step from step {s0} to {s1} "
+                                 f"({v0:.4g} -> {v1:.4g}; output.guard_growth = {self.growth_factor:g}), below the "
+                                 f"energy bound ({where})", p, pos)  # fmt: skip
 
     def _last_good_motion(self) -> tuple[np.ndarray, np.ndarray] | None:
         """(d, u) of the last good state on the host (a read on failure only), or None before the first check."""
@@ -225,7 +266,8 @@ class Guard:
     def _fail(self, quantity: str, detail: str, particle: int, position) -> None:
         sim = self.sim
         err = BlowUpError(step=sim.step_count, time=sim.time, quantity=quantity, detail=detail, particle=particle,
-                          position=position, last_good_step=self.good_step, last_good_time=self.good_time)  # fmt: skip
+                          position=position, last_good_step=self.good_step, last_good_time=self.good_time,
+                          guard_on=True)  # fmt: skip
         if self.good_step is not None:
             self.restore()
         raise err

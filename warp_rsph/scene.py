@@ -370,7 +370,9 @@ class Output(_Model):
     the newest ``checkpoint_keep`` are kept.
     ``guard_every``: the blow-up guard checks every so many steps, and at every record and output; ``guard_energy``:
     it stops a run whose kinetic + acoustic energy exceeds this factor times max(E(0), 1/2 rho0 U^2 V) plus the work
-    of the body force (None: no energy check). A run that fails a check stops with the last good state.
+    of the body force (None: no energy check); ``guard_growth``: it stops a run whose max |u| grows exponentially,
+    by at least this factor per step over four checks in a row (None: no growth check). A run that fails a check
+    stops with the last good state.
     """
 
     diagnostics_every: int = Field(10, ge=1, description="Steps between diagnostics records (diagnostics.h5; also "
@@ -397,6 +399,10 @@ class Output(_Model):
     guard_energy: float | None = Field(10.0, gt=1.0, allow_inf_nan=False, description="The guard stops a run whose "
                                        "kinetic + acoustic energy exceeds this factor times max(E(0), "
                                        "rho0 U^2 V / 2) plus the work of the body force. None: no energy check.")
+    guard_growth: float | None = Field(1.25, gt=1.0, allow_inf_nan=False, description="The guard stops a run whose "
+                                       "max |u| grows by at least this factor per step over four checks in a row "
+                                       "once it is above half the reference speed (an instability below the energy "
+                                       "bound; a run has at least 16 checks). None: no growth check.")
 
     @field_validator("usd_region")
     @classmethod

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import warp as wp
 
+from .guard import BlowUpError
 from .scene import SceneError
 
 NO_CUDA_DRIVER = "Could not find or load the NVIDIA CUDA driver"
@@ -56,10 +57,14 @@ def example_device(name: str | None) -> wp.Device:
 
 def run_example(main: Callable[[], object], script: str | None = None) -> None:
     """Run an example's ``main``; bad input (a SceneError: a scene name, an override, a device) ends it with one line
-    ``<script>: error: ...`` on stderr and exit status 2, as ``warp-rsph`` does."""
+    ``<script>: error: ...`` on stderr and exit status 2, a blow-up (the guard's BlowUpError) with one line and exit
+    status 3 instead of a result, as ``warp-rsph`` does."""
     script = script or Path(sys.argv[0]).name
     try:
         main()
     except SceneError as err:
         print(f"{script}: error: {err}", file=sys.stderr)
         sys.exit(2)
+    except BlowUpError as err:
+        print(f"{script}: error: {err}", file=sys.stderr)
+        sys.exit(3)

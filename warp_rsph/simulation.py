@@ -17,7 +17,7 @@ import warp as wp
 
 from .bodies import reference_area
 from .distributed import Partition
-from .guard import BlowUpError, Guard, locate_blow_up
+from .guard import MIN_CHECKS, BlowUpError, Guard, locate_blow_up
 from .kernels.arguments import pass_structs
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
 from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
@@ -228,7 +228,8 @@ class Simulation:
         one of ``outputs.cadences``, and at the end (``final`` True); if it returns True the run stops there.
 
         The blow-up guard (:mod:`warp_rsph.guard`, ``output.guard_every``) checks the state at the start, at every
-        multiple of ``guard_every`` and before each record and output. A failed check raises
+        multiple of ``guard_every`` (of a smaller interval in a run of fewer than 16 x ``guard_every`` steps: at
+        least ``guard.MIN_CHECKS`` checks per run) and before each record and output. A failed check raises
         :class:`warp_rsph.guard.BlowUpError` (a RuntimeError) with the simulation put back to the last good state;
         with the guard off, a non-finite value in a diagnostics record raises it with the failed state left in place.
         """
@@ -238,7 +239,9 @@ class Simulation:
         total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
         every = self.scene.output.diagnostics_every
         guard = self.guard
-        cadences = (every, *((guard.every,) if guard is not None else ()),
+        # a short run checks at least MIN_CHECKS times, so that the growth check sees an instability
+        guard_every = None if guard is None else min(guard.every, max(1, math.ceil(total / MIN_CHECKS)))
+        cadences = (every, *((guard_every,) if guard is not None else ()),
                     *(outputs.cadences if outputs is not None else ()))  # fmt: skip
         bar = None
         if progress:
