@@ -250,6 +250,8 @@ class Outputs:
             raise
 
     def _open(self, sim, restart_step, progress, interrupt) -> None:
+        if sim.guard is not None:  # no file of a state that fails the guard (a checkpoint of a blown-up run)
+            sim.guard.check()
         o = sim.scene.output
         self.cfg = o
         self.cadences = tuple(c for c in (o.fields_every, o.usd_every, o.checkpoint_every) if c)
@@ -280,8 +282,6 @@ class Outputs:
         if progress:
             total = max(0, int(math.ceil(sim.scene.time.t_end / sim.dt - 1e-9)) - sim.step_count)
             self.progress = Progress(sim, total)
-        if sim.guard is not None:  # no frame of a state that fails the guard (a checkpoint of a blown-up run)
-            sim.guard.check()
         if restart_step is None:  # the initial frames
             self._write(sim, step0=True)
         else:  # frames due at the restart step that the interrupted run did not write (a full disk stopped it)

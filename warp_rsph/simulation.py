@@ -240,7 +240,7 @@ class Simulation:
         every = self.scene.output.diagnostics_every
         guard = self.guard
         # a short run checks at least MIN_CHECKS times, so that the growth check sees an instability
-        guard_every = None if guard is None else min(guard.every, max(1, math.ceil(total / MIN_CHECKS)))
+        guard_every = None if guard is None else min(guard.every, max(1, total // MIN_CHECKS))
         cadences = (every, *((guard_every,) if guard is not None else ()),
                     *(outputs.cadences if outputs is not None else ()))  # fmt: skip
         bar = None

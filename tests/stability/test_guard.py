@@ -105,15 +105,15 @@ def test_runaway_energy_stops_before_any_nan():
 
 
 def test_checks_at_their_cadence_only():
-    """One totals reduction at the start and one per check (every guard_every steps), shared with the records:
-    no host synchronisation in between."""
-    sim = wr.Simulation(tg16(**{"output.guard_every": 25, "output.diagnostics_every": 50}), device="cpu")
+    """One totals reduction at the start and one per check (every guard_every steps in a run of 16 x guard_every
+    steps), shared with the records: no host synchronisation in between."""
+    sim = wr.Simulation(tg16(**{"output.guard_every": 25, "output.diagnostics_every": 100}), device="cpu")
     calls = []
     real = sim.totals
     sim.totals = lambda: calls.append(sim.step_count) or real()
-    sim.run(200 * sim.dt)
-    assert calls == [0, 25, 50, 75, 100, 125, 150, 175, 200]
-    assert sim.history["step"] == [0, 50, 100, 150, 200]
+    sim.run(400 * sim.dt)
+    assert calls == list(range(0, 401, 25))
+    assert sim.history["step"] == [0, 100, 200, 300, 400]
 
 
 def test_guard_off_keeps_no_copy_and_still_stops_on_nan():
@@ -158,7 +158,8 @@ T_END = str(60 * 0.2 / 269)  # 60 steps of the 16^2 time step
 
 
 def test_cli_blow_up_exits_3_with_one_line_and_the_last_good_checkpoint(tmp_path):
-    """NaN injected at step 20 (after its check and record): the run stops at the check of step 30 with exit status
+    """NaN injected at step 20 (after its check and record): the run stops at the next check, step 21 (a 60-step run
+    checks every 3 steps: at least 16 times), with exit status
     3 and one line naming step, time, quantity, particle and the checkpoint; the checkpoint is the state of step 20
     (finite, bit for bit the state before the injection), and --restart from it finishes the run exactly as a run
     without the injection."""
@@ -183,7 +184,7 @@ def test_cli_blow_up_exits_3_with_one_line_and_the_last_good_checkpoint(tmp_path
     lines = [ln for ln in res.stderr.splitlines() if ln.startswith("warp-rsph: error")]
     assert len(lines) == 1, res.stderr
     line = lines[0]
-    for words in ("blow-up at step 30", "non-finite velocity", "first in lattice order: particle", "near x = (",
+    for words in ("blow-up at step 21", "non-finite velocity", "first in lattice order: particle", "near x = (",
                   "last good state: step 20", "checkpoint", "step_00000020.h5"):  # fmt: skip
         assert words in line, line
     ck = load_checkpoint(out)
@@ -248,3 +249,68 @@ def test_a_field_non_finite_everywhere_says_the_location_is_lost_and_names_the_b
     st[field][0] = np.nan
     rigid.assign(st)
     assert "non-finite body state: state" in locate_blow_up(sim)[3]
+
+
+def speeds_check(sim, speeds):
+    """Feed the guard checks at steps 0, 2, 4, ... with the given max |u| (the state itself is the healthy one)."""
+    base = sim.totals()
+    for k, v in enumerate(speeds):
+        sim.step_count, sim.time = 2 * k, 2 * k * sim.dt
+        sim.guard.check({**base, "max_speed": float(v)})
+
+
+@pytest.mark.parametrize("start", ["linear", "quadratic", "jump"])
+def test_growth_check_lets_a_flow_starting_from_rest_through(start):
+    """A flow that starts from rest grows like a power of time (or jumps to its speed): no blow-up, up to and past
+    the reference speed."""
+    sim = wr.Simulation(tg16(), device="cpu")
+    u_ref = sim.guard.reference_speed()
+    k = np.arange(1, 40)
+    speeds = {"linear": 0.05 * k, "quadratic": 0.004 * k**2, "jump": np.full(len(k), 1.2)}[start] * u_ref
+    speeds_check(sim, np.r_[0.0, speeds])
+
+
+def test_growth_check_stops_an_exponential_growth_below_the_energy_bound():
+    """max |u| growing x1.5 per step from far below the reference speed: stopped at the first check where it is above
+    half of it with four checks of growth behind it, with the last good state kept; off with guard_growth = None."""
+    sim = wr.Simulation(tg16(), device="cpu")
+    u_ref = sim.guard.reference_speed()
+    speeds = 1e-3 * u_ref * 1.5 ** (2 * np.arange(12))
+    with pytest.raises(BlowUpError, match=r"exponential growth: max \|u\| grew x1\.5 per step") as info:
+        speeds_check(sim, speeds)
+    first = int(np.argmax(speeds >= 0.5 * u_ref))
+    assert info.value.quantity == "growth" and info.value.step == 2 * first
+    assert info.value.last_good_step == 2 * (first - 1)
+    off = wr.Simulation(tg16(**{"output.guard_growth": None}), device="cpu")
+    speeds_check(off, speeds)
+
+
+def test_short_run_checks_at_least_16_times(monkeypatch):
+    """A run of 20 steps with guard_every = 100 still checks at 16 or more distinct steps."""
+    sim = wr.Simulation(tg16(), device="cpu")
+    seen = []
+    real = sim.guard.check
+    monkeypatch.setattr(sim.guard, "check", lambda tot=None: (seen.append(sim.step_count), real(tot))[1])
+    sim.run(20 * sim.dt)
+    assert sim.step_count == 20 and len(set(seen) - {0}) >= 16
+
+
+def test_restart_from_a_blown_up_checkpoint_writes_nothing(tmp_path):
+    """A checkpoint holding a NaN, continued into a new folder: exit 3, one line saying the starting state fails (the
+    guard is on), and no field frame of it."""
+    from warp_rsph.io.checkpoint import save_checkpoint
+
+    sim = wr.Simulation(tg16(), device="cpu")
+    sim.step(3)
+    u = sim.state.u.numpy()
+    u[5, 1] = np.nan
+    sim.state.u.assign(u)
+    save_checkpoint(tmp_path / "nan.h5", sim)
+    res = subprocess.run([sys.executable, "-m", "warp_rsph.cli", "run", "--restart", str(tmp_path / "nan.h5"),
+                          "--out", str(tmp_path / "o"), "--device", "cpu", "--quiet"], capture_output=True, text=True,
+                         timeout=300)  # fmt: skip
+    assert res.returncode == 3, res.stderr
+    lines = [ln for ln in res.stderr.splitlines() if ln.startswith("warp-rsph: error")]
+    assert len(lines) == 1 and "the state the run started from already fails the check" in lines[0], res.stderr
+    assert "guard_every is off" not in res.stderr
+    assert not (tmp_path / "o" / "fields.h5").exists()
