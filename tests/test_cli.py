@@ -42,7 +42,7 @@ def test_run_writes_diagnostics(tmp_path):
         (["run", "--set", "fluid.colour=1"], "unknown scene key 'fluid.colour'"),
         (["run", "--set", "time.dt=1.0"], "time.dt"),
         (["run", "missing.toml"], "neither a file nor a built-in scene"),
-        (["run", "--set", "time.t_end=soon"], "time.t_end: Input should be a valid number"),
+        (["run", "--set", "time.t_end=soon"], "time.t_end: Value error, must be a number, got 'soon'"),
         (["run", "--set", "output.usd_stride=[2]"], "output.usd_stride"),
         (["run", "--set", "domain.cells=[-16,16]"], "every entry must be >= 4"),
         (["run", "--restart", "nowhere/step_00000010.h5"], "restart file nowhere/step_00000010.h5 does not exist"),

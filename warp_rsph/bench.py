@@ -14,6 +14,7 @@ import time
 import warp as wp
 
 from .scene import load_scene
+from .scripts import example_device
 from .simulation import Simulation
 
 
@@ -176,8 +177,7 @@ def format_kernel_table(rows: list, *, device, bandwidth: float) -> str:
 
 
 def main(args: argparse.Namespace) -> list[dict]:
-    wp.init()
-    device = wp.get_device(args.device)
+    device = example_device(args.device)  # a device this machine lacks: a SceneError naming the ones it has
     rows = []
     if getattr(args, "kernels", False):
         bw = copy_bandwidth(device, nbytes=(1 << 28) if device.is_cuda else (1 << 26))

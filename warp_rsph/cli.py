@@ -152,6 +152,28 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
             lock.release()
 
 
+def announce_compilation(say) -> None:
+    """Say once, before Warp compiles the first kernel that is not in its cache, that the first run compiles (a minute
+    or more on the CPU) and later ones load the kernels from the cache; nothing when every kernel is cached."""
+    import os
+
+    from warp._src import context  # Warp's module loader
+
+    module = getattr(context, "Module", None)
+    real = getattr(module, "_compile", None)
+    if real is None or getattr(real, "announces", False):
+        return
+
+    def compile_announced(self, device, module_dir, output_name, *rest, **kwargs):
+        if not os.path.exists(os.path.join(module_dir, output_name)):
+            module._compile = real
+            say("warp-rsph: compiling kernels (first run only: Warp caches them, later runs start in seconds)")
+        return real(self, device, module_dir, output_name, *rest, **kwargs)
+
+    compile_announced.announces = True
+    module._compile = compile_announced
+
+
 def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step: int | None, lock) -> int:
     """The run itself, in its prepared and locked folder ``out``; returns the exit status."""
     from .guard import BlowUpError
@@ -169,6 +191,8 @@ def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step:
         f"{start}{steps} steps to t = {t_end:g} on {where} "
         f"({sim.precision}, {scene.time.integrator})")  # fmt: skip
     show_bar = not args.quiet and sys.stderr.isatty() and root
+    if not args.quiet and root:
+        announce_compilation(lambda msg: print(msg, file=sys.stderr, flush=True))
     try:
         with StopOnInterrupt(lambda msg: print(msg, file=sys.stderr)) as interrupt:
             # a fresh folder (also for a restart elsewhere) starts its files with a frame of the current state
@@ -350,9 +374,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         args.argv = list(sys.argv[1:] if argv is None else argv)  # for --ranks, which re-launches the command
-        import warp as wp
+        from .scripts import init_warp
 
-        wp.config.log_level = wp.LOG_WARNING  # no per-module compile lines on the terminal
+        init_warp()  # no banner, per-module compile lines or notice of a missing CUDA driver on the terminal
         from .io.checkpoint import CheckpointError
         from .io.files import OutputError, OutputInUse
 

@@ -23,11 +23,13 @@ Example (the built-in ``taylor-green`` scene)::
 
 import math
 import tomllib
+import types
+import typing
 from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .kernels.integrate import INTEGRATORS
 
@@ -50,8 +52,105 @@ class StabilityWarning(UserWarning):
     """A scene that runs but is known to become unstable in long runs (``Scene.stability_warnings``)."""
 
 
+_KIND_NAMES = {"bool": "true or false", "int": "an integer", "float": "a number", "str": "a string", "none": "none",
+               "seq": "a list", "dict": "a table"}
+
+
+def _kinds(annotation) -> set:
+    """The kinds of TOML value a field's annotation admits ('any' when it is not one this check knows)."""
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _kinds(typing.get_args(annotation)[0])
+    if origin is Literal:
+        return {"bool" if isinstance(a, bool) else "int" if isinstance(a, int) else
+                "float" if isinstance(a, float) else "str" if isinstance(a, str) else "any"
+                for a in typing.get_args(annotation)}
+    if origin in (Union, types.UnionType):
+        return set().union(*(_kinds(a) for a in typing.get_args(annotation)))
+    if origin in (tuple, list) or annotation in (tuple, list):
+        return {"seq"}
+    if annotation is type(None):
+        return {"none"}
+    if annotation is bool:
+        return {"bool"}
+    if annotation is int:
+        return {"int"}
+    if annotation is float:
+        return {"float", "int"}
+    if annotation is str:
+        return {"str"}
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return {"dict"}
+    return {"any"}
+
+
+def _kind(value) -> str:
+    if isinstance(value, bool):
+        return "bool"
+    if isinstance(value, int):
+        return "int"
+    if isinstance(value, float):
+        return "float"
+    if isinstance(value, str):
+        return "str"
+    if value is None:
+        return "none"
+    if isinstance(value, (list, tuple)):
+        return "seq"
+    if isinstance(value, dict):
+        return "dict"
+    return "any"
+
+
+def _items(annotation, n: int) -> list:
+    """The annotations of the items of a sequence of length n that ``annotation`` (a tuple or list type) admits."""
+    origin = typing.get_origin(annotation)
+    if origin in (Union, types.UnionType):
+        for a in typing.get_args(annotation):
+            if typing.get_origin(a) in (tuple, list):
+                return _items(a, n)
+        return [Any] * n
+    args = typing.get_args(annotation)
+    if origin is list:
+        return [args[0] if args else Any] * n
+    if origin is tuple:
+        if len(args) == 2 and args[1] is Ellipsis:
+            return [args[0]] * n
+        return list(args) + [Any] * max(0, n - len(args)) if args else [Any] * n
+    return [Any] * n
+
+
+def strict_problem(value, annotation) -> str | None:
+    """What is wrong with the type of ``value`` for ``annotation`` (pydantic's lax mode would turn true into 1.0,
+    "100" into 100.0, "yes" into True, 2.0 into 2), or None."""
+    kinds = _kinds(annotation)
+    kind = _kind(value)
+    if "any" in kinds or kind == "any":
+        return None
+    if kind not in kinds:
+        want = " or ".join(_KIND_NAMES[k] for k in sorted(kinds - ({"int"} if "float" in kinds else set())))
+        return f"must be {want}, got {value!r}"[:200]
+    if kind == "seq":
+        for i, (item, ann) in enumerate(zip(value, _items(annotation, len(value)), strict=False)):
+            problem = strict_problem(item, ann)
+            if problem:
+                return f"entry {i}: {problem}"
+    return None
+
+
 class _Model(BaseModel):
+    """Every scene section: no unknown key, and each value of its key's type (:func:`strict_problem`: pydantic's lax
+    mode alone would read true as 1.0, "100" as 100.0, "yes" as True and 2.0 as 2)."""
+
     model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+    @field_validator("*", mode="before")
+    @classmethod
+    def _strict_types(cls, value, info: ValidationInfo):
+        problem = strict_problem(value, cls.model_fields[info.field_name].annotation)
+        if problem:
+            raise ValueError(problem)
+        return value
 
 
 class Domain(_Model):
@@ -194,8 +293,9 @@ class Body(_Model):
         description="'cylinder' (2D) or 'sphere' (3D): center and diameter; 'wall': the plane x[axis] = position, "
         "fluid on both sides; 'slab' (2D): a solid layer (center, thickness, periods); 'swimmer': the anguilliform "
         "swimmer (center, length, period; the scene's only body, motion = 'free').")
-    name: str | None = Field(None, description="Name of the body in the outputs (USD prim /World/Bodies/<name>). "
-                             "None: kind and index, e.g. cylinder0.")
+    name: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", description="Name of the body "
+                             "in the outputs (USD prim /World/Bodies/<name>: letters, digits and _, not starting with "
+                             "a digit). None: kind and index, e.g. cylinder0.")
     center: tuple[float, ...] | None = Field(None, description="Centre of a cylinder or sphere; a swimmer's centre of "
                                              "mass. [length]")
     diameter: float | None = Field(None, gt=0.0, allow_inf_nan=False, description="Diameter of a cylinder or "
@@ -415,7 +515,8 @@ class Output(_Model):
 class Scene(_Model):
     """What to simulate: every section is optional, with the defaults of the tables in docs/user-guide.md."""
 
-    name: str = Field("scene", description="Name of the scene (in the outputs' attributes and the run's report).")
+    name: str = Field("scene", max_length=200, description="Name of the scene (in the outputs' attributes and the "
+                      "run's report).")
     domain: Domain = Domain()
     fluid: Fluid = Fluid()
     initial: Initial = Initial()
@@ -463,6 +564,26 @@ class Scene(_Model):
             raise ValueError("effects.moving_frame needs a free swimmer (the domain follows it along x)")
         if self.effects.moving_frame and self.boundaries.x != "periodic":
             raise ValueError("effects.moving_frame needs boundaries.x = 'periodic'")
+        return self
+
+    @model_validator(mode="after")
+    def _bodies_apart(self):
+        """Two cylinders or spheres may not overlap (nearest periodic image), unless one holds the fluid inside it
+        (``inside``: the other body sits in its fluid); body names are unique (one USD prim each)."""
+        names = [b.name or f"{b.kind}{i}" for i, b in enumerate(self.bodies)]
+        for i, name in enumerate(names):
+            if name in names[:i]:
+                raise ValueError(f"bodies.{i}: name '{name}' is also the name of bodies.{names.index(name)}")
+        round_ = [(i, b) for i, b in enumerate(self.bodies) if b.kind in ("cylinder", "sphere") and not b.inside]
+        lengths = self.domain.lengths
+        for n, (i, a) in enumerate(round_):
+            for j, b in round_[:n]:
+                d = [abs(x - y) for x, y in zip(a.center, b.center, strict=False)]
+                d = [min(x, length - x) if ax > 0 or self.boundaries.x == "periodic" else x
+                     for ax, (x, length) in enumerate(zip(d, lengths, strict=False))]  # fmt: skip
+                if math.hypot(*d) < 0.5 * (a.diameter + b.diameter):
+                    raise ValueError(f"bodies.{i} ({a.kind}) overlaps bodies.{j} ({b.kind}): centres "
+                                     f"{math.hypot(*d):.4g} apart, radii {0.5 * a.diameter:g} + {0.5 * b.diameter:g}")
         return self
 
     @model_validator(mode="after")
@@ -732,6 +853,8 @@ class Scene(_Model):
         """A copy with dotted-key overrides, e.g. ``scene.replace(**{"domain.cells": [32, 32]})``."""
         data = self.model_dump()
         for key, value in overrides.items():
+            if len(key) > 200:
+                raise SceneError(f"unknown scene key '{key[:40]}...' ({len(key):,} characters)")
             _set_dotted(data, key, value)
         return scene_from_dict(data)
 
@@ -797,8 +920,14 @@ def load_scene(source: str | Path) -> Scene:
         raise SceneError(f"scene '{source}' is neither a file nor a built-in scene ({', '.join(builtin_scenes())})")
     if path.is_dir():
         raise SceneError(f"{path} is a folder, not a scene TOML file")
+    if not path.is_file():
+        raise SceneError(f"{path} is not a regular file (a pipe or device), not a scene TOML file")
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        with open(path, "rb") as fh:
+            raw = fh.read(MAX_SCENE_BYTES + 1)
+        if len(raw) > MAX_SCENE_BYTES:
+            raise SceneError(f"{path}: more than {MAX_SCENE_BYTES:,} bytes, too large for a scene TOML file")
+        data = tomllib.loads(raw.decode("utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise SceneError(f"{path}: not valid TOML: {err}") from None
     except UnicodeDecodeError as err:
@@ -810,11 +939,19 @@ def load_scene(source: str | Path) -> Scene:
     return scene_from_dict(data)
 
 
+MAX_SCENE_BYTES = 1 << 20  # a scene file is a few hundred bytes; anything near this is not one
+MAX_OVERRIDE = 10_000  # characters of one --set key=value
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """Parse ``key=value`` with a TOML value (``domain.cells=[32,32]``, ``time.integrator=rk4``);
     ``none`` clears an optional field (``time.dt=none``)."""
     if "=" not in text:
-        raise SceneError(f"override '{text}' is not of the form key=value")
+        raise SceneError(f"override '{text[:80]}' is not of the form key=value")
+    if "\n" in text or "\r" in text:
+        raise SceneError(f"override '{text[:80]!r}' holds a line break: give one key=value per --set")
+    if len(text) > MAX_OVERRIDE:
+        raise SceneError(f"override '{text[:40]}...' is {len(text):,} characters long (at most {MAX_OVERRIDE:,})")
     key, raw = text.split("=", 1)
     key = key.strip()
     if raw.strip().lower() in ("none", "null"):

@@ -21,6 +21,7 @@ from .guard import MIN_CHECKS, BlowUpError, Guard, locate_blow_up
 from .kernels.arguments import pass_structs
 from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
 from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
+from .scripts import init_warp
 from .solver import Solver
 from .state import Lattice, ParticleState
 
@@ -101,7 +102,10 @@ class Simulation:
                  graph: bool | None = None, unsafe: bool = False, comm=None):  # fmt: skip
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation needs a Scene (warp_rsph.load_scene(name)), got {type(scene).__name__}")
-        wp.init()
+        if wp.config.log_level == wp.LOG_INFO:  # Warp's default: its banner, CUDA notice and module loads stay quiet
+            init_warp()
+        else:
+            wp.init()
         reasons = scene.unsafe_reasons()
         if reasons and not unsafe:
             raise SceneError(f"{reasons[0]}; pass --unsafe (Simulation(unsafe=True)) to run anyway")
@@ -127,8 +131,11 @@ class Simulation:
         self.precision = precision
         self.dtype = _DTYPES[precision]
         self.dt = scene.time_step(unsafe=unsafe)
+        _check_steps(scene.time.t_end, self.dt, "time.t_end / time.dt")
         if scene.time.dt is None:  # land on t_end exactly
             self.dt = scene.time.t_end / math.ceil(scene.time.t_end / self.dt * (1.0 - 1e-12))
+        local_count = scene.domain.particle_count if comm is None else scene.domain.particle_count // comm.Get_size()
+        _check_memory(local_count, self.dtype, self.device)
         self.partition = None
         if comm is not None:
             self.partition = Partition(scene, scene_lattice(scene), comm)
@@ -170,7 +177,9 @@ class Simulation:
         return every is not None and (self.step_count + 1) % every == 0
 
     def step(self, count: int = 1) -> None:
-        """Advance by ``count`` steps of ``self.dt``."""
+        """Advance by ``count`` steps of ``self.dt`` (a whole number >= 0)."""
+        if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 0:
+            raise ValueError(f"step: count must be a whole number of steps >= 0, got {count!r}")
         t0 = _time.perf_counter()
         with wp.ScopedDevice(self.device):
             for _ in range(count):
@@ -236,6 +245,7 @@ class Simulation:
         t_end = self.scene.time.t_end if t_end is None else float(t_end)
         if not math.isfinite(t_end):
             raise ValueError(f"t_end must be a finite time, got {t_end}")
+        _check_steps(t_end, self.dt, "t_end / dt")
         total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
         every = self.scene.output.diagnostics_every
         guard = self.guard
@@ -352,6 +362,44 @@ class Simulation:
 
     def densities(self) -> np.ndarray:
         return self.state.densities(self.scene.fluid.density)
+
+
+MAX_STEPS = 10**9  # steps of one run: far beyond any run's, short of a dt or t_end typed wrong by powers of ten
+# memory per particle: about 16 numbers of the run's precision and 32 bytes more (a lower bound: the resident memory
+# of a CPU process grew by 146 bytes per particle for Taylor-Green at 512^2 and 186 at 64^3, float64, after one step)
+BYTES_PER_PARTICLE = (16, 32)
+
+
+def _check_steps(t_end: float, dt: float, what: str) -> None:
+    steps = t_end / dt if dt > 0.0 else math.inf
+    if not steps <= MAX_STEPS:
+        raise SceneError(f"{what} = {steps:.3g} steps, more than {MAX_STEPS:.0e}: check time.dt and time.t_end")
+
+
+def free_memory(device) -> int | None:
+    """Bytes the device can still allocate (the CPU: MemAvailable of /proc/meminfo), or None where unknown."""
+    if device.is_cuda:
+        free = getattr(device, "free_memory", None)
+        return int(free) if free else None
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+def _check_memory(count: int, dtype, device) -> None:
+    """A SceneError naming domain.cells when the particles cannot fit the device's free memory (before anything is
+    allocated, instead of a failed allocation midway)."""
+    words, extra = BYTES_PER_PARTICLE
+    need = count * (words * wp.types.type_size_in_bytes(dtype) + extra)
+    free = free_memory(device)
+    if free is not None and need > free:
+        raise SceneError(f"domain.cells: {count:,} particles need about {need / 1e9:.3g} GB on {device.alias}, more "
+                         f"than the {free / 1e9:.3g} GB free there; use a coarser lattice")  # fmt: skip
 
 
 _SWIMMER_KEYS_SHORT = ("position", "velocity", "yaw", "yaw_rate", "force", "torque", "tail_tip", "frame_x", "frame_u")

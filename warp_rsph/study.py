@@ -42,6 +42,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .scene import DEFAULT_CFL_ACOUSTIC, SceneError, load_scene
+from .scripts import example_device
 from .simulation import Simulation, taylor_green_error
 
 CASES = ("taylor-green", "cylinder")
@@ -214,10 +215,11 @@ def run_taylor_green(cfg: Config, device: str | None) -> dict:
 
 
 def _flow_past_body():
-    """``examples/flow_past_body.py`` (its ``summarise``), from the working folder or the source checkout."""
+    """``examples/flow_past_body.py`` (its ``summarise``) of the source checkout this package runs from (never a file
+    of the working folder: the package executes no code it did not ship with)."""
     import importlib.util
 
-    for root in (Path.cwd(), Path(__file__).resolve().parents[1]):
+    for root in (Path(__file__).resolve().parents[1],):
         path = root / "examples" / "flow_past_body.py"
         if path.is_file():
             spec = importlib.util.spec_from_file_location("flow_past_body", path)
@@ -260,10 +262,7 @@ def _same(r: dict, case: str, device: str, precision: str) -> bool:
 
 def _device_of(device: str | None) -> tuple[str, str]:
     """The device as results name it, and the precision a run gets there."""
-    import warp as wp
-
-    wp.init()
-    d = wp.get_device(device)
+    d = example_device(device)  # a device this machine lacks: a SceneError naming the ones it has
     return f"{d.alias} ({d.name})", "float64" if d.is_cpu else "float32"
 
 
@@ -310,6 +309,9 @@ def _study(case: str, configs: list[Config], runner, *, device, out, mode: str, 
         row = {**row, "sweeps": list(cfg.sweeps), "values": dict(cfg.values), "clock": clock}
         row["cost_s"] = row["wall_s"] if clock == "wall" else row["cpu_s"]
         rows.append(row)
+    if not rows:  # --report of a folder whose runs are other configurations (a --quick sweep, say)
+        raise SceneError(f"{results_path} holds none of these {len(configs)} {case} configurations; report the same "
+                         f"sweep that was run (with --quick if it was quick)")  # fmt: skip
     mark_pareto(rows)
     table = format_table(case, rows)
     (out / "accuracy-cost.md").write_text(_header(case, rows) + table + "\n")
