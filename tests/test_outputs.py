@@ -104,7 +104,9 @@ def test_xdmf_points_at_every_frame(fields_run):
             assert float(grid.find("Time").get("Value")) == g.attrs["time"]
             assert grid.find("Topology").get("NumberOfElements") == "256"
             items = grid.findall(".//DataItem")
-            assert {it.text.split(":")[1].rsplit("/", 1)[1] for it in items} == set(g)
+            paths = {it.text.split(":")[1] for it in items}  # the frame's fields, its lattice nodes, the topology
+            assert paths == {f"{g.name}/{k}" for k in g if k != "position"} | {"/lattice/position",
+                                                                                 "/lattice/connectivity"}
             for it in items:
                 file, path = it.text.split(":")
                 assert file == "fields.h5"

@@ -127,7 +127,8 @@ def test_colormap_ends():
 
 
 def test_run_writes_body_prims(tmp_path):
-    """A scene with a body writes it at /World/Bodies/<name> as a mesh with a transform per USD frame."""
+    """A scene with a fixed body writes it at /World/Bodies/<name> as a mesh once: no transform, no time samples,
+    beside the particles' frames; the stage passes the USD validators (defaultPrim, metersPerUnit, ...)."""
     from pxr import Usd, UsdGeom
 
     import warp_rsph as wr
@@ -147,11 +148,44 @@ def test_run_writes_body_prims(tmp_path):
     assert prim and prim.IsA(UsdGeom.Mesh)
     pts = np.asarray(UsdGeom.Mesh(prim).GetPointsAttr().Get())
     np.testing.assert_allclose(np.linalg.norm(pts[:, :2] - 0.5, axis=1), 0.15, atol=1e-6)
-    times = prim.GetAttribute("xformOp:transform").GetTimeSamples()
+    assert not prim.GetAttribute("xformOp:transform") and not UsdGeom.Mesh(prim).GetPointsAttr().GetTimeSamples()
+    assert not (tmp_path / "stage_clips" / "Bodies_cyl.000000.usdc").exists()
     particles = [p for p in stage.Traverse() if p.IsA(UsdGeom.Points)]
-    assert len(particles) == 1
-    assert times == particles[0].GetAttribute("points").GetTimeSamples()  # one body pose per particle frame
-    assert len(times) >= 3
+    assert len(particles) == 1 and len(particles[0].GetAttribute("points").GetTimeSamples()) >= 3
+    assert usd_validation_errors(tmp_path / "stage.usda") == []
+
+
+def usd_validation_errors(path) -> list[str]:
+    """The errors of every validator usd-core registers (UsdValidation), on the stage at ``path``."""
+    from pxr import Usd, UsdValidation
+
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    errors = UsdValidation.ValidationContext(validators).Validate(Usd.Stage.Open(str(path)))
+    return [f"{e.GetName()}: {e.GetMessage()}" for e in errors]
+
+
+@pytest.mark.parametrize("name", ["taylor-green", "cylinder", "swimmer-2d", "falling-sphere"])
+def test_builtin_scenes_write_stages_the_validators_pass(tmp_path, name):
+    """The built-in scenes write a USD stage by default (about 50 frames over the scene's run); a few steps of each,
+    on a small lattice, pass every USD validator."""
+    from warp_rsph.cli import main
+
+    small = {"taylor-green": [], "cylinder": ["--set", "domain.cells=[96,48]", "--set", "domain.length=[7.5,3.75]",
+             "--set", "bodies.0.center=[2.0,1.875]", "--set", "bodies.0.diameter=0.5"],
+             "swimmer-2d": ["--set", "domain.cells=[64,32]"],
+             "falling-sphere": ["--set", "domain.cells=[24,80,24]"]}[name]  # fmt: skip
+    import warp_rsph as wr
+
+    scene = wr.load_scene(name)
+    steps = math.ceil(scene.time.t_end / scene.time_step(unsafe=True) - 1e-9)
+    assert 40 <= steps / scene.output.usd_every <= 60
+    out = tmp_path / "run"
+    dt = scene.replace(**dict(wr.parse_override(s) for s in small[1::2])).time_step(unsafe=True)
+    every = scene.output.usd_every
+    t_end = str(2 * every * dt if name == "taylor-green" else 3 * dt)
+    assert main(["run", name, *small, "--set", "output.usd_every=1" if name != "taylor-green" else "name=tg",
+                 "--device", "cpu", "--out", str(out), "--t-end", t_end, "--quiet"]) == 0  # fmt: skip
+    assert usd_validation_errors(out / "stage.usda") == []
 
 
 def test_moving_body_and_swimmer_poses_follow_the_motion(tmp_path):

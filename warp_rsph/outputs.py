@@ -121,7 +121,7 @@ def usd_selection(sim, stride: int = 1, region=None) -> np.ndarray:
 
 
 def write_bodies_usd(sim, usd) -> None:
-    """Each body at /World/Bodies/<name>. A fixed body: its mesh once, identity transform. A moving rigid body
+    """Each body at /World/Bodies/<name>. A fixed body: its mesh once, without time samples. A moving rigid body
     (prescribed or free): its mesh once in the body frame and its pose (position, quaternion) every frame. The
     swimmer: its boundary points every frame as a deforming mesh (2D: the outline polygon; 3D: the surface rings
     stitched into triangles)."""
@@ -150,11 +150,9 @@ def write_bodies_usd(sim, usd) -> None:
                     x0[: len(body.center)] = body.center
                 usd.write_body_frame(name, sim.time, points=points - x0, faces=faces, transform=pose)
             continue
-        if usd.has_body(name):
-            usd.write_body_frame(name, sim.time, transform=np.eye(4))
-        else:
+        if not usd.has_body(name):  # a fixed body: written once
             points, faces = body_mesh(body, sim.scene.domain, sim.scene.domain.h)
-            usd.write_body_frame(name, sim.time, points=points, faces=faces, transform=np.eye(4))
+            usd.write_fixed_body(name, points, faces)
 
 
 def swimmer_faces(table, dim: int):

@@ -18,8 +18,11 @@ p = i + n_x (j + n_y k))::
 
     /                       attrs: format = "warp-rsph fields", format_version, scene (JSON), warp_rsph_version,
                             device, precision, dt, dim, cells, h, [restarts: steps a restarted run went on from]
+    /lattice/position       (N, 3)  the lattice nodes X [length] (z = 0 in 2D), written with the first frame
+    /lattice/connectivity   (N, 1)  int64 0 .. N-1: the Polyvertex topology of the XDMF sidecar
     /fields/step_<8 digits> one frame; attrs time, step
-        position            (N, 3)  x = X + d wrapped into the box [length] (z = 0 in 2D)
+        position            (N, 3)  x = X + d wrapped into the box [length]: a link to /lattice/position when the
+                                    particles sit on their nodes (a remeshed state, every frame of a run)
         velocity            (N, 3)  u [length/time] (z = 0 in 2D)
         density             (N,)    rho = m / v [mass/length^dim]
         volume              (N,)    v [length^dim]
@@ -27,8 +30,11 @@ p = i + n_x (j + n_y k))::
         phi                 (N,)    level set [length], only when the state has one
     /diagnostics/...        the time series as in diagnostics.h5, rewritten with every frame
 
+The frame datasets are compressed (gzip level 1 with the shuffle filter: lossless, readable by any HDF5 reader).
+
 ``fields.xdmf`` beside it (XDMF 3, a temporal collection of Polyvertex grids pointing into ``fields.h5``) lets
-ParaView open the frames: File > Open > fields.xdmf (the "Xdmf3 Reader").
+ParaView open the frames: File > Open > fields.xdmf (the "Xdmf3 Reader"); meshio reads it too
+(``meshio.xdmf.TimeSeriesReader``).
 """
 
 import errno
@@ -46,6 +52,9 @@ from .files import OutputError, OutputInUse, describe, reserve, write_atomic
 FIELDS_FORMAT = "warp-rsph fields"
 FIELDS_FORMAT_VERSION = 1
 FIELD_NAMES = ("position", "velocity", "density", "volume", "vorticity", "phi")
+LATTICE_POSITION = "/lattice/position"
+LATTICE_CONNECTIVITY = "/lattice/connectivity"
+COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": True}  # lossless; any HDF5 reader has it
 
 
 def write_diagnostics(path: str | os.PathLike, history: dict, *, attrs: dict | None = None,
@@ -124,6 +133,7 @@ class FieldsWriter:
         else:
             self._create(attrs)
         self.frames = frame_index(self.path)  # kept in memory, so the sidecar costs no re-read of the file
+        self._lattice = read_lattice(self.path)  # the lattice nodes, once written (the frames link to them)
         self.write_xdmf()
 
     def _create(self, attrs: dict) -> None:
@@ -172,6 +182,8 @@ class FieldsWriter:
             out.attrs["restarts"] = np.asarray([truncate_after], dtype=np.int64)
             try:
                 with h5py.File(aside, "r") as old:
+                    if "lattice" in old:
+                        old.copy(old["lattice"], out, name="lattice")
                     for name, g in old.get("fields", {}).items():
                         try:
                             if int(g.attrs["step"]) <= truncate_after:
@@ -199,6 +211,8 @@ class FieldsWriter:
 
     def write_frame(self, step: int, time: float, fields: dict, history: dict | None = None) -> str:
         """Write one frame (``fields``: name -> array, see the layout) and the diagnostics; returns its group."""
+        import h5py
+
         name = frame_name(step)
         arrays = {k: np.asarray(v) for k, v in fields.items()}
         nbytes = _room(arrays.values(), history)
@@ -210,13 +224,30 @@ class FieldsWriter:
             g.attrs["step"] = int(step)
             g.attrs["time"] = float(time)
             for key, value in arrays.items():
-                g.create_dataset(key, data=value)
+                if key == "position" and self._on_lattice(f, value):
+                    g["position"] = h5py.SoftLink(LATTICE_POSITION)
+                else:
+                    g.create_dataset(key, data=value, **COMPRESSION)
             if history is not None:
                 _write_history(f, history)
             entry = _frame_entry(g)
         self.frames = [fr for fr in self.frames if fr["name"] != name] + [entry]
         self.write_xdmf()
         return f"/fields/{name}"
+
+    def _on_lattice(self, f, position: np.ndarray) -> bool:
+        """True when ``position`` is the lattice's nodes (every remeshed frame): the first such frame writes them to
+        /lattice once (with the Polyvertex connectivity readers of the XDMF need), the others link to them."""
+        if self._lattice is None:
+            if "lattice" in f:
+                del f["lattice"]
+            g = f.create_group("lattice")
+            g.create_dataset("position", data=position, **COMPRESSION)
+            g.create_dataset("connectivity", data=np.arange(len(position), dtype=np.int64)[:, None], **COMPRESSION)
+            self._lattice = position.copy()
+            return True
+        return (position.shape == self._lattice.shape and position.dtype == self._lattice.dtype
+                and np.array_equal(position, self._lattice))  # fmt: skip
 
     def write_history(self, history: dict) -> None:
         with self._open_for(_room((), history), "the diagnostics") as f:
@@ -262,8 +293,20 @@ def _refuse_if_locked(path: Path) -> None:
 
 
 def _frame_entry(g) -> dict:
+    import h5py
+
+    linked = isinstance(g.get("position", getlink=True), h5py.SoftLink)
     return {"name": g.name.rsplit("/", 1)[-1], "step": int(g.attrs["step"]), "time": float(g.attrs["time"]),
-            "datasets": {k: (g[k].shape, g[k].dtype) for k in g}}  # fmt: skip
+            "datasets": {k: (g[k].shape, g[k].dtype) for k in g},
+            "position": LATTICE_POSITION if linked else f"{g.name}/position"}  # fmt: skip
+
+
+def read_lattice(path: str | os.PathLike) -> np.ndarray | None:
+    """The lattice nodes of a fields.h5 (/lattice/position), or None when it has none yet."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return f[LATTICE_POSITION][()] if LATTICE_POSITION in f else None
 
 
 def frame_index(path: str | os.PathLike) -> list[dict]:
@@ -311,9 +354,10 @@ def write_xdmf(h5_path: str | os.PathLike, xdmf_path: str | os.PathLike, frames:
         n = data["position"][0][0]
         grid = ET.SubElement(series, "Grid", Name=fr["name"], GridType="Uniform")
         ET.SubElement(grid, "Time", Value=repr(fr["time"]))
-        ET.SubElement(grid, "Topology", TopologyType="Polyvertex", NumberOfElements=str(n), NodesPerElement="1")
+        topo = ET.SubElement(grid, "Topology", TopologyType="Polyvertex", NumberOfElements=str(n), NodesPerElement="1")
+        item(topo, LATTICE_CONNECTIVITY, (n, 1), np.dtype(np.int64))
         geom = ET.SubElement(grid, "Geometry", GeometryType="XYZ")
-        item(geom, f"{base}/position", *data["position"])
+        item(geom, fr.get("position", f"{base}/position"), *data["position"])
         for key, (shape, dtype) in data.items():
             if key == "position":
                 continue

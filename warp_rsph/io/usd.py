@@ -2,13 +2,15 @@
 
 Layout of a stage ``DIR/stage.usda``::
 
-    /World                      Xform; up axis Y, 1 unit = 1 length unit of the scene
+    /World                      Xform, the stage's defaultPrim; up axis Y, metersPerUnit 1 (1 unit = 1 length unit
+                                of the scene)
     /World/Particles            UsdGeom.Points: points (z = 0 in 2D), ids (lattice index), widths (constant),
                                 primvars:displayColor (vertex), primvars:<value> (the coloured scalar, vertex),
                                 extent
     /World/Bodies/<name>        UsdGeom.Mesh (faceVertexCounts/Indices fixed, points time-sampled: a deforming
                                 body; or points fixed in the body frame with xformOp:transform time-sampled: a
-                                rigid body), or an Xform if a body gives only a transform
+                                rigid body), or an Xform if a body gives only a transform; a fixed body: its mesh
+                                once in the root layer, without time samples
 
 Each frame of each prim is its own value-clip layer ``DIR/stage_clips/<prim>.<index>.usdc`` (the time samples of
 that frame only), and the root layer lists the clips (``clips`` metadata: assetPaths, active, times, manifest).
@@ -141,7 +143,8 @@ class UsdWriter:
             UsdGeom.SetStageMetersPerUnit(self.stage, 1.0)
             self.stage.SetTimeCodesPerSecond(time_codes_per_second)
             self.stage.SetFramesPerSecond(time_codes_per_second)
-            UsdGeom.Xform.Define(self.stage, "/World")
+            world = UsdGeom.Xform.Define(self.stage, "/World")
+            self.stage.SetDefaultPrim(world.GetPrim())  # what a reference to the file or an opening viewer shows
             layer = self.stage.GetRootLayer()
             layer.customLayerData = {"warp_rsph:time_scale": self.time_scale, "warp_rsph:generator": "warp-rsph"}
         self.clip_dir.mkdir(parents=True, exist_ok=True)
@@ -201,6 +204,28 @@ class UsdWriter:
     def has_body(self, name: str) -> bool:
         """Whether body ``name`` has been written (its first frame fixes its geometry)."""
         return f"/World/Bodies/{name}" in self._prims
+
+    def write_fixed_body(self, name: str, points, faces) -> None:
+        """Body ``name`` that never moves: its mesh at ``/World/Bodies/<name>`` once, in the root layer (no time
+        samples, no clips)."""
+        from pxr import UsdGeom, Vt
+
+        path = f"/World/Bodies/{name}"
+        if not self.stage.GetPrimAtPath("/World/Bodies"):
+            UsdGeom.Scope.Define(self.stage, "/World/Bodies")
+        counts, indices = _faces(faces)
+        pts = _pad3(points)
+        if indices.size and (indices.min() < 0 or indices.max() >= len(pts)):
+            raise ValueError(f"body '{name}': face indices must be in [0, {len(pts)})")
+        mesh = UsdGeom.Mesh.Define(self.stage, path)
+        mesh.CreateFaceVertexCountsAttr(Vt.IntArray.FromNumpy(counts))
+        mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(indices))
+        mesh.CreateSubdivisionSchemeAttr(UsdGeom.Tokens.none)
+        mesh.CreatePointsAttr(Vt.Vec3fArray.FromNumpy(pts))
+        mesh.CreateExtentAttr(Vt.Vec3fArray.FromNumpy(_extent(pts)))
+        mesh.GetPrim().SetCustomDataByKey("warp_rsph:kind", "fixed")
+        self._prims[path] = {"kind": "fixed", "clips": [], "types": {}}
+        _export(self.stage.GetRootLayer(), self.path)
 
     def write_body_frame(self, name: str, time: float, *, points=None, faces=None, transform=None) -> float:
         """One frame of body ``name`` at ``/World/Bodies/<name>``; returns its time code.
@@ -342,9 +367,11 @@ class UsdWriter:
         for prim in self.stage.Traverse():
             clips = Usd.ClipsAPI(prim)
             assets = clips.GetClipAssetPaths()
-            if not assets:
-                continue
             path = str(prim.GetPath())
+            if not assets:
+                if prim.GetCustomDataByKey("warp_rsph:kind") == "fixed":  # written once, kept whatever the step
+                    self._prims[path] = {"kind": "fixed", "clips": [], "types": {}}
+                continue
             times = [float(t[0]) for t in clips.GetClipActive()]
             keep = [(c, a.path) for c, a in zip(times, assets, strict=True) if c <= truncate_after + 1e-9]
             manifest = self.path.parent / clips.GetClipManifestAssetPath().path
