@@ -21,7 +21,7 @@ from faultlib import (
 )
 
 
-@pytest.mark.parametrize("limit_kib", [200, 700])
+@pytest.mark.parametrize("limit_kib", [150, 300])
 def test_full_disk_stops_cleanly_and_restarts(tmp_path, reference, limit_kib):
     """A file size limit (ulimit -f) in the middle of the field frames: exit 1, one line naming the file, no
     temporary file; with room again the run continues to the reference's files."""

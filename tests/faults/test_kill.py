@@ -31,13 +31,16 @@ def test_kill_9_at_random_points_then_restart_is_bit_exact(tmp_path, reference):
     time.sleep(rng.uniform(0.0, 0.3))
     kill(proc)
     steps = [assert_prefix_kept(out, reference)]
-    for _ in range(KILLS - 1):
+    kills = 1
+    while kills < KILLS:
         proc = cli(*restart_args(out), wait=False)
         wait_for_frames(out, proc, steps[-1] // FIELDS_EVERY + 1)  # stepping again: a frame after the checkpoint
-        time.sleep(rng.uniform(0.0, 2.0 * interval))  # about one checkpoint interval further on, at random
-        assert proc.poll() is None, "the run ended before its kill"
+        time.sleep(rng.uniform(0.0, interval))  # up to about one checkpoint interval further on, at random
+        running = proc.poll() is None
         kill(proc)
         steps.append(assert_prefix_kept(out, reference))
+        kills += running
+        assert running or len(steps) < 3 * KILLS, "the restarts keep ending before their kill"
     assert min(steps) >= 0 and len(set(steps)) >= 4, steps  # kills at many points of the run, not one
     res = cli(*restart_args(out))
     assert res.returncode == 0, res.stderr

@@ -185,13 +185,13 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
             arrays = {n: f["state"][n][()] for n in STATE_ARRAYS}
             solver = {k: f["solver"][k][()] for k in _datasets(f, "solver")}
             history = {k: f["history"][k][()] for k in _datasets(f, "history")}
+        return _checked(path, attrs, arrays, history, solver)
     except CheckpointError:
         raise
     except OSError as err:
         raise CheckpointError(f"{path} is not a readable checkpoint ({str(err).splitlines()[0][:160]})") from None
-    except (KeyError, ValueError, TypeError, AttributeError, RuntimeError) as err:
-        raise CheckpointError(f"{path} is not a valid checkpoint ({type(err).__name__}: {err})") from None
-    return _checked(path, attrs, arrays, history, solver)
+    except (KeyError, ValueError, TypeError, AttributeError, RuntimeError, OverflowError, IndexError) as err:
+        raise CheckpointError(f"{path} is not a valid checkpoint ({type(err).__name__}: {str(err)[:160]})") from None
 
 
 def _shown(value) -> str:
@@ -249,7 +249,8 @@ def _checked(path: Path, attrs: dict, arrays: dict, history: dict, solver: dict)
     precision = str(attrs.get("precision"))
     if precision not in ("float32", "float64"):
         bad(f"precision = {_shown(attrs.get('precision'))} (float32 or float64)")
-    time, dt, wall = number("time"), number("dt"), float(attrs.get("wall_time", 0.0))
+    time, dt = number("time"), number("dt")
+    wall = number("wall_time") if "wall_time" in attrs else 0.0
     step = number("step_count", int)
     if step < 0:
         bad(f"step_count = {step} is negative")
@@ -259,7 +260,10 @@ def _checked(path: Path, attrs: dict, arrays: dict, history: dict, solver: dict)
         bad(f"time = {time!r} is not step_count x dt = {step * dt!r}")
     if not (math.isfinite(wall) and wall >= 0.0):
         bad(f"wall_time = {wall!r} is not a finite time >= 0")
-    cells = np.atleast_1d(np.asarray(attrs.get("cells", []))).astype(np.int64, casting="unsafe")
+    try:
+        cells = np.atleast_1d(np.asarray(attrs.get("cells", []))).astype(np.int64, casting="unsafe")
+    except (TypeError, ValueError, OverflowError):
+        bad(f"attribute cells = {_shown(attrs.get('cells'))} is not a list of integers")
     dim = number("dim", int) if "dim" in attrs else len(cells)
     if dim not in (2, 3) or len(cells) != dim or np.any(cells < 1):
         bad(f"cells = {cells.tolist()} is not a {dim}D lattice")
