@@ -122,3 +122,32 @@ def test_the_package_runs_no_file_of_the_working_folder(tmp_path, monkeypatch):
         module = None
     assert not (tmp_path / "ran").exists()
     assert module is None or os.path.dirname(module.__file__) != str(planted.parent)
+
+
+def test_branch_error_is_against_the_branch_exact_solution(tmp_path, capsys):
+    """A branch that changes the Reynolds number at t0 = 0.05: the reported error is against the first run's field
+    at t0 decaying with the branch's viscosity (small), not a whole run at the new viscosity (15% off)."""
+    run, branch = tmp_path / "r", tmp_path / "b"
+    base = ["--set", "domain.cells=[32,32]", "--set", "numerics.remesh=m4p-eq17", "--device", "cpu"]
+    assert main(["run", *base, "--out", str(run), "--t-end", "0.05"]) == 0
+    capsys.readouterr()
+    assert main(["run", "--restart", str(run), "--branch", "--set", "fluid.reynolds=20", "--t-end", "0.1",
+                 "--device", "cpu", "--out", str(branch)]) == 0  # fmt: skip
+    text = capsys.readouterr().out
+    err = float(text.split("exact solution:")[1].split()[0])
+    assert err < 0.01, text
+    from warp_rsph.io.checkpoint import restore_simulation
+    from warp_rsph.simulation import taylor_green_error
+
+    sim = restore_simulation(branch)
+    assert taylor_green_error(sim) > 0.05  # the exact solution of a whole run at Re = 20
+
+
+def test_scenes_dump_gives_a_template_that_loads_as_the_scene(tmp_path, capsys):
+    for name in wr.builtin_scenes():
+        assert main(["scenes", "--dump", name]) == 0
+        path = tmp_path / f"{name}.toml"
+        path.write_text(capsys.readouterr().out)
+        assert wr.load_scene(path) == wr.load_scene(name)
+    code, lines = run_main(capsys, "scenes", "--dump", "nope")
+    assert code == 2 and len(lines) == 1 and "--dump nope: not a built-in scene" in lines[0]

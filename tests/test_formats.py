@@ -69,3 +69,27 @@ def test_lattice_once_and_frames_compressed(run):
             assert np.array_equal(g["position"][()], lattice[()])
             for key in ("velocity", "vorticity"):
                 assert g[key].compression == "gzip" and g[key].shuffle
+
+
+def test_plot_colours_by_the_box_and_outlines_the_body(tmp_path):
+    """The vorticity plot's colour range is that of the domain's box, not of the image layers beyond it (where an
+    open boundary's particles may hold anything), and a body's outline comes from its level set."""
+    from warp_rsph.plot import color_range, level_set_image
+
+    img = np.zeros((4, 10))
+    img[:, 2:8] = np.linspace(-0.5, 0.3, 6)
+    img[:, 0], img[:, -1] = 50.0, np.nan  # image layers at x < 0 and x > L
+    assert color_range(img, (-0.2, 0.8, 0.0, 0.4), (0.6, 0.4)) == 0.5
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [24, 24]}, "initial": {"kind": "rest"},
+        "bodies": [{"kind": "cylinder", "name": "cyl", "center": [0.5, 0.5], "diameter": 0.3}],
+        "time": {"t_end": 0.002}, "output": {"fields_every": 1},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu")
+    outputs = Outputs(sim, tmp_path)
+    sim.run(outputs=outputs)
+    outputs.finish(sim)
+    phi = level_set_image(tmp_path / "fields.h5")
+    x = np.arange(24) / 24  # the lattice nodes
+    inside = (x[None, :] - 0.5) ** 2 + (x[:, None] - 0.5) ** 2 < 0.15**2
+    assert np.all(phi[inside] < 0) and np.all(phi[~inside] > -1.5 / 24)

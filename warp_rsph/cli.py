@@ -14,7 +14,15 @@ import sys
 import warnings
 from pathlib import Path
 
-from .scene import SceneError, StabilityWarning, UnsafeSceneWarning, builtin_scenes, load_scene, parse_override
+from .scene import (
+    SceneError,
+    StabilityWarning,
+    UnsafeSceneWarning,
+    builtin_scenes,
+    load_scene,
+    parse_override,
+    scene_from_dict,
+)
 
 
 class CliError(Exception):
@@ -126,6 +134,8 @@ def _run_ranks(args: argparse.Namespace, comm) -> int:
                            f"{sim.step_count}): give a later end time")  # fmt: skip
         lock = _prepare_out(out, args.overwrite, continuing=continuing)
         restart_step = sim.step_count if continuing else None
+        if args.branch:  # its exact Taylor-Green solution starts from the checkpoint's run at the checkpoint's time
+            args.branch_from = (scene_from_dict(ck.scene), ck.time)
     else:
         scene = load_scene(args.scene or "taylor-green")
         if overrides:
@@ -245,7 +255,7 @@ def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step:
     say(f"mass drift {(m1 - m0) / m0:.3e}; kinetic energy {hist['kinetic_energy'][0]:.6g} -> "
         f"{hist['kinetic_energy'][-1]:.6g}; max |u| {hist['max_speed'][-1]:.6g}")  # fmt: skip
     if scene.initial.kind == "taylor-green" and not scene.bodies and scene.boundaries.x == "periodic":
-        err = taylor_green_error(sim)
+        err = taylor_green_error(sim, start=getattr(args, "branch_from", None))
         say(f"Taylor-Green L1 error of |u| against the exact solution: {err:.4e}")
     say(f"wrote {out / 'diagnostics.h5'}" + (f", {out / 'fields.h5'}" if outputs.fields else "")
         + (f", {out / 'stage.usda'}" if outputs.usd else "") + f"; checkpoint {path}")  # fmt: skip
@@ -265,6 +275,13 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenes(args: argparse.Namespace) -> int:
+    if args.dump is not None:  # a template to edit: the built-in file as shipped, comments and all
+        from .scene import _builtin_text
+
+        if args.dump not in builtin_scenes():
+            raise CliError(f"--dump {args.dump}: not a built-in scene ({', '.join(builtin_scenes())})")
+        sys.stdout.write(_builtin_text(args.dump))
+        return 0
     for name in builtin_scenes():
         s = load_scene(name)
         d = s.domain
@@ -349,6 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("scenes", help="list and describe the built-in scenes")
     s.add_argument("--verbose", "-v", action="store_true", help="print every field")
+    s.add_argument("--dump", metavar="NAME", default=None,
+                   help="print the built-in scene NAME as TOML, a template to edit: "
+                        "warp-rsph scenes --dump cylinder > my.toml; warp-rsph run my.toml")  # fmt: skip
     s.set_defaults(func=_cmd_scenes)
 
     b = sub.add_parser("bench", help="particle-updates per second of a full step")

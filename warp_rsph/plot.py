@@ -3,7 +3,9 @@
     energy.png      kinetic and acoustic energy against time
     mass.png        relative mass drift (m - m0) / m0 against time
     forces.png      force coefficients (diagnostics keys ending in ``_coefficient``), when the run has any
-    vorticity.png   omega_z of the last frame of fields.h5 on the lattice (3D: the middle z plane), when present
+    vorticity.png   omega_z of the last frame of fields.h5 on the lattice (3D: the middle z plane), when present:
+                    the domain's box only (not the inflow / outflow image layers beyond it), coloured by the
+                    largest |omega_z| inside it, with the bodies' outlines (the level set phi = 0)
 """
 
 from pathlib import Path
@@ -50,6 +52,42 @@ def vorticity_image(fields_path: str | Path) -> tuple[np.ndarray, tuple[float, f
     extent = (float(xs[0, 0, 0] - h / 2), float(xs[0, -1, 0] + h / 2), float(xs[0, 0, 1] - h / 2),
               float(xs[-1, 0, 1] + h / 2))  # fmt: skip
     return img, extent, float(frame["time"])
+
+
+def level_set_image(fields_path: str | Path) -> np.ndarray | None:
+    """The level set phi (ny, nx) of the last frame on the plane of :func:`vorticity_image`, or None without bodies."""
+    import h5py
+
+    fields, _ = read_fields(fields_path)
+    if "phi" not in fields:
+        return None
+    with h5py.File(fields_path, "r") as f:
+        cells = [int(c) for c in f.attrs["cells"]]
+    nz = cells[2] if len(cells) == 3 else 1
+    return fields["phi"].reshape(nz, cells[1], cells[0])[nz // 2]
+
+
+def color_range(img: np.ndarray, extent, box) -> float:
+    """The largest finite |value| of the image columns inside the box [0, box[0]] (the image layers of open
+    boundaries lie beyond it and hold no flow to show); 1 when there is none."""
+    xs = np.linspace(extent[0], extent[1], img.shape[1] + 1)
+    xs = 0.5 * (xs[1:] + xs[:-1])
+    inside = img[:, (xs >= 0.0) & (xs <= box[0])]
+    inside = np.abs(inside[np.isfinite(inside)])
+    r = float(inside.max()) if inside.size else 0.0
+    return r if r > 0.0 else 1.0
+
+
+def box_lengths(attrs: dict) -> tuple[float, float] | None:
+    """The domain box's lengths along x and y from a run's scene attribute (None when it cannot be read)."""
+    import json
+
+    try:
+        domain = json.loads(str(attrs.get("scene", "{}"))).get("domain", {})
+        lengths = domain.get("length") or [1.0] * int(domain.get("dim", 2))
+        return float(lengths[0]), float(lengths[1])
+    except (ValueError, TypeError, AttributeError, IndexError):
+        return None
 
 
 def plot_run(out: Path, to: Path | None = None) -> list[Path]:
@@ -119,10 +157,16 @@ def plot_run(out: Path, to: Path | None = None) -> list[Path]:
         except ValueError:
             img = None
         if img is not None:
-            r = float(np.max(np.abs(img))) or 1.0
-            aspect = min(3.0, max(0.2, (extent[3] - extent[2]) / max(extent[1] - extent[0], 1e-12)))
+            box = box_lengths(attrs) or (extent[1], extent[3])
+            r = color_range(img, extent, box)
+            aspect = min(3.0, max(0.2, box[1] / max(box[0], 1e-12)))
             fig, ax = plt.subplots(figsize=(6.0, 5.0 * aspect + 0.5))
             im = ax.imshow(img, origin="lower", extent=extent, cmap="RdBu_r", vmin=-r, vmax=r)
+            phi = level_set_image(fields)
+            if phi is not None and np.nanmin(phi) < 0.0 < np.nanmax(phi):
+                ax.contour(phi, levels=[0.0], origin="lower", extent=extent, colors="k", linewidths=1.0)
+            ax.set_xlim(0.0, box[0])
+            ax.set_ylim(0.0, box[1])
             fig.colorbar(im, ax=ax, label="vorticity $\\omega_z$", shrink=0.8)
             ax.set(xlabel="x", ylabel="y", title=f"{name}: vorticity at t = {time:.4g}")
             save(fig, "vorticity.png")

@@ -408,11 +408,24 @@ _HISTORY_KEYS = ("time", "step", "mass", "momentum", "kinetic_energy", "acoustic
                  "wall_time")  # fmt: skip
 
 
-def taylor_green_error(sim: Simulation) -> float:
-    """Relative L1 error of the velocity magnitude against the exact Taylor-Green solution at sim.time."""
+def taylor_green_error(sim: Simulation, *, start: tuple[Scene, float] | None = None) -> float:
+    """Relative L1 error of the velocity magnitude against the exact Taylor-Green solution at sim.time.
+
+    ``start`` = (scene, t0): the run is a branch that started at t0 from the state of a run of ``scene`` (another
+    viscosity, say): the exact solution is that run's field at t0, decaying from then on with this scene's
+    viscosity."""
     if sim.scene.initial.kind != "taylor-green":
         raise ValueError("taylor_green_error needs a scene with initial.kind = 'taylor-green'")
-    u_exact, _ = taylor_green_fields(sim.scene, sim.state.lattice.node_positions(), sim.time)
+    x = sim.state.lattice.node_positions()
+    if start is None:
+        u_exact, _ = taylor_green_fields(sim.scene, x, sim.time)
+    else:
+        scene0, t0 = start
+        u0, _ = taylor_green_fields(scene0, x, t0)
+        u1, _ = taylor_green_fields(sim.scene, x, sim.time - t0)  # this scene's decay over the branch's time
+        u_now, _ = taylor_green_fields(sim.scene, x, 0.0)
+        scale = np.linalg.norm(u1) / np.linalg.norm(u_now) if np.linalg.norm(u_now) > 0.0 else 0.0
+        u_exact = u0 * scale
     speed = np.linalg.norm(sim.velocities(), axis=1)
     speed_exact = np.linalg.norm(u_exact, axis=1)
     return float(np.abs(speed - speed_exact).sum() / speed_exact.sum())
