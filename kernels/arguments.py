@@ -110,6 +110,22 @@ def pass_structs(dim: int, dtype):
         lap_u: wp.array(dtype=vec)
 
     @wp.struct
+    class NodeStencil:
+        """The first RK stage's pair weights (lattice neighbours): right after remeshing every particle sits on its
+        node with volume h^d, so grad W, the PSE weights and the correction matrix depend on the offset only.
+        offsets: the offset table's entries within the kernel's support (in the table's order); g, eta: their
+        g_pq and eta_pq; b_inv = B^-1, b_inv_t = B^-T / eps; lap_scale = 2 d / (eps^2 sum_q eta_pq |r / eps|^2).
+        Made by node_stencil_table (kernels/sph.py) from the same functions and sums as the general pass, so that
+        both give the same floating-point values."""
+
+        offsets: wp.array(dtype=wp.vec3i)
+        g: wp.array(dtype=vec)
+        eta: wp.array(dtype=dtype)
+        b_inv: wp.types.matrix((dim, dim), dtype)
+        b_inv_t: wp.types.matrix((dim, dim), dtype)
+        lap_scale: dtype
+
+    @wp.struct
     class NeighbourList:
         """list_neighbours' radius [length] and outputs: count[p] and the first neighbours.shape[1] of them."""
 
@@ -239,7 +255,7 @@ def pass_structs(dim: int, dtype):
         rho0: dtype
         c0: dtype
 
-    return named(Lattice, Particles, StageWork, Momentum, Operators, NeighbourList, NodeSums, FilterMask,
+    return named(Lattice, Particles, StageWork, Momentum, Operators, NodeStencil, NeighbourList, NodeSums, FilterMask,
                  BoundaryPoints, StageForcing, Enclosed, BodyShapes, StageForces, Placed, Inflow, vec=vec, vec3=vec3)
 
 

@@ -92,6 +92,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
     args = pass_structs(dim, dtype)
     Lattice, Particles, StageWork = args.Lattice, args.Particles, args.StageWork
     Momentum, Operators, NeighbourList = args.Momentum, args.Operators, args.NeighbourList
+    NodeStencil = args.NodeStencil
     vec = lf.vec
     mat = wp.types.matrix((dim, dim), dtype)
     support = dtype(QUARTIC_SUPPORT)
@@ -222,23 +223,14 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
 
     momentum_sum = neighbour_sum(Momentum, MomentumSums, mom_pair)
 
-    @rolled_kernel
-    def eval_momentum_rhs(lat: Lattice, parts: Particles, mom: Momentum):
-        """du/dt = (-c0^2 <grad rho> + mu (<lap u> + <grad div u> / 3)) / rho + f   (paper Eq. 28)."""
-        p = wp.tid()
-        inv_eps = lat.inv_eps
-        sums = MomentumSums()
-        sums.up = parts.u[p]
-        sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
-        sums.divp = mom.div_u[p]
-        sums = momentum_sum(lat, parts, mom, p, support / inv_eps, sums)
-        up = sums.up
-        rp = sums.rp
-        b_inv_t = wp.inverse(wp.transpose(sums.B)) * inv_eps
-        force = -mom.c0_sq * (b_inv_t * sums.g_rho)
+    @wp.func
+    def momentum_rhs(lat: Lattice, parts: Particles, mom: Momentum, p: int, up: vec, rp: dtype, b_inv_t: mat,
+                     g_rho: vec, lap_u: vec, g_div: vec) -> vec:  # fmt: skip
+        """du/dt of particle p from its sums: B^-T / eps, sum_q w_q (rho_q - rho_p) g_pq, <lap u>_p and
+        sum_q w_q (div_q - div_p) g_pq."""
+        force = -mom.c0_sq * (b_inv_t * g_rho)
         if wp.static(terms.viscosity):
-            lap_u = sums.lap * (two_d * inv_eps * inv_eps / sums.m2)
-            force = force + mom.mu * (lap_u + (b_inv_t * sums.g_div) / dtype(3.0))
+            force = force + mom.mu * (lap_u + (b_inv_t * g_div) / dtype(3.0))
         acc = force / (mom.rho0 + rp)
         if wp.static(terms.body_force):
             acc = acc + mom.body_force
@@ -254,7 +246,93 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                     ramp = wp.sin(dtype(0.5 * wp.pi) * t / mom.sponge_ramp)
                     target[0] = sponge[3] * ramp * ramp
                 acc = acc - (sponge[2] * wp.min(s, dtype(1.0)) * wp.min(s, dtype(1.0))) * (up - target)
-        mom.dudt[p] = acc
+        return acc
+
+    @rolled_kernel
+    def eval_momentum_rhs(lat: Lattice, parts: Particles, mom: Momentum):
+        """du/dt = (-c0^2 <grad rho> + mu (<lap u> + <grad div u> / 3)) / rho + f   (paper Eq. 28)."""
+        p = wp.tid()
+        inv_eps = lat.inv_eps
+        sums = MomentumSums()
+        sums.up = parts.u[p]
+        sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+        sums.divp = mom.div_u[p]
+        sums = momentum_sum(lat, parts, mom, p, support / inv_eps, sums)
+        b_inv_t = wp.inverse(wp.transpose(sums.B)) * inv_eps
+        lap_u = vec()
+        if wp.static(terms.viscosity):
+            lap_u = sums.lap * (two_d * inv_eps * inv_eps / sums.m2)
+        mom.dudt[p] = momentum_rhs(lat, parts, mom, p, sums.up, sums.rp, b_inv_t, sums.g_rho, lap_u, sums.g_div)
+
+    # --- the first stage: particles on their nodes (kernels/sph.py, NodeStencil) -------------------------------
+    @rolled_kernel
+    def node_stencil_table(lat: Lattice, zero: wp.array(dtype=vec), g: wp.array(dtype=vec), eta: wp.array(dtype=dtype),
+                           within: wp.array(dtype=int), b_inv: wp.array(dtype=mat), b_inv_t: wp.array(dtype=mat),
+                           lap_scale: wp.array(dtype=dtype)):  # fmt: skip
+        """One thread: the pair weights of every offset for particles on their nodes (d = 0, eps_v = 0; ``zero``
+        holds one zero displacement, so that r is formed by the same operations as in the passes), whether the
+        offset lies within the support, and B^-1, B^-T / eps and the PSE scale from the sums over the whole
+        offset table in its order, as eval_divergence and eval_momentum_rhs form them."""
+        inv_eps = lat.inv_eps
+        one = dtype(1.0)  # w_q = 1 + eps_v = 1
+        B = mat()
+        lap = vec()
+        m2 = dtype(0.0)
+        for k in range(lat.offsets.shape[0]):
+            r = zero[0] - zero[0] - lf.offset_vector(lat.offsets[k], lat.h)
+            B, gk = correction_pair(B, r, one, inv_eps)
+            lap, m2 = pse_pair(lap, m2, r, one, vec(), inv_eps)
+            eta_k = pf.pse_weight(r, inv_eps)
+            g[k] = gk
+            eta[k] = eta_k
+            within[k] = 0
+            if eta_k != dtype(0.0) or wp.length_sq(gk) != dtype(0.0):
+                within[k] = 1
+        b_inv[0] = wp.inverse(B)
+        b_inv_t[0] = wp.inverse(wp.transpose(B)) * inv_eps
+        lap_scale[0] = two_d * inv_eps * inv_eps / m2
+
+    @rolled_kernel
+    def eval_divergence_on_nodes(lat: Lattice, parts: Particles, work: StageWork, st: NodeStencil):
+        """eval_divergence for particles on their nodes with volume h^d (the first stage after remeshing): the pair
+        weights and B are the stencil's, and the offsets beyond the support (zero weight) are skipped. Every sum
+        term is the general pass's (w_q = 1 multiplies exactly), so the result is the same to the last bit."""
+        p = wp.tid()
+        cp = lf.lattice_coords(p, lat.n)
+        up = parts.u[p]
+        S = mat()
+        for k in range(st.offsets.shape[0]):
+            q = lf.neighbour_index(cp, st.offsets[k], lat.n)
+            S = S + wp.outer(parts.u[q] - up, st.g[k])
+        work.div_u[p] = wp.trace(S * st.b_inv * lat.inv_eps)
+
+    @rolled_kernel
+    def eval_momentum_rhs_on_nodes(lat: Lattice, parts: Particles, mom: Momentum, st: NodeStencil):
+        """eval_momentum_rhs for particles on their nodes with volume h^d, as eval_divergence_on_nodes: with
+        eps_v = 0 a neighbour's density perturbation is its drho0."""
+        p = wp.tid()
+        cp = lf.lattice_coords(p, lat.n)
+        up = parts.u[p]
+        rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+        divp = mom.div_u[p]
+        g_rho = vec()
+        lap = vec()
+        g_div = vec()
+        for k in range(st.offsets.shape[0]):
+            o = st.offsets[k]
+            q = lf.neighbour_index(cp, o, lat.n)
+            g = st.g[k]
+            g_rho = g_rho + (parts.drho0[q] - rp) * g
+            if wp.static(terms.viscosity):
+                uq = parts.u[q]
+                if wp.static(terms.wall_reflection):
+                    uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
+                lap = lap + st.eta[k] * (uq - up)
+                g_div = g_div + (mom.div_u[q] - divp) * g
+        lap_u = vec()
+        if wp.static(terms.viscosity):
+            lap_u = lap * st.lap_scale
+        mom.dudt[p] = momentum_rhs(lat, parts, mom, p, up, rp, st.b_inv_t, g_rho, lap_u, g_div)
 
     # --- eval_operators -----------------------------------------------------------------------------------------
     @wp.struct
@@ -323,4 +401,5 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums = list_sum(lat, parts, out, p, out.radius, sums)
         out.count[p] = sums.count
 
-    return named(eval_divergence, eval_momentum_rhs, eval_operators, list_neighbours)
+    return named(eval_divergence, eval_momentum_rhs, eval_operators, list_neighbours, node_stencil_table,
+                 eval_divergence_on_nodes, eval_momentum_rhs_on_nodes)

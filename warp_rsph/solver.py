@@ -222,14 +222,51 @@ class Solver:
         gv = self.bodies.ghost_velocities if self.bodies is not None else None
         return self.state.u if gv is None else gv.u_ops
 
-    def eval_divergence(self) -> None:
-        self.launch(self.sph.eval_divergence, dim=self.state.count,
-                    inputs=[self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()])
+    def eval_divergence(self, *, on_nodes: bool = False) -> None:
+        """div u of the stage; ``on_nodes``: with the node stencil (every particle on its node, ``node_stencil``)."""
+        args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()]
+        if on_nodes:
+            self.launch(self.sph.eval_divergence_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
+        else:
+            self.launch(self.sph.eval_divergence, dim=self.state.count, inputs=args)
 
-    def eval_momentum_rhs(self) -> None:
-        self.launch(self.sph.eval_momentum_rhs, dim=self.state.count,
-                    inputs=[self.lattice_args(), self.particle_args(u=self.operator_velocity()),
-                            self.momentum_args()])  # fmt: skip
+    def eval_momentum_rhs(self, *, on_nodes: bool = False) -> None:
+        """du/dt of the stage; ``on_nodes`` as for eval_divergence."""
+        args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.momentum_args()]
+        if on_nodes:
+            self.launch(self.sph.eval_momentum_rhs_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
+        else:
+            self.launch(self.sph.eval_momentum_rhs, dim=self.state.count, inputs=args)
+
+    def stage_on_nodes(self, stage: int) -> bool:
+        """Whether the stage may use the node stencil: the first stage on the lattice path, the particles on their
+        nodes (``state.on_nodes``: after remeshing, or a fresh state)."""
+        return stage == 0 and self.hash_grid is None and self.state.on_nodes
+
+    def node_stencil(self):
+        """The first stage's pair weights (kernels/sph.py, NodeStencil), made once on the device by
+        node_stencil_table (a host read at the first call: Simulation runs a step before it captures one)."""
+        if getattr(self, "_node_stencil", None) is None:
+            dim, dtype, device = self.dim, self.dtype, self.device
+            vec, mat = self.state.vec, wp.types.matrix((dim, dim), dtype)
+            k = self.offsets.shape[0]
+            g, eta = wp.zeros(k, dtype=vec, device=device), wp.zeros(k, dtype=dtype, device=device)
+            within = wp.zeros(k, dtype=int, device=device)
+            b_inv, b_inv_t = wp.zeros(1, dtype=mat, device=device), wp.zeros(1, dtype=mat, device=device)
+            lap_scale = wp.zeros(1, dtype=dtype, device=device)
+            # set-up, not a step's launch: not counted in launch_counts
+            wp.launch(self.sph.node_stencil_table, dim=1, device=device,
+                      inputs=[self.lattice_args(), wp.zeros(1, dtype=vec, device=device), g, eta, within, b_inv,
+                              b_inv_t, lap_scale])  # fmt: skip
+            keep = np.flatnonzero(within.numpy())
+            st = pass_structs(dim, dtype).NodeStencil()
+            st.offsets = wp.array(self.offsets.numpy()[keep], dtype=wp.vec3i, device=device)
+            st.g = wp.array(g.numpy()[keep], dtype=vec, device=device)
+            st.eta = wp.array(eta.numpy()[keep], dtype=dtype, device=device)
+            st.b_inv, st.b_inv_t = mat(*b_inv.numpy()[0].reshape(-1)), mat(*b_inv_t.numpy()[0].reshape(-1))
+            st.lap_scale = dtype(lap_scale.numpy()[0])
+            self._node_stencil = st
+        return self._node_stencil
 
     def rk_stage_update(self, stage: int, dt: float) -> None:
         s = self.state
@@ -249,6 +286,7 @@ class Solver:
                         inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
         else:
             self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, parts])
+        self.state.on_nodes = True
         if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
             # overwrites the node sums, so it needs no clearing
             self.launch(k.remesh_clear, dim=count, inputs=[nodes])
@@ -285,12 +323,13 @@ class Solver:
             self.build_neighbours()
             if self.bodies is not None and self.bodies.ghost_velocities is not None:
                 self.bodies.ghost_velocities.fill()
-            self.eval_divergence()
+            on_nodes = self.stage_on_nodes(stage)
+            self.eval_divergence(on_nodes=on_nodes)
             if self.bodies is not None and self.bodies.ghost_velocities is not None:
                 self.bodies.ghost_velocities.divergence()
             if halo is not None:
                 self.exchange_halo([self.div_u])
-            self.eval_momentum_rhs()
+            self.eval_momentum_rhs(on_nodes=on_nodes)
             if self.bodies is not None:
                 self.bodies.apply(stage, dt)
             self.rk_stage_update(stage, dt)

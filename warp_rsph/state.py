@@ -71,6 +71,7 @@ class ParticleState:
     drho0  density perturbation rho - rho0 at the start of the step [mass/length^dim]; with the
            volume h^d of a remeshed particle this fixes its mass m = (rho0 + drho0) h^d
     eps_v  volume strain v / h^d - 1 [-]; 0 after remeshing
+    on_nodes  whether d = 0 and eps_v = 0 hold (true from zeros() and after every remeshing)
     """
 
     lattice: Lattice
@@ -80,6 +81,9 @@ class ParticleState:
     u: wp.array
     drho0: wp.array
     eps_v: wp.array
+    # every particle on its node with volume h^d (d = 0, eps_v = 0), as after remeshing: the first RK stage may then
+    # use the node stencil (Solver.step); set() with a displacement or a volume strain clears it, remeshing sets it
+    on_nodes: bool = True
 
     CARRIED = ("d", "u", "drho0", "eps_v")  # the arrays the next step reads (checkpoint datasets state/<name>)
 
@@ -117,6 +121,8 @@ class ParticleState:
         for name, arr in self.carried_arrays().items():
             value = values[name]
             if value is not None:
+                if name in ("d", "eps_v") and np.any(np.asarray(value) != 0):
+                    self.on_nodes = False
                 arr.assign(wp.array(np.asarray(value, dtype=np_dtype), dtype=arr.dtype, device=self.device))
 
     def positions(self) -> np.ndarray:
