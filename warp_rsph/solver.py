@@ -49,6 +49,8 @@ class Solver:
         self.dim, self.dtype, self.device = dim, dtype, device
         vec = state.vec
         self.launch_counts: Counter[str] = Counter()
+        self._replays = {} if wp.get_device(device).is_cpu else None  # Solver.launch
+        self._struct_cache, self._kept_structs = {}, set()
 
         fluid = scene.fluid
         self.rho0 = dtype(fluid.density)
@@ -165,8 +167,53 @@ class Solver:
         return carried({"open_x": self.open_x, "bodies": self.bodies})
 
     def launch(self, kernel, *, dim: int, inputs: list, outputs: list | None = None) -> None:
+        """Launch ``kernel``, counted in ``launch_counts``. On the CPU a launch whose arguments are the same arrays,
+        the solver's own argument structs and equal values as an earlier one replays that one's packed parameters
+        (``wp.Launch``): packing them costs as much as a small kernel at the default run's size. (CUDA steps
+        are replayed as a graph.)"""
         self.launch_counts[_kernel_name(kernel)] += 1
-        wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs or [], device=self.device)
+        outputs = outputs or []
+        key = self._replay_key(kernel, dim, inputs, outputs) if self._replays is not None else None
+        if key is None:
+            wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device)
+            return
+        entry = self._replays.get(key)
+        if entry is None:
+            if len(self._replays) >= 1024:  # a bound, not expected to be reached: a step holds tens of launches
+                self._replays.clear()
+            cmd = wp.launch(kernel, dim=dim, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            entry = self._replays[key] = (cmd, inputs, outputs)  # holding the arguments keeps their ids unique
+        entry[0].launch()
+
+    def _replay_key(self, kernel, dim: int, inputs: list, outputs: list):
+        """What identifies a launch's arguments (None where one of them cannot be told apart by identity or value:
+        a struct that the solver did not build and keep)."""
+        key = [id(kernel), dim]
+        for a in (*inputs, *outputs):
+            if isinstance(a, wp.array):
+                key.append(id(a))
+            elif isinstance(a, (bool, int, float)):
+                key.append((type(a), a))
+            elif wp.types.type_is_scalar(type(a)):
+                key.append((type(a), a.value))
+            elif wp.types.type_is_vector(type(a)):
+                key.append((type(a), tuple(a)))
+            elif wp.types.type_is_matrix(type(a)):
+                key.append((type(a), tuple(float(x) for row in a for x in row)))
+            elif id(a) in self._kept_structs:
+                key.append(id(a))
+            else:
+                return None
+        return tuple(key)
+
+    def _kept(self, name: str, build):
+        """The argument struct ``name``, built once by ``build()`` and kept (its arrays are the solver's and the
+        state's, which are never replaced)."""
+        st = self._struct_cache.get(name)
+        if st is None:
+            st = self._struct_cache[name] = build()
+            self._kept_structs.add(id(st))
+        return st
 
     def allocated_bytes(self) -> int:
         """Bytes held by the solver's work arrays (not counting the particle state)."""
@@ -177,37 +224,52 @@ class Solver:
     # --- the argument structs of the particle passes (kernels/arguments.py) -----------------------------------
     def lattice_args(self):
         """The lattice and its neighbour search (fixed for the solver's life: built once)."""
-        if getattr(self, "_lattice_args", None) is None:
+
+        def build():
             lat = pass_structs(self.dim, self.dtype).Lattice()
             lat.n, lat.h, lat.inv_h, lat.inv_eps, lat.box = self.n, self.h, self.inv_h, self.inv_eps, self.box
             lat.offsets = self.offsets
             lat.grid = wp.uint64(0) if self.hash_grid is None else self.hash_grid.id
             lat.points = self._empty_points if self.hash_grid is None else self.hash_grid.points
-            self._lattice_args = lat
-        return self._lattice_args
+            return lat
+
+        return self._kept("lattice", build)
 
     def particle_args(self, u=None):
         """The particle state's arrays (with ``u`` in place of the state's velocity where given)."""
         s = self.state
-        parts = pass_structs(self.dim, self.dtype).Particles()
-        parts.d, parts.u, parts.drho0, parts.eps_v = s.d, s.u if u is None else u, s.drho0, s.eps_v
-        return parts
+        u = s.u if u is None else u
+
+        def build():
+            parts = pass_structs(self.dim, self.dtype).Particles()
+            parts.d, parts.u, parts.drho0, parts.eps_v = s.d, u, s.drho0, s.eps_v
+            return parts
+
+        return self._kept(("particles", id(u)), build)
 
     def work_args(self):
         """The stage's work arrays."""
-        work = pass_structs(self.dim, self.dtype).StageWork()
-        work.div_u, work.dudt, work.u0 = self.div_u, self.dudt, self.u0
-        work.acc_d, work.acc_u, work.acc_e = self.acc_d, self.acc_u, self.acc_e
-        return work
+
+        def build():
+            work = pass_structs(self.dim, self.dtype).StageWork()
+            work.div_u, work.dudt, work.u0 = self.div_u, self.dudt, self.u0
+            work.acc_d, work.acc_u, work.acc_e = self.acc_d, self.acc_u, self.acc_e
+            return work
+
+        return self._kept("work", build)
 
     def momentum_args(self):
         """What eval_momentum_rhs reads beside the particles (kernels/sph.py, Momentum)."""
-        mom = pass_structs(self.dim, self.dtype).Momentum()
-        mom.div_u, mom.dudt, mom.rho0, mom.c0_sq, mom.mu = self.div_u, self.dudt, self.rho0, self.c0_sq, self.mu
-        mom.body_force, mom.sponge, mom.sponge_ramp, mom.clock = self.body_force, self.sponge, self.sponge_ramp, \
-            self.clock  # fmt: skip
-        mom.walls, mom.wall_u = self.reflect_walls, self.reflect_wall_u
-        return mom
+
+        def build():
+            mom = pass_structs(self.dim, self.dtype).Momentum()
+            mom.div_u, mom.dudt, mom.rho0, mom.c0_sq, mom.mu = self.div_u, self.dudt, self.rho0, self.c0_sq, self.mu
+            mom.body_force, mom.sponge, mom.sponge_ramp, mom.clock = self.body_force, self.sponge, self.sponge_ramp, \
+                self.clock  # fmt: skip
+            mom.walls, mom.wall_u = self.reflect_walls, self.reflect_wall_u
+            return mom
+
+        return self._kept("momentum", build)
 
     # --- the algorithm -------------------------------------------------------------------------------
     def build_neighbours(self) -> None:
@@ -266,6 +328,7 @@ class Solver:
             st.b_inv, st.b_inv_t = mat(*b_inv.numpy()[0].reshape(-1)), mat(*b_inv_t.numpy()[0].reshape(-1))
             st.lap_scale = dtype(lap_scale.numpy()[0])
             self._node_stencil = st
+            self._kept_structs.add(id(st))
         return self._node_stencil
 
     def rk_stage_update(self, stage: int, dt: float) -> None:
@@ -293,9 +356,13 @@ class Solver:
 
     def node_args(self):
         """The remeshing's node sums (kernels/remesh.py, NodeSums)."""
-        nodes = pass_structs(self.dim, self.dtype).NodeSums()
-        nodes.drho, nodes.mom, nodes.dvol = self.node_drho, self.node_mom, self.node_dvol
-        return nodes
+
+        def build():
+            nodes = pass_structs(self.dim, self.dtype).NodeSums()
+            nodes.drho, nodes.mom, nodes.dvol = self.node_drho, self.node_mom, self.node_dvol
+            return nodes
+
+        return self._kept("nodes", build)
 
     def _filter_mask(self):
         """The filtered finalisation's mask: the level set of the nodes (one step old: particles sit on the nodes
