@@ -145,17 +145,18 @@ def test_effects_off_launch_and_allocate_nothing(generated_code):
     sim = wr.Simulation(tg2d(16, **{"effects.viscosity": False}), device="cpu")
     sim.step(1)
     counts = dict(sim.solver.launch_counts)
-    assert counts == {"eval_divergence": 2, "eval_momentum_rhs": 2, "rk_stage_update": 2,
-                      "remesh_scatter_m4p": 1, "remesh_finalize": 1}, counts  # fmt: skip
+    assert counts == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 1,
+                      "eval_momentum_rhs": 1, "rk_stage_update": 2, "remesh_scatter_m4p": 1,
+                      "remesh_finalize": 1}, counts  # fmt: skip
     src, body = generated_code(sim.solver.sph.eval_momentum_rhs)
     assert not any("eta_profile" in ln for ln in src)
-    assert [ln for ln in body if ".body_force" in ln] == []
+    assert [ln for ln in src if ").body_force" in ln] == []  # the struct's field is never read
     # the variants with the effects on do contain them
     full = wr.Simulation(tg2d(16, **{"effects.body_force": [0.0, -1.0]}), device="cpu")
     full.step(1)
     src, body = generated_code(full.solver.sph.eval_momentum_rhs)
     assert any("eta_profile" in ln for ln in src)
-    assert any(".body_force" in ln for ln in body)
+    assert any(").body_force" in ln for ln in src)
     assert dict(full.solver.launch_counts) == counts  # fused: no launch of their own either
     # RK2 (midpoint) needs no stage accumulator, m4p no volume buffer, lattice path no hash grid
     s = sim.solver
@@ -164,7 +165,7 @@ def test_effects_off_launch_and_allocate_nothing(generated_code):
     assert rk4.solver.acc_u.capacity > 0 and rk4.solver.node_dvol.capacity > 0
     assert rk4.solver.allocated_bytes() > s.allocated_bytes()
     rk4.step(1)
-    assert rk4.solver.launch_counts["rk_stage_update"] == 4 and rk4.solver.launch_counts["eval_divergence"] == 4
+    assert rk4.solver.launch_counts["rk_stage_update"] == 4 and rk4.solver.launch_counts["eval_divergence"] == 3
     hg = wr.Simulation(tg2d(16, **{"numerics.neighbours": "hashgrid"}), device="cpu")
     hg.step(1)
     assert hg.solver.launch_counts["hash_grid_build"] == 2

@@ -1,0 +1,138 @@
+"""The first RK stage on the node stencil (kernels/sph.py, NodeStencil) against the general passes, and the launches
+of one step.
+
+Right after remeshing every particle sits on its node with volume h^d, so the pair weights, the correction matrix
+and the PSE moment are constants of the offset table. The stencil is made by the general pass's own functions and
+sums (same operations, same order), and every term the passes add is the general one's: w_q = 1 + eps_v = 1
+multiplies exactly, a neighbour's density perturbation (drho0 - rho0 eps_v) / (1 + eps_v) is drho0 exactly, and the
+offsets beyond the support that the stencil skips add exact zeros. So on the CPU the asserted difference is none at
+all (bit for bit), in float64 and float32.
+"""
+
+import numpy as np
+import pytest
+
+import warp_rsph as wr
+
+
+def tg(dim: int, n: int, **changes) -> wr.Scene:
+    scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
+    return scene.replace(**{"domain.cells": [n] * dim, **changes})
+
+
+def cylinder() -> wr.Scene:
+    """Inflow / outflow image layers, a sponge and a body with its level set and ghost density."""
+    return wr.load_scene("cylinder").replace(**{"domain.cells": [96, 48], "domain.length": [7.5, 3.75],
+                                                "bodies.0.center": [2.0, 1.875], "bodies.0.diameter": 0.5})  # fmt: skip
+
+
+def walls() -> wr.Scene:
+    """The viscous stencil reflected across lattice-aligned walls."""
+    return wr.load_scene("poiseuille").replace(**{"numerics.wall_reflection": True})
+
+
+SCENES = {
+    "2d": lambda: tg(2, 24),
+    "3d": lambda: tg(3, 12),
+    "2d wide kernel": lambda: tg(2, 24, **{"numerics.kernel_width": 1.2}),  # offsets beyond the support skipped
+    "cylinder": cylinder,
+    "walls": walls,
+}
+
+
+def stage_one(sim: wr.Simulation, on_nodes: bool):
+    sv = sim.solver
+    sv.eval_divergence(on_nodes=on_nodes)
+    sv.eval_momentum_rhs(on_nodes=on_nodes)
+    return sv.div_u.numpy().copy(), sv.dudt.numpy().copy()
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("name", list(SCENES))
+def test_node_stencil_gives_the_general_passes_bit_for_bit(name, precision):
+    """After a step (remeshed: the images reset, the level set and ghost density made) and with a random velocity
+    and density perturbation, the first stage's div u and du/dt are the general passes' to the last bit."""
+    sim = wr.Simulation(SCENES[name](), device="cpu", precision=precision, unsafe=True)
+    sim.step(1)
+    s = sim.state
+    assert s.on_nodes and np.all(s.d.numpy() == 0.0) and np.all(s.eps_v.numpy() == 0.0)
+    rng = np.random.default_rng(3)
+    s.set(u=rng.normal(size=(s.count, s.lattice.dim)), drho0=1e-2 * rng.normal(size=s.count))
+    general, stencil = stage_one(sim, False), stage_one(sim, True)
+    assert np.abs(general[1]).max() > 0.0
+    for a, b in zip(general, stencil, strict=True):
+        np.testing.assert_array_equal(a, b)
+    st = sim.solver.node_stencil()
+    if name == "2d wide kernel":  # |o| = 3 lies on the support's edge (s = 2.5): zero weight, skipped
+        assert st.offsets.shape[0] < sim.solver.offsets.shape[0]
+
+
+def test_a_displaced_state_steps_on_the_general_passes():
+    """state.set with a displacement clears on_nodes: the step then runs the general passes in both stages, with
+    the same result as a solver that never uses the stencil; the remeshing sets on_nodes again."""
+    runs = []
+    for stencil in (True, False):
+        sim = wr.Simulation(tg(2, 24), device="cpu", precision="float64")
+        rng = np.random.default_rng(5)
+        sim.state.set(d=0.1 * sim.state.lattice.h * rng.uniform(-1, 1, (sim.state.count, 2)))
+        if not stencil:
+            sim.solver.stage_on_nodes = lambda stage: False
+        assert not sim.state.on_nodes
+        sim.step(1)
+        runs.append(sim.state.u.numpy())
+        assert sim.state.on_nodes
+        counts = sim.solver.launch_counts
+        assert counts["eval_divergence"] == 2 and "eval_divergence_on_nodes" not in counts
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def step_counts(scene: wr.Scene) -> dict:
+    sim = wr.Simulation(scene, device="cpu", unsafe=True)
+    sim.step(1)
+    sim.solver.launch_counts.clear()
+    sim.step(1)
+    return dict(sim.solver.launch_counts)
+
+
+def test_launches_per_step():
+    """The launches of one step: the first stage on the node stencil (one launch each, like the general passes),
+    nothing an effect the scene does not enable would need."""
+    periodic = step_counts(tg(2, 24))
+    assert periodic == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 1,
+                        "eval_momentum_rhs": 1, "rk_stage_update": 2, "remesh_scatter_m4p": 1,
+                        "remesh_finalize": 1}, periodic  # fmt: skip
+    assert sum(periodic.values()) == 8
+    # RK4, inflow / outflow images after every stage and the remeshing, a fixed cylinder (2 IB passes per stage)
+    body_open = step_counts(cylinder())
+    assert body_open == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 3,
+                         "eval_momentum_rhs": 3, "ib_interior": 8, "ib_interpolate": 8, "ib_spread": 8,
+                         "rk_stage_update": 4, "apply_open_boundary": 5, "remesh_scatter_m4p": 1,
+                         "remesh_finalize": 1, "advance_clock": 1, "reset_levelset": 1,
+                         "ghost_density": 1}, body_open  # fmt: skip
+    assert sum(body_open.values()) == 46
+    # a body in the periodic box, RK2: no image layers, no clock
+    body = step_counts(tg(2, 32, **{"bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.25}],
+                                     "initial.kind": "rest"}))  # fmt: skip
+    assert body == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 1,
+                    "eval_momentum_rhs": 1, "ib_interior": 4, "ib_interpolate": 4, "ib_spread": 4,
+                    "rk_stage_update": 2, "remesh_scatter_m4p": 1, "remesh_finalize": 1, "reset_levelset": 1,
+                    "ghost_density": 1}, body  # fmt: skip
+    assert sum(body.values()) == 22
+
+
+def test_cpu_launch_replay_matches_plain_launches():
+    """Solver.launch replays packed CPU launches (the same arguments as an earlier launch): a run with replays off
+    gives the same state bit for bit, and a changed time step is a new launch, not a stale replay."""
+    out = []
+    for replay in (True, False):
+        sim = wr.Simulation(tg(2, 24), device="cpu", precision="float64")
+        if not replay:
+            sim.solver._replays = None
+        sim.step(3)
+        sim.dt *= 0.5
+        sim.step(2)
+        out.append((sim.state.u.numpy(), sim.state.drho0.numpy()))
+        if replay:
+            assert len(sim.solver._replays) > 0
+    for a, b in zip(*out, strict=True):
+        np.testing.assert_array_equal(a, b)
