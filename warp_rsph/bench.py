@@ -5,10 +5,17 @@ batches of steps, after a warm-up that compiles the kernels (and captures the CU
 
     warp-rsph bench --device cuda:0 --dim 3 --cells 64 128 256
     warp-rsph bench --device cpu --dim 2 --cells 64 128
+
+Before / after: ``--baseline CHECKOUT`` (another checkout of the code, e.g. ``git worktree add /tmp/rsph-base
+<commit>``) runs the same bench with that code first, in its own process on the same device, and adds a table of
+both and their ratio.
 """
 
 import argparse
+import os
 import statistics
+import subprocess
+import sys
 import time
 
 import warp as wp
@@ -88,6 +95,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="remeshing by atomic scatter or by gather (deterministic); both: a side-by-side table")
     p.add_argument("--repeats", type=int, default=5, help="timed batches; the table gives the median")
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
+    p.add_argument("--baseline", default=None, metavar="CHECKOUT",
+                   help="another checkout of the code: the same bench runs with it first, then a before/after table")
     p.add_argument("--kernels", action="store_true",
                    help="time each kernel of the step (and the IB on a sphere/cylinder scene) instead of whole steps")
 
@@ -176,8 +185,48 @@ def format_kernel_table(rows: list, *, device, bandwidth: float) -> str:
     return "\n".join(lines)
 
 
+def baseline_rows(args: argparse.Namespace) -> dict:
+    """The bench of the checkout ``args.baseline`` with the same arguments, in a process of its own: ms/step by
+    (dim, lattice, neighbours, remesh sums, precision, RK), read from the table it prints."""
+    argv, skip = [], False
+    for a in getattr(args, "argv", None) or sys.argv[1:]:
+        if skip or a.startswith("--baseline="):
+            skip = False
+            continue
+        if a == "--baseline":
+            skip = True
+            continue
+        argv.append(a)
+    env = dict(os.environ, PYTHONPATH=os.path.abspath(args.baseline))
+    code = "import sys; from warp_rsph.cli import main; sys.exit(main(sys.argv[1:]))"
+    out = subprocess.run([sys.executable, "-c", code, *argv], env=env, check=True, capture_output=True,
+                         text=True).stdout  # fmt: skip
+    print(f"baseline {args.baseline}:")
+    print(out.rstrip())
+    rows = {}
+    for line in out.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 10 and cells[1].isdigit():
+            rows[(int(cells[1]), cells[2], cells[4], cells[5], cells[6], cells[7])] = float(cells[8])
+    return rows
+
+
+def format_comparison(base: dict, rows: list[dict]) -> str:
+    lines = ["| dim | lattice | neighbours | remesh sums | precision | RK | baseline ms/step | ms/step | speed-up |",
+             "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lattice = "x".join([str(r["cells"])] * r["dim"])
+        key = (r["dim"], lattice, r["neighbours"], r.get("remesh_sums", "scatter"), r["precision"], r["integrator"])
+        b = base.get(key)
+        ratio = f"{b / r['ms_per_step']:.2f}x" if b else "-"
+        lines.append(f"| {r['dim']} | {lattice} | {r['neighbours']} | {key[3]} | {r['precision']} | {r['integrator']} "
+                     f"| {b if b else '-'} | {r['ms_per_step']:.3f} | {ratio} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def main(args: argparse.Namespace) -> list[dict]:
     device = example_device(args.device)  # a device this machine lacks: a SceneError naming the ones it has
+    base = baseline_rows(args) if getattr(args, "baseline", None) and not getattr(args, "kernels", False) else None
     rows = []
     if getattr(args, "kernels", False):
         bw = copy_bandwidth(device, nbytes=(1 << 28) if device.is_cuda else (1 << 26))
@@ -208,4 +257,7 @@ def main(args: argparse.Namespace) -> list[dict]:
                     print(f"  {dim}D {n}^{dim} {nb:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
                           f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
     print(format_table(rows))
+    if base is not None:
+        print("before / after:")
+        print(format_comparison(base, rows))
     return rows
