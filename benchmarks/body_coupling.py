@@ -1,7 +1,7 @@
 """The body couplings on the analytic body flows (warp_rsph/analytic_flows.py): velocity error, torque and wall
 shear, their orders over three resolutions, the Galilean pair's drag difference, and the CPU seconds per step.
 
-    python benchmarks/body_coupling.py [--coupling ghost direct-forcing] [--cases couette channel galilean]
+    python benchmarks/body_coupling.py [--coupling ghost direct-forcing] [--cases couette channel galilean cylinder20]
 
 Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
 """
@@ -14,13 +14,35 @@ import warp as wp
 
 from warp_rsph import analytic_flows as af
 
-RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "galilean": (32, 48)}
+RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "galilean": (32, 48), "cylinder20": (8, 12)}
+
+
+def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
+    """The built-in cylinder scene at Re = 20 in a small box (12 d x 6 d, centre 4 d from the inlet, off the nodes),
+    Mach 0.1, no inlet perturbation, to t = 20 d / U: Cd as the mean over t = 18-20 (d = per_d h)."""
+    import numpy as np
+
+    from warp_rsph import Simulation, load_scene
+
+    scene = load_scene("cylinder").replace(**{
+        "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": 20.0,
+        "fluid.mach": 0.1, "boundaries.perturbation": 0.0, "boundaries.sponge_length": 3.0,
+        "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d], "time.t_end": 20.0, "time.dt": None,
+        "numerics.body_coupling": coupling, "output.diagnostics_every": 20, "output.fields_every": None,
+        **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
+    sim = Simulation(scene, device="cpu", precision="float64")
+    sim.run()
+    hist = sim.history_arrays()
+    t, cd = hist["time"], hist["drag_coefficient"][:, 0]
+    late = t > 18.0
+    return {"cells": per_d, "h": 1.0 / per_d, "cd": float(cd[late].mean()), "cd_swing": float(np.ptp(cd[late])),
+            "steps": sim.step_count}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coupling", nargs="+", default=["ghost", "direct-forcing"])
-    ap.add_argument("--cases", nargs="+", default=list(RESOLUTIONS))
+    ap.add_argument("--cases", nargs="+", default=["couette", "channel", "galilean"], choices=list(RESOLUTIONS))
     ap.add_argument("--extension", default=None, help="numerics.ghost_extension (ghost coupling)")
     args = ap.parse_args()
     wp.config.quiet = True
@@ -30,11 +52,13 @@ def main() -> None:
             rows = []
             for n in RESOLUTIONS[case]:
                 t0 = time.process_time()
-                row = getattr(af, "run_" + case)(n, coupling, **kw)
+                run = run_cylinder20 if case == "cylinder20" else getattr(af, "run_" + case)
+                row = run(n, coupling, **kw)
+                row.pop("history", None)
                 row.update(case=case, coupling=coupling, cpu_s=round(time.process_time() - t0, 2), **kw)
                 rows.append(row)
                 print(json.dumps(row), flush=True)
-            if case == "galilean":
+            if case in ("galilean", "cylinder20"):
                 continue
             hs = [r["h"] for r in rows]
             orders = {"velocity": af.observed_order(hs, [r["error"] for r in rows])}

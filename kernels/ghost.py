@@ -26,6 +26,8 @@ IMAGE_RADIUS = 2.0  # [h] the fit's reach around the image point
 BLOCK = 6  # nodes per axis of the block searched around the image (covers IMAGE_RADIUS plus a displacement)
 QUAD_RADIUS = 3.0  # [h] the quadratic fit's reach around the wall point
 QUAD_BLOCK = 8  # nodes per axis searched around the wall point
+TRACTION_RADIUS = 2.5  # [h] fluid particles within this distance of a boundary point enter its stress fit
+TRACTION_BLOCK = 8  # nodes per axis searched around a boundary point (covers TRACTION_RADIUS plus a displacement)
 
 
 @cache
@@ -243,10 +245,15 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
     def ghost_divergence(lat: Lattice, band: dtype, shapes: BodyShapes, phi: wp.array(dtype=dtype),
                          inside: wp.array(dtype=int), parts: Particles, div_u: wp.array(dtype=dtype)):  # fmt: skip
         """The band's ghosts take the divergence at their image (the odd extension of u has an even divergence), from
-        the same fit as the velocity; their own stencil reaches the body's deeper particles, which carry no ghost."""
+        the fluid's linear fit; their own stencil reaches the body's deeper particles, which carry no ghost. The
+        deeper particles move rigidly: divergence 0 (their stencils see the ghosts' continuation, whose divergence
+        would otherwise strain them step after step, and their density is never reset)."""
         p = wp.tid()
         bid = inside[p]
-        if bid < 0 or phi[p] <= -band:
+        if bid < 0:
+            return
+        if phi[p] <= -band:
+            div_u[p] = dtype(0.0)
             return
         x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
         dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
@@ -254,4 +261,67 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         xi = x + dtype(2.0) * depth * nrm
         div_u[p] = scalar_fit(xi, lat, phi, parts.d, div_u)
 
-    return named(ghost_velocity, ghost_divergence)
+    trad = dtype(TRACTION_RADIUS)
+    mat_d = wp.types.matrix((dim, dim), dtype)
+    traction_nodes = TRACTION_BLOCK**dim
+
+    @rolled_kernel
+    def ghost_traction(lat: Lattice, mu: dtype, c0_sq: dtype, rho0: dtype, xb: wp.array(dtype=vec),
+                       ub: wp.array(dtype=vec), area: wp.array(dtype=dtype), body_id: wp.array(dtype=int),
+                       shapes: BodyShapes, phi: wp.array(dtype=dtype), parts: Particles, traction: wp.array(dtype=vec),
+                       sums: wp.array2d(dtype=wp.vec3d)):  # fmt: skip
+        """Traction sigma . n of the fluid at boundary point b, sigma = -p I + mu (grad u + grad u^T - 2/3 div u I),
+        p = c0^2 (rho - rho0): grad u from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 over the
+        fluid particles within TRACTION_RADIUS h, rho from a linear fit; adds traction x area to sums[body, 0] and
+        its torque about the body's centre to sums[body, 1]."""
+        b = wp.tid()
+        x0 = xb[b]
+        bid = body_id[b]
+        d = parts.d
+        dist, nrm = ls.shape_geometry(x0, shapes, bid, lat.box)
+        uw = ub[b]
+        m = mat_q()
+        r0 = vec_q()
+        r1 = vec_q()
+        r2 = vec_q()
+        m1 = wp.outer(vec_b(), vec_b())
+        rr = vec_b()
+        base = fit_block_base(x0, lat.inv_h, TRACTION_BLOCK)
+        for k in range(traction_nodes):
+            q, r, w = fit_sample(base, k, TRACTION_BLOCK, x0, trad, lat, phi, d)
+            if w > dtype(0.0):
+                bq = quad_basis(r)
+                m = m + w * wp.outer(bq, bq)
+                y = parts.u[q] - uw
+                r0 = r0 + (w * y[0]) * bq
+                r1 = r1 + (w * y[1]) * bq
+                if wp.static(dim == 3):
+                    r2 = r2 + (w * y[2]) * bq
+                bl = basis(r)
+                m1 = m1 + w * wp.outer(bl, bl)
+                ev = parts.eps_v[q]
+                rr = rr + (w * (parts.drho0[q] - rho0 * ev) / (dtype(1.0) + ev)) * bl
+        grad = mat_d()
+        for a in range(dim):
+            e = vec_q()
+            e[a] = dtype(1.0)
+            z = solve_spd(m, e)  # grad[c, a] = (m^-1 rhs_c)[a] = z_a . rhs_c (m symmetric)
+            grad[0, a] = wp.dot(z, r0) * lat.inv_h
+            grad[1, a] = wp.dot(z, r1) * lat.inv_h
+            if wp.static(dim == 3):
+                grad[2, a] = wp.dot(z, r2) * lat.inv_h
+        drho = (wp.inverse(m1) * rr)[0]
+        div = wp.trace(grad)
+        t = mu * ((grad + wp.transpose(grad)) * nrm) - (c0_sq * drho + dtype(2.0 / 3.0) * mu * div) * nrm
+        traction[b] = t
+        f = t * area[b]
+        arm = lf.min_image(x0 - shapes.center[bid], lat.box)
+        f3 = wp.vec3d()
+        a3 = wp.vec3d()
+        for a in range(dim):
+            f3[a] = wp.float64(f[a])
+            a3[a] = wp.float64(arm[a])
+        wp.atomic_add(sums, bid, 0, f3)
+        wp.atomic_add(sums, bid, 1, wp.cross(a3, f3))
+
+    return named(ghost_velocity, ghost_divergence, ghost_traction)

@@ -35,8 +35,8 @@ def test_couette_velocity_second_order(couette_ghost):
 
 def test_couette_torques_converge(couette_ghost):
     """Surface-stress torques on both cylinders against 4 pi mu Omega R1^2 R2^2 / (R2^2 - R1^2): orders >= 1.5
-    (measured 1.90 inner, 2.25 outer); they are opposite to 6.3%, 3.3%, 2.0% (the 1e-3 aimed at is not reached:
-    the stress fit's error, docs/method.md)."""
+    (measured errors 6.6%, 2.7%, 1.7% inner, 3.6%, 1.4%, 0.67% outer: orders 2.00, 2.43); they are opposite to
+    3.0%, 1.3%, 0.99% (the 1e-3 aimed at is not reached: the stress fit's error, docs/method.md)."""
     hs = [r["h"] for r in couette_ghost]
     exact = couette_ghost[0]["torque_exact"]
     inner = [abs(-r["torque_inner"] - exact) / exact for r in couette_ghost]
@@ -45,20 +45,56 @@ def test_couette_torques_converge(couette_ghost):
     assert af.observed_order(hs, outer) >= 1.5, outer
     assert all(r["torque_inner"] < 0.0 < r["torque_outer"] for r in couette_ghost)  # the fluid brakes the inner one
     mismatch = [abs(r["torque_inner"] + r["torque_outer"]) / exact for r in couette_ghost]
-    assert mismatch[-1] < mismatch[0] and mismatch[-1] < 0.025, mismatch
+    assert mismatch[-1] < mismatch[0] and mismatch[-1] < 0.012, mismatch
 
 
 def test_inclined_channel_second_order(channel_ghost):
     """Poiseuille flow between the faces of a slab at slope 1/2 (walls on no lattice line): velocity error
     (measured 5.39e-3, 2.79e-3, 1.65e-3 of the peak at h = 1/32-1/64, 7.8e-4 at 1/96: order 1.83 between the two
     finest here, 1.84 over 1/48-1/96, 1.70 with the coarsest; the direct forcing 1.06e-1, 5.82e-2, 3.86e-2); the
-    wall shear's order >= 1.5 (relative errors 4.7e-4, 7.6e-5, 2.3e-5: 4.4)."""
+    wall shear's order >= 1.5 (relative errors 2.1e-4, 6.2e-5, 5.4e-5: 2.05)."""
     hs = [r["h"] for r in channel_ghost]
     errors = [r["error"] for r in channel_ghost]
     shear = [abs(r["wall_shear"] - r["wall_shear_exact"]) / r["wall_shear_exact"] for r in channel_ghost]
     assert af.observed_order(hs[1:], errors[1:]) >= 1.8, errors
     assert af.observed_order(hs, shear) >= 1.5, shear
     assert errors[-1] < 2e-3 and shear[-1] < 1e-4, (errors, shear)
+
+
+def test_galilean_pair_forces_agree():
+    """A cylinder (d = 12 h, Re = 20, Mach 0.2) moving at U through fluid at rest and the same cylinder fixed in fluid
+    starting at -U: the mean drags over t = 0.5-1 agree to < 1% (measured 0.32%; over 0.25-0.5: 0.9%; the direct
+    forcing: 2.1% and 3.1%). The moving body crosses the lattice, so its particles are covered and uncovered."""
+    r = af.run_galilean(48, "ghost", windows=((0.5, 1.0),))
+    assert r["difference"] < 0.01, (r["moving"], r["fixed"])
+    assert r["fixed"] > 0.0
+
+
+def test_free_cylinder_momentum_budget():
+    """A free cylinder (density 2, d = 8 h) falling under gravity with the ghost coupling: its body equations take the
+    surface stress at every stage; the fluid's and the body's momentum together stay within 3% of the body's (the
+    fluid balances the net weight, so the total is conserved; measured 1.2%, 0.6% at t = 0.05, 0.1)."""
+    from warp_rsph.rigid import body_mass_inertia
+
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [32, 32]},
+        "fluid": {"reynolds": 20.0, "mach": 0.1, "length": 0.25},
+        "initial": {"kind": "rest"},
+        "effects": {"gravity": [0.0, -2.0]},
+        "numerics": {"body_coupling": "ghost"},
+        "bodies": [{"kind": "cylinder", "center": [0.5123, 0.4829], "diameter": 0.25, "motion": "free",
+                    "density": 2.0}],
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    mass = body_mass_inertia(scene.bodies[0], 2, 1.0)[0]
+    h = scene.domain.h
+    for t in (0.05, 0.1):
+        sim.run(t_end=t)
+        body = mass * sim.solver.bodies.motion.state_numpy()["u"][0][:2]
+        fluid = (sim.densities()[:, None] * sim.velocities() * h * h)[sim.solver.bodies.phi.numpy() > 0].sum(axis=0)
+        assert body[1] < -0.01 * mass  # it falls
+        assert abs(fluid[1] + body[1]) < 0.03 * abs(body[1]), (fluid, body)
 
 
 def test_ghost_coupling_off_costs_nothing():
@@ -93,7 +129,7 @@ def test_levelset_of_slab_and_inside_cylinder():
 
 @pytest.mark.parametrize("body, message", [
     ({"kind": "wall", "axis": 1, "position": 0.25}, "a thin wall has no inside"),
-    ({"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.3, "motion": "free"}, "serves fixed and prescribed"),
+    ({"kind": "swimmer", "center": [0.5, 0.5], "length": 0.5, "period": 1.0, "motion": "free"}, "no analytic normal"),
 ])  # fmt: skip
 def test_ghost_coupling_refuses_what_it_cannot_do(body, message):
     with pytest.raises(wr.SceneError, match=message):

@@ -188,25 +188,29 @@ def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t
     })  # fmt: skip
 
 
-def run_galilean(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
-    """Drag history of both; returns the mean drag (the force along -x) over the second half of the run, their
-    relative difference and the largest step-to-step jump of each drag over that half (for the moving body: the
-    particles it uncovers)."""
-    out = {"cells": cells}
+def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 0.25),), **kw) -> dict:
+    """Drag (the force along -x) history of both; returns for each window (t0, t1) the mean drags, their relative
+    difference and the largest step-to-step jump of each drag in it (for the moving body: with the particles it
+    uncovers); keys suffixed by the window's index (none for the first)."""
+    t_end = max(w[1] for w in windows)
+    hist = {}
     for moving in (True, False):
-        sim = Simulation(galilean_scene(cells, moving, coupling, **kw), device="cpu", precision="float64")
+        sim = Simulation(galilean_scene(cells, moving, coupling, t_end=t_end, **kw), device="cpu",
+                         precision="float64")  # fmt: skip
         drag = []
-        t_end = sim.scene.time.t_end
         while sim.time < t_end - 1e-12:
             sim.step()
-            f = sim.solver.bodies.body_forces()[0, 0]
-            drag.append((sim.time, -f))  # along -x in both: the body moves along +x, or the fluid along -x
-        drag = np.asarray(drag)
-        late = drag[:, 0] > 0.5 * t_end
-        key = "moving" if moving else "fixed"
-        out[key] = float(drag[late, 1].mean())
-        out[key + "_jump"] = float(np.abs(np.diff(drag[late, 1])).max())
-    out["difference"] = abs(out["moving"] - out["fixed"]) / abs(out["fixed"])
+            drag.append((sim.time, -sim.solver.bodies.body_forces()[0, 0]))
+        hist["moving" if moving else "fixed"] = np.asarray(drag)
+    out = {"cells": cells, "steps": len(hist["fixed"])}
+    for i, (t0, t1) in enumerate(windows):
+        tag = "" if i == 0 else f"_{i}"
+        for key, drag in hist.items():
+            sel = (drag[:, 0] > t0) & (drag[:, 0] <= t1 + 1e-12)
+            out[key + tag] = float(drag[sel, 1].mean())
+            out[key + "_jump" + tag] = float(np.abs(np.diff(drag[sel, 1])).max())
+        out["difference" + tag] = abs(out["moving" + tag] - out["fixed" + tag]) / abs(out["fixed" + tag])
+    out["history"] = {k: v.tolist() for k, v in hist.items()}
     return out
 
 

@@ -343,6 +343,10 @@ class ImmersedBodies:
                 sv.launch_counts["halo_reverse_add"] += 1
                 halo.reverse_add([sv.dudt])
                 sv.exchange_halo([sv.dudt])
+        if self.ghost_velocities is not None and self.motion is not None and self.motion.couple:
+            # free bodies: the stage's force and torque are the fluid's surface stress (not the interior forcing)
+            self.motion.rigid.stage_sum.zero_()
+            self.ghost_velocities.surface_sums(self.motion.rigid.stage_sum)
         if self.interior_forcing and self.ghost_velocities is None:
             # the spreading reaches 2 h into the body: hold the enclosed particles at the body's velocity again
             self._interior(k, c, stage, dt, first_call=False)
@@ -433,11 +437,10 @@ class ImmersedBodies:
     # --- diagnostics ----------------------------------------------------------------------------------------
     def forces(self) -> np.ndarray:
         """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]; with the
-        ghost coupling the surface integral of the fluid's stress now (``surface_forces_torques``)."""
+        ghost coupling the surface integral of the fluid's stress now (kernels/ghost.py, ghost_traction)."""
         if self.ghost_velocities is not None:
-            from .ghost import surface_forces_torques
-
-            return surface_forces_torques(self)[0]
+            self.ghost_velocities.surface_sums()
+            return self.ghost_velocities.sums.numpy()[:, 0, : self.dim].copy()
         self.forces_buf.zero_()
         wp.launch(self.force_kernel, dim=self.points.count, inputs=[self.body_id, self.force_acc],
                   outputs=[self.forces_buf], device=self.device)  # fmt: skip
@@ -455,13 +458,22 @@ class ImmersedBodies:
         return self.forces()
 
     def surface_tractions(self) -> tuple[np.ndarray, np.ndarray]:
-        """Traction of the fluid at the boundary points and their surface elements (warp_rsph/ghost.py)."""
+        """Traction of the fluid at the boundary points and their surface elements (the ghost coupling's own, on the
+        device; otherwise the host fit of warp_rsph/ghost.py)."""
+        if self.ghost_velocities is not None:
+            self.ghost_velocities.surface_sums()
+            return self.ghost_velocities.traction.numpy().astype(np.float64), self.points.area.copy()
         from .ghost import surface_tractions
 
         return surface_tractions(self)
 
     def surface_torques(self) -> np.ndarray:
-        """Torque of the fluid on each body about its centre from the surface traction (warp_rsph/ghost.py)."""
+        """Torque of the fluid on each body about its centre from the surface traction: (bodies,) about z in 2D,
+        (bodies, 3) in 3D (the ghost coupling's own, on the device; otherwise the host fit of warp_rsph/ghost.py)."""
+        if self.ghost_velocities is not None:
+            self.ghost_velocities.surface_sums()
+            t = self.ghost_velocities.sums.numpy()[:, 1, :]
+            return t[:, 2].copy() if self.dim == 2 else t.copy()
         from .ghost import surface_forces_torques
 
         return surface_forces_torques(self)[1]

@@ -2,18 +2,18 @@
 
 With the ghost coupling the no-slip condition enters through the operators' stencils (kernels/ghost.py): before the
 divergence and momentum passes of every RK stage the particles inside a body within the neighbour reach of its
-surface get the odd extension of the fluid velocity across it. The boundary points do no direct forcing; the
+surface get the continuation of the fluid velocity into the body. The boundary points do no direct forcing; the
 enclosed particles are still driven to the body's velocity (interior forcing), so they move with it. The force and
-torque on a body are the surface integral of the fluid's stress (``surface_tractions``), measured at the boundary
-points from a least-squares fit of the fluid particles.
+torque on a body are the surface integral of the fluid's stress, measured at the boundary points from a
+least-squares fit of the fluid particles (on the device: kernels/ghost.py ghost_traction, also the per-stage force
+of free bodies; ``surface_tractions`` is the host version, used for the direct forcing's measurement and as a
+reference).
 """
 
 import numpy as np
 import warp as wp
 
-from .kernels.ghost import ghost_kernels
-
-TRACTION_RADIUS = 3.0  # [h] fluid particles within this distance of a boundary point enter its stress fit
+from .kernels.ghost import TRACTION_RADIUS, ghost_kernels
 
 
 class GhostVelocities:
@@ -28,8 +28,14 @@ class GhostVelocities:
         self.band = ib.dtype(sv.scene.neighbour_reach * s.lattice.h)
         vec3 = wp.types.vector(3, ib.dtype)
         self.fixed_w = wp.zeros(len(sv.scene.bodies), dtype=vec3, device=ib.device)
+        self.traction = wp.zeros(ib.points.count, dtype=s.vec, device=ib.device)
+        self.area = wp.array(ib.points.area.astype(wp.dtype_to_numpy(ib.dtype)), dtype=ib.dtype, device=ib.device)
+        self.sums = wp.zeros((len(sv.scene.bodies), 2), dtype=wp.vec3d, device=ib.device)  # force, torque per body
+        fluid = sv.scene.fluid
+        self.c0_sq = ib.dtype(fluid.sound_speed**2)
 
     def fill(self) -> None:
+        """u_ops = u with the band's ghost velocities."""
         ib, sv = self.ib, self.ib.solver
         s = sv.state
         body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
@@ -39,15 +45,28 @@ class GhostVelocities:
                   outputs=[self.u_ops])  # fmt: skip
 
     def divergence(self) -> None:
-        """The band's ghosts take the divergence at their image (before the momentum pass reads grad div)."""
+        """The band's ghosts take the divergence at their image, the deeper enclosed particles 0 (before the momentum
+        pass reads grad div)."""
         ib, sv = self.ib, self.ib.solver
         s = sv.state
         sv.launch(self.k.ghost_divergence, dim=s.count,
                   inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args()],
                   outputs=[sv.div_u])  # fmt: skip
 
+    def surface_sums(self, sums=None) -> None:
+        """The traction at the boundary points (``traction``) and its force and torque per body added to ``sums``
+        (default: ``self.sums``, cleared first): rows (body, 0) force, (body, 1) torque about the centre (vec3d)."""
+        ib, sv = self.ib, self.ib.solver
+        if sums is None:
+            sums = self.sums
+            sums.zero_()
+        sv.launch(self.k.ghost_traction, dim=ib.points.count,
+                  inputs=[sv.lattice_args(), sv.mu, self.c0_sq, sv.rho0, ib.xb, ib.ub, self.area, ib.body_id,
+                          ib.shape_args(), ib.phi, sv.particle_args()],
+                  outputs=[self.traction, sums])  # fmt: skip
 
-def surface_tractions(ib) -> tuple[np.ndarray, np.ndarray]:
+
+def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
     """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
     host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0); n points into the fluid.
     grad u: a weighted least-squares fit u - u_wall = G r + r^T H r / 2 over the fluid particles within
@@ -78,9 +97,11 @@ def surface_tractions(ib) -> tuple[np.ndarray, np.ndarray]:
     drho = (s.drho0.numpy().astype(np.float64) - scene.fluid.density * eps_v) / (1.0 + eps_v)
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
     c0_sq = scene.fluid.sound_speed**2
-    reach = int(np.ceil(TRACTION_RADIUS)) + 1
+    reach = int(np.ceil(radius)) + 1
     offs = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
-    quad = [(a, b) for a in range(dim) for b in range(a, dim)]
+    terms = [(a,) for a in range(dim)]  # monomials of r (multi-indices) of degree 1 to order
+    for deg in range(2, order + 1):
+        terms += [t for t in _multi_indices(dim, deg)]
     out = np.zeros((len(xb), dim))
     for i, x0 in enumerate(xb):
         nodes = np.floor(x0 / h).astype(int) + offs
@@ -88,10 +109,10 @@ def surface_tractions(ib) -> tuple[np.ndarray, np.ndarray]:
         idx = wrapped[:, 0] + cells[0] * (wrapped[:, 1] + (cells[1] * wrapped[:, 2] if dim == 3 else 0))
         r = (nodes * h + d[idx] - x0) / h
         dist = np.linalg.norm(r, axis=1)
-        sel = (phi[idx] > 0.0) & (dist < TRACTION_RADIUS)
+        sel = (phi[idx] > 0.0) & (dist < radius)
         r, idx = r[sel], idx[sel]
-        w = np.sqrt((1.0 - (dist[sel] / TRACTION_RADIUS) ** 2) ** 2)
-        a = np.concatenate([r, np.stack([r[:, p] * r[:, q] * (0.5 if p == q else 1.0) for p, q in quad], 1)], 1)
+        w = np.sqrt((1.0 - (dist[sel] / radius) ** 2) ** 2)
+        a = np.stack([np.prod(r[:, list(t)], axis=1) for t in terms], 1)
         coef = np.linalg.lstsq(w[:, None] * a, w[:, None] * (u[idx] - ub[i]), rcond=None)[0]
         grad = coef[:dim].T / h  # grad[c, a] = d u_c / d x_a
         a1 = np.concatenate([np.ones((len(r), 1)), r], 1)
@@ -101,10 +122,17 @@ def surface_tractions(ib) -> tuple[np.ndarray, np.ndarray]:
     return out, ib.points.area.copy()
 
 
-def surface_forces_torques(ib) -> tuple[np.ndarray, np.ndarray]:
+def _multi_indices(dim: int, degree: int) -> list[tuple[int, ...]]:
+    """The monomials of degree ``degree`` in dim variables, as sorted tuples of axes."""
+    if degree == 0:
+        return [()]
+    return [t + (a,) for t in _multi_indices(dim, degree - 1) for a in range(t[-1] if t else 0, dim)]
+
+
+def surface_forces_torques(ib, **fit) -> tuple[np.ndarray, np.ndarray]:
     """(force (bodies, dim), torque about each body's centre (bodies,) in 2D, (bodies, 3) in 3D) of the fluid on
-    every body: the surface integral of the traction (``surface_tractions``)."""
-    t, area = surface_tractions(ib)
+    every body: the surface integral of the traction (``surface_tractions``; ``fit``: its order and radius)."""
+    t, area = surface_tractions(ib, **fit)
     dim = t.shape[1]
     nb = len(ib.scene.bodies)
     xb = ib.xb.numpy().astype(np.float64)

@@ -451,8 +451,8 @@ class Numerics(_Model):
                                                               "boundary points with the regularised delta) or 'ghost' "
                                                               "(the particles inside a body near its surface carry the "
                                                               "continuation of the fluid's velocity for the operators; "
-                                                              "forces from the surface stress; fixed and prescribed "
-                                                              "cylinders, spheres and slabs).")
+                                                              "forces from the surface stress; cylinders, spheres and "
+                                                              "slabs).")
     ghost_extension: Literal["quadratic", "odd"] = Field("quadratic", description="The ghosts' velocity: 'quadratic' "
                                                          "(the fluid's quadratic fit through the wall value, "
                                                          "continued into the body) or 'odd' (2 u_wall - u(image "
@@ -644,10 +644,11 @@ class Scene(_Model):
         if not self.bodies:
             raise ValueError("numerics.body_coupling = 'ghost' needs at least one body")
         for i, b in enumerate(self.bodies):
-            if b.kind in ("wall", "swimmer") or b.motion == "free":
-                raise ValueError(f"bodies.{i} ({b.kind}, motion {b.motion!r}): numerics.body_coupling = 'ghost' "
-                                 f"serves fixed and prescribed cylinders, spheres and slabs (a thin wall has no "
-                                 f"inside to carry ghosts: use a slab or numerics.wall_reflection)")  # fmt: skip
+            if b.kind in ("wall", "swimmer"):
+                raise ValueError(f"bodies.{i} ({b.kind}): numerics.body_coupling = 'ghost' serves cylinders, "
+                                 f"spheres and slabs (a thin wall has no inside to carry ghosts: use a slab or "
+                                 f"numerics.wall_reflection; the swimmer's surface has no analytic "
+                                 f"normal)")  # fmt: skip
         if self.numerics.neighbours != "lattice":
             raise ValueError("numerics.body_coupling = 'ghost' needs numerics.neighbours = 'lattice'")
         if not self.numerics.ib_interior:
