@@ -214,18 +214,9 @@ def localize_points_kernel(dim: int, dtype):
     vec = rf.vec
 
     @wp.kernel(module="unique", enable_backward=False)
-    def localize_points(
-        n_bodies: int,
-        n_points: int,
-        slab: Slab,
-        box: wp.vec3d,
-        xb_global: wp.array(dtype=vec),
-        center_global: wp.array(dtype=vec),
-        dvb_full: wp.array(dtype=dtype),
-        xb: wp.array(dtype=vec),
-        center: wp.array(dtype=vec),
-        dvb: wp.array(dtype=dtype),
-    ):
+    def localize_points(n_bodies: int, n_points: int, slab: Slab, box: wp.vec3d, xb_global: wp.array(dtype=vec),
+                        center_global: wp.array(dtype=vec), dvb_full: wp.array(dtype=dtype), xb: wp.array(dtype=vec),
+                        center: wp.array(dtype=vec), dvb: wp.array(dtype=dtype)):  # fmt: skip
         """Point p (global lattice-relative X_p, as one rank places it): folded into the periodic box, its row
         along ``slab.axis`` decides the owner (rows [start, stop) are this rank's); the local position is
         X_p - shift. A point this rank does not own gets dV_b = 0: its interpolation, strength, force and spreading

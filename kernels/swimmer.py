@@ -52,17 +52,8 @@ def polygon_levelset_kernels(dtype):
         phi[p] = polygon_distance(points[p], verts, 0, verts.shape[0])
 
     @wp.kernel(module="unique", enable_backward=False)
-    def polygon_levelset(
-        n: wp.vec3i,
-        h: dtype,
-        lo: vec2,
-        hi: vec2,
-        far: dtype,
-        body: int,
-        verts: wp.array(dtype=vec2),
-        phi: wp.array(dtype=dtype),
-        inside: wp.array(dtype=int),
-    ):
+    def polygon_levelset(n: wp.vec3i, h: dtype, lo: vec2, hi: vec2, far: dtype, body: int, verts: wp.array(dtype=vec2),
+                         phi: wp.array(dtype=dtype), inside: wp.array(dtype=int)):  # fmt: skip
         """Lattice node p: phi = signed distance to the outline where the node is within the box [lo, hi] (the
         outline's bounding box grown by the band that needs phi), else ``far``; inside = body where phi < 0."""
         p = wp.tid()
@@ -252,7 +243,7 @@ def swimmer_geometry_kernels(dim: int, dtype):
     rf = rigid_funcs(dim, dtype)
     lf = lattice_funcs(dim, dtype)
     vec = rf.vec
-    Placed = pass_structs(dim, dtype).Placed
+    Lattice, Placed = pass_structs(dim, dtype).Lattice, pass_structs(dim, dtype).Placed
 
     @wp.kernel(module="unique", enable_backward=False)
     def swimmer_place(
@@ -344,28 +335,19 @@ def swimmer_geometry_kernels(dim: int, dtype):
             return wp.max((g2 - dtype(1.0)) / grad, deep)
 
     @wp.kernel(module="unique", enable_backward=False, module_options={"max_unroll": 1})
-    def swimmer_levelset(
-        n: wp.vec3i,
-        h: dtype,
-        box: vec,
-        radius: dtype,
-        center: wp.array(dtype=vec),
-        mid_x: wp.array(dtype=vec),
-        mid_w: wp.array(dtype=dtype),
-        mid_h: wp.array(dtype=dtype),
-        phi: wp.array(dtype=dtype),
-        inside: wp.array(dtype=int),
-    ):
+    def swimmer_levelset(lat: Lattice, radius: dtype, center: wp.array(dtype=vec), mid_x: wp.array(dtype=vec),
+                         mid_w: wp.array(dtype=dtype), mid_h: wp.array(dtype=dtype), phi: wp.array(dtype=dtype),
+                         inside: wp.array(dtype=int)):  # fmt: skip
         """Node p within ``radius`` of the centre: phi = approximate signed distance to the swimmer (2D:
         eta - w(s) with eta the in-plane distance to the nearest point of the midline polyline; 3D: the first-order
         distance (g^2 - 1) / |grad g^2| to the elliptic section, g^2 = (eta / w)^2 + (zeta / h)^2, bounded below
         by -min(w, h)); elsewhere phi = radius. inside = 0 (the swimmer) where phi < 0, else -1."""
         p = wp.tid()
-        x = lf.node_position(lf.lattice_coords(p, n), h)
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h)
         c = center[0]
         d = radius
-        if wp.length(lf.min_image(x - c, box)) < radius:
-            d = swimmer_distance(x, c, mid_x, mid_w, mid_h, box)
+        if wp.length(lf.min_image(x - c, lat.box)) < radius:
+            d = swimmer_distance(x, c, mid_x, mid_w, mid_h, lat.box)
         phi[p] = d
         which = int(-1)
         if d < dtype(0.0):

@@ -138,7 +138,7 @@ class SwimmerMotion:
         """phi and the interior flags from the midline at the end of the step (see swimmer_levelset)."""
         ib, sv = self.ib, self.ib.solver
         sv.launch(self.k.levelset, dim=sv.state.count,
-                  inputs=[sv.n, sv.h, sv.box, self.radius, ib.center, self.mid_x, self.mid_w, self.mid_h],
+                  inputs=[sv.lattice_args(), self.radius, ib.center, self.mid_x, self.mid_w, self.mid_h],
                   outputs=[ib.phi, ib.inside])  # fmt: skip
 
     def carried_arrays(self) -> dict:
