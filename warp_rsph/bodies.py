@@ -197,7 +197,7 @@ class ImmersedBodies:
         self.iterations = scene.numerics.ib_iterations
 
         tab = solver.tableau
-        # moving bodies (prescribed or free, issue 4) use the IB kernels' moving variants; fixed ones the plain
+        # the IB kernels are built for the bodies' motion: moving (prescribed or free), coupled (free), the swimmer
         self.moving = any(b.motion != "fixed" for b in scene.bodies)
         self.delta = scene.numerics.ib_kernel
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
