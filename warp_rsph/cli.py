@@ -14,16 +14,6 @@ import sys
 import warnings
 from pathlib import Path
 
-from .scene import (
-    SceneError,
-    StabilityWarning,
-    UnsafeSceneWarning,
-    builtin_scenes,
-    load_scene,
-    parse_override,
-    scene_from_dict,
-)
-
 
 class CliError(Exception):
     """Bad command-line input; printed as one line, exit status 2."""
@@ -53,6 +43,8 @@ def _prepare_out(out: Path, overwrite: bool, *, continuing: bool = False):
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from .scene import StabilityWarning, UnsafeSceneWarning
+
     previous = warnings.showwarning
 
     def show(message, category, filename, lineno, file=None, line=None):
@@ -101,6 +93,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _run_ranks(args: argparse.Namespace, comm) -> int:
+    from .scene import load_scene, parse_override, scene_from_dict
     from .simulation import Simulation
 
     root = comm is None or comm.Get_rank() == 0
@@ -275,6 +268,8 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 
 def _cmd_scenes(args: argparse.Namespace) -> int:
+    from .scene import builtin_scenes, load_scene
+
     if args.dump is not None:  # a template to edit: the built-in file as shipped, comments and all
         from .scene import _builtin_text
 
@@ -399,6 +394,7 @@ def main(argv: list[str] | None = None) -> int:
         init_warp()  # no banner, per-module compile lines or notice of a missing CUDA driver on the terminal
         from .io.checkpoint import CheckpointError
         from .io.files import OutputError, OutputInUse
+        from .scene import SceneError
 
         try:
             return args.func(args)
@@ -416,9 +412,26 @@ def main(argv: list[str] | None = None) -> int:
             print(f"warp-rsph: error: {err}{where}", file=sys.stderr)
             return 1
     except KeyboardInterrupt:
+        import signal
+
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the exit status stays 130 while the interpreter shuts down
         print("warp-rsph: interrupted", file=sys.stderr)
         return 130
 
 
+def console() -> None:
+    """The ``warp-rsph`` command: exit with :func:`main`'s status. After a Ctrl-C (status 130: every file is
+    written and closed by then) it exits at once, so that the interpreter's shutdown cannot turn an interrupt
+    that arrived while a module was loading into a death by SIGINT."""
+    code = main()
+    if code == 130:
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

@@ -3,8 +3,11 @@ the run continues from its latest checkpoint to the same files as an uninterrupt
 
 import random
 import signal
+import subprocess
+import sys
 import time
 
+import pytest
 from faultlib import (
     assert_prefix_kept,
     assert_same_run,
@@ -60,3 +63,16 @@ def test_sigterm_checkpoints_and_says_so(tmp_path, reference):
     res = cli(*restart_args(out))
     assert res.returncode == 0, res.stderr
     assert_same_run(out, reference)
+
+
+@pytest.mark.parametrize("delay", [0.4, 1.0, 2.0])  # from Python's own start-up (site) on
+def test_ctrl_c_while_starting_is_one_line(tmp_path, delay):
+    """Ctrl-C while the command still imports Warp and builds the run: exit 130 and one line, never a traceback."""
+    proc = subprocess.Popen([sys.executable, "-m", "warp_rsph.cli", "run", "--device", "cpu", "--out",
+                             str(tmp_path / "o"), "--quiet"], stderr=subprocess.PIPE, text=True)  # fmt: skip
+    time.sleep(delay)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err
+    assert error_lines(err)[-1:] and error_lines(err)[-1].startswith(("warp-rsph: interrupted", "warp-rsph: stopped"))
