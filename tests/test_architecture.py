@@ -1,5 +1,5 @@
-"""The package's shape, read from its source with ``ast``: no import cycle, the layers in order, short launch
-argument lists (docs/architecture.md, 'Layers')."""
+"""The package's shape, read from its source with ``ast``: no import cycle, the layers in order, short functions,
+short launch argument lists (docs/architecture.md, 'Layers')."""
 
 import ast
 from pathlib import Path
@@ -12,6 +12,7 @@ KERNELS = ROOT / "kernels"  # installed as warp_rsph.kernels
 # < outputs < cli ("io" is every module of warp_rsph.io)
 LAYERS = [{"state"}, {"solver"}, {"guard", "distributed"}, {"simulation"}, {"diagnostics", "io"}, {"outputs"},
           {"cli"}]  # fmt: skip
+MAX_FUNCTION_LINES = 80
 MAX_LAUNCH_LIST = 12
 
 
@@ -121,6 +122,24 @@ def test_layers_import_only_downwards():
             if mine is not None and theirs is not None and theirs > mine:
                 upward.append(f"{name} -> {t}")
     assert upward == []
+
+
+def functions(paths):
+    for path in paths:
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                yield path, node
+
+
+def length(f: ast.AST) -> int:
+    return f.end_lineno - f.lineno + 1
+
+
+def test_no_long_function():
+    assert length(ast.parse("def f():\n    x = 1\n\n    return x\n").body[0]) == 4
+    long = [f"{p.relative_to(ROOT)}:{f.lineno} {f.name} ({length(f)} lines)"
+            for p, f in functions(sorted(PACKAGE.rglob("*.py"))) if length(f) > MAX_FUNCTION_LINES]  # fmt: skip
+    assert long == []
 
 
 def launch_lists(func: ast.AST):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
+from .ghost import GhostVelocities, surface_forces_torques, surface_tractions
 from .kernels.arguments import pass_structs
 from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
@@ -167,12 +168,19 @@ class ImmersedBodies:
         self.scene = scene
         self.solver = solver
         s = solver.state
-        dim, dtype, device = s.lattice.dim, s.dtype, s.device
-        vec = s.vec
-        self.dim, self.dtype, self.device = dim, dtype, device
-        origin = np.asarray(s.lattice.origin[:dim])
-        self.swimmer_table = None
+        self.dim, self.dtype, self.device = s.lattice.dim, s.dtype, s.device
         self.halo = solver.halo
+        self.swimmer_table = None
+        self.points = self._rank_points(scene)
+        self._allocate_points(scene)
+        self._build_stage_kernels(scene)
+        self._allocate_levelset(scene)
+        self._build_motion(scene)
+        self._build_normalisation(scene)
+
+    # --- construction ---------------------------------------------------------------------------------
+    def _rank_points(self, scene: Scene) -> BoundaryPoints:
+        """The boundary points (scene coordinates) this rank holds: all of them on one rank."""
         if scene.bodies[0].kind == "swimmer":  # the only body (scene validation)
             if self.halo is not None:
                 raise SceneError("bodies: a swimmer runs on one rank only (its boundary points move between slabs)")
@@ -185,7 +193,12 @@ class ImmersedBodies:
             self.point_index = np.arange(pts.count) if moving else self.halo.own_points(pts.x)
             i = self.point_index
             pts = BoundaryPoints(pts.x[i], pts.normal[i], pts.area[i], pts.body[i], pts.velocity[i])
-        self.points = pts
+        return pts
+
+    def _allocate_points(self, scene: Scene) -> None:
+        """The points' device arrays (lattice-relative positions), their forcing and the per-body force sums."""
+        s, pts, dtype, vec, device = self.solver.state, self.points, self.dtype, self.solver.state.vec, self.device
+        origin = np.asarray(s.lattice.origin[: self.dim])
         np_dtype = wp.dtype_to_numpy(dtype)
         self.xb = wp.array((pts.x - origin).astype(np_dtype), dtype=vec, device=device)
         self.ub = wp.array(pts.velocity.astype(np_dtype), dtype=vec, device=device)
@@ -193,22 +206,29 @@ class ImmersedBodies:
         self.body_id = wp.array(pts.body, dtype=int, device=device)
         self.strength = wp.zeros(pts.count, dtype=vec, device=device)
         self.force_acc = wp.zeros(pts.count, dtype=vec, device=device)
-        self.forces_buf = wp.zeros((len(scene.bodies), dim), dtype=wp.float64, device=device)
+        self.forces_buf = wp.zeros((len(scene.bodies), self.dim), dtype=wp.float64, device=device)
         self.iterations = scene.numerics.ib_iterations
 
-        tab = solver.tableau
-        # the IB kernels are built for the bodies' motion: moving (prescribed or free), coupled (free), the swimmer
+    def _build_stage_kernels(self, scene: Scene) -> None:
+        """The IB kernels of each RK stage, built for the bodies' motion: moving (prescribed or free), coupled (free),
+        the swimmer."""
+        tab = self.solver.tableau
         self.moving = any(b.motion != "fixed" for b in scene.bodies)
         self.delta = scene.numerics.ib_kernel
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         self.stage_kernels = [
-            ib_kernels(dim, dtype, first=(st == 0), last=(st == tab.stages - 1), accumulate=tab.needs_accumulator,
-                       swimmer=self.swimmer_table is not None, delta=self.delta, **moving_flags)
+            ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),
+                       accumulate=tab.needs_accumulator, swimmer=self.swimmer_table is not None, delta=self.delta,
+                       **moving_flags)
             for st in range(tab.stages)
-        ]
-        self.force_kernel = body_force_kernel(dim, dtype)
+        ]  # fmt: skip
+        self.force_kernel = body_force_kernel(self.dim, self.dtype)
 
-        # level set
+    def _allocate_levelset(self, scene: Scene) -> None:
+        """The bodies' geometry for the level set (lattice-relative), the level set and the interior forcing."""
+        s, dim, dtype, vec, device = self.solver.state, self.dim, self.dtype, self.solver.state.vec, self.device
+        origin = np.asarray(s.lattice.origin[:dim])
+        np_dtype = wp.dtype_to_numpy(dtype)
         kinds, centers, radii, axes, positions, normals = [], [], [], [], [], []
         for b in scene.bodies:
             normals.append(slab_wavevector(b, scene.domain.lengths) if b.kind == "slab" else [0.0] * dim)
@@ -242,26 +262,30 @@ class ImmersedBodies:
         self.body_u = wp.array(np.asarray(body_u, dtype=np_dtype), dtype=vec, device=device)
         self.interior_force = wp.zeros(len(scene.bodies), dtype=vec, device=device)
         self.interior_forcing = scene.numerics.ib_interior and any(b.kind != "wall" for b in scene.bodies)
-        self.swimmer = None
         self.ls = levelset_kernels(dim, dtype)
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
+
+    def _build_motion(self, scene: Scene) -> None:
+        """The motion of moving bodies (the swimmer's, or the rigid bodies'; None for fixed bodies) and, with
+        numerics.body_coupling = "ghost", the ghost velocities for the operators instead of the surface forcing."""
+        self.swimmer = None
         self.motion = None
         self.motion_name = "swimmer" if self.swimmer_table is not None else "motion"  # in the carried names
         if self.swimmer_table is not None:
             self.motion = self.swimmer = SwimmerMotion(scene, self, self.swimmer_table)
         elif self.moving:
             self.motion = BodyMotion(scene, self)
-        # numerics.body_coupling = "ghost": ghost velocities for the operators instead of the surface forcing
         self.ghost_velocities = None
         if scene.numerics.body_coupling == "ghost":
             if self.halo is not None:
                 raise SceneError("numerics.body_coupling = 'ghost' runs on one rank only")
-            from .ghost import GhostVelocities
-
             self.ghost_velocities = GhostVelocities(self)
-        # numerics.ib_normalise: the forcing uses dV_b / (A 1)_b (kernels/ib.py, ib_normalise_kernels);
-        # fixed bodies compute it once, moving ones at every stage from the points' current positions
+
+    def _build_normalisation(self, scene: Scene) -> None:
+        """numerics.ib_normalise: the forcing uses dV_b / (A 1)_b (kernels/ib.py, ib_normalise_kernels); fixed
+        bodies compute it once, moving ones at every stage from the points' current positions. Without it, the
+        forcing's gain is checked once."""
         self.dvb_forcing = self.dvb
         self.normalise = scene.numerics.ib_normalise
         self.forcing_gain = None  # lambda_max of the plain forcing at the first positions (checked when not normalised)
@@ -271,9 +295,9 @@ class ImmersedBodies:
             if self.halo is not None:
                 raise SceneError("numerics.ib_normalise runs on one rank only (its row sums span the slabs)")
             self.dvb_forcing = wp.clone(self.dvb)
-            self.row_sum = wp.zeros(pts.count, dtype=dtype, device=device)
-            self.unit_spread = wp.zeros(s.count, dtype=dtype, device=device)
-            self.normalise_k = ib_normalise_kernels(dim, dtype, self.delta)
+            self.row_sum = wp.zeros(self.points.count, dtype=self.dtype, device=self.device)
+            self.unit_spread = wp.zeros(self.solver.state.count, dtype=self.dtype, device=self.device)
+            self.normalise_k = ib_normalise_kernels(self.dim, self.dtype, self.delta)
             self.update_point_weights()
 
     def _swimmer_points(self, scene: Scene) -> BoundaryPoints:
@@ -463,8 +487,6 @@ class ImmersedBodies:
         if self.ghost_velocities is not None:
             self.ghost_velocities.surface_sums()
             return self.ghost_velocities.traction.numpy().astype(np.float64), self.points.area.copy()
-        from .ghost import surface_tractions
-
         return surface_tractions(self)
 
     def surface_torques(self) -> np.ndarray:
@@ -474,8 +496,6 @@ class ImmersedBodies:
             self.ghost_velocities.surface_sums()
             t = self.ghost_velocities.sums.numpy()[:, 1, :]
             return t[:, 2].copy() if self.dim == 2 else t.copy()
-        from .ghost import surface_forces_torques
-
         return surface_forces_torques(self)[1]
 
     def interpolate_velocity(self) -> np.ndarray:

@@ -9,7 +9,6 @@
 
 import argparse
 import json
-import math
 import sys
 import warnings
 from pathlib import Path
@@ -187,7 +186,7 @@ def _run_in(args: argparse.Namespace, comm, sim, scene, out: Path, restart_step:
     root = comm is None or comm.Get_rank() == 0
     t_end = scene.time.t_end
     say = (lambda *a, **k: None) if args.quiet or not root else print
-    steps = max(0, math.ceil(t_end / sim.dt - 1e-9) - sim.step_count)  # as Simulation.run
+    steps = max(0, sim.steps_to(t_end) - sim.step_count)
     start = f"from step {sim.step_count} (t = {sim.time:.6g}) " if args.restart else ""
     where = f"{comm.Get_size()} ranks ({sim.device} on rank 0)" if comm is not None else str(sim.device)
     say(f"scene {scene.name}: {scene.domain.dim}D, {scene.domain.particle_count:,} particles, dt = {sim.dt:.4g}, "

@@ -44,7 +44,6 @@ from pathlib import Path
 import numpy as np
 import warp as wp
 
-from .kernels.smoothing import QUARTIC_SUPPORT
 from .scene import Scene, SceneError
 from .state import Lattice
 
@@ -102,10 +101,8 @@ def rank_device(device: str | None, rank: int) -> str | None:
 
 def halo_width(scene: Scene) -> int:
     """Halo rows G a slab needs (see the module doc): the neighbour reach, the remeshing and filter stencils."""
-    num = scene.numerics
-    reach = QUARTIC_SUPPORT * num.kernel_width + 2.0 * num.max_displacement
-    remesh = math.ceil(2.0 + num.max_displacement) + (2 if scene.effects.filter_every else 0)
-    return max(math.ceil(reach), remesh, 3)
+    remesh = math.ceil(2.0 + scene.numerics.max_displacement) + (2 if scene.effects.filter_every else 0)
+    return max(math.ceil(scene.neighbour_reach), remesh, 3)
 
 
 def check_scene(scene: Scene) -> None:

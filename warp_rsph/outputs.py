@@ -18,7 +18,6 @@ that step (field frames, USD frames, newer checkpoints) and appends from there, 
 an uninterrupted run.
 """
 
-import math
 import os
 import re
 import signal
@@ -278,7 +277,7 @@ class Outputs:
             truncate = None if restart_step is None else restart_step / o.usd_every + 1e-6
             self.usd = UsdWriter(self.out / "stage.usda", time_scale=scale, truncate_after=truncate)
         if progress:
-            total = max(0, int(math.ceil(sim.scene.time.t_end / sim.dt - 1e-9)) - sim.step_count)
+            total = max(0, sim.steps_to() - sim.step_count)
             self.progress = Progress(sim, total)
         if restart_step is None:  # the initial frames
             self._write(sim, step0=True)
@@ -464,7 +463,7 @@ def stage_callback(sim, path, *, every: int, color: str = "speed", color_range: 
     state = {"range": color_range}
 
     def write(s) -> None:
-        final = s.step_count >= math.ceil(s.scene.time.t_end / s.dt - 1e-9)  # the last step of Simulation.run
+        final = s.step_count >= s.steps_to()  # the last step of Simulation.run
         if s.step_count % every and not final:
             return
         if color == "speed":

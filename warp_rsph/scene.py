@@ -32,6 +32,7 @@ from typing import Any, Literal, Union
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .kernels.integrate import INTEGRATORS
+from .kernels.smoothing import QUARTIC_SUPPORT
 
 
 class SceneError(ValueError):
@@ -730,8 +731,9 @@ class Scene(_Model):
 
     @property
     def neighbour_reach(self) -> float:
-        """Largest lattice offset [h] at which two particles can interact within a step."""
-        return 2.5 * self.numerics.kernel_width + 2.0 * self.numerics.max_displacement
+        """Largest lattice offset [h] at which two particles can interact within a step: the kernel's support plus
+        the largest displacement of each of the two (the neighbour table, the halo of a slab, the image layers)."""
+        return QUARTIC_SUPPORT * self.numerics.kernel_width + 2.0 * self.numerics.max_displacement
 
     @property
     def image_layers(self) -> int:

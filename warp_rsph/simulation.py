@@ -228,6 +228,12 @@ class Simulation:
         for a, copy in saved:
             wp.copy(a, copy)
 
+    def steps_to(self, t_end: float | None = None) -> int:
+        """The step count at which a run to ``t_end`` (default: the scene's) ends: the first multiple of dt at or
+        past it (a step within 1e-9 dt of it counts as reaching it)."""
+        t_end = self.scene.time.t_end if t_end is None else t_end
+        return int(math.ceil(t_end / self.dt - 1e-9))
+
     def run(self, t_end: float | None = None, *, callback: Callable[["Simulation"], None] | None = None,
             progress: bool = False, outputs=None) -> None:  # fmt: skip
         """Run to ``t_end`` (default: the scene's), recording diagnostics every ``output.diagnostics_every`` steps.
@@ -246,7 +252,7 @@ class Simulation:
         if not math.isfinite(t_end):
             raise ValueError(f"t_end must be a finite time, got {t_end}")
         _check_steps(t_end, self.dt, "t_end / dt")
-        total = max(0, int(math.ceil(t_end / self.dt - 1e-9)) - self.step_count)
+        total = max(0, self.steps_to(t_end) - self.step_count)
         every = self.scene.output.diagnostics_every
         guard = self.guard
         # a short run checks at least MIN_CHECKS times, so that the growth check sees an instability

@@ -44,87 +44,81 @@ class Solver:
         self.scene = scene
         self.halo = halo
         self.state = state
-        lat = state.lattice
-        dim, dtype, device = lat.dim, state.dtype, state.device
-        self.dim, self.dtype, self.device = dim, dtype, device
-        vec = state.vec
+        self.dim, self.dtype, self.device = state.lattice.dim, state.dtype, state.device
         self.launch_counts: Counter[str] = Counter()
-        self._replays = {} if wp.get_device(device).is_cpu else None  # Solver.launch
+        self._replays = {} if wp.get_device(self.device).is_cpu else None  # Solver.launch
         self._struct_cache, self._kept_structs = {}, set()
+        self._derive(scene)
+        self._build_kernels(scene)
+        self._allocate()
+        self._build_effects(scene)
 
+    # --- construction: derive the constants, build the kernels, allocate the work arrays, build the effects ----
+    def _derive(self, scene: Scene) -> None:
+        """The constants of the step from the scene: fluid, momentum terms, walls, sponge, lattice, remeshing."""
+        lat, dtype, vec = self.state.lattice, self.dtype, self.state.vec
         fluid = scene.fluid
         self.rho0 = dtype(fluid.density)
         self.c0_sq = dtype(fluid.sound_speed**2)
         self.mu = dtype(fluid.density * fluid.kinematic_viscosity if scene.effects.viscosity else 0.0)
-        body_force = scene.effects.body_force
-        if scene.effects.gravity is not None and any(bd.motion == "free" for bd in scene.bodies):
-            # the fluid balances the free bodies' net weight
-            counter = fluid_counterweight(scene)
-            if counter is not None:
-                body_force = [f + c for f, c in zip(body_force or [0.0] * dim, counter, strict=True)]
-        self.body_force = vec(*(body_force or [0.0] * dim))
-        b = scene.boundaries
-        sponge_on = b.x == "inflow-outflow" and b.sponge_length > 0.0
+        body_force = self._body_force(scene)
+        self.body_force = vec(*(body_force or [0.0] * self.dim))
+        bounds = scene.boundaries
+        sponge_on = bounds.x == "inflow-outflow" and bounds.sponge_length > 0.0
         reflect = scene.numerics.wall_reflection and scene.effects.viscosity
         self.terms = MomentumTerms(viscosity=scene.effects.viscosity, body_force=body_force is not None,
                                    sponge=sponge_on, wall_reflection=reflect)  # fmt: skip
-        # the walls the viscous stencil reflects across: (axis, 2 x position in node units, 0) and their velocity
-        walls = [b for b in scene.bodies if b.kind == "wall"] if reflect else []
-        self.reflect_walls = wp.array([wp.vec3i(b.axis, round(2.0 * (b.position - lat.origin[b.axis]) / lat.h), 0)
-                                       for b in walls], dtype=wp.vec3i, device=device)  # fmt: skip
-        self.reflect_wall_u = wp.array([vec(*(b.velocity or [0.0] * dim)) for b in walls], dtype=vec, device=device)
-        x_start = scene.domain.lengths[0] - b.sponge_length + scene.image_layers * lat.h  # lattice-relative
+        self._derive_walls([b for b in scene.bodies if b.kind == "wall"] if reflect else [])
+        x_start = scene.domain.lengths[0] - bounds.sponge_length + scene.image_layers * lat.h  # lattice-relative
         self.sponge = wp.types.vector(4, dtype)(
-            x_start, 1.0 / b.sponge_length if sponge_on else 0.0, b.sponge_strength, b.inflow_velocity
+            x_start, 1.0 / bounds.sponge_length if sponge_on else 0.0, bounds.sponge_strength, bounds.inflow_velocity
         )
-        self.sponge_ramp = dtype(b.ramp_time)
-
+        self.sponge_ramp = dtype(bounds.ramp_time)
         self.h = dtype(lat.h)
         self.inv_h = dtype(1.0 / lat.h)
         self.inv_eps = dtype(1.0 / scene.eps)
-        self.box = vec(*(halo.global_lattice if halo is not None else lat).lengths)  # the periodic box
+        self.box = vec(*(self.halo.global_lattice if self.halo is not None else lat).lengths)  # the periodic box
         self.n = lat.n
-
-        # neighbours: offsets within support + twice the largest displacement (both particles move)
-        support = QUARTIC_SUPPORT * scene.numerics.kernel_width
-        reach = support + 2.0 * scene.numerics.max_displacement
-        if 2.0 * reach >= min(lat.cells):
-            raise SceneError(
-                f"domain.cells = {list(lat.cells)} is too small for the kernel: the neighbour reach is "
-                f"{reach:.2f} h (numerics.kernel_width * 2.5 + 2 * numerics.max_displacement), so every axis "
-                f"needs more than {2.0 * reach:.1f} nodes"
-            )
         self.neighbours = scene.numerics.neighbours
+        self.tableau = scene.tableau
+        self.filter_every = scene.effects.filter_every
+        # the filter's mask (effects.filter_body_band): 0 within band h of a body, rising to 1 over FILTER_MASK_RAMP h
+        band = scene.effects.filter_body_band
+        self.filter_mask_args = [dtype((band or 0.0) * lat.h), dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
+        sums = scene.numerics.remesh_sums
+        if sums == "auto":  # the faster one as measured (docs/performance.md), where the gather applies
+            sums = ("gather" if wp.get_device(self.device).is_cuda and self.dim == 3 and self.halo is None
+                    and not scene.unsafe_reasons() else "scatter")  # fmt: skip
+        self.remesh_sums = sums
+        self.remesh_gather = sums == "gather"
+
+    def _body_force(self, scene: Scene) -> list[float] | None:
+        """effects.body_force, plus the uniform force by which the fluid balances the free bodies' net weight."""
+        body_force = scene.effects.body_force
+        if scene.effects.gravity is not None and any(b.motion == "free" for b in scene.bodies):
+            counter = fluid_counterweight(scene)
+            if counter is not None:
+                body_force = [f + c for f, c in zip(body_force or [0.0] * self.dim, counter, strict=True)]
+        return body_force
+
+    def _derive_walls(self, walls: list) -> None:
+        """The walls the viscous stencil reflects across: (axis, 2 x position in node units, 0) and their velocity."""
+        lat, vec, device = self.state.lattice, self.state.vec, self.device
+        self.reflect_walls = wp.array([wp.vec3i(w.axis, round(2.0 * (w.position - lat.origin[w.axis]) / lat.h), 0)
+                                       for w in walls], dtype=wp.vec3i, device=device)  # fmt: skip
+        self.reflect_wall_u = wp.array([vec(*(w.velocity or [0.0] * self.dim)) for w in walls], dtype=vec,
+                                       device=device)  # fmt: skip
+
+    def _allocate(self) -> None:
+        """The work arrays of the step (none that an effect the scene does not enable would need)."""
+        count, dtype, vec, device = self.state.count, self.dtype, self.state.vec, self.device
+        stages = self.tableau.stages
         self._empty_points = wp.empty(0, dtype=wp.types.vector(3, dtype), device=device)
         self._empty_scalar = wp.empty(0, dtype=dtype, device=device)
-        if self.neighbours == "lattice":
-            self.offsets = wp.array(lattice_offsets(dim, reach), dtype=wp.vec3i, device=device)
-            self.hash_grid = None
-        else:
-            self.offsets = wp.empty(0, dtype=wp.vec3i, device=device)
-            self.hash_grid = PeriodicHashGrid(
-                dim=dim, cells=lat.cells, h=lat.h, radius=support * lat.h, dtype=dtype, device=device
-            )
-
-        self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms)
-        self.tableau = scene.tableau
-        accumulate = self.tableau.needs_accumulator
-        stages = self.tableau.stages
-        self.stage_kernels = [
-            rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
-            for s in range(stages)
-        ]
-        band = scene.effects.filter_body_band
-        self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, scene.effects.filter_momentum,
-                                       scene.effects.filter_order, band is not None)  # fmt: skip
-        # the filter's mask (effects.filter_body_band): 0 within band h of a body, rising to 1 over FILTER_MASK_RAMP h
-        self.filter_mask_args = [self.dtype((band or 0.0) * lat.h), self.dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
-
-        count = lat.count
         self.div_u = wp.zeros(count, dtype=dtype, device=device)
         self.dudt = wp.zeros(count, dtype=vec, device=device)
         self.u0 = wp.zeros(count, dtype=vec, device=device) if stages > 1 else wp.empty(0, dtype=vec, device=device)
-        if accumulate:
+        if self.tableau.needs_accumulator:
             self.acc_d = wp.zeros(count, dtype=vec, device=device)
             self.acc_u = wp.zeros(count, dtype=vec, device=device)
             self.acc_e = wp.zeros(count, dtype=dtype, device=device)
@@ -133,31 +127,52 @@ class Solver:
             self.acc_e = wp.empty(0, dtype=dtype, device=device)
         self.node_drho = wp.zeros(count, dtype=dtype, device=device)
         self.node_mom = wp.zeros(count, dtype=vec, device=device)
-        self.node_dvol = (
-            wp.zeros(count, dtype=dtype, device=device)
-            if self.remesh_k.eq17
-            else wp.empty(0, dtype=dtype, device=device)
-        )
-        self.filter_every = scene.effects.filter_every
-        sums = scene.numerics.remesh_sums
-        if sums == "auto":  # the faster one as measured (docs/performance.md), where the gather applies
-            sums = ("gather" if wp.get_device(device).is_cuda and dim == 3 and halo is None
-                    and not scene.unsafe_reasons() else "scatter")  # fmt: skip
-        self.remesh_sums = sums
-        self.remesh_gather = sums == "gather"
+        self.node_dvol = wp.zeros(count if self.remesh_k.eq17 else 0, dtype=dtype, device=device)
 
-        # optional effects: nothing below exists unless the scene asks for it
+    def _build_kernels(self, scene: Scene) -> None:
+        """The neighbour search and the kernels of the step."""
+        self._build_neighbours(scene)
+        dim, dtype = self.dim, self.dtype
+        self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms)
+        stages, accumulate = self.tableau.stages, self.tableau.needs_accumulator
+        self.stage_kernels = [
+            rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
+            for s in range(stages)
+        ]
+        fx = scene.effects
+        self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, fx.filter_momentum, fx.filter_order,
+                                       fx.filter_body_band is not None)  # fmt: skip
+
+    def _build_effects(self, scene: Scene) -> None:
+        """The optional effects: nothing here exists unless the scene asks for it."""
+        self.bodies = ImmersedBodies(scene, self) if scene.bodies else None
+        self.open_x = OpenBoundaryX(scene, self) if scene.boundaries.x == "inflow-outflow" else None
+        # the device clock (start of the step) of time-dependent effects; a one-element placeholder otherwise
+        self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=self.device)
+
+    def _build_neighbours(self, scene: Scene) -> None:
+        """The offset table (lattice search) or the hash grid: offsets within the reach (``Scene.neighbour_reach``)."""
+        lat, dim, device = self.state.lattice, self.dim, self.device
+        support = QUARTIC_SUPPORT * scene.numerics.kernel_width
+        reach = scene.neighbour_reach
+        if 2.0 * reach >= min(lat.cells):
+            raise SceneError(
+                f"domain.cells = {list(lat.cells)} is too small for the kernel: the neighbour reach is "
+                f"{reach:.2f} h (numerics.kernel_width * 2.5 + 2 * numerics.max_displacement), so every axis "
+                f"needs more than {2.0 * reach:.1f} nodes"
+            )
+        if self.neighbours == "lattice":
+            self.offsets = wp.array(lattice_offsets(dim, reach), dtype=wp.vec3i, device=device)
+            self.hash_grid = None
+        else:
+            self.offsets = wp.empty(0, dtype=wp.vec3i, device=device)
+            self.hash_grid = PeriodicHashGrid(
+                dim=dim, cells=lat.cells, h=lat.h, radius=support * lat.h, dtype=self.dtype, device=device
+            )
+        # the ghost density's stencil (bodies): the lattice offsets within the kernel's support
         self.lattice_offsets = self.offsets
         if scene.bodies and self.neighbours != "lattice":
             self.lattice_offsets = wp.array(lattice_offsets(dim, support + 1e-9), dtype=wp.vec3i, device=device)
-        self.bodies = None
-        if scene.bodies:
-            self.bodies = ImmersedBodies(scene, self)
-        self.open_x = None
-        if scene.boundaries.x == "inflow-outflow":
-            self.open_x = OpenBoundaryX(scene, self)
-        # the device clock (start of the step) of time-dependent effects; a one-element placeholder otherwise
-        self.clock = self.open_x.clock if self.open_x is not None else wp.zeros(1, dtype=wp.float64, device=device)
 
     # --- plumbing ----------------------------------------------------------------------------------
     def carried_arrays(self) -> dict:

@@ -168,7 +168,7 @@ def _select(configs: list[Config], sweeps) -> list[Config]:
 def _timed_run(sim, *, history: bool) -> tuple[float, float]:
     """Run ``sim`` to its t_end; returns (wall s, CPU s) of the stepping, the first (warm-up) step left out and
     the rest scaled by n / (n - 1). ``history``: record diagnostics as ``Simulation.run`` does (forces)."""
-    total = max(1, int(math.ceil(sim.scene.time.t_end / sim.dt - 1e-9)))
+    total = max(1, sim.steps_to())
     sim.step(1)  # warm-up: compiles / loads the kernels, captures the CUDA graph
     wall0, cpu0 = sim.wall_time, time.process_time()
     if history:
