@@ -23,64 +23,12 @@ import argparse
 import json
 import math
 
-import numpy as np
 import warp as wp
 
 import warp_rsph as wr
-from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_fields, surface_rms
+from warp_rsph.diagnostics import flow_past_body_summary
 from warp_rsph.outputs import WallClock, stage_callback
 from warp_rsph.scripts import example_device, run_example
-
-
-def summarise(sim: wr.Simulation, average_from: float) -> dict:
-    h = sim.history_arrays()
-    t = h["time"]
-    sel = t >= average_from
-    cd = h["drag_coefficient"][:, 0]
-    cl = h["lift_coefficient"][:, 0]
-    body = sim.scene.bodies[0]
-    out = {
-        "scene": sim.scene.name,
-        "reynolds": sim.scene.fluid.reynolds,
-        "mach": sim.scene.fluid.mach,
-        "h_over_d": sim.scene.domain.h / body.diameter,
-        "particles": sim.state.count,
-        "steps": sim.step_count,
-        "t_end": sim.time,
-        "cd_mean": float(cd[sel].mean()),
-        "cd_std": float(cd[sel].std()),
-        "cl_amplitude": float(0.5 * np.ptp(cl[sel])),
-        "cl_rms": float(np.sqrt(np.mean((cl[sel] - cl[sel].mean()) ** 2))),
-        "strouhal": strouhal(t[sel], cl[sel], body.diameter, sim.scene.fluid.velocity),
-        "wall_s": sim.wall_time,
-        "t_requested": sim.scene.time.t_end,
-        "history": {"time": t.tolist(), "cd": cd.tolist(), "cl": cl.tolist()},
-        "device": f"{sim.device.alias} ({sim.device.name})",
-        "precision": sim.precision,
-    }
-    if sim.state.lattice.dim == 3:
-        # The lift of an oblique wake (sphere, Re > 210) lies in a plane of no preferred orientation: the lift
-        # coefficient is the magnitude of the mean lateral force, St is from that force's component along its mean.
-        lat = sim.force_coefficients(h["body_force"])[:, 0, 1:]  # (records, 2): C_y, C_z of the first body
-        mean = lat[sel].mean(axis=0)
-        mag = float(np.linalg.norm(mean))
-        along = lat[sel] @ (mean / mag) if mag > 0.0 else lat[sel, 0]
-        out.update(cl_mean=mag, cl_angle_deg=float(np.degrees(np.arctan2(mean[1], mean[0]))),
-                   cl_amplitude=float(0.5 * np.ptp(along)), cl_rms=float(np.sqrt(np.mean((along - along.mean()) ** 2))),
-                   strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity),
-                   spectral_peaks=spectral_peaks(t[sel], along, body.diameter, sim.scene.fluid.velocity))
-        out["history"]["cl_z"] = lat[:, 1].tolist()
-    if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
-        surf = surface_fields(sim)
-        order = np.argsort(surf["angle_deg"])
-        out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
-        out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
-        # the wall value is smoothed over the +-2 h of the stencil, half of it inside the body; sampled a fixed
-        # distance off the wall the value's reach into the body shrinks with h: the Richardson study uses both
-        out["vorticity_rms_off_wall"] = {
-            f"{f:g}d": surface_rms(surface_fields(sim, offset=f * body.diameter)["vorticity"]) for f in (0.25, 0.5)
-        }
-    return out
 
 
 def main():
@@ -127,7 +75,7 @@ def main():
     if sim.time < scene.time.t_end - 0.5 * sim.dt:
         print(f"stopped by --max-wall at t = {sim.time:.3f} of {scene.time.t_end:g}")
         avg = avg if avg < sim.time else 0.5 * sim.time
-    res = summarise(sim, avg)
+    res = flow_past_body_summary(sim, avg)
     if scene.boundaries.x == "inflow-outflow" and avg < scene.boundaries.ramp_time:
         print(f"note: the averages start at t = {avg:g}, inside the inflow's ramp (boundaries.ramp_time = "
               f"{scene.boundaries.ramp_time:g}); choose --average-from or a longer --t-end")  # fmt: skip

@@ -1,6 +1,6 @@
 """Neighbour structures: the periodic lattice (particles in lattice order) and a periodic wp.HashGrid.
 
-Lattice path (DESIGN principle 4): between two remeshings particle p stays within a small
+Lattice path (docs/method.md, 'State and data layout'): between two remeshings particle p stays within a small
 displacement d_p of its home node X_p, so its neighbours are the particles whose home nodes lie
 in a precomputed table of integer offsets (a ball of radius support + 2 max|d| in lattice units).
 The pair displacement is formed as r = x_p - x_q = d_p - d_q - o h: no periodic rounding, and no

@@ -4,7 +4,7 @@ Particles carry a displacement d from their home lattice node, a velocity u, a d
 perturbation at the start of the step ``drho0`` (so m_p = (rho0 + drho0_p) h^d) and a volume
 strain ``eps_v`` (v_p = h^d (1 + eps_v)). The density perturbation rho_p - rho0 =
 (drho0 - rho0 eps_v) / (1 + eps_v) is formed from small numbers only, so its differences between
-neighbours keep their precision in float32 at low Mach number (DESIGN, "float32 and low Mach").
+neighbours keep their precision in float32 at low Mach number (docs/method.md, 'State and data layout').
 
 First derivatives use the SPH difference form with a per-particle correction matrix,
 

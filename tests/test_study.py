@@ -67,7 +67,7 @@ def test_pareto_front():
 
 
 def test_cylinder_sweep_scenes_are_valid():
-    """The cylinder sweep (owed to a GPU session) builds scenes that pass validation and the time-step limits."""
+    """The cylinder sweep (a GPU study) builds scenes that pass validation and the time-step limits."""
     import warp_rsph as wr
 
     configs = study.cylinder_configs()

@@ -193,3 +193,58 @@ def swimmer_summary(history: dict, period: float, length: float = 1.0, cycles: f
             "tail_beat_amplitude": A, "strouhal": swimmer_strouhal(f, A, U) if U != 0.0 else float("nan"),
             "slip": swimmer_slip(U, f, length if wavelength is None else wavelength),
             "window": [float(t[-1] - cycles * period), float(t[-1])]}  # fmt: skip
+
+
+def flow_past_body_summary(sim, average_from: float) -> dict:
+    """The force coefficients of a flow past one body (``cylinder`` or ``sphere`` scenes) from ``average_from`` on:
+    mean and spread of the drag, lift amplitude and rms, the Strouhal number of the lift (3D: of the lateral force
+    along its mean direction, with its spectral peaks), with the run's size and cost, the force history and, in 2D,
+    the surface Cp and wall vorticity at the last step (``examples/flow_past_body.py``, ``warp-rsph study``)."""
+    h = sim.history_arrays()
+    t = h["time"]
+    sel = t >= average_from
+    cd = h["drag_coefficient"][:, 0]
+    cl = h["lift_coefficient"][:, 0]
+    body = sim.scene.bodies[0]
+    out = {
+        "scene": sim.scene.name,
+        "reynolds": sim.scene.fluid.reynolds,
+        "mach": sim.scene.fluid.mach,
+        "h_over_d": sim.scene.domain.h / body.diameter,
+        "particles": sim.state.count,
+        "steps": sim.step_count,
+        "t_end": sim.time,
+        "cd_mean": float(cd[sel].mean()),
+        "cd_std": float(cd[sel].std()),
+        "cl_amplitude": float(0.5 * np.ptp(cl[sel])),
+        "cl_rms": float(np.sqrt(np.mean((cl[sel] - cl[sel].mean()) ** 2))),
+        "strouhal": strouhal(t[sel], cl[sel], body.diameter, sim.scene.fluid.velocity),
+        "wall_s": sim.wall_time,
+        "t_requested": sim.scene.time.t_end,
+        "history": {"time": t.tolist(), "cd": cd.tolist(), "cl": cl.tolist()},
+        "device": f"{sim.device.alias} ({sim.device.name})",
+        "precision": sim.precision,
+    }
+    if sim.state.lattice.dim == 3:
+        # The lift of an oblique wake (sphere, Re > 210) lies in a plane of no preferred orientation: the lift
+        # coefficient is the magnitude of the mean lateral force, St is from that force's component along its mean.
+        lat = sim.force_coefficients(h["body_force"])[:, 0, 1:]  # (records, 2): C_y, C_z of the first body
+        mean = lat[sel].mean(axis=0)
+        mag = float(np.linalg.norm(mean))
+        along = lat[sel] @ (mean / mag) if mag > 0.0 else lat[sel, 0]
+        out.update(cl_mean=mag, cl_angle_deg=float(np.degrees(np.arctan2(mean[1], mean[0]))),
+                   cl_amplitude=float(0.5 * np.ptp(along)), cl_rms=float(np.sqrt(np.mean((along - along.mean()) ** 2))),
+                   strouhal=strouhal(t[sel], along, body.diameter, sim.scene.fluid.velocity),
+                   spectral_peaks=spectral_peaks(t[sel], along, body.diameter, sim.scene.fluid.velocity))
+        out["history"]["cl_z"] = lat[:, 1].tolist()
+    if sim.state.lattice.dim == 2:  # the surface at the last step: Cp and wall vorticity against the angle
+        surf = surface_fields(sim)
+        order = np.argsort(surf["angle_deg"])
+        out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
+        out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
+        # the wall value is smoothed over the +-2 h of the stencil, half of it inside the body; sampled a fixed
+        # distance off the wall the value's reach into the body shrinks with h: the Richardson study uses both
+        out["vorticity_rms_off_wall"] = {
+            f"{f:g}d": surface_rms(surface_fields(sim, offset=f * body.diameter)["vorticity"]) for f in (0.25, 0.5)
+        }
+    return out

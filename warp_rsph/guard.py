@@ -124,7 +124,7 @@ def locate_blow_up(sim, last_good: tuple[np.ndarray, np.ndarray] | None = None) 
             where += (": every particle, so the spread does not say where it started (a quantity that every particle "
                       "reads went non-finite first, such as a body's force through the moving frame, or "
                       "output.guard_every is longer than the spread); rerun from the last good state with a smaller "
-                      "output.guard_every, or benchmarks/debug_blowup.py")  # fmt: skip
+                      "output.guard_every")  # fmt: skip
         if last_good is not None:
             d_good, u_good = (np.asarray(a, dtype=np.float64) for a in last_good)
             speed = np.linalg.norm(u_good, axis=1)

@@ -1,4 +1,4 @@
-"""Hard cases of the stability suite (issue 7): each runs a scene that stresses the method and returns what it
+"""Hard cases of the stability suite: each runs a scene that stresses the method and returns what it
 measured together with the bounds that must hold, each bound derived from the physics of the case.
 
 ``tests/stability/`` runs small versions on the CPU and asserts every check; ``benchmarks/stability_gpu.py`` runs

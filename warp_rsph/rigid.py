@@ -1,4 +1,4 @@
-"""Rigid bodies: prescribed and free (fluid-driven) motion of immersed bodies (issue 4).
+"""Rigid bodies: prescribed and free (fluid-driven) motion of immersed bodies.
 
 Body state (per body, float64 on the device; see kernels/rigid.py): centre x, velocity u, angular velocity w,
 ang = int w dt (the angle in 2D), orientation q. Mass and inertia come from the body's density and geometry

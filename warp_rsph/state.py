@@ -18,7 +18,7 @@ def carried(parts: dict) -> dict[str, wp.array]:
     boundary's clock, the bodies and their motions) declares it once, as ``carried_arrays() -> {name: wp.array}``;
     whatever it can rebuild from the scene is not in it. Checkpoints, the guard's last good state, the snapshot
     before a graph capture, the gather over ranks and the hard-case harness read only that
-    (``Simulation.carried_arrays``).
+    (``Simulation.carried_arrays``; docs/architecture.md, 'Carried state').
     """
     found = {}
     for prefix, part in parts.items():
@@ -64,7 +64,7 @@ class Lattice:
 
 @dataclass
 class ParticleState:
-    """Particles in lattice order (DESIGN principle 4). Arrays have shape (count,).
+    """Particles in lattice order (docs/method.md, 'State and data layout'). Arrays have shape (count,).
 
     d      displacement from the home node [length], vec(dim)
     u      velocity [length/time], vec(dim)

@@ -16,7 +16,7 @@ of its stepping:
 
 Cases: ``taylor-green`` (2D, Re = 100, t = 0.2; error: relative L1 error of |u| against the exact solution,
 :func:`warp_rsph.taylor_green_error`) and ``cylinder`` (2D, Re = 100, t = 60; error: the larger of
-|Cd - 1.37| / 1.37 and |St - 0.165| / 0.165, with Cd and St from ``examples/flow_past_body.py``'s summarise).
+|Cd - 1.37| / 1.37 and |St - 0.165| / 0.165, with Cd and St from ``diagnostics.flow_past_body_summary``).
 
 Wall time is ``Simulation.wall_time`` of the steps after the first: the first step of every run compiles or
 loads the kernels (and captures the CUDA graph), so it is the warm-up and is left out; the time of the others is
@@ -41,6 +41,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .diagnostics import flow_past_body_summary
 from .scene import DEFAULT_CFL_ACOUSTIC, SceneError, load_scene
 from .scripts import example_device
 from .simulation import Simulation, taylor_green_error
@@ -214,29 +215,13 @@ def run_taylor_green(cfg: Config, device: str | None) -> dict:
             "status": "ok" if math.isfinite(error) else "unstable"}  # fmt: skip
 
 
-def _flow_past_body():
-    """``examples/flow_past_body.py`` (its ``summarise``) of the source checkout this package runs from (never a file
-    of the working folder: the package executes no code it did not ship with)."""
-    import importlib.util
-
-    for root in (Path(__file__).resolve().parents[1],):
-        path = root / "examples" / "flow_past_body.py"
-        if path.is_file():
-            spec = importlib.util.spec_from_file_location("flow_past_body", path)
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-            return mod
-    raise SceneError("the cylinder study needs examples/flow_past_body.py: run it from the source checkout")
-
-
 def run_cylinder(cfg: Config, device: str | None) -> dict:
     """One cylinder run: Cd (mean) and St over the last third, and their errors against the reference values."""
-    fpb = _flow_past_body()
     scene = load_scene("cylinder").replace(**cfg.overrides, **{"output.fields_every": None})
     sim = Simulation(scene, device=device)
     try:
         wall, cpu = _timed_run(sim, history=True)
-        res = fpb.summarise(sim, average_from=scene.time.t_end * 2.0 / 3.0)
+        res = flow_past_body_summary(sim, average_from=scene.time.t_end * 2.0 / 3.0)
         cd, st = res["cd_mean"], res["strouhal"]
         status = "ok" if math.isfinite(cd) and math.isfinite(st) else "no shedding" if math.isfinite(cd) else "unstable"
     except RuntimeError:  # non-finite values: a blow-up

@@ -1,4 +1,4 @@
-"""The self-propelled swimmer coupled to the fluid (paper Sec. 5; issue 4).
+"""The self-propelled swimmer coupled to the fluid (paper Sec. 5).
 
 The swimmer is a rigid body (centre of mass x_c, velocity u_c, yaw theta, yaw rate omega) that carries a prescribed
 deformation expressed in its body frame (warp_rsph/swimmer.py: centre of mass fixed at the origin, zero angular
