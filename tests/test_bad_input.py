@@ -1,6 +1,7 @@
 """Everyday mistakes on the command line and in the Python API: each is refused with one line naming the field
 (exit status 2), before anything is allocated or written; nothing is accepted silently."""
 
+import math
 import os
 
 import pytest
@@ -109,19 +110,19 @@ def test_study_report_of_another_sweep_is_one_line(tmp_path, capsys):
 
 
 def test_the_package_runs_no_file_of_the_working_folder(tmp_path, monkeypatch):
-    """study's cylinder case takes examples/flow_past_body.py from the package's own checkout only."""
-    from warp_rsph.study import _flow_past_body
+    """study's cylinder case summarises with the package's own diagnostics (diagnostics.flow_past_body_summary): an
+    examples/flow_past_body.py planted in the working folder is never run."""
+    from warp_rsph import study
 
     planted = tmp_path / "examples" / "flow_past_body.py"
     planted.parent.mkdir()
     planted.write_text(f"open({str(tmp_path / 'ran')!r}, 'w').close()\n")
     monkeypatch.chdir(tmp_path)
-    try:
-        module = _flow_past_body()
-    except SceneError:
-        module = None
+    small = {"domain.cells": [48, 24], "domain.length": [6.0, 3.0], "bodies.0.center": [2.0, 1.5],
+             "boundaries.sponge_length": 1.0, "time.t_end": 0.1}  # fmt: skip
+    res = study.run_cylinder(study.Config(small), "cpu")
     assert not (tmp_path / "ran").exists()
-    assert module is None or os.path.dirname(module.__file__) != str(planted.parent)
+    assert res["steps"] > 0 and math.isfinite(res["cd"]) and res["status"] == "no shedding"
 
 
 def test_branch_error_is_against_the_branch_exact_solution(tmp_path, capsys):
