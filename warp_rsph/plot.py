@@ -152,22 +152,28 @@ def plot_run(out: Path, to: Path | None = None) -> list[Path]:
 
     fields = out / "fields.h5"
     if fields.is_file():
-        try:
-            img, extent, time = vorticity_image(fields)
-        except ValueError:
-            img = None
-        if img is not None:
-            box = box_lengths(attrs) or (extent[1], extent[3])
-            r = color_range(img, extent, box)
-            aspect = min(3.0, max(0.2, box[1] / max(box[0], 1e-12)))
-            fig, ax = plt.subplots(figsize=(6.0, 5.0 * aspect + 0.5))
-            im = ax.imshow(img, origin="lower", extent=extent, cmap="RdBu_r", vmin=-r, vmax=r)
-            phi = level_set_image(fields)
-            if phi is not None and np.nanmin(phi) < 0.0 < np.nanmax(phi):
-                ax.contour(phi, levels=[0.0], origin="lower", extent=extent, colors="k", linewidths=1.0)
-            ax.set_xlim(0.0, box[0])
-            ax.set_ylim(0.0, box[1])
-            fig.colorbar(im, ax=ax, label="vorticity $\\omega_z$", shrink=0.8)
-            ax.set(xlabel="x", ylabel="y", title=f"{name}: vorticity at t = {time:.4g}")
-            save(fig, "vorticity.png")
+        _vorticity_figure(plt, fields, attrs, name, save)
     return written
+
+
+def _vorticity_figure(plt, fields: Path, attrs: dict, name: str, save) -> None:
+    """vorticity.png: omega_z of the last frame of ``fields`` over the box, with the bodies' outlines (phi = 0)."""
+    try:
+        img, extent, time = vorticity_image(fields)
+    except ValueError:
+        return
+    if img is None:
+        return
+    box = box_lengths(attrs) or (extent[1], extent[3])
+    r = color_range(img, extent, box)
+    aspect = min(3.0, max(0.2, box[1] / max(box[0], 1e-12)))
+    fig, ax = plt.subplots(figsize=(6.0, 5.0 * aspect + 0.5))
+    im = ax.imshow(img, origin="lower", extent=extent, cmap="RdBu_r", vmin=-r, vmax=r)
+    phi = level_set_image(fields)
+    if phi is not None and np.nanmin(phi) < 0.0 < np.nanmax(phi):
+        ax.contour(phi, levels=[0.0], origin="lower", extent=extent, colors="k", linewidths=1.0)
+    ax.set_xlim(0.0, box[0])
+    ax.set_ylim(0.0, box[1])
+    fig.colorbar(im, ax=ax, label="vorticity $\\omega_z$", shrink=0.8)
+    ax.set(xlabel="x", ylabel="y", title=f"{name}: vorticity at t = {time:.4g}")
+    save(fig, "vorticity.png")
