@@ -68,7 +68,9 @@ def pass_structs(dim: int, dtype):
     class StageWork:
         """div_u: <div u> of the stage [1/time]; dudt: the momentum right-hand side [length/time^2]; u0: the
         velocity at the start of the step (schemes of several stages); acc_d, acc_u, acc_e: the RK accumulators
-        sum_s b_s k_s of d, u and eps_v (schemes that need them; empty otherwise)."""
+        sum_s b_s k_s of d, u and eps_v (schemes that need them; empty otherwise); B, rho_pert: the correction
+        matrix and density perturbation rho - rho0 of each particle, kept by eval_divergence for eval_momentum_rhs
+        where the solver reuses them (sph_kernels' ``reuse_sums``; empty otherwise); rho0: the rest density."""
 
         div_u: wp.array(dtype=dtype)
         dudt: wp.array(dtype=vec)
@@ -76,6 +78,9 @@ def pass_structs(dim: int, dtype):
         acc_d: wp.array(dtype=vec)
         acc_u: wp.array(dtype=vec)
         acc_e: wp.array(dtype=dtype)
+        B: wp.array(dtype=wp.types.matrix((dim, dim), dtype))
+        rho_pert: wp.array(dtype=dtype)
+        rho0: dtype
 
     # --- the SPH passes (kernels/sph.py) --------------------------------------------------------------------------
 
@@ -85,9 +90,12 @@ def pass_structs(dim: int, dtype):
         rho0, c0_sq, mu: rest density, sound speed squared, dynamic viscosity (0 when off); body_force [length/time^2];
         sponge = (x_start, 1 / length, sigma, U) and sponge_ramp [time] of the absorbing layer; clock: the device
         time of the step's start (float64, one element); walls, wall_u: the walls the viscous stencil reflects
-        across, (axis, 2 x position in node units, -), and their velocities."""
+        across, (axis, 2 x position in node units, -), and their velocities; B, rho_pert: eval_divergence's
+        (StageWork) where the solver reuses them, else empty."""
 
         div_u: wp.array(dtype=dtype)
+        B: wp.array(dtype=wp.types.matrix((dim, dim), dtype))
+        rho_pert: wp.array(dtype=dtype)
         rho0: dtype
         c0_sq: dtype
         mu: dtype

@@ -78,11 +78,14 @@ def pair_funcs(dim: int, dtype) -> "object":
 
 
 @cache
-def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms()):
+def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms(), reuse_sums: bool = False):
     """Build eval_divergence, eval_momentum_rhs, eval_operators and list_neighbours for one configuration.
 
     ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid). Every kernel takes the
-    Lattice, the Particles and one struct of its own (kernels/arguments.py).
+    Lattice, the Particles and one struct of its own (kernels/arguments.py). ``reuse_sums``: eval_divergence keeps
+    each particle's correction matrix B and density perturbation (StageWork.B, rho_pert) and eval_momentum_rhs reads
+    them instead of forming them again (the same values: the same sums over the same pairs), for one more array of
+    dim^2 + 1 numbers per particle.
     """
     if neighbours not in ("lattice", "hashgrid"):
         raise ValueError(f"neighbours must be 'lattice' or 'hashgrid', got {neighbours!r}")
@@ -165,6 +168,9 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums = divergence_sum(lat, parts, work, p, support / lat.inv_eps, sums)
         grad_u = sums.S * wp.inverse(sums.B) * lat.inv_eps
         work.div_u[p] = wp.trace(grad_u)
+        if wp.static(reuse_sums):
+            work.B[p] = sums.B
+            work.rho_pert[p] = pf.density_pert(parts.drho0[p], parts.eps_v[p], work.rho0)
 
     # --- eval_momentum_rhs --------------------------------------------------------------------------------------
     @wp.func
@@ -211,9 +217,17 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         if wp.static(terms.wall_reflection and not use_hash):
             uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
         wq = dtype(1.0) + ev
-        B, g = correction_pair(sums.B, r, wq, lat.inv_eps)
-        sums.B = B
-        sums.g_rho = sums.g_rho + (wq * (pf.density_pert(parts.drho0[q], ev, mom.rho0) - sums.rp)) * g
+        g = vec()
+        rho_q = dtype(0.0)
+        if wp.static(reuse_sums):  # B and rho_q as eval_divergence formed them
+            g = pf.grad_weight(r, lat.inv_eps)
+            rho_q = mom.rho_pert[q]
+        else:
+            B, g_pq = correction_pair(sums.B, r, wq, lat.inv_eps)
+            sums.B = B
+            g = g_pq
+            rho_q = pf.density_pert(parts.drho0[q], ev, mom.rho0)
+        sums.g_rho = sums.g_rho + (wq * (rho_q - sums.rp)) * g
         if wp.static(terms.viscosity):
             lap, m2 = pse_pair(sums.lap, sums.m2, r, wq, uq - sums.up, lat.inv_eps)
             sums.lap = lap
@@ -258,6 +272,8 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
         sums.divp = mom.div_u[p]
         sums = momentum_sum(lat, parts, mom, p, support / inv_eps, sums)
+        if wp.static(reuse_sums):
+            sums.B = mom.B[p]
         b_inv_t = wp.inverse(wp.transpose(sums.B)) * inv_eps
         lap_u = vec()
         if wp.static(terms.viscosity):

@@ -11,6 +11,8 @@ all (bit for bit), in float64 and float32.
 
 import numpy as np
 import pytest
+import warp as wp
+from warp_rsph.kernels.sph import sph_kernels
 
 import warp_rsph as wr
 
@@ -136,3 +138,24 @@ def test_cpu_launch_replay_matches_plain_launches():
             assert len(sim.solver._replays) > 0
     for a, b in zip(*out, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("name", ["2d", "3d", "cylinder", "walls"])
+def test_momentum_pass_reusing_the_divergence_sums_is_bit_identical(name):
+    """On the CPU eval_momentum_rhs reads the B and density perturbations that eval_divergence kept (reuse_sums):
+    on displaced particles with non-uniform volumes du/dt is, to the last bit, that of the pass forming them again."""
+    sim = wr.Simulation(SCENES[name](), device="cpu", precision="float64", unsafe=True)
+    sim.step(1)
+    sv, s = sim.solver, sim.state
+    assert sv.reuse_sums and sv.pair_B.shape[0] == s.count
+    rng = np.random.default_rng(7)
+    s.set(d=0.1 * s.lattice.h * rng.uniform(-1, 1, (s.count, s.lattice.dim)), eps_v=rng.uniform(-0.05, 0.05, s.count),
+          u=rng.normal(size=(s.count, s.lattice.dim)), drho0=1e-2 * rng.normal(size=s.count))  # fmt: skip
+    sv.eval_divergence()
+    sv.eval_momentum_rhs()
+    reused = sv.dudt.numpy().copy()
+    formed = sph_kernels(s.lattice.dim, sv.dtype, sv.neighbours, sv.terms, False)
+    args = [sv.lattice_args(), sv.particle_args(u=sv.operator_velocity()), sv.momentum_args()]
+    wp.launch(formed.eval_momentum_rhs, dim=s.count, inputs=args, device="cpu")
+    assert np.abs(reused).max() > 0.0
+    np.testing.assert_array_equal(reused, sv.dudt.numpy())

@@ -116,6 +116,9 @@ class Solver:
         self._empty_points = wp.empty(0, dtype=wp.types.vector(3, dtype), device=device)
         self._empty_scalar = wp.empty(0, dtype=dtype, device=device)
         self.div_u = wp.zeros(count, dtype=dtype, device=device)
+        mat = wp.types.matrix((self.dim, self.dim), dtype)
+        self.pair_B = wp.zeros(count if self.reuse_sums else 0, dtype=mat, device=device)
+        self.rho_pert = wp.zeros(count if self.reuse_sums else 0, dtype=dtype, device=device)
         self.dudt = wp.zeros(count, dtype=vec, device=device)
         self.u0 = wp.zeros(count, dtype=vec, device=device) if stages > 1 else wp.empty(0, dtype=vec, device=device)
         if self.tableau.needs_accumulator:
@@ -133,7 +136,10 @@ class Solver:
         """The neighbour search and the kernels of the step."""
         self._build_neighbours(scene)
         dim, dtype = self.dim, self.dtype
-        self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms)
+        # on the CPU the momentum pass reads the divergence pass's B and density perturbations (measured faster,
+        # docs/performance.md); on CUDA it forms them again (not measured there yet: no extra memory traffic)
+        self.reuse_sums = wp.get_device(self.device).is_cpu
+        self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums)
         stages, accumulate = self.tableau.stages, self.tableau.needs_accumulator
         self.stage_kernels = [
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
@@ -233,7 +239,7 @@ class Solver:
     def allocated_bytes(self) -> int:
         """Bytes held by the solver's work arrays (not counting the particle state)."""
         arrays = [self.div_u, self.dudt, self.u0, self.acc_d, self.acc_u, self.acc_e, self.node_drho,
-                  self.node_mom, self.node_dvol, self.offsets]  # fmt: skip
+                  self.node_mom, self.node_dvol, self.offsets, self.pair_B, self.rho_pert]  # fmt: skip
         return sum(a.capacity for a in arrays if a is not None)
 
     # --- the argument structs of the particle passes (kernels/arguments.py) -----------------------------------
@@ -269,6 +275,7 @@ class Solver:
             work = pass_structs(self.dim, self.dtype).StageWork()
             work.div_u, work.dudt, work.u0 = self.div_u, self.dudt, self.u0
             work.acc_d, work.acc_u, work.acc_e = self.acc_d, self.acc_u, self.acc_e
+            work.B, work.rho_pert, work.rho0 = self.pair_B, self.rho_pert, self.rho0
             return work
 
         return self._kept("work", build)
@@ -282,6 +289,7 @@ class Solver:
             mom.body_force, mom.sponge, mom.sponge_ramp, mom.clock = self.body_force, self.sponge, self.sponge_ramp, \
                 self.clock  # fmt: skip
             mom.walls, mom.wall_u = self.reflect_walls, self.reflect_wall_u
+            mom.B, mom.rho_pert = self.pair_B, self.rho_pert
             return mom
 
         return self._kept("momentum", build)
