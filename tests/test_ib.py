@@ -135,7 +135,7 @@ def test_no_bodies_no_ib_launches():
     body = wr.Simulation(body_scene(2), device="cpu")
     body.step(1)
     assert body.solver.launch_counts["ib_interpolate"] == 2 * 2  # 2 stages x 2 passes
-    assert body.solver.launch_counts["reset_levelset"] == 2  # at start and after the remesh
+    assert body.solver.launch_counts["reset_levelset"] == 1  # at start only: a fixed body's level set holds
     assert body.solver.launch_counts["ib_interior"] == 2 * 2  # before and after the surface passes
 
 

@@ -441,9 +441,12 @@ class ImmersedBodies:
             self.radius, self.axis, self.pos, self.normal  # fmt: skip
         return shapes
 
-    def reset_levelset(self) -> None:
+    def reset_levelset(self, *, geometry: bool = True) -> None:
+        """The level set (``geometry``; the step leaves it out for bodies that do not move: their phi and enclosed
+        particles stay what they are), then the ghost density."""
         sv = self.solver
-        self.levelset()
+        if geometry:
+            self.levelset()
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])

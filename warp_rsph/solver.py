@@ -431,8 +431,8 @@ class Solver:
         if self.open_x is not None:
             self.open_x.apply(dt)
             self.open_x.advance_clock(dt)
-        if self.bodies is not None:
-            self.bodies.reset_levelset()
+        if self.bodies is not None:  # fixed bodies: the level set of prepare() holds (the lattice does not move)
+            self.bodies.reset_levelset(geometry=self.bodies.motion is not None)
 
     def prepare(self, t: float = 0.0) -> None:
         """Make a freshly initialised state consistent: image layers, level set, ghost density."""
