@@ -204,9 +204,10 @@ class Simulation:
 
     def _load_modules(self) -> None:
         """Compile every kernel of the step before a capture (no compilation may happen inside one)."""
-        saved = self._snapshot()
+        saved, on_nodes = self._snapshot(), self.state.on_nodes
         self.solver.step(self.dt, filtered=self._filtered_next())
         self._restore(saved)
+        self.state.on_nodes = on_nodes  # the captured first stage is the one this state needs (Solver.stage_on_nodes)
 
     def carried_arrays(self) -> dict:
         """Every device array the next step reads, by name (the carried-state protocol, ``state.carried``):
