@@ -689,7 +689,6 @@ class Scene(_Model):
             vectors += [("output.usd_region", region[0] + region[1])]
             if len(region[0]) != dim:
                 raise ValueError(f"output.usd_region has {len(region[0])} components but domain.dim = {dim}")
-        names = {}
         for i, b in enumerate(self.bodies):
             vectors += [(f"bodies.{i}.{k}", getattr(b, k, None)) for k in ("center", "velocity", "angular_velocity")]
             if b.center is not None and b.kind not in ("wall", "slab"):
@@ -697,10 +696,6 @@ class Scene(_Model):
                     if not (0.0 <= b.center[a] <= lengths[a]):
                         raise ValueError(f"bodies.{i}.center[{a}] = {b.center[a]} is outside the domain "
                                          f"[0, {lengths[a]}]")  # fmt: skip
-            if b.name is not None:
-                if b.name in names:
-                    raise ValueError(f"bodies.{i}.name = {b.name!r} is already the name of bodies.{names[b.name]}")
-                names[b.name] = i
         for field, value in vectors:
             if value is not None and not all(math.isfinite(c) for c in value):
                 raise ValueError(f"{field} must be finite, got {list(value)}")

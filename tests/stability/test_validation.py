@@ -35,7 +35,7 @@ def cylinder(**body) -> dict:
         ({**cylinder(velocity=[math.nan, 0.0])}, "bodies.0.velocity must be finite"),
         ({"domain": {"dim": 2, "cells": [32, 32]}, "bodies": [{"kind": "cylinder", "center": [0.5, 0.5],
           "diameter": 0.25, "name": "c"}, {"kind": "cylinder", "center": [0.2, 0.2], "diameter": 0.25, "name": "c"}]},
-         "bodies.1.name = 'c' is already the name of bodies.0"),
+         "bodies.1: name 'c' is also the name of bodies.0"),
         ({"domain": {"dim": 2, "cells": [32, 16], "length": [2.0, 1.0]}, "boundaries": {"x": "inflow-outflow"},
           "bodies": [{"kind": "cylinder", "center": [0.1, 0.5], "diameter": 0.25}]}, "cut by the domain along axis 0"),
     ],
