@@ -15,7 +15,8 @@ after every stage and every remeshing their values are reset:
                               u - c0 rho'/rho0 = U(t): a plain rho = rho0 reflects every pressure wave back)
 
 with eps_v = 0, so an image's density is its drho0. U(t) = U sin^2(pi t / (2 T_ramp)) for t < T_ramp.
-The time is read from a device clock (``clock[0]``, the start of the step) plus the stage offset, so the
+The time is read from a device clock (``clock[0]``, the start of the step; the remeshing's scatter advances it to the
+next step's start, so the images after remeshing take offset 0) plus the stage offset, so the
 step can be graph-captured.
 """
 
@@ -72,8 +73,4 @@ def open_boundary_kernels(dim: int, dtype):
             drho0[p] = rho0 * (us[0] - speed) / c0
         eps_v[p] = dtype(0.0)
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def advance_clock(clock: wp.array(dtype=wp.float64), dt: wp.float64):
-        clock[0] = clock[0] + dt
-
-    return named(apply_open_boundary, advance_clock)
+    return named(apply_open_boundary)

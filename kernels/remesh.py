@@ -44,9 +44,11 @@ def _kernel4(fn):
 
 @cache
 def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2,
-                   filter_masked: bool = False):
+                   filter_masked: bool = False, advance_clock: bool = False):
     """remesh_scatter_m4p and remesh_finalize for one configuration (cached). ``filter_masked``: the filter
-    spares the nodes near bodies (remesh_finalize_filtered's mask arguments are read)."""
+    spares the nodes near bodies (remesh_finalize_filtered's mask arguments are read). ``advance_clock``: the
+    scatter (or gather) also advances the device clock of time-dependent effects by ``clock_dt`` (one thread: no
+    launch of its own; the remeshing does not read the clock)."""
     if scheme not in REMESH_SCHEMES:
         raise ValueError(f"remesh scheme must be one of {REMESH_SCHEMES}, got {scheme!r}")
     eq17 = scheme == "m4p-eq17"
@@ -118,9 +120,13 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         return dr * w + rho0 * w_minus_delta, w * mom, dtype(0.0)
 
     @_kernel4
-    def remesh_scatter_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
+    def remesh_scatter_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums,
+                           clock: wp.array(dtype=wp.float64), clock_dt: wp.float64):  # fmt: skip
         """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16)."""
         p = wp.tid()
+        if wp.static(advance_clock):
+            if p == 0:
+                clock[0] = clock[0] + clock_dt
         cp = lf.lattice_coords(p, lat.n)
         dr = parts.drho0[p]
         mom = (rho0 + dr) * parts.u[p]
@@ -166,11 +172,15 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         return sf.m4p_offset(k, delta)
 
     @rolled_kernel
-    def remesh_gather_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
+    def remesh_gather_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums,
+                          clock: wp.array(dtype=wp.float64), clock_dt: wp.float64):  # fmt: skip
         """The scatter's sums (Eq. 16), formed per node from the particles of the 5^d nodes around it: no
         atomics, a fixed order of summation, so CUDA runs are reproducible bit for bit. Exact for displacements
         under one cell (the scene's max_displacement is at most 0.5 h); the scatter handles any displacement."""
         j = wp.tid()
+        if wp.static(advance_clock):
+            if j == 0:
+                clock[0] = clock[0] + clock_dt
         cj = lf.lattice_coords(j, lat.n)
         acc_drho = dtype(0.0)
         acc_dvol = dtype(0.0)

@@ -104,13 +104,14 @@ def test_launches_per_step():
                         "eval_momentum_rhs": 1, "rk_stage_update": 2, "remesh_scatter_m4p": 1,
                         "remesh_finalize": 1}, periodic  # fmt: skip
     assert sum(periodic.values()) == 8
-    # RK4, inflow / outflow images after every stage and the remeshing, a fixed cylinder (2 IB passes per stage)
+    # RK4, inflow / outflow images after every stage and the remeshing, a fixed cylinder (2 IB passes per stage); the
+    # scatter advances the clock
     body_open = step_counts(cylinder())
     assert body_open == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 3,
                          "eval_momentum_rhs": 3, "ib_interior": 8, "ib_interpolate": 8, "ib_spread": 8,
                          "rk_stage_update": 4, "apply_open_boundary": 5, "remesh_scatter_m4p": 1,
-                         "remesh_finalize": 1, "advance_clock": 1, "ghost_density": 1}, body_open  # fmt: skip
-    assert sum(body_open.values()) == 45
+                         "remesh_finalize": 1, "ghost_density": 1}, body_open  # fmt: skip
+    assert sum(body_open.values()) == 44
     # a body in the periodic box, RK2: no image layers, no clock
     body = step_counts(tg(2, 32, **{"bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.25}],
                                      "initial.kind": "rest"}))  # fmt: skip

@@ -35,8 +35,5 @@ class OpenBoundaryX:
         sv.launch(self.kernels.apply_open_boundary, dim=2 * self.layers * self.rows,
                   inputs=[sv.lattice_args(), self.inflow, wp.float64(t_offset), self.clock, sv.particle_args()])
 
-    def advance_clock(self, dt: float) -> None:
-        self.solver.launch(self.kernels.advance_clock, dim=1, inputs=[self.clock, wp.float64(dt)])
-
     def set_time(self, t: float) -> None:
         self.clock.fill_(t)

@@ -147,7 +147,8 @@ class Solver:
         ]
         fx = scene.effects
         self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, fx.filter_momentum, fx.filter_order,
-                                       fx.filter_body_band is not None)  # fmt: skip
+                                       fx.filter_body_band is not None,
+                                       advance_clock=scene.boundaries.x == "inflow-outflow")  # fmt: skip
 
     def _build_effects(self, scene: Scene) -> None:
         """The optional effects: nothing here exists unless the scene asks for it."""
@@ -362,11 +363,13 @@ class Solver:
                     inputs=[self.dtype(a_next * dt), self.dtype(dt), self.dtype(tab.b[stage]), self.particle_args(),
                             self.work_args()])  # fmt: skip
 
-    def remesh(self, *, filtered: bool = False) -> None:
+    def remesh(self, *, filtered: bool = False, clock_dt: float = 0.0) -> None:
+        """Remesh onto the lattice (filtered if asked); the device clock advances by ``clock_dt`` (time-dependent
+        effects only: the scatter does it)."""
         k, count = self.remesh_k, self.state.count
         lat, parts, nodes = self.lattice_args(), self.particle_args(), self.node_args()
         self.launch(k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p, dim=count,
-                    inputs=[lat, self.rho0, parts, nodes])  # fmt: skip
+                    inputs=[lat, self.rho0, parts, nodes, self.clock, wp.float64(clock_dt)])  # fmt: skip
         if filtered:
             self.launch(k.remesh_finalize_filtered, dim=count,
                         inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
@@ -427,10 +430,11 @@ class Solver:
                 self.open_x.apply((tab.a[stage] if stage < tab.stages - 1 else 1.0) * dt)
         if halo is not None:  # the halo particles' scatter brings the owned nodes what the neighbours' particles owe
             self.exchange_halo(self.state_arrays())
-        self.remesh(filtered=filtered)
+        # the clock advances to the next step's start in the scatter: the images then take clock + 0, the same
+        # float64 value as (start of this step) + dt
+        self.remesh(filtered=filtered, clock_dt=dt if self.open_x is not None else 0.0)
         if self.open_x is not None:
-            self.open_x.apply(dt)
-            self.open_x.advance_clock(dt)
+            self.open_x.apply(0.0)
         if self.bodies is not None:  # fixed bodies: the level set of prepare() holds (the lattice does not move)
             self.bodies.reset_levelset(geometry=self.bodies.motion is not None)
 
