@@ -33,7 +33,7 @@ p = i + n_x (j + n_y k))::
 The frame datasets are compressed (gzip level 1 with the shuffle filter: lossless, readable by any HDF5 reader).
 
 ``fields.xdmf`` beside it (XDMF 3, a temporal collection of Polyvertex grids pointing into ``fields.h5``) lets
-ParaView open the frames: File > Open > fields.xdmf (the "Xdmf3 Reader"); meshio reads it too
+ParaView open the frames: File > Open > fields.xdmf (the "XDMF Reader", VTK's vtkXdmfReader); meshio reads it too
 (``meshio.xdmf.TimeSeriesReader``).
 """
 

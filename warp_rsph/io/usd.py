@@ -16,7 +16,8 @@ Each frame of each prim is its own value-clip layer ``DIR/stage_clips/<prim>.<in
 that frame only), and the root layer lists the clips (``clips`` metadata: assetPaths, active, times, manifest).
 So a frame is on disk as soon as it is written and nothing is held in memory: the root layer is rewritten
 (temporary name, then renamed) after each frame, and a run killed at any point leaves a stage that opens with
-every completed frame. ``usdcat --flatten stage.usda -o one.usdc`` makes a single file of it.
+every completed frame. ``Usd.Stage.Open("stage.usda").Export("one.usdc")`` (usd-core) makes a single file of
+it, the clips' samples included.
 
 Time codes are simulated time times ``time_scale`` (codes per unit of simulated time; the run writer chooses
 it so that frames fall on 0, 1, 2, ...); ``timeCodesPerSecond`` sets the playback rate. The root layer's
