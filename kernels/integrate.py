@@ -74,17 +74,16 @@ def rk_increment_func(*, first: bool, last: bool, accumulate: bool):
 
 
 @cache
-def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
-    """One stage update, specialised for its place in the scheme (no runtime branch on the stage)."""
+def rk_stage_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The stage update of particle p: rk_stage_update's body (the open boundary's fused stage, kernels/boundaries.py,
+    applies it to the image particles too)."""
     args = pass_structs(dim, dtype)
     Particles, StageWork, vec = args.Particles, args.StageWork, args.vec
     rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
     reads_acc = accumulate and not (first and not last)  # the first stage of several starts the sums
 
-    @wp.kernel(module="unique", enable_backward=False)
-    def rk_stage_update(dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
-        """Advance (d, u, eps_v) of one particle by one stage: dt_a = a_{s+1} dt, dt_b = dt (last stage)."""
-        p = wp.tid()
+    @wp.func
+    def stage_update(p: int, dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
         kd = parts.u[p]
         ku = work.dudt[p]
         ke = (dtype(1.0) + parts.eps_v[p]) * work.div_u[p]
@@ -111,5 +110,20 @@ def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: boo
         parts.d[p] = inc_d
         parts.u[p] = un + inc_u
         parts.eps_v[p] = inc_e
+
+    return stage_update
+
+
+@cache
+def rk_stage_kernel(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """One stage update, specialised for its place in the scheme (no runtime branch on the stage)."""
+    args = pass_structs(dim, dtype)
+    Particles, StageWork = args.Particles, args.StageWork
+    stage_update = rk_stage_func(dim, dtype, first=first, last=last, accumulate=accumulate)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def rk_stage_update(dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
+        """Advance (d, u, eps_v) of one particle by one stage: dt_a = a_{s+1} dt, dt_b = dt (last stage)."""
+        stage_update(wp.tid(), dt_a, dt_b, b, parts, work)
 
     return rk_stage_update

@@ -104,14 +104,14 @@ def test_launches_per_step():
                         "eval_momentum_rhs": 1, "rk_stage_update": 2, "remesh_scatter_m4p": 1,
                         "remesh_finalize": 1}, periodic  # fmt: skip
     assert sum(periodic.values()) == 8
-    # RK4, inflow / outflow images after every stage and the remeshing, a fixed cylinder (2 IB passes per stage); the
-    # scatter advances the clock
+    # RK4, inflow / outflow images after every stage (in the stage update's launch) and the remeshing, a fixed
+    # cylinder (2 IB passes per stage); the scatter advances the clock
     body_open = step_counts(cylinder())
     assert body_open == {"eval_divergence_on_nodes": 1, "eval_momentum_rhs_on_nodes": 1, "eval_divergence": 3,
                          "eval_momentum_rhs": 3, "ib_interior": 8, "ib_interpolate": 8, "ib_spread": 8,
-                         "rk_stage_update": 4, "apply_open_boundary": 5, "remesh_scatter_m4p": 1,
+                         "rk_stage_update_open": 4, "apply_open_boundary": 1, "remesh_scatter_m4p": 1,
                          "remesh_finalize": 1, "ghost_density": 1}, body_open  # fmt: skip
-    assert sum(body_open.values()) == 44
+    assert sum(body_open.values()) == 40
     # a body in the periodic box, RK2: no image layers, no clock
     body = step_counts(tg(2, 32, **{"bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.25}],
                                      "initial.kind": "rest"}))  # fmt: skip
@@ -159,3 +159,31 @@ def test_momentum_pass_reusing_the_divergence_sums_is_bit_identical(name):
     wp.launch(formed.eval_momentum_rhs, dim=s.count, inputs=args, device="cpu")
     assert np.abs(reused).max() > 0.0
     np.testing.assert_array_equal(reused, sv.dudt.numpy())
+
+
+@pytest.mark.parametrize("integrator", ["rk2", "rk4", "euler"])
+def test_fused_stage_update_with_the_images_is_bit_identical(integrator):
+    """With inflow / outflow the stage update and the image reset are one launch (rk_stage_update_open): two steps
+    from a perturbed state give, to the last bit, the state of rk_stage_update followed by apply_open_boundary."""
+    runs = []
+    for fused in (True, False):
+        sim = wr.Simulation(cylinder().replace(**{"time.integrator": integrator}), device="cpu", precision="float64",
+                            unsafe=True)  # fmt: skip
+        sv, s = sim.solver, sim.state
+        rng = np.random.default_rng(11)
+        s.set(u=0.1 * rng.normal(size=(s.count, 2)) + [1.0, 0.0], drho0=1e-3 * rng.normal(size=s.count))
+        if not fused:
+            tab = sv.tableau
+
+            def separate(stage, dt, sv=sv, tab=tab):
+                sv.rk_stage_update(stage, dt)
+                sv.open_x.apply((tab.a[stage] if stage < tab.stages - 1 else 1.0) * dt)
+
+            sv.open_x.stage_update = separate
+        sim.step(2)
+        counts = sv.launch_counts
+        assert (counts["rk_stage_update_open"] > 0) == fused and (counts["rk_stage_update"] > 0) != fused
+        runs.append([a.numpy() for a in sim.carried_arrays().values()])
+    assert np.abs(runs[0][1]).max() > 0.0
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a, b)

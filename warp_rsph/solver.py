@@ -425,9 +425,10 @@ class Solver:
             self.eval_momentum_rhs(on_nodes=on_nodes)
             if self.bodies is not None:
                 self.bodies.apply(stage, dt)
-            self.rk_stage_update(stage, dt)
-            if self.open_x is not None:
-                self.open_x.apply((tab.a[stage] if stage < tab.stages - 1 else 1.0) * dt)
+            if self.open_x is not None:  # the stage update and the images in one launch
+                self.open_x.stage_update(stage, dt)
+            else:
+                self.rk_stage_update(stage, dt)
         if halo is not None:  # the halo particles' scatter brings the owned nodes what the neighbours' particles owe
             self.exchange_halo(self.state_arrays())
         # the clock advances to the next step's start in the scatter: the images then take clock + 0, the same
