@@ -112,9 +112,12 @@ def kill(proc, sig=signal.SIGKILL) -> str:
 
 
 def frames(path: Path) -> dict:
-    """{frame name: {dataset: bytes}} of a fields.h5."""
+    """{frame name: {dataset: bytes}} of the readable frames of a fields.h5 (a kill -9 during a frame's write can
+    leave that one frame unreadable; assert_prefix_kept requires every frame up to the checkpoint)."""
+    from warp_rsph.io.hdf5 import readable_frames
+
     with h5py.File(path, "r") as f:
-        return {name: {k: g[k][()].tobytes() for k in g} for name, g in f["fields"].items()}
+        return {name: {k: g[k][()].tobytes() for k in g} for name, g in readable_frames(f).items()}
 
 
 def usd_summary(out: Path) -> dict:

@@ -157,9 +157,10 @@ class FieldsWriter:
             self._rebuild(attrs, truncate_after, err)
             return
         with f:
+            readable = readable_frames(f)
             for name in list(f.get("fields", {})):
-                if f["fields"][name].attrs["step"] > truncate_after:
-                    del f["fields"][name]
+                if name not in readable or readable[name].attrs["step"] > truncate_after:
+                    del f["fields"][name]  # a later frame, or the one a killed run was writing
             restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
             _write_attrs(f, attrs)
             f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
@@ -184,7 +185,7 @@ class FieldsWriter:
                 with h5py.File(aside, "r") as old:
                     if "lattice" in old:
                         old.copy(old["lattice"], out, name="lattice")
-                    for name, g in old.get("fields", {}).items():
+                    for name, g in readable_frames(old).items():
                         try:
                             if int(g.attrs["step"]) <= truncate_after:
                                 old.copy(g, frames, name=name)
@@ -309,12 +310,30 @@ def read_lattice(path: str | os.PathLike) -> np.ndarray | None:
         return f[LATTICE_POSITION][()] if LATTICE_POSITION in f else None
 
 
+def readable_frames(f) -> dict:
+    """{name: group} of the frames of an open fields.h5 that can be read: a run killed while it wrote a frame can
+    leave that frame's entry dangling or without its attributes (the frames before it are complete: each frame is
+    written and the file closed before the next checkpoint)."""
+    out = {}
+    frames = f.get("fields")
+    if frames is None:
+        return out
+    for name in list(frames):
+        try:
+            g = frames.get(name)
+            if g is not None and "step" in g.attrs:
+                out[name] = g
+        except (KeyError, OSError, RuntimeError):
+            continue
+    return out
+
+
 def frame_index(path: str | os.PathLike) -> list[dict]:
     """The frames of ``fields.h5`` in step order: name, step, time and the shape and dtype of each dataset."""
     import h5py
 
     with h5py.File(path, "r") as f:
-        return sorted((_frame_entry(g) for g in f.get("fields", {}).values()), key=lambda e: e["step"])
+        return sorted((_frame_entry(g) for g in readable_frames(f).values()), key=lambda e: e["step"])
 
 
 def read_fields(path: str | os.PathLike, step: int | None = None) -> tuple[dict, dict]:
@@ -322,7 +341,8 @@ def read_fields(path: str | os.PathLike, step: int | None = None) -> tuple[dict,
     import h5py
 
     with h5py.File(path, "r") as f:
-        frames = sorted(f.get("fields", {}), key=lambda n: f["fields"][n].attrs["step"])
+        readable = readable_frames(f)
+        frames = sorted(readable, key=lambda n: readable[n].attrs["step"])
         if not frames:
             raise ValueError(f"{path} has no field frames")
         name = frames[-1] if step is None else frame_name(step)
