@@ -68,6 +68,24 @@ def remove_outputs(out: str | os.PathLike) -> list[Path]:
     return removed
 
 
+def remove_stale_temporaries(out: str | os.PathLike) -> list[Path]:
+    """Remove the temporary files of a run's own writes (``*.tmp``: written, then renamed into place) that a run
+    killed in the middle of a write left in ``out``; called with the folder's lock held, so no writer owns them.
+    Returns what was removed."""
+    out = Path(out)
+    removed = []
+    for sub, pattern in OUTPUT_FILES.items():
+        folder = out if sub == "." else out / sub
+        if not folder.is_dir() or folder.is_symlink():
+            continue
+        ours = re.compile(pattern)
+        for p in sorted(folder.iterdir()):
+            if ".tmp" in p.name and ours.fullmatch(p.name) and p.is_file():
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
 def folder_is_empty(out: str | os.PathLike) -> bool:
     """True when ``out`` holds nothing but a run lock (a run that ended leaves its unlocked lock file)."""
     return all(p.name == LOCK_NAME for p in Path(out).iterdir())
@@ -241,6 +259,7 @@ class Outputs:
         self.progress = None
         self.lock = lock if lock is not None else RunLock(self.out)
         try:
+            remove_stale_temporaries(self.out)
             self._open(sim, restart_step, progress, interrupt)
         except BaseException:
             self.close()
