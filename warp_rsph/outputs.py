@@ -80,7 +80,8 @@ def remove_stale_temporaries(out: str | os.PathLike) -> list[Path]:
             continue
         ours = re.compile(pattern)
         for p in sorted(folder.iterdir()):
-            if ".tmp" in p.name and ours.fullmatch(p.name) and p.is_file():
+            # a prefix match: a library's own temporary of our file (USD writes through "<name>.XXXXXX") counts too
+            if ".tmp" in p.name and ours.match(p.name) and p.is_file():
                 p.unlink()
                 removed.append(p)
     return removed

@@ -160,4 +160,5 @@ def assert_same_run(out: Path, ref: Path) -> None:
     assert frames(out / "fields.h5") == frames(ref / "fields.h5")
     assert usd_summary(out) == usd_summary(ref)
     assert final_state(out) == final_state(ref)
-    assert not [p for p in out.rglob("*.tmp*")], "temporary files left behind"
+    left = [str(p.relative_to(out)) for p in out.rglob("*.tmp*")]
+    assert not left, f"temporary files left behind: {left}"
