@@ -18,7 +18,9 @@ recorded. Work in progress lives in ``DIR/.partial/`` and is moved into place wh
   runs ``command`` first and ``resume`` on each later call, until the last JSON line of its output reaches its
   ``t_requested``.
 
-``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not started, and a
+``--jobs N`` runs up to N cases at once (separate processes on the same device: small runs leave most of a
+GPU idle); each case's wall seconds are then measured beside the others, and its log line says how many ran at
+once. ``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not started, and a
 running case is stopped when the budget is spent (then it is not recorded; a study or a legged case resumes).
 Every attempt appends a line to ``DIR/campaign.jsonl`` (case, command, start, wall seconds, exit status,
 recorded, card) and its stdout and stderr to ``DIR/logs/<case>.log``.
@@ -37,13 +39,16 @@ import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 import tomllib
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 DEFAULT_CASES = Path(__file__).resolve().parent / "campaign.toml"
+_APPEND = threading.Lock()  # concurrent cases append to one campaign.jsonl and print to one stdout
 
 
 @dataclass(frozen=True)
@@ -140,7 +145,8 @@ def _card() -> str:
         return "none"
 
 
-def run_case(case: Case, out: Path, device: str, time_left: float | None, card: str, say=print) -> bool:
+def run_case(case: Case, out: Path, device: str, time_left: float | None, card: str, say=print, *,
+             jobs: int = 1) -> bool:
     """Run one case (or its next leg); returns whether its result is now recorded."""
     partial_dir, logs = out / ".partial", out / "logs"
     partial_dir.mkdir(parents=True, exist_ok=True)
@@ -153,7 +159,8 @@ def run_case(case: Case, out: Path, device: str, time_left: float | None, card: 
         partial.unlink()  # what a stopped attempt left: the case starts over (a folder is kept: a study resumes)
     argv = argv_of(command, device=device, output=str(partial), checkpoint=str(checkpoint), out=str(out))
     start = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
-    say(f"== {case.name}: {shlex.join(argv)}", flush=True)
+    with _APPEND:
+        say(f"== {case.name}: {shlex.join(argv)}", flush=True)
     t0 = time.perf_counter()
     killed = False
     with open(logs / f"{case.name}.log", "a") as log:
@@ -177,35 +184,42 @@ def run_case(case: Case, out: Path, device: str, time_left: float | None, card: 
     if recorded:
         shutil.move(partial, out / case.output)
         checkpoint.unlink(missing_ok=True)
-    with open(out / "campaign.jsonl", "a") as f:
-        f.write(json.dumps({"case": case.name, "command": shlex.join(argv), "start": start, "wall_s": round(wall, 2),
-                            "rc": rc, "stopped_by_budget": killed, "recorded": recorded, "card": card,
-                            "device": device}) + "\n")
+    record = {"case": case.name, "command": shlex.join(argv), "start": start, "wall_s": round(wall, 2), "rc": rc,
+              "stopped_by_budget": killed, "recorded": recorded, "card": card, "device": device, "jobs": jobs}
     tail = (logs / f"{case.name}.log").read_text().splitlines()[-3:]
-    say("\n".join("   " + line for line in tail))
     stopped = ", stopped by the budget" if killed else ""
-    say(f"   {'recorded' if recorded else 'not recorded'} ({wall:.1f} s, exit {rc}{stopped})")
+    with _APPEND:
+        with open(out / "campaign.jsonl", "a") as f:
+            f.write(json.dumps(record) + "\n")
+        say(f"== {case.name} ended:\n" + "\n".join("   " + line for line in tail)
+            + f"\n   {'recorded' if recorded else 'not recorded'} ({wall:.1f} s, exit {rc}{stopped})", flush=True)
     return recorded
 
 
-def run(cases: list[Case], out: Path, device: str, budget_s: float | None, say=print) -> dict[str, str]:
-    """Run the cases not yet recorded, in order, within the budget; returns each case's outcome."""
+def run(cases: list[Case], out: Path, device: str, budget_s: float | None, say=print, *,
+        jobs: int = 1) -> dict[str, str]:
+    """Run the cases not yet recorded, in order (up to ``jobs`` at once), within the budget; returns each case's
+    outcome."""
+    if jobs < 1:
+        raise CampaignError(f"--jobs must be at least 1, not {jobs}")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     card = _card()
-    outcome = {}
-    for case in cases:
+
+    def one(case: Case) -> str:
         if (out / case.output).exists():
-            outcome[case.name] = "skipped: recorded"
-            say(f"-- {case.name}: recorded in {out / case.output}, skipped")
-            continue
+            with _APPEND:
+                say(f"-- {case.name}: recorded in {out / case.output}, skipped")
+            return "skipped: recorded"
         left = None if budget_s is None else budget_s - (time.perf_counter() - t0)
         if left is not None and case.gpu_s > left:
-            outcome[case.name] = "skipped: does not fit"
-            say(f"-- {case.name}: estimated {case.gpu_s:g} s, {left:.0f} s of the budget left: not started")
-            continue
-        outcome[case.name] = "recorded" if run_case(case, out, device, left, card, say) else "not recorded"
-    return outcome
+            with _APPEND:
+                say(f"-- {case.name}: estimated {case.gpu_s:g} s, {left:.0f} s of the budget left: not started")
+            return "skipped: does not fit"
+        return "recorded" if run_case(case, out, device, left, card, say, jobs=jobs) else "not recorded"
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        return dict(zip((c.name for c in cases), pool.map(one, cases), strict=True))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -216,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default=None, help="the results folder (one output per case; rerun to resume)")
     p.add_argument("--device", default="cuda:0")
     p.add_argument("--budget-s", type=float, default=None, help="wall seconds for this call (default: no limit)")
+    p.add_argument("--jobs", type=int, default=1, help="cases run at once on the device (default 1)")
     p.add_argument("--dry-run", action="store_true", help="print the commands of the selected cases, run nothing")
     args = p.parse_args(argv)
     try:
@@ -244,7 +259,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.out is None:
         p.error("--out DIR is required to run cases")
-    outcome = run(chosen, Path(args.out), args.device, args.budget_s)
+    try:
+        outcome = run(chosen, Path(args.out), args.device, args.budget_s, jobs=args.jobs)
+    except CampaignError as e:
+        print(f"campaign: {e}", file=sys.stderr)
+        return 2
     left = [n for n, o in outcome.items() if not o.startswith(("recorded", "skipped: recorded"))]
     print(f"{len(outcome) - len(left)} of {len(outcome)} cases recorded in {args.out}"
           + (f"; not yet: {' '.join(left)}" if left else ""))

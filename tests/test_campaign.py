@@ -148,3 +148,24 @@ output = "crash"
     out = tmp_path / "out"
     assert campaign.main(["--cases", str(cases), "--out", str(out), "*"]) == 1
     assert (out / "blowup").is_dir() and not (out / "crash").exists()
+
+
+def test_jobs_run_cases_at_once_and_each_is_recorded(tmp_path):
+    # each case writes its own mark, then waits for the other's: only cases run at once both finish in time
+    wait = ("python -c \\\"import pathlib, sys, time; d = pathlib.Path('{out}'); (d / '{me}').touch(); "
+            "t = time.time(); [time.sleep(0.05) for _ in iter(lambda: not (d / '{other}').exists() "
+            "and time.time() - t < 30, False)]; sys.exit(0 if (d / '{other}').exists() else 1) "
+            "if open('{output}', 'w').write('x') else 1\\\"")
+    cases = _write_cases(tmp_path / "cases.toml", "".join(f"""
+[cases.{me}]
+what = "waits for {other}"
+command = "{wait.replace('{me}', me).replace('{other}', other)}"
+gpu_s = 1
+output = "{me}.txt"
+""" for me, other in (("a", "b"), ("b", "a"))))
+    out = tmp_path / "out"
+    assert campaign.main(["--cases", str(cases), "--out", str(out), "--jobs", "2", "a", "b"]) == 0
+    log = [json.loads(line) for line in (out / "campaign.jsonl").read_text().splitlines()]
+    assert sorted(r["case"] for r in log) == ["a", "b"]
+    assert all(r["recorded"] and r["rc"] == 0 and r["jobs"] == 2 for r in log)
+    assert campaign.main(["--cases", str(cases), "--out", str(tmp_path / "one"), "--jobs", "0", "a"]) == 2
