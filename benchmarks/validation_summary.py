@@ -102,6 +102,83 @@ def cylinder_tables(say) -> dict:
     return {"re100": rows, "re40": orders, "re40_h": [r["h_over_d"] for r in rich]}
 
 
+def observed_order(values: list[float], spacings: list[float]) -> tuple[float, float, float]:
+    """(order p, extrapolated value, its uncertainty) of a quantity at three spacings, coarse to fine, of any
+    ratios: p solves (q1 - q2) / (q2 - q3) = (h1^p - h2^p) / (h2^p - h3^p) (bisection on 0.05-8); the estimate is
+    q3 + (q3 - q2) h3^p / (h2^p - h3^p); the uncertainty is Roache's grid convergence index of the finest pair,
+    1.25 |q3 - q2| / ((h2 / h3)^p - 1). NaNs when the differences change sign or do not shrink (no asymptotic
+    range)."""
+    (q1, q2, q3), (h1, h2, h3) = values, spacings
+    d1, d2 = q1 - q2, q2 - q3
+    nan = (float("nan"),) * 3
+    if d2 == 0.0 or d1 * d2 <= 0.0:
+        return nan
+
+    def gap(p: float) -> float:
+        return (h1**p - h2**p) / (h2**p - h3**p) - d1 / d2
+
+    lo, hi = 0.05, 8.0
+    if gap(lo) * gap(hi) > 0.0:
+        return nan
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if gap(lo) * gap(mid) > 0.0 else (lo, mid)
+    order = 0.5 * (lo + hi)
+    ratio = (h2 / h3) ** order
+    return order, q3 + (q3 - q2) / (ratio - 1.0), 1.25 * abs(q3 - q2) / (ratio - 1.0)
+
+
+DOMAIN = "cylinder-domain-re20-re100-h0.078-h200-2026-12-23.jsonl"
+CONVERGENCE = "cylinder-re20-re100-inlet16-convergence-h200-2026-12-23.jsonl"
+
+
+def st_from(r: dict, since: float) -> float:
+    h = r["history"]
+    t, cl = np.asarray(h["time"]), np.asarray(h["cl"])
+    return strouhal(t[t >= since], cl[t >= since], 1.0, 1.0)
+
+
+def cylinder_domain_and_convergence(say) -> dict:
+    """The domain study (h = 0.078 d) and the three-resolution series in the 30 d box with a 16 d inlet."""
+    say("## cylinder domain study, h = 0.078 d (Re 20: t = 40-50; Re 100: t = 60-100)")
+    dom = {r["case"]: r for r in runs(DOMAIN)}
+    for name, r in dom.items():
+        st = f", St {st_from(r, 60.0):.4f}, C_L amplitude {r['cl_amplitude']:.4f}" if r["reynolds"] > 50 else ""
+        say(f"{name}: Cd {r['cd_mean']:.4f}{st}; {r['particles']:,} particles, {r['steps']:,} steps, "
+            f"{r['wall_s']:.1f} s, {card(r)}")
+    for re in (20, 100):
+        base = dom[f"cylinder-re{re}-box30-inlet8-h0.078"]
+        for other in (f"cylinder-re{re}-box15-inlet8-h0.078", f"cylinder-re{re}-box60-inlet8-h0.078",
+                      f"cylinder-re{re}-box30-inlet16-h0.078"):  # fmt: skip
+            r = dom[other]
+            say(f"Re {re}, {other.split('-')[2]} {other.split('-')[3]} against box30 inlet8: Cd "
+                f"{100 * (r['cd_mean'] / base['cd_mean'] - 1):+.2f}%"
+                + (f", St {100 * (st_from(r, 60.0) / st_from(base, 60.0) - 1):+.2f}%, C_L amplitude "
+                   f"{100 * (r['cl_amplitude'] / base['cl_amplitude'] - 1):+.2f}%" if re == 100 else ""))
+    say("## cylinder, 30 d box, inlet 16 d, h = 0.078 / 0.052 / 0.039 d (Re 20: t = 30-40; Re 100: t = 50-80)")
+    conv = {r["case"]: r for r in runs(CONVERGENCE)}
+    series = {}
+    for re in (20, 100):
+        for coupling in ("direct-forcing", "ghost"):
+            rs = [conv[f"cylinder-re{re}-{coupling}-box30-inlet16-h{h}"] for h in ("0.078", "0.052", "0.039")]
+            hs = [r["h_over_d"] for r in rs]
+            quantities = {"Cd": [r["cd_mean"] for r in rs]}
+            if re == 100:
+                quantities["St"] = [st_from(r, 50.0) for r in rs]
+                quantities["C_L amplitude"] = [r["cl_amplitude"] for r in rs]
+            for r in rs:
+                say(f"Re {re} {coupling} h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f}"
+                    + (f", St {st_from(r, 50.0):.4f}, C_L amplitude {r['cl_amplitude']:.4f}" if re == 100 else "")
+                    + f"; {r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}")
+            for q, v in quantities.items():
+                p, ext, gci = observed_order(v, hs)
+                rich = "no asymptotic range" if not np.isfinite(p) else (
+                    f"order {p:.2f}, extrapolated {ext:.4f} +- {gci:.4f}")
+                say(f"  {q}: {rich}; the two finest differ by {100 * abs(v[2] / v[1] - 1):.2f}%")
+                series[(re, coupling, q)] = (hs, v)
+    return series
+
+
 def body_tables(say) -> dict:
     r = runs("sphere-re100-h12-h200-2026-12-13.jsonl")[0]
     say(f"## sphere Re 100, h = d/12: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'sphere_cd_re100')}), "
@@ -177,6 +254,7 @@ def main():
     p.add_argument("--plots", default=None, help="folder for convergence.png (needs matplotlib)")
     args = p.parse_args()
     cyl = cylinder_tables(print)
+    cylinder_domain_and_convergence(print)
     bodies = body_tables(print)
     if args.plots:
         plot(cyl, bodies, Path(args.plots))
