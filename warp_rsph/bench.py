@@ -8,7 +8,9 @@ batches of steps, after a warm-up that compiles the kernels (and captures the CU
 
 Before / after: ``--baseline CHECKOUT`` (another checkout of the code, e.g. ``git worktree add /tmp/rsph-base
 <commit>``) runs the same bench with that code first, in its own process on the same device, and adds a table of
-both and their ratio.
+both and their ratio. That process runs in the checkout's folder with the checkout first on ``PYTHONPATH`` and
+imports only that checkout's warp_rsph; a baseline that fails shows the end of its stderr and one error line, and the
+bench goes on without the comparison (exit status 1).
 """
 
 import argparse
@@ -20,7 +22,7 @@ import time
 
 import warp as wp
 
-from .scene import load_scene
+from .scene import SceneError, load_scene
 from .scripts import example_device
 from .simulation import Simulation
 
@@ -185,9 +187,30 @@ def format_kernel_table(rows: list, *, device, bandwidth: float) -> str:
     return "\n".join(lines)
 
 
-def baseline_rows(args: argparse.Namespace) -> dict:
-    """The bench of the checkout ``args.baseline`` with the same arguments, in a process of its own: ms/step by
-    (dim, lattice, neighbours, remesh sums, precision, RK), read from the table it prints."""
+BASELINE_CHILD = """\
+import os, sys
+root = os.path.realpath(sys.argv[1])
+import warp_rsph
+found = os.path.dirname(os.path.realpath(warp_rsph.__file__))
+if not found.startswith(root + os.sep):
+    print(f"imported warp_rsph from {found}, not from {root}", file=sys.stderr)
+    sys.exit(3)
+from warp_rsph.cli import main
+sys.exit(main(sys.argv[2:]))
+"""
+"""The baseline's process: imports warp_rsph from the checkout (exit status 3 when another one is found first) and
+runs its command line."""
+
+BASELINE_TAIL = 15
+"""Lines of a failed baseline's stderr that are shown."""
+
+
+class BaselineError(SceneError):
+    """A ``--baseline`` that is no checkout of the code; one line, exit status 2."""
+
+
+def baseline_argv(args: argparse.Namespace) -> list[str]:
+    """This command's arguments without ``--baseline``: the baseline runs the same bench."""
     argv, skip = [], False
     for a in getattr(args, "argv", None) or sys.argv[1:]:
         if skip or a.startswith("--baseline="):
@@ -197,18 +220,47 @@ def baseline_rows(args: argparse.Namespace) -> dict:
             skip = True
             continue
         argv.append(a)
-    env = dict(os.environ, PYTHONPATH=os.path.abspath(args.baseline))
-    code = "import sys; from warp_rsph.cli import main; sys.exit(main(sys.argv[1:]))"
-    out = subprocess.run([sys.executable, "-c", code, *argv], env=env, check=True, capture_output=True,
-                         text=True).stdout  # fmt: skip
+    return argv
+
+
+def baseline_rows(args: argparse.Namespace) -> dict | None:
+    """The bench of the checkout ``args.baseline`` with the same arguments, in a process of its own: ms/step by
+    (dim, lattice, neighbours, remesh sums, precision, RK), read from the table it prints.
+
+    The process runs in the checkout's folder with the checkout first on ``PYTHONPATH`` (the rest of the caller's
+    ``PYTHONPATH`` after it, where Warp may be), and refuses to run another checkout's warp_rsph. A path that holds
+    no ``warp_rsph`` package raises :class:`BaselineError`; a baseline that fails or prints no table shows the end
+    of its stderr and one line ``warp-rsph: error: ...`` on stderr, and returns None (the bench goes on without the
+    comparison).
+    """
+    root = os.path.realpath(args.baseline)
+    if not os.path.isfile(os.path.join(root, "warp_rsph", "__init__.py")):
+        raise BaselineError(f"--baseline {args.baseline}: not a checkout of the code (no warp_rsph/__init__.py in "
+                            f"{root})")  # fmt: skip
+    path = [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
+    res = subprocess.run([sys.executable, "-c", BASELINE_CHILD, root, *baseline_argv(args)], env=env, cwd=root,
+                         capture_output=True, text=True)  # fmt: skip
+    err = res.stderr.rstrip().splitlines()
+    if res.returncode == 3 and err and err[-1].startswith("imported warp_rsph from"):
+        raise BaselineError(f"--baseline {args.baseline}: its process {err[-1]}")
     print(f"baseline {args.baseline}:")
-    print(out.rstrip())
+    print(res.stdout.rstrip(), flush=True)
     rows = {}
-    for line in out.splitlines():
+    for line in res.stdout.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 10 and cells[1].isdigit():
             rows[(int(cells[1]), cells[2], cells[4], cells[5], cells[6], cells[7])] = float(cells[8])
-    return rows
+    if res.returncode == 0 and rows:
+        return rows
+    if err:
+        print(f"baseline {args.baseline}: the last lines of its stderr:", file=sys.stderr)
+        print("\n".join("    " + ln for ln in err[-BASELINE_TAIL:]), file=sys.stderr)
+    why = (f"exited with status {res.returncode}" if res.returncode else "printed no bench table") + (
+        f" ({err[-1].strip()})" if err else "")
+    print(f"warp-rsph: error: --baseline {args.baseline}: its bench {why}; no before/after table", file=sys.stderr,
+          flush=True)  # fmt: skip
+    return None
 
 
 def format_comparison(base: dict, rows: list[dict]) -> str:
@@ -226,7 +278,9 @@ def format_comparison(base: dict, rows: list[dict]) -> str:
 
 def main(args: argparse.Namespace) -> list[dict]:
     device = example_device(args.device)  # a device this machine lacks: a SceneError naming the ones it has
-    base = baseline_rows(args) if getattr(args, "baseline", None) and not getattr(args, "kernels", False) else None
+    wanted = bool(getattr(args, "baseline", None)) and not getattr(args, "kernels", False)
+    base = baseline_rows(args) if wanted else None
+    args.baseline_failed = wanted and base is None  # the command's exit status is then 1
     rows = []
     if getattr(args, "kernels", False):
         bw = copy_bandwidth(device, nbytes=(1 << 28) if device.is_cuda else (1 << 26))

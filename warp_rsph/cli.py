@@ -304,7 +304,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from . import bench
 
     bench.main(args)
-    return 0
+    return 1 if getattr(args, "baseline_failed", False) else 0
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
