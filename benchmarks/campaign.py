@@ -19,11 +19,12 @@ recorded. Work in progress lives in ``DIR/.partial/`` and is moved into place wh
   ``t_requested``.
 
 ``--jobs N`` runs up to N cases at once (separate processes on the same device: small runs leave most of a
-GPU idle); each case's wall seconds are then measured beside the others, and its log line says how many ran at
-once. ``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not started, and a
-running case is stopped when the budget is spent (then it is not recorded; a study or a legged case resumes).
-Every attempt appends a line to ``DIR/campaign.jsonl`` (case, command, start, wall seconds, exit status,
-recorded, card) and its stdout and stderr to ``DIR/logs/<case>.log``.
+GPU idle; on one GPU they overlap only with CUDA MPS running, ``nvidia-cuda-mps-control -d``, see
+docs/performance.md); each case's wall seconds are then measured beside the others, and its log line says how many
+ran at once. ``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not
+started, and a running case is stopped when the budget is spent (then it is not recorded; a study or a legged
+case resumes). Every attempt appends a line to ``DIR/campaign.jsonl`` (case, command, start, wall seconds, exit
+status, recorded, card) and its stdout and stderr to ``DIR/logs/<case>.log``.
 
 Placeholders in commands: ``{device}``, ``{output}``, ``{checkpoint}``, ``{out}`` (DIR). A leading ``python``
 runs this interpreter, a leading ``warp-rsph`` the package's CLI. Commands run from the repository root.
