@@ -51,9 +51,12 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
         return c
 
     @wp.func
-    def stencil_node(base: wp.vec3i, k: int, n: wp.vec3i):
-        """Node k of the block (x fastest) and the lattice index of its particle."""
-        cq = base + lf.block_node(k, 5)
+    def stencil_node(base: wp.vec3i, row: int, i: int, n: wp.vec3i):
+        """Node i of row ``row`` of the block (x along a row; rows y fastest, then z: node i + 5 row of the block in
+        lattice_funcs.block_node's order) and the lattice index of its particle. The passes walk a row as a loop
+        of its own, of five: the CUDA compiler unrolls it and issues the row's loads together (one loop over the
+        whole block stays rolled, a load latency per node, in launches of a few tens of threads)."""
+        cq = base + wp.vec3i(i, row % 5, row // 5)
         return cq, lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), n)
 
     @wp.func
@@ -65,7 +68,7 @@ def ib_stencil_funcs(dim: int, dtype, delta: str = "m4p"):
             w = w * delta_1d(r[a] * inv_h)
         return w
 
-    return named(stencil_base, stencil_node, weight, nodes=5**dim)
+    return named(stencil_base, stencil_node, weight, rows=5 ** (dim - 1))
 
 
 @cache
@@ -88,9 +91,10 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
     def point_volume(x: vec, lat: Lattice, parts: Particles) -> dtype:
         base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
-        for k in range(sf.nodes):
-            cq, q = sf.stencil_node(base, k, lat.n)
-            vol += sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                vol += sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
         return vol
 
     @rolled_kernel
@@ -101,11 +105,12 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
         x = xb[b]
         s = dvb[b] / (point_volume(x, lat, parts) * wp.pow(lat.h, dtype(dim)))
         base = sf.stencil_base(x, lat.inv_h)
-        for k in range(sf.nodes):
-            cq, q = sf.stencil_node(base, k, lat.n)
-            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
-            if w != dtype(0.0):
-                wp.atomic_add(g, q, w * s)
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+                if w != dtype(0.0):
+                    wp.atomic_add(g, q, w * s)
 
     @rolled_kernel
     def ib_unit_gather(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype), parts: Particles,
@@ -117,11 +122,12 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
         base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
         r = dtype(0.0)
-        for k in range(sf.nodes):
-            cq, q = sf.stencil_node(base, k, lat.n)
-            vw = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
-            vol += vw
-            r += vw * g[q]
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                vw = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h) * (dtype(1.0) + parts.eps_v[q])
+                vol += vw
+                r += vw * g[q]
         r = r / vol
         row_sum[b] = r
         dvb_eff[b] = dvb[b] / wp.max(r, dtype(0.1))
@@ -174,14 +180,15 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         base = sf.stencil_base(x, lat.inv_h)
         vol = dtype(0.0)
         us = vec()
-        for k in range(sf.nodes):
-            cq, q = sf.stencil_node(base, k, lat.n)
-            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
-            if w != dtype(0.0):
-                vw = w * (dtype(1.0) + parts.eps_v[q])
-                un = tentative_velocity(q, co, parts, work)
-                vol += vw
-                us += vw * (un + co.c * work.dudt[q])
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+                if w != dtype(0.0):
+                    vw = w * (dtype(1.0) + parts.eps_v[q])
+                    un = tentative_velocity(q, co, parts, work)
+                    vol += vw
+                    us += vw * (un + co.c * work.dudt[q])
         f = (pts.ub[b] - us / vol) / co.c
         pts.strength[b] = f * (pts.dvb[b] / (vol * wp.pow(lat.h, dtype(dim))))
         contribution = (-co.rho0 * co.b_weight * pts.dvb[b]) * f
@@ -206,11 +213,12 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         x = pts.xb[b]
         base = sf.stencil_base(x, lat.inv_h)
         s = pts.strength[b]
-        for k in range(sf.nodes):
-            cq, q = sf.stencil_node(base, k, lat.n)
-            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
-            if w != dtype(0.0):
-                wp.atomic_add(work.dudt, q, w * s)
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+                if w != dtype(0.0):
+                    wp.atomic_add(work.dudt, q, w * s)
 
     @wp.func
     def swimmer_velocity(x: vec, bodies: Enclosed, box: vec) -> vec:

@@ -1,10 +1,14 @@
 """Immersed boundary, level set and open boundaries."""
 
 import math
+from functools import cache
 
 import numpy as np
 import pytest
 import warp as wp
+from warp_rsph.kernels.arguments import pass_structs
+from warp_rsph.kernels.ib import ib_stencil_funcs
+from warp_rsph.kernels.neighbours import lattice_funcs
 
 import warp_rsph as wr
 from warp_rsph.bodies import host_row_sums, interpolate_at
@@ -125,6 +129,91 @@ def test_spreading_conserves_the_total_force(device, dim, delta):
     spread = (vol[:, None] * dudt).sum(axis=0)
     on_points = (sim.solver.bodies.dvb_forcing.numpy()[:, None] * f_b).sum(axis=0)
     np.testing.assert_allclose(spread, on_points, rtol=1e-12, atol=1e-14 * np.abs(on_points).max())
+
+
+@cache
+def block_walk_kernels(dim: int, dtype):
+    """The IB passes' walk of a boundary point's 5^d block as its kernels take it (rows of five) and in
+    lattice_funcs.block_node's order (node k = x + 5 y + 25 z, one loop over the block), recording the particle and
+    the weight of every node in the order visited; and the spreading pass walked in block_node's order."""
+    lf, sf, args = lattice_funcs(dim, dtype), ib_stencil_funcs(dim, dtype), pass_structs(dim, dtype)
+    Lattice, Particles, vec = args.Lattice, args.Particles, args.vec
+    nodes = 5**dim
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def walk_rows(lat: Lattice, parts: Particles, xb: wp.array(dtype=vec), q_out: wp.array2d(dtype=int),
+                  w_out: wp.array2d(dtype=dtype)):  # fmt: skip
+        b = wp.tid()
+        x = xb[b]
+        base = sf.stencil_base(x, lat.inv_h)
+        j = int(0)
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                q_out[b, j] = q
+                w_out[b, j] = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+                j += 1
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def walk_block(lat: Lattice, parts: Particles, xb: wp.array(dtype=vec), q_out: wp.array2d(dtype=int),
+                   w_out: wp.array2d(dtype=dtype)):  # fmt: skip
+        b = wp.tid()
+        x = xb[b]
+        base = sf.stencil_base(x, lat.inv_h)
+        for k in range(nodes):
+            cq = base + lf.block_node(k, 5)
+            q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), lat.n)
+            q_out[b, k] = q
+            w_out[b, k] = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def spread_block(lat: Lattice, parts: Particles, xb: wp.array(dtype=vec), strength: wp.array(dtype=vec),
+                     dudt: wp.array(dtype=vec)):  # fmt: skip
+        b = wp.tid()
+        x = xb[b]
+        base = sf.stencil_base(x, lat.inv_h)
+        s = strength[b]
+        for k in range(nodes):
+            cq = base + lf.block_node(k, 5)
+            q = lf.neighbour_index_any(cq, wp.vec3i(0, 0, 0), lat.n)
+            w = sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+            if w != dtype(0.0):
+                wp.atomic_add(dudt, q, w * s)
+
+    return walk_rows, walk_block, spread_block
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_ib_passes_walk_the_block_in_block_node_order(dim, precision):
+    """The passes walk a point's block row by row (a loop of five per row, which the CUDA compiler unrolls): the
+    same particles with the same weights in the same order as one loop over block_node(k, 5), so every sum of the
+    passes is the same to the last bit (CPU, one thread: the spreading's atomic adds too). Points anywhere in the
+    box, across the periodic seams, on displaced particles."""
+    sim = wr.Simulation(body_scene(dim), device="cpu", precision=precision)
+    s, sv, ib = sim.state, sim.solver, sim.solver.bodies
+    rng = np.random.default_rng(7)
+    s.set(d=rng.uniform(-0.3, 0.3, (s.count, dim)) * s.lattice.h, eps_v=rng.uniform(-0.05, 0.05, s.count))
+    walk_rows, walk_block, spread_block = block_walk_kernels(dim, sim.dtype)
+    npts = 64
+    xb = wp.array(rng.uniform(0.0, 1.0, (npts, dim)), dtype=s.vec, device="cpu")
+    out = {}
+    for name, kernel in (("rows", walk_rows), ("block", walk_block)):
+        q = wp.full((npts, 5**dim), -1, dtype=int, device="cpu")
+        w = wp.zeros((npts, 5**dim), dtype=sim.dtype, device="cpu")
+        wp.launch(kernel, dim=npts, inputs=[sv.lattice_args(), sv.particle_args(), xb, q, w], device="cpu")
+        out[name] = (q.numpy(), w.numpy())
+    assert (out["rows"][0] >= 0).all() and np.array_equal(out["rows"][0], out["block"][0])
+    assert out["rows"][1].tobytes() == out["block"][1].tobytes()
+    assert np.count_nonzero(out["rows"][1]) > npts * 4**dim // 2  # the weights are not all zero
+    # the spreading pass against the same pass walked in block_node's order
+    u = rng.normal(size=(s.count, dim))
+    _, dudt = run_interpolation(sim, u, np.zeros_like(u))  # one interpolation and spreading from dudt = 0
+    ref = wp.zeros(s.count, dtype=s.vec, device="cpu")
+    wp.launch(spread_block, dim=ib.points.count, inputs=[sv.lattice_args(), sv.particle_args(), ib.xb, ib.strength,
+                                                          ref], device="cpu")  # fmt: skip
+    assert np.count_nonzero(dudt) > 0
+    assert sv.dudt.numpy().tobytes() == ref.numpy().tobytes()
 
 
 def test_no_bodies_no_ib_launches():
