@@ -11,18 +11,30 @@ Before / after: ``--baseline CHECKOUT`` (another checkout of the code, e.g. ``gi
 both and their ratio. That process runs in the checkout's folder with the checkout first on ``PYTHONPATH`` and
 imports only that checkout's warp_rsph; a baseline that fails shows the end of its stderr and one error line, and the
 bench goes on without the comparison (exit status 1).
+
+A body scene at its own setup: ``--scene NAME ...`` (built-in scene names or scene TOML files) times each scene's
+step as the scene defines it (its lattice, integrator, bodies, boundaries; ``--precision`` still applies) with the
+same method, a row each with the scene's name. Nothing of the scene's outputs is written (its ``output`` settings
+are switched off in memory). ``--dim``, ``--cells``, ``--neighbours``, ``--integrator``, ``--remesh-sums`` and
+``--kernels`` belong to the Taylor-Green rows and are refused with it:
+
+    warp-rsph bench --device cuda:0 --scene cylinder sphere --baseline /tmp/rsph-base
+
+A baseline checkout without ``--scene`` is reported in one line and the bench goes on without the comparison.
 """
 
 import argparse
 import os
+import re
 import statistics
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import warp as wp
 
-from .scene import SceneError, load_scene
+from .scene import Scene, SceneError, load_scene
 from .scripts import example_device
 from .simulation import Simulation
 
@@ -40,14 +52,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "numerics.remesh_sums": remesh_sums,
     })  # fmt: skip
     sim = Simulation(scene, device=device)
-    sim.step(2)  # compile, capture
-    wp.synchronize_device(sim.device)
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        sim.step(steps)
-        wp.synchronize_device(sim.device)
-        samples.append((time.perf_counter() - t0) / steps)
+    samples = step_samples(sim, repeats=repeats, steps=steps)
     t = statistics.median(samples)
     count = scene.domain.particle_count
     return {
@@ -67,6 +72,86 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
     }
 
 
+def step_samples(sim: Simulation, *, repeats: int, steps: int) -> list[float]:
+    """Seconds per step of ``repeats`` batches of ``steps`` steps each, after a warm-up of two steps that compiles
+    the kernels (and captures the CUDA graph), the device synchronised around every batch."""
+    sim.step(2)  # compile, capture
+    wp.synchronize_device(sim.device)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.step(steps)
+        wp.synchronize_device(sim.device)
+        samples.append((time.perf_counter() - t0) / steps)
+    return samples
+
+
+SCENE_OUTPUTS_OFF = {"output.fields_every": None, "output.usd_every": None, "output.checkpoint_every": None}
+"""The scene's outputs, switched off for the bench (diagnostics, the one output that cannot be None, are written only
+by a run with an output folder, which the bench never makes)."""
+
+
+class BenchError(SceneError):
+    """Options of the bench that do not go together; one line, exit status 2."""
+
+
+def bench_scene(source: str, *, precision: str | None = None) -> Scene:
+    """The scene ``source`` (a built-in name or a TOML file) as the bench times it: its own step, ``precision``
+    (None: the scene's own, else the device's default) and no outputs. A scene beyond its limits is a SceneError."""
+    scene = load_scene(source)
+    over = dict(SCENE_OUTPUTS_OFF)
+    if precision is not None:
+        over["numerics.precision"] = precision
+    scene = scene.replace(**over)
+    reasons = scene.unsafe_reasons()
+    if reasons:
+        raise SceneError(f"--scene {source}: {reasons[0]} (the bench times scenes within their limits)")
+    scene.time_step()  # a time.dt above its stable limit: a SceneError now, before any baseline runs
+    return scene
+
+
+def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10) -> dict:
+    """Median seconds per step of ``scene``'s own step (its lattice, integrator, bodies and boundaries); a row of
+    :func:`format_scene_table`. Give it a scene from :func:`bench_scene` (no outputs)."""
+    for key, value in SCENE_OUTPUTS_OFF.items():
+        if getattr(scene.output, key.split(".")[1]) != value:
+            raise ValueError(f"time_scene: {key} must be None (the bench writes no outputs); use bench_scene()")
+    sim = Simulation(scene, device=device)
+    samples = step_samples(sim, repeats=repeats, steps=steps)
+    t = statistics.median(samples)
+    count = int(sim.state.count)  # with the particles of an open boundary's buffers
+    d = scene.domain
+    return {
+        "scene": scene.name.replace("|", "/"),  # a table cell
+        "dim": d.dim,
+        "lattice": "x".join(map(str, d.cells)),
+        "particles": count,
+        "neighbours": scene.numerics.neighbours,
+        "precision": sim.precision,
+        "integrator": scene.time.integrator,
+        "remesh_sums": sim.solver.remesh_sums,  # "auto" resolved
+        "bodies": len(scene.bodies),
+        "ms_per_step": 1e3 * t,
+        "updates_per_s": count / t,
+        "spread": (max(samples) - min(samples)) / t,
+        "device": str(sim.device),
+        "device_name": sim.device.name,
+    }
+
+
+def format_scene_table(rows: list[dict]) -> str:
+    head = ("| device | scene | dim | lattice | particles | neighbours | remesh sums | precision | RK | ms/step "
+            "| particle-updates/s |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(
+            f"| {r['device']} ({r['device_name']}) | {r['scene']} | {r['dim']} | {r['lattice']} | {r['particles']:,} "
+            f"| {r['neighbours']} | {r['remesh_sums']} | {r['precision']} | {r['integrator']} "
+            f"| {r['ms_per_step']:.3f} | {r['updates_per_s']:.3e} |"
+        )
+    return "\n".join(lines)
+
+
 def format_table(rows: list[dict]) -> str:
     head = ("| device | dim | lattice | particles | neighbours | remesh sums | precision | RK | ms/step "
             "| particle-updates/s |")
@@ -82,19 +167,40 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+class _Default(list):
+    """A list default that the command line did not give (``--scene`` refuses only the options given)."""
+
+
+class _DefaultStr(str):
+    """A string default that the command line did not give."""
+
+
+def _given(value) -> bool:
+    return value is not None and value is not False and not isinstance(value, _Default | _DefaultStr)
+
+
+TAYLOR_GREEN_OPTIONS = ("dim", "cells", "neighbours", "integrator", "remesh_sums", "kernels")
+"""The options of the Taylor-Green rows, refused with ``--scene`` (the scene sets its own)."""
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--device", default=None, help="cpu or cuda:N (default: Warp's preferred device)")
-    p.add_argument("--dim", type=int, nargs="+", default=[2, 3], choices=[2, 3],
+    p.add_argument("--dim", type=int, nargs="+", default=_Default([2, 3]), choices=[2, 3],
                    help="space dimensions to time (a row each)")
     p.add_argument("--cells", type=int, nargs="+", default=None,
                    help="lattice nodes per axis (default: 64 128 in 2D, 16 32 in 3D on CPU; larger on CUDA)")
-    p.add_argument("--neighbours", nargs="+", default=["lattice", "hashgrid"], choices=["lattice", "hashgrid"],
-                   help="neighbour searches to time (a row each)")
+    p.add_argument("--neighbours", nargs="+", default=_Default(["lattice", "hashgrid"]),
+                   choices=["lattice", "hashgrid"], help="neighbour searches to time (a row each)")
     p.add_argument("--precision", default=None, choices=["float32", "float64"],
-                   help="default: float64 on the CPU, float32 on CUDA")
-    p.add_argument("--integrator", default="rk2", choices=["euler", "rk2", "rk4"], help="the step's time integrator")
-    p.add_argument("--remesh-sums", nargs="+", default=["scatter"], choices=["scatter", "gather"],
+                   help="default: float64 on the CPU, float32 on CUDA (with --scene: the scene's own, if it sets one)")
+    p.add_argument("--integrator", default=_DefaultStr("rk2"), choices=["euler", "rk2", "rk4"],
+                   help="the step's time integrator")
+    p.add_argument("--remesh-sums", nargs="+", default=_Default(["scatter"]), choices=["scatter", "gather"],
                    help="remeshing by atomic scatter or by gather (deterministic); both: a side-by-side table")
+    p.add_argument("--scene", nargs="+", action="extend", default=None, metavar="NAME",
+                   help="instead of the Taylor-Green rows, time these scenes (built-in names or scene TOML files; a "
+                        "row each) at their own setup: lattice, integrator, bodies, boundaries; no outputs written. "
+                        "Not with --dim, --cells, --neighbours, --integrator, --remesh-sums or --kernels")
     p.add_argument("--repeats", type=int, default=5, help="timed batches; the table gives the median")
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
     p.add_argument("--baseline", default=None, metavar="CHECKOUT",
@@ -210,17 +316,30 @@ class BaselineError(SceneError):
 
 
 def baseline_argv(args: argparse.Namespace) -> list[str]:
-    """This command's arguments without ``--baseline``: the baseline runs the same bench."""
-    argv, skip = [], False
+    """This command's arguments without ``--baseline``: the baseline runs the same bench. The ``--scene`` values
+    come last, a scene file's path made absolute (the baseline runs in its checkout's folder)."""
+    argv, skip, scenes = [], False, False
     for a in getattr(args, "argv", None) or sys.argv[1:]:
-        if skip or a.startswith("--baseline="):
+        if scenes and not a.startswith("-"):
+            continue
+        scenes = False
+        if skip or a.startswith("--baseline=") or a.startswith("--scene="):
             skip = False
             continue
         if a == "--baseline":
             skip = True
             continue
+        if a == "--scene":
+            scenes = True
+            continue
         argv.append(a)
+    if getattr(args, "scene", None):
+        argv += ["--scene", *(str(Path(n).resolve()) if Path(n).exists() else n for n in args.scene)]
     return argv
+
+
+NO_SCENE_OPTION = re.compile(r"unrecognized arguments:.*(^|\s)--scene(\s|=|$)")
+"""argparse's error of a bench that has no ``--scene``."""
 
 
 def baseline_rows(args: argparse.Namespace) -> dict | None:
@@ -251,8 +370,14 @@ def baseline_rows(args: argparse.Namespace) -> dict | None:
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 10 and cells[1].isdigit():
             rows[(int(cells[1]), cells[2], cells[4], cells[5], cells[6], cells[7])] = float(cells[8])
+        elif len(cells) == 11 and cells[2].isdigit():  # a --scene row: keyed by the scene's name first
+            rows[(cells[1], int(cells[2]), cells[3], cells[5], cells[6], cells[7], cells[8])] = float(cells[9])
     if res.returncode == 0 and rows:
         return rows
+    if getattr(args, "scene", None) and res.returncode == 2 and any(NO_SCENE_OPTION.search(ln) for ln in err):
+        print(f"warp-rsph: error: --baseline {args.baseline}: its bench has no --scene (a checkout from before the "
+              f"option); no before/after table", file=sys.stderr, flush=True)  # fmt: skip
+        return None
     if err:
         print(f"baseline {args.baseline}: the last lines of its stderr:", file=sys.stderr)
         print("\n".join("    " + ln for ln in err[-BASELINE_TAIL:]), file=sys.stderr)
@@ -276,8 +401,46 @@ def format_comparison(base: dict, rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def format_scene_comparison(base: dict, rows: list[dict]) -> str:
+    lines = ["| scene | dim | lattice | neighbours | remesh sums | precision | RK | baseline ms/step | ms/step "
+             "| speed-up |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        key = (r["scene"], r["dim"], r["lattice"], r["neighbours"], r["remesh_sums"], r["precision"], r["integrator"])
+        b = base.get(key)
+        ratio = f"{b / r['ms_per_step']:.2f}x" if b else "-"
+        lines.append(f"| {r['scene']} | {r['dim']} | {r['lattice']} | {r['neighbours']} | {r['remesh_sums']} "
+                     f"| {r['precision']} | {r['integrator']} | {b if b else '-'} | {r['ms_per_step']:.3f} "
+                     f"| {ratio} |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def scene_main(args: argparse.Namespace, device) -> list[dict]:
+    """``--scene``: a row each, timed after the baseline's (when asked for) in this process."""
+    given = [o for o in TAYLOR_GREEN_OPTIONS if _given(getattr(args, o, None))]
+    if given:
+        names = ", ".join("--" + o.replace("_", "-") for o in given)
+        raise BenchError(f"--scene times each scene at its own setup: {names} cannot go with it (options of the "
+                         "Taylor-Green rows; change a scene in its TOML file: warp-rsph scenes --dump NAME)")
+    scenes = [bench_scene(n, precision=args.precision) for n in args.scene]  # bad names: one line, before anything
+    base = baseline_rows(args) if getattr(args, "baseline", None) else None
+    args.baseline_failed = bool(getattr(args, "baseline", None)) and base is None
+    rows = []
+    for scene in scenes:
+        row = time_scene(scene, device=str(device), repeats=args.repeats, steps=args.steps)
+        rows.append(row)
+        print(f"  {row['scene']} {row['dim']}D {row['lattice']} {row['integrator']} {row['ms_per_step']:9.3f} ms/step  "
+              f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
+    print(format_scene_table(rows))
+    if base is not None:
+        print("before / after:")
+        print(format_scene_comparison(base, rows))
+    return rows
+
+
 def main(args: argparse.Namespace) -> list[dict]:
     device = example_device(args.device)  # a device this machine lacks: a SceneError naming the ones it has
+    if getattr(args, "scene", None):
+        return scene_main(args, device)
     wanted = bool(getattr(args, "baseline", None)) and not getattr(args, "kernels", False)
     base = baseline_rows(args) if wanted else None
     args.baseline_failed = wanted and base is None  # the command's exit status is then 1
@@ -305,8 +468,8 @@ def main(args: argparse.Namespace) -> list[dict]:
             for nb in args.neighbours:
                 for sums in getattr(args, "remesh_sums", ["scatter"]):
                     row = time_step(dim=dim, cells=n, device=str(device), neighbours=nb, precision=args.precision,
-                                    integrator=args.integrator, repeats=args.repeats, steps=args.steps,
-                                    remesh_sums=sums)  # fmt: skip
+                                    integrator=str(args.integrator), repeats=args.repeats,
+                                    steps=args.steps, remesh_sums=str(sums))  # fmt: skip
                     rows.append(row)
                     print(f"  {dim}D {n}^{dim} {nb:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
                           f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip

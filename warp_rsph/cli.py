@@ -365,7 +365,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "warp-rsph scenes --dump cylinder > my.toml; warp-rsph run my.toml")  # fmt: skip
     s.set_defaults(func=_cmd_scenes)
 
-    b = sub.add_parser("bench", help="particle-updates per second of a full step")
+    b = sub.add_parser("bench", help="particle-updates per second of a full step (periodic Taylor-Green, or "
+                                     "--scene NAME)")
     from .bench import add_arguments
 
     add_arguments(b)

@@ -1,0 +1,169 @@
+"""``warp-rsph bench --scene NAME``: a scene's own step is timed (its lattice, integrator, bodies, open boundary), a
+row with its name and particle count, nothing written; bad input is one line, exit status 2; a baseline without
+``--scene`` is one line and the bench goes on."""
+
+import argparse
+import math
+
+import pytest
+
+from warp_rsph.bench import SCENE_OUTPUTS_OFF, baseline_rows, bench_scene, time_scene
+from warp_rsph.cli import main
+from warp_rsph.scene import load_scene
+from warp_rsph.simulation import Simulation
+
+
+def fake_checkout(folder, body: str):
+    """A checkout whose ``warp_rsph.cli.main(argv)`` runs ``body`` (argv in scope); as in test_bench_baseline.py."""
+    pkg = folder / "warp_rsph"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    lines = "".join(f"    {ln}\n" for ln in body.splitlines())
+    (pkg / "cli.py").write_text(f"import sys\n\n\ndef main(argv):\n{lines}")
+    return folder
+
+
+SMALL = """\
+name = "small-cylinder"
+
+[domain]
+dim = 2
+cells = [64, 32]
+length = [8.0, 4.0]
+
+[initial]
+kind = "rest"
+
+[boundaries]
+x = "inflow-outflow"
+inflow_velocity = 1.0
+ramp_time = 2.0
+sponge_length = 2.0
+
+[[bodies]]
+kind = "cylinder"
+center = [2.5, 2.0]
+diameter = 1.0
+
+[time]
+t_end = 1.0
+dt = 1.0e-3
+integrator = "rk4"
+
+[output]
+diagnostics_every = 1
+fields_every = 1
+usd_every = 1
+checkpoint_every = 1
+"""
+"""A small cylinder in an inflow-outflow channel (RK4, the IB) whose every output is due at every step."""
+
+
+def error_lines(err: str) -> list[str]:
+    return [ln for ln in err.splitlines() if ln.startswith("warp-rsph: error")]
+
+
+def table_row(out: str, name: str) -> list[str]:
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in out.splitlines() if ln.startswith("|")]
+    return [r for r in rows if len(r) == 11 and r[1] == name][-1]  # after the baseline's own table
+
+
+def test_a_scene_file_is_timed_at_its_own_setup_and_writes_nothing(tmp_path, monkeypatch, capsys):
+    """The row has the scene's name, lattice, RK4 and its particles with the open boundary's buffers; the working
+    folder holds the scene file only afterwards; a baseline that prints the same row gives the ratio."""
+    work = tmp_path / "work"
+    work.mkdir()
+    (work / "small.toml").write_text(SMALL)
+    expected = Simulation(load_scene(work / "small.toml"), device="cpu").state.count
+    assert expected > 64 * 32  # the inflow and outflow buffers
+    seen = tmp_path / "argv.txt"
+    base_row = (f"| cpu (CPU) | small-cylinder | 2 | 64x32 | {expected:,} | lattice | scatter | float64 | rk4 "
+                "| 50.0 | 1 |")
+    base = fake_checkout(tmp_path / "base", f"open({str(seen)!r}, 'w').write(' '.join(argv))\n"
+                                            f"print({base_row!r})\nreturn 0")  # fmt: skip
+    monkeypatch.chdir(work)
+    code = main(["bench", "--device", "cpu", "--scene", "small.toml", "--repeats", "2", "--steps", "1",
+                 "--baseline", str(base)])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert sorted(p.name for p in work.iterdir()) == ["small.toml"]
+    row = table_row(out.split("before / after:")[0], "small-cylinder")
+    assert row[2:9] == ["2", "64x32", f"{expected:,}", "lattice", "scatter", "float64", "rk4"]
+    ms = float(row[9])
+    assert 0.0 < ms < math.inf
+    assert float(row[10]) == pytest.approx(expected / (ms * 1e-3), rel=1e-3)
+    # the baseline ran from its own folder: the scene file's path was made absolute
+    assert seen.read_text() == f"bench --device cpu --repeats 2 --steps 1 --scene {work / 'small.toml'}"
+    comparison = out.split("before / after:")[1]
+    line = next(ln for ln in comparison.splitlines() if ln.startswith("| small-cylinder |"))
+    assert line.startswith(f"| small-cylinder | 2 | 64x32 | lattice | scatter | float64 | rk4 | 50.0 | {ms:.3f} | ")
+    assert float(line.rstrip(" |").rsplit("|", 1)[1].strip().rstrip("x")) == pytest.approx(50.0 / ms, abs=0.01)
+
+
+def test_a_built_in_body_scene_with_a_smaller_lattice(tmp_path, monkeypatch):
+    """The cylinder scene (RK4, the IB, inflow-outflow, a USD output) on a smaller lattice: outputs off, the row's
+    particles are the simulation's, the time is positive and finite."""
+    monkeypatch.chdir(tmp_path)
+    cylinder = load_scene("cylinder")
+    assert cylinder.output.usd_every is not None  # the scene has an output that the bench must switch off
+    scene = cylinder.replace(**{"domain.cells": [96, 48], "domain.length": [12.0, 6.0], "bodies.0.center": [3.0, 3.0],
+                                **SCENE_OUTPUTS_OFF})  # fmt: skip
+    row = time_scene(scene, device="cpu", repeats=1, steps=1)
+    assert row["scene"] == "cylinder" and row["integrator"] == "rk4" and row["bodies"] == 1
+    assert row["lattice"] == "96x48"
+    assert row["particles"] == Simulation(scene, device="cpu").state.count > 96 * 48
+    assert 0.0 < row["ms_per_step"] < math.inf
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ValueError, match="output.fields_every must be None"):  # the default: a frame per 100 steps
+        time_scene(cylinder, device="cpu")
+    with pytest.raises(ValueError, match="output.usd_every must be None"):
+        time_scene(cylinder.replace(**{"output.fields_every": None}), device="cpu")
+
+
+def test_bench_scene_switches_every_output_off(tmp_path):
+    (tmp_path / "small.toml").write_text(SMALL)
+    scene = bench_scene(str(tmp_path / "small.toml"), precision="float32")
+    out = scene.output
+    assert (out.fields_every, out.usd_every, out.checkpoint_every) == (None, None, None)
+    assert scene.numerics.precision == "float32" and scene.time.integrator == "rk4"
+    assert bench_scene("cylinder").numerics.precision == load_scene("cylinder").numerics.precision
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["--scene", "no-such-scene"], "warp-rsph: error: scene 'no-such-scene' is neither a file nor a built-in scene"),
+    (["--scene", "cylinder", "--cells", "8"], "warp-rsph: error: --scene times each scene at its own setup: --cells "
+                                              "cannot go with it"),
+    (["--dim", "2", "--scene", "cylinder", "--integrator", "rk4"], "warp-rsph: error: --scene times each scene at "
+                                                                   "its own setup: --dim, --integrator cannot"),
+    (["--scene", "cylinder", "--kernels"], "warp-rsph: error: --scene times each scene at its own setup: --kernels"),
+])  # fmt: skip
+def test_bad_scene_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, argv, line):
+    """Refused before anything runs: the baseline (here one that would leave a file) is not started."""
+    base = fake_checkout(tmp_path / "base", f"open({str(tmp_path / 'ran')!r}, 'w')\nreturn 0")
+    monkeypatch.chdir(tmp_path)
+    code = main(["bench", "--device", "cpu", *argv, "--baseline", str(base)])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and err.startswith(line)
+    assert not (tmp_path / "ran").exists()
+
+
+def test_a_baseline_without_scene_is_one_line(tmp_path, capsys):
+    """An older bench's argparse refusal of --scene is named as such, without its usage text."""
+    usage = ("usage: warp-rsph bench [-h] [--device DEVICE]\nwarp-rsph bench: error: unrecognized arguments: "
+             "--scene cylinder sphere\n")  # fmt: skip
+    base = fake_checkout(tmp_path / "base", f"sys.stderr.write({usage!r})\nreturn 2")
+    argv = ["bench", "--device", "cpu", "--scene", "cylinder", "sphere", "--baseline", str(base)]
+    args = argparse.Namespace(baseline=str(base), scene=["cylinder", "sphere"], argv=argv)
+    assert baseline_rows(args) is None
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [f"warp-rsph: error: --baseline {base}: its bench has no --scene (a checkout "
+                                        "from before the option); no before/after table"]  # fmt: skip
+
+
+def test_the_baseline_scene_rows_are_read(tmp_path):
+    row = "| cuda:0 (NVIDIA H100) | cylinder | 2 | 384x192 | 75,648 | lattice | scatter | float32 | rk4 | 0.444 | 1 |"
+    base = fake_checkout(tmp_path / "base", f"print({row!r})\nreturn 0")
+    args = argparse.Namespace(baseline=str(base), scene=["cylinder"], argv=["bench", "--scene", "cylinder"])
+    assert baseline_rows(args) == {("cylinder", 2, "384x192", "lattice", "scatter", "float32", "rk4"): 0.444}
+
