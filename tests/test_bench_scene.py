@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from warp_rsph.bench import SCENE_OUTPUTS_OFF, baseline_rows, bench_scene, time_scene
+from warp_rsph.bench import SCENE_OUTPUTS_OFF, baseline_scene_rows, bench_scene, time_scene
 from warp_rsph.cli import main
 from warp_rsph.scene import load_scene
 from warp_rsph.simulation import Simulation
@@ -20,6 +20,55 @@ def fake_checkout(folder, body: str):
     (pkg / "__init__.py").write_text("")
     lines = "".join(f"    {ln}\n" for ln in body.splitlines())
     (pkg / "cli.py").write_text(f"import sys\n\n\ndef main(argv):\n{lines}")
+    return folder
+
+
+FAKE_SCENE = """\
+from types import SimpleNamespace
+
+
+class FakeScene:
+    def __init__(self, source, over=None):
+        self.source, self.over = source, dict(over or {})
+        self.name = "small-cylinder"
+        self.domain = SimpleNamespace(dim=2, cells=[64, 32])
+        self.time = SimpleNamespace(integrator="rk4")
+        self.numerics = SimpleNamespace(precision=self.over.get("numerics.precision"))
+
+    def replace(self, **over):
+        if "output.checkpoint_every" in over:
+            raise KeyError("output.checkpoint_every")  # an output this old checkout does not have
+        return FakeScene(self.source, {**self.over, **over})
+
+
+def load_scene(source):
+    if "missing" in str(source):
+        raise FileNotFoundError(source)
+    return FakeScene(source)
+"""
+
+FAKE_SIMULATION = """\
+import time
+
+
+class Simulation:
+    def __init__(self, scene, device):
+        self.scene, self.device, self.precision = scene, device, "float64"
+        open({seen!r}, "a").write(f"{{scene.source}} {{sorted(scene.over.items())}}\\n")
+
+    def step(self, count=1):
+        time.sleep(0.02 * count)  # 20 ms a step
+"""
+
+
+def fake_checkout_of_modules(folder, seen):
+    """A checkout with only ``warp_rsph.scene.load_scene`` and ``warp_rsph.simulation.Simulation`` (no cli: as
+    far as the scene timing goes, an older checkout's shape); the fake records each scene it was given."""
+    pkg = folder / "warp_rsph"
+    pkg.mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "scene.py").write_text(FAKE_SCENE)
+    (pkg / "simulation.py").write_text(FAKE_SIMULATION.format(seen=str(seen)))
     return folder
 
 
@@ -76,11 +125,8 @@ def test_a_scene_file_is_timed_at_its_own_setup_and_writes_nothing(tmp_path, mon
     (work / "small.toml").write_text(SMALL)
     expected = Simulation(load_scene(work / "small.toml"), device="cpu").state.count
     assert expected > 64 * 32  # the inflow and outflow buffers
-    seen = tmp_path / "argv.txt"
-    base_row = (f"| cpu (CPU) | small-cylinder | 2 | 64x32 | {expected:,} | lattice | scatter | float64 | rk4 "
-                "| 50.0 | 1 |")
-    base = fake_checkout(tmp_path / "base", f"open({str(seen)!r}, 'w').write(' '.join(argv))\n"
-                                            f"print({base_row!r})\nreturn 0")  # fmt: skip
+    seen = tmp_path / "seen.txt"
+    base = fake_checkout_of_modules(tmp_path / "base", seen)
     monkeypatch.chdir(work)
     code = main(["bench", "--device", "cpu", "--scene", "small.toml", "--repeats", "2", "--steps", "1",
                  "--baseline", str(base)])  # fmt: skip
@@ -92,12 +138,16 @@ def test_a_scene_file_is_timed_at_its_own_setup_and_writes_nothing(tmp_path, mon
     ms = float(row[9])
     assert 0.0 < ms < math.inf
     assert float(row[10]) == pytest.approx(expected / (ms * 1e-3), rel=1e-3)
-    # the baseline ran from its own folder: the scene file's path was made absolute
-    assert seen.read_text() == f"bench --device cpu --repeats 2 --steps 1 --scene {work / 'small.toml'}"
+    # the baseline ran in its own folder: the scene file's path made absolute, its outputs off where it has them
+    assert seen.read_text() == (f"{work / 'small.toml'} [('output.fields_every', None), "
+                                "('output.usd_every', None)]\n")  # fmt: skip
     comparison = out.split("before / after:")[1]
     line = next(ln for ln in comparison.splitlines() if ln.startswith("| small-cylinder |"))
-    assert line.startswith(f"| small-cylinder | 2 | 64x32 | lattice | scatter | float64 | rk4 | 50.0 | {ms:.3f} | ")
-    assert float(line.rstrip(" |").rsplit("|", 1)[1].strip().rstrip("x")) == pytest.approx(50.0 / ms, abs=0.01)
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    assert cells[:7] == ["small-cylinder", "2", "64x32", "lattice", "scatter", "float64", "rk4"]
+    base_ms = float(cells[7])
+    assert base_ms >= 20.0  # the fake's step sleeps 20 ms: the time is the baseline's, measured in its process
+    assert float(cells[8]) == ms and float(cells[9].rstrip("x")) == pytest.approx(base_ms / ms, abs=0.01)
 
 
 def test_a_built_in_body_scene_with_a_smaller_lattice(tmp_path, monkeypatch):
@@ -148,22 +198,13 @@ def test_bad_scene_input_is_one_line_and_exit_2(tmp_path, monkeypatch, capsys, a
     assert not (tmp_path / "ran").exists()
 
 
-def test_a_baseline_without_scene_is_one_line(tmp_path, capsys):
-    """An older bench's argparse refusal of --scene is named as such, without its usage text."""
-    usage = ("usage: warp-rsph bench [-h] [--device DEVICE]\nwarp-rsph bench: error: unrecognized arguments: "
-             "--scene cylinder sphere\n")  # fmt: skip
-    base = fake_checkout(tmp_path / "base", f"sys.stderr.write({usage!r})\nreturn 2")
-    argv = ["bench", "--device", "cpu", "--scene", "cylinder", "sphere", "--baseline", str(base)]
-    args = argparse.Namespace(baseline=str(base), scene=["cylinder", "sphere"], argv=argv)
-    assert baseline_rows(args) is None
+def test_a_failing_baseline_scene_timing_is_one_line(tmp_path, capsys):
+    """A scene the baseline cannot load: the end of its stderr, then one error line; no comparison."""
+    base = fake_checkout_of_modules(tmp_path / "base", tmp_path / "seen.txt")
+    args = argparse.Namespace(baseline=str(base), scene=["missing-scene"], precision=None, repeats=1, steps=1)
+    assert baseline_scene_rows(args, "cpu") is None
     err = capsys.readouterr().err
-    assert err.strip().splitlines() == [f"warp-rsph: error: --baseline {base}: its bench has no --scene (a checkout "
-                                        "from before the option); no before/after table"]  # fmt: skip
-
-
-def test_the_baseline_scene_rows_are_read(tmp_path):
-    row = "| cuda:0 (NVIDIA H100) | cylinder | 2 | 384x192 | 75,648 | lattice | scatter | float32 | rk4 | 0.444 | 1 |"
-    base = fake_checkout(tmp_path / "base", f"print({row!r})\nreturn 0")
-    args = argparse.Namespace(baseline=str(base), scene=["cylinder"], argv=["bench", "--scene", "cylinder"])
-    assert baseline_rows(args) == {("cylinder", 2, "384x192", "lattice", "scatter", "float32", "rk4"): 0.444}
-
+    lines = error_lines(err)
+    assert len(lines) == 1 and "Traceback" in err  # the child's traceback tail is shown, then the one line
+    assert lines[0].startswith(f"warp-rsph: error: --baseline {base}: its scene timing exited with status 1 "
+                               "(FileNotFoundError: missing-scene)")  # fmt: skip

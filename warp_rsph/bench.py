@@ -20,12 +20,13 @@ are switched off in memory). ``--dim``, ``--cells``, ``--neighbours``, ``--integ
 
     warp-rsph bench --device cuda:0 --scene cylinder sphere --baseline /tmp/rsph-base
 
-A baseline checkout without ``--scene`` is reported in one line and the bench goes on without the comparison.
+With ``--baseline`` the scenes are timed in the checkout's process by its own ``load_scene`` and ``Simulation``
+(so a checkout from before ``--scene`` can be the baseline), and compared by workload: scene, lattice, precision, RK.
 """
 
 import argparse
+import json
 import os
-import re
 import statistics
 import subprocess
 import sys
@@ -307,6 +308,41 @@ sys.exit(main(sys.argv[2:]))
 """The baseline's process: imports warp_rsph from the checkout (exit status 3 when another one is found first) and
 runs its command line."""
 
+SCENE_CHILD = BASELINE_CHILD.split("from warp_rsph.cli")[0] + """\
+import json, statistics, time
+import warp as wp
+wp.init()
+from warp_rsph.scene import load_scene
+from warp_rsph.simulation import Simulation
+device, precision, repeats, steps = sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+for source in sys.argv[6:]:
+    scene = load_scene(source)
+    for key in ("output.fields_every", "output.usd_every", "output.checkpoint_every"):
+        try:
+            scene = scene.replace(**{key: None})
+        except Exception:  # an output the checkout's scenes do not have
+            pass
+    if precision != "-":
+        scene = scene.replace(**{"numerics.precision": precision})
+    sim = Simulation(scene, device=device)
+    sim.step(2)
+    wp.synchronize_device(sim.device)
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        sim.step(steps)
+        wp.synchronize_device(sim.device)
+        samples.append((time.perf_counter() - t0) / steps)
+    d = scene.domain
+    print(json.dumps({"scene": scene.name.replace("|", "/"), "dim": d.dim, "lattice": "x".join(map(str, d.cells)),
+                      "precision": getattr(sim, "precision", scene.numerics.precision),
+                      "integrator": scene.time.integrator, "ms_per_step": 1e3 * statistics.median(samples)}),
+          flush=True)
+"""
+"""The baseline's process for ``--scene``: the scenes timed with the checkout's own ``load_scene`` and
+``Simulation`` (which every checkout has, also one from before ``--scene``), by :func:`step_samples`' method, one
+JSON line each."""
+
 BASELINE_TAIL = 15
 """Lines of a failed baseline's stderr that are shown."""
 
@@ -316,53 +352,54 @@ class BaselineError(SceneError):
 
 
 def baseline_argv(args: argparse.Namespace) -> list[str]:
-    """This command's arguments without ``--baseline``: the baseline runs the same bench. The ``--scene`` values
-    come last, a scene file's path made absolute (the baseline runs in its checkout's folder)."""
-    argv, skip, scenes = [], False, False
+    """This command's arguments without ``--baseline``: the baseline runs the same bench."""
+    argv, skip = [], False
     for a in getattr(args, "argv", None) or sys.argv[1:]:
-        if scenes and not a.startswith("-"):
-            continue
-        scenes = False
-        if skip or a.startswith("--baseline=") or a.startswith("--scene="):
+        if skip or a.startswith("--baseline="):
             skip = False
             continue
         if a == "--baseline":
             skip = True
             continue
-        if a == "--scene":
-            scenes = True
-            continue
         argv.append(a)
-    if getattr(args, "scene", None):
-        argv += ["--scene", *(str(Path(n).resolve()) if Path(n).exists() else n for n in args.scene)]
     return argv
 
 
-NO_SCENE_OPTION = re.compile(r"unrecognized arguments:.*(^|\s)--scene(\s|=|$)")
-"""argparse's error of a bench that has no ``--scene``."""
-
-
-def baseline_rows(args: argparse.Namespace) -> dict | None:
-    """The bench of the checkout ``args.baseline`` with the same arguments, in a process of its own: ms/step by
-    (dim, lattice, neighbours, remesh sums, precision, RK), read from the table it prints.
-
-    The process runs in the checkout's folder with the checkout first on ``PYTHONPATH`` (the rest of the caller's
-    ``PYTHONPATH`` after it, where Warp may be), and refuses to run another checkout's warp_rsph. A path that holds
-    no ``warp_rsph`` package raises :class:`BaselineError`; a baseline that fails or prints no table shows the end
-    of its stderr and one line ``warp-rsph: error: ...`` on stderr, and returns None (the bench goes on without the
-    comparison).
-    """
+def _baseline_process(args: argparse.Namespace, child: str, argv: list[str]):
+    """Run ``child`` (a script) in a process of the checkout ``args.baseline``: in its folder, the checkout first on
+    ``PYTHONPATH`` (the rest of the caller's ``PYTHONPATH`` after it, where Warp may be). A path that holds no
+    ``warp_rsph`` package, or a process that imported another checkout's, raises :class:`BaselineError`."""
     root = os.path.realpath(args.baseline)
     if not os.path.isfile(os.path.join(root, "warp_rsph", "__init__.py")):
         raise BaselineError(f"--baseline {args.baseline}: not a checkout of the code (no warp_rsph/__init__.py in "
                             f"{root})")  # fmt: skip
     path = [root] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p]
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(path))
-    res = subprocess.run([sys.executable, "-c", BASELINE_CHILD, root, *baseline_argv(args)], env=env, cwd=root,
-                         capture_output=True, text=True)  # fmt: skip
+    res = subprocess.run([sys.executable, "-c", child, root, *argv], env=env, cwd=root, capture_output=True,
+                         text=True)  # fmt: skip
     err = res.stderr.rstrip().splitlines()
     if res.returncode == 3 and err and err[-1].startswith("imported warp_rsph from"):
         raise BaselineError(f"--baseline {args.baseline}: its process {err[-1]}")
+    return res, err
+
+
+def _baseline_failed(args: argparse.Namespace, res, err: list[str], subject: str, missing: str) -> None:
+    """The end of a failed baseline's stderr, then one line ``warp-rsph: error: ...``."""
+    if err:
+        print(f"baseline {args.baseline}: the last lines of its stderr:", file=sys.stderr)
+        print("\n".join("    " + ln for ln in err[-BASELINE_TAIL:]), file=sys.stderr)
+    why = (f"exited with status {res.returncode}" if res.returncode else f"printed no {missing}") + (
+        f" ({err[-1].strip()})" if err else "")
+    print(f"warp-rsph: error: --baseline {args.baseline}: its {subject} {why}; no before/after table", file=sys.stderr,
+          flush=True)  # fmt: skip
+
+
+def baseline_rows(args: argparse.Namespace) -> dict | None:
+    """The bench of the checkout ``args.baseline`` with the same arguments, in a process of its own
+    (:func:`_baseline_process`): ms/step by (dim, lattice, neighbours, remesh sums, precision, RK), read from the
+    table it prints. A baseline that fails or prints no table shows the end of its stderr and one line
+    ``warp-rsph: error: ...`` on stderr, and returns None (the bench goes on without the comparison)."""
+    res, err = _baseline_process(args, BASELINE_CHILD, baseline_argv(args))
     print(f"baseline {args.baseline}:")
     print(res.stdout.rstrip(), flush=True)
     rows = {}
@@ -370,21 +407,30 @@ def baseline_rows(args: argparse.Namespace) -> dict | None:
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 10 and cells[1].isdigit():
             rows[(int(cells[1]), cells[2], cells[4], cells[5], cells[6], cells[7])] = float(cells[8])
-        elif len(cells) == 11 and cells[2].isdigit():  # a --scene row: keyed by the scene's name first
-            rows[(cells[1], int(cells[2]), cells[3], cells[5], cells[6], cells[7], cells[8])] = float(cells[9])
     if res.returncode == 0 and rows:
         return rows
-    if getattr(args, "scene", None) and res.returncode == 2 and any(NO_SCENE_OPTION.search(ln) for ln in err):
-        print(f"warp-rsph: error: --baseline {args.baseline}: its bench has no --scene (a checkout from before the "
-              f"option); no before/after table", file=sys.stderr, flush=True)  # fmt: skip
-        return None
-    if err:
-        print(f"baseline {args.baseline}: the last lines of its stderr:", file=sys.stderr)
-        print("\n".join("    " + ln for ln in err[-BASELINE_TAIL:]), file=sys.stderr)
-    why = (f"exited with status {res.returncode}" if res.returncode else "printed no bench table") + (
-        f" ({err[-1].strip()})" if err else "")
-    print(f"warp-rsph: error: --baseline {args.baseline}: its bench {why}; no before/after table", file=sys.stderr,
-          flush=True)  # fmt: skip
+    _baseline_failed(args, res, err, "bench", "bench table")
+    return None
+
+
+def baseline_scene_rows(args: argparse.Namespace, device) -> dict | None:
+    """``--scene`` with ``--baseline``: each scene's step timed in the checkout's process with its own
+    ``load_scene`` and ``Simulation`` (:data:`SCENE_CHILD`; a scene file's path made absolute, since that process
+    runs in the checkout's folder): ms/step by (scene, dim, lattice, precision, RK), the workload; the neighbour
+    search and the remeshing sums are the code's own choice in each tree. None, with one error line, when it fails."""
+    sources = [str(Path(n).resolve()) if Path(n).exists() else n for n in args.scene]
+    argv = [str(device), args.precision or "-", str(args.repeats), str(args.steps), *sources]
+    res, err = _baseline_process(args, SCENE_CHILD, argv)
+    rows = {}
+    for line in res.stdout.splitlines():
+        if line.startswith("{"):
+            r = json.loads(line)
+            rows[(r["scene"], r["dim"], r["lattice"], r["precision"], r["integrator"])] = r["ms_per_step"]
+            print(f"  baseline {r['scene']} {r['dim']}D {r['lattice']} {r['integrator']} {r['ms_per_step']:9.3f} "
+                  f"ms/step", flush=True)  # fmt: skip
+    if res.returncode == 0 and len(rows) == len(sources):
+        return rows
+    _baseline_failed(args, res, err, "scene timing", "row for every scene")
     return None
 
 
@@ -405,11 +451,11 @@ def format_scene_comparison(base: dict, rows: list[dict]) -> str:
     lines = ["| scene | dim | lattice | neighbours | remesh sums | precision | RK | baseline ms/step | ms/step "
              "| speed-up |", "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
-        key = (r["scene"], r["dim"], r["lattice"], r["neighbours"], r["remesh_sums"], r["precision"], r["integrator"])
+        key = (r["scene"], r["dim"], r["lattice"], r["precision"], r["integrator"])
         b = base.get(key)
         ratio = f"{b / r['ms_per_step']:.2f}x" if b else "-"
         lines.append(f"| {r['scene']} | {r['dim']} | {r['lattice']} | {r['neighbours']} | {r['remesh_sums']} "
-                     f"| {r['precision']} | {r['integrator']} | {b if b else '-'} | {r['ms_per_step']:.3f} "
+                     f"| {r['precision']} | {r['integrator']} | {f'{b:.3f}' if b else '-'} | {r['ms_per_step']:.3f} "
                      f"| {ratio} |")  # fmt: skip
     return "\n".join(lines)
 
@@ -422,7 +468,7 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
         raise BenchError(f"--scene times each scene at its own setup: {names} cannot go with it (options of the "
                          "Taylor-Green rows; change a scene in its TOML file: warp-rsph scenes --dump NAME)")
     scenes = [bench_scene(n, precision=args.precision) for n in args.scene]  # bad names: one line, before anything
-    base = baseline_rows(args) if getattr(args, "baseline", None) else None
+    base = baseline_scene_rows(args, device) if getattr(args, "baseline", None) else None
     args.baseline_failed = bool(getattr(args, "baseline", None)) and base is None
     rows = []
     for scene in scenes:
