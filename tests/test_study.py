@@ -88,3 +88,21 @@ def test_cylinder_runner_smoke():
     row.update(sweeps=["baseline"], values={"baseline": "baseline"}, cost_s=row["wall_s"])
     text = study.format_table("cylinder", [row])
     assert "| Cd | St |" in text and "no shedding" in text
+
+
+def test_concurrent_runs_give_the_results_of_runs_one_by_one(tmp_path):
+    """--concurrent 2: each configuration in a process of its own, its results bit for bit those of the runs made
+    one after another (only the timings differ); every run stored in results.jsonl."""
+    quiet = {"say": lambda *a, **k: None, "quick": True, "sweeps": ["resolution"], "device": "cpu"}
+    one = study.study_taylor_green(out=tmp_path / "one", **quiet)
+    two = study.study_taylor_green(out=tmp_path / "two", concurrent=2, **quiet)
+    assert len(one) >= 3
+
+    def results(rows):
+        return {r["key"]: (r["error"], r["steps"], r["particles"], r["dt"]) for r in rows}
+
+    assert results(one) == results(two)
+    stored = [json.loads(ln) for ln in (tmp_path / "two" / "results.jsonl").read_text().splitlines()]
+    assert sorted(r["key"] for r in stored) == sorted(r["key"] for r in two)
+    with pytest.raises(study.SceneError, match="--concurrent must be a whole number >= 1"):
+        study.study_taylor_green(out=tmp_path / "bad", concurrent=0, **quiet)

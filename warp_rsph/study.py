@@ -251,10 +251,33 @@ def _device_of(device: str | None) -> tuple[str, str]:
     return f"{d.alias} ({d.name})", "float64" if d.is_cpu else "float32"
 
 
-def _study(case: str, configs: list[Config], runner, *, device, out, mode: str, clock: str, say) -> list[dict]:
+def _run_concurrently(todo: list[Config], runner, device, workers: int, store) -> None:
+    """Run the configurations ``todo`` in ``workers`` processes of their own at once (each a CUDA context of its
+    own: on one GPU they overlap only where the CUDA MPS daemon runs; docs/performance.md); ``store(cfg, row, t0)``
+    each result as it ends. Every run is the same code on its own data, so its results are those of a run alone."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {pool.submit(runner, cfg, device): cfg for cfg in todo}
+        try:
+            for f in as_completed(futures):
+                store(futures[f], f.result(), t0)
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
+def _study(case: str, configs: list[Config], runner, *, device, out, mode: str, clock: str, say,
+           concurrent: int = 1) -> list[dict]:
     """Run (``mode`` "resume": reuse stored runs; "rerun": run all again) or only report ("report": the table and
     plot from OUT/results.jsonl, any device) the configurations, then write the table and the plot with the cost
-    measured by ``clock``: "wall" (``Simulation.wall_time``) or "cpu" (the process's CPU time of the stepping)."""
+    measured by ``clock``: "wall" (``Simulation.wall_time``) or "cpu" (the process's CPU time of the stepping).
+    ``concurrent`` > 1 runs that many configurations at once, each in a process of its own."""
+    if isinstance(concurrent, bool) or not isinstance(concurrent, int) or concurrent < 1:
+        raise SceneError(f"--concurrent must be a whole number >= 1, got {concurrent!r}")
     if clock not in ("wall", "cpu"):
         raise ValueError(f"clock must be 'wall' or 'cpu', got {clock!r}")
     if mode not in ("resume", "rerun", "report"):
@@ -274,23 +297,37 @@ def _study(case: str, configs: list[Config], runner, *, device, out, mode: str, 
         out.mkdir(parents=True, exist_ok=True)
         dev, precision = _device_of(device)
         old = {} if mode == "rerun" else {r["key"]: r for r in stored if _same(r, case, dev, precision)}
+    todo = [] if mode == "report" else [c for c in configs if c.key not in old]
+    fresh = {}
+
+    def store(cfg: Config, row: dict, t0: float) -> None:
+        nonlocal stored
+        row.update(case=case, key=cfg.key)
+        fresh[cfg.key] = row
+        i = configs.index(cfg)
+        label = "; ".join(f"{s}: {cfg.values[s]}" for s in cfg.sweeps)
+        say(f"[{i + 1}/{len(configs)}] {label}: error {row['error']:.3e}, {row['steps']} steps, "
+            f"{row['wall_s']:.2f} s stepping ({time.perf_counter() - t0:.1f} s in all)", flush=True)  # fmt: skip
+        stored = [r for r in stored if not (_same(r, case, dev, precision) and r.get("key") == cfg.key)] + [row]
+        _write_jsonl(results_path, stored)  # each run as it ends: a stopped study resumes from here
+
+    if concurrent > 1 and len(todo) > 1:
+        _run_concurrently(todo, runner, device, concurrent, store)
+    else:
+        for cfg in todo:
+            t0 = time.perf_counter()
+            store(cfg, runner(cfg, device), t0)
     rows = []
     for i, cfg in enumerate(configs):
         label = "; ".join(f"{s}: {cfg.values[s]}" for s in cfg.sweeps)
-        if cfg.key in old:
+        if cfg.key in fresh:
+            row = fresh[cfg.key]
+        elif cfg.key in old:
             row = old[cfg.key]
             say(f"[{i + 1}/{len(configs)}] {label}: reused from {results_path}")
-        elif mode == "report":
+        else:  # mode == "report"
             say(f"[{i + 1}/{len(configs)}] {label}: not in {results_path}, left out")
             continue
-        else:
-            t0 = time.perf_counter()
-            row = runner(cfg, device)
-            row.update(case=case, key=cfg.key)
-            say(f"[{i + 1}/{len(configs)}] {label}: error {row['error']:.3e}, {row['steps']} steps, "
-                f"{row['wall_s']:.2f} s stepping ({time.perf_counter() - t0:.1f} s in all)", flush=True)  # fmt: skip
-            stored = [r for r in stored if not (_same(r, case, dev, precision) and r.get("key") == cfg.key)] + [row]
-            _write_jsonl(results_path, stored)
         row = {**row, "sweeps": list(cfg.sweeps), "values": dict(cfg.values), "clock": clock}
         row["cost_s"] = row["wall_s"] if clock == "wall" else row["cpu_s"]
         rows.append(row)
@@ -318,19 +355,19 @@ def _write_jsonl(path: Path, rows: list[dict]) -> None:
 
 
 def study_taylor_green(*, device=None, out="accuracy-cost-out", quick=False, cells=None, sweeps=None, mode="resume",
-                       clock="wall", say=print) -> list[dict]:  # fmt: skip
+                       clock="wall", say=print, concurrent=1) -> list[dict]:  # fmt: skip
     """The accuracy-cost study on the 2D Taylor-Green vortex; returns one row per configuration."""
     configs = taylor_green_configs(quick=quick, cells=cells, sweeps=sweeps)
     return _study("taylor-green", configs, run_taylor_green, device=device, out=out, mode=mode, clock=clock,
-                  say=say)
+                  say=say, concurrent=concurrent)  # fmt: skip
 
 
 def study_cylinder(*, device=None, out="accuracy-cost-out", quick=False, sweeps=None, mode="resume",
-                   clock="wall", say=print) -> list[dict]:  # fmt: skip
+                   clock="wall", say=print, concurrent=1) -> list[dict]:  # fmt: skip
     """The accuracy-cost study on the 2D cylinder at Re = 100; returns one row per configuration."""
     configs = cylinder_configs(quick=quick, sweeps=sweeps)
     return _study("cylinder", configs, run_cylinder, device=device, out=out, mode=mode, clock=clock,
-                  say=say)
+                  say=say, concurrent=concurrent)  # fmt: skip
 
 
 # --- table and plot ------------------------------------------------------------------------------------------
@@ -509,12 +546,12 @@ def main(args) -> int:
     mode = "report" if args.report else "rerun" if args.rerun else "resume"
     if args.case == "taylor-green":
         study_taylor_green(device=args.device, out=args.out, quick=args.quick, cells=args.cells, sweeps=args.sweeps,
-                           mode=mode, clock=args.clock, say=say)  # fmt: skip
+                           mode=mode, clock=args.clock, say=say, concurrent=args.concurrent)  # fmt: skip
     else:
         if args.cells is not None:
             raise SceneError("--cells applies to --case taylor-green only")
         study_cylinder(device=args.device, out=args.out, quick=args.quick, sweeps=args.sweeps, mode=mode,
-                       clock=args.clock, say=say)  # fmt: skip
+                       clock=args.clock, say=say, concurrent=args.concurrent)  # fmt: skip
     return 0
 
 
@@ -539,4 +576,8 @@ def add_arguments(p) -> None:
     p.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                    help="the cost in the plot and the Pareto front: wall time of the stepping (default) or the "
                    "process's CPU time of it (steadier on a shared CPU; Warp's CPU backend is single-threaded)")
+    p.add_argument("--concurrent", type=int, default=1, metavar="N",
+                   help="run N configurations at once, each in a process of its own (default 1); on one GPU they "
+                   "overlap only with the CUDA MPS daemon running (nvidia-cuda-mps-control -d); each run's wall time "
+                   "is then measured beside the others'")  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress lines and no table")
