@@ -122,7 +122,7 @@ def lattice_funcs(dim: int, dtype):
         else:
             return vec3(x[0], x[1], x[2])
 
-    return named(lattice_coords, wrap, neighbour_index, neighbour_index_any, offset_vector, node_position,
+    return named(lattice_coords, wrap, wrap_any, neighbour_index, neighbour_index_any, offset_vector, node_position,
                  min_image, pair_displacement_wrapped, to_vec3, block_node, vec=vec)
 
 

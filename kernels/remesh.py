@@ -65,8 +65,34 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     Lattice, Particles = args.Lattice, args.Particles
     NodeSums, FilterMask = args.NodeSums, args.FilterMask
 
-    block5 = 5**dim  # the 5^d block of nodes around a node (the gather, the filter)
-    block5_centre = wp.vec3i(2, 2, 2 if dim == 3 else 0)
+    rows5 = 5 ** (dim - 1)  # the rows of five nodes along x of the 5^d block around a node (the gather, the filter)
+
+    @wp.func
+    def block_row(row: int) -> wp.vec3i:
+        """The y and z offsets (x = 0) of row ``row`` of the 5^d block from the block's centre: rows along x, y
+        fastest, then z, so node i of the row, offset (i - 2, y, z), is lattice_funcs.block_node(i + 5 row, 5) - 2."""
+        oz = 0
+        if wp.static(dim == 3):
+            oz = row // 5 - 2
+        return wp.vec3i(0, row % 5 - 2, oz)
+
+    @wp.func
+    def row_index(c: wp.vec3i, o: wp.vec3i, n: wp.vec3i) -> int:
+        """The y and z part of the lattice index of the row o (block_row) around node c: lattice_funcs'
+        neighbour_index_any(c, o + (i - 2, 0, 0), n) is x_i plus this, x_0 = wrap_any(c[0] - 2, n[0]) and each
+        next x one more, wrapped to 0 at n[0] (next_x): the walk takes two integer remainders per row (one in 2D)
+        and one for the block's x_0, none per node."""
+        ry = lf.wrap_any(c[1] + o[1], n[1])
+        if wp.static(dim == 3):
+            ry = ry + n[1] * lf.wrap_any(c[2] + o[2], n[2])
+        return n[0] * ry
+
+    @wp.func
+    def next_x(x: int, n: int) -> int:
+        """The wrapped x of the next node of a row."""
+        if x + 1 == n:
+            return 0
+        return x + 1
 
     @wp.func
     def clear_nodes(nodes: NodeSums, j: int):
@@ -185,30 +211,36 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         acc_drho = dtype(0.0)
         acc_dvol = dtype(0.0)
         acc_mom = vec()
-        for k in range(block5):
-            o = lf.block_node(k, 5) - block5_centre
-            p = lf.neighbour_index_any(cj, o, lat.n)
-            dp = parts.d[p] * lat.inv_h
-            # node j sits -o steps from particle p's home node
-            w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
-            if wp.static(dim == 3):
-                w = w * gather_weight(-o[2], dp[2])
-            w_minus_delta = w
-            if o[0] == 0 and o[1] == 0 and o[2] == 0:
-                ez = dtype(0.0)
+        x0 = lf.wrap_any(cj[0] - 2, lat.n[0])
+        for row in range(rows5):
+            oyz = block_row(row)
+            r = row_index(cj, oyz, lat.n)
+            x = x0
+            for i in range(5):
+                o = wp.vec3i(i - 2, oyz[1], oyz[2])
+                p = x + r
+                x = next_x(x, lat.n[0])
+                dp = parts.d[p] * lat.inv_h
+                # node j sits -o steps from particle p's home node
+                w = gather_weight(-o[0], dp[0]) * gather_weight(-o[1], dp[1])
                 if wp.static(dim == 3):
-                    ez = sf.m4p_defect0(dp[2])
-                w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
-            if w != dtype(0.0) or w_minus_delta != dtype(0.0):
-                dr = parts.drho0[p]
-                ev = dtype(0.0)
-                if wp.static(eq17):
-                    ev = parts.eps_v[p]
-                to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
-                acc_mom += to_mom
-                acc_drho += to_drho
-                if wp.static(eq17):
-                    acc_dvol += to_dvol
+                    w = w * gather_weight(-o[2], dp[2])
+                w_minus_delta = w
+                if o[0] == 0 and o[1] == 0 and o[2] == 0:
+                    ez = dtype(0.0)
+                    if wp.static(dim == 3):
+                        ez = sf.m4p_defect0(dp[2])
+                    w_minus_delta = home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
+                if w != dtype(0.0) or w_minus_delta != dtype(0.0):
+                    dr = parts.drho0[p]
+                    ev = dtype(0.0)
+                    if wp.static(eq17):
+                        ev = parts.eps_v[p]
+                    to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
+                    acc_mom += to_mom
+                    acc_drho += to_drho
+                    if wp.static(eq17):
+                        acc_dvol += to_dvol
         nodes.drho[j] = acc_drho
         nodes.mom[j] = acc_mom
         if wp.static(eq17):
@@ -274,23 +306,32 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         dr = dtype(0.0)
         dv = dtype(0.0)
         mom = vec()
-        for k in range(block5):
-            c = lf.block_node(k, 5)
-            w = filter_weight(c[0]) * filter_weight(c[1])
+        x0 = lf.wrap_any(cj[0] - 2, lat.n[0])
+        for row in range(rows5):
+            o = block_row(row)
+            r = row_index(cj, o, lat.n)
+            x = x0
+            wy = filter_weight(o[1] + 2)
+            wz = dtype(1.0)
             if wp.static(dim == 3):
-                w = w * filter_weight(c[2])
-            q = lf.neighbour_index_any(cj, c - block5_centre, lat.n)
-            if wp.static(filter_masked):
-                w = w * filter_mask(mask.phi[q], mask.lo, mask.inv_width)
-                dr += w * (nodes.drho[q] - dr_plain)
-                mom += w * (nodes.mom[q] - mom_plain)
-                if wp.static(eq17):
-                    dv += w * (nodes.dvol[q] - dv_plain)
-            else:
-                dr += w * nodes.drho[q]
-                mom += w * nodes.mom[q]
-                if wp.static(eq17):
-                    dv += w * nodes.dvol[q]
+                wz = filter_weight(o[2] + 2)
+            for i in range(5):
+                w = filter_weight(i) * wy
+                if wp.static(dim == 3):
+                    w = w * wz
+                q = x + r
+                x = next_x(x, lat.n[0])
+                if wp.static(filter_masked):
+                    w = w * filter_mask(mask.phi[q], mask.lo, mask.inv_width)
+                    dr += w * (nodes.drho[q] - dr_plain)
+                    mom += w * (nodes.mom[q] - mom_plain)
+                    if wp.static(eq17):
+                        dv += w * (nodes.dvol[q] - dv_plain)
+                else:
+                    dr += w * nodes.drho[q]
+                    mom += w * nodes.mom[q]
+                    if wp.static(eq17):
+                        dv += w * nodes.dvol[q]
         if wp.static(filter_masked):
             m_j = filter_mask(mask.phi[j], mask.lo, mask.inv_width)
             dr = dr_plain + m_j * dr
@@ -330,5 +371,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                     acc = acc + wx[a] * wy[b] * wz[c] * node_f[j]
         f[p] = acc
 
+    # the kernels, and the node sums' functions (the tests' references of the block walks build on them)
     return named(remesh_scatter_m4p, remesh_gather_m4p, remesh_finalize, remesh_finalize_filtered, remesh_clear,
-                 interpolate_m4p, eq17=eq17, filter_masked=filter_masked)
+                 interpolate_m4p, gather_weight, home_defect, node_share, new_particle, filter_weight, filter_mask,
+                 eq17=eq17, filter_masked=filter_masked)

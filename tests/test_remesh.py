@@ -11,12 +11,15 @@ the mass moments are compared in perturbation form, which makes the check as str
 """
 
 import math
+from functools import cache
 
 import numpy as np
 import pytest
 import warp as wp
-from warp_rsph.kernels.arguments import pass_structs
+from warp_rsph.kernels.arguments import pass_structs, rolled_kernel
+from warp_rsph.kernels.neighbours import lattice_funcs
 from warp_rsph.kernels.remesh import remesh_kernels
+from warp_rsph.kernels.smoothing import smoothing_funcs
 
 import warp_rsph as wr
 
@@ -230,6 +233,169 @@ def test_gather_equals_scatter(device, dim, n, scheme, filtered):
     scale = np.abs(out["scatter"]["u"]).max()  # order-of-summation rounding, relative to the largest velocity
     np.testing.assert_allclose(out["gather"]["u"], out["scatter"]["u"], rtol=0, atol=1e-13 * scale)
     assert np.all(out["gather"]["d"] == 0.0) and np.all(out["gather"]["eps_v"] == 0.0)
+
+
+@cache
+def block_node_walks(dim: int, dtype, scheme: str, filter_order: int, filter_masked: bool):
+    """The gather's and the filter's passes as one loop over the 5^d block, node k = lattice_funcs.block_node(k, 5)
+    (x fastest, then y, then z) with lattice_funcs.neighbour_index_any per node: the references of the kernels'
+    rows of five. The same node sums' functions (remesh_kernels'), the same operations in the same order."""
+    rk = remesh_kernels(dim, dtype, scheme, True, filter_order, filter_masked)
+    lf, sf, args = lattice_funcs(dim, dtype), smoothing_funcs(dtype), pass_structs(dim, dtype)
+    Lattice, Particles, NodeSums, FilterMask, vec = args.Lattice, args.Particles, args.NodeSums, args.FilterMask, lf.vec
+    eq17, nodes5, centre = rk.eq17, 5**dim, wp.vec3i(2, 2, 2 if dim == 3 else 0)
+
+    @rolled_kernel
+    def gather_block(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums):
+        j = wp.tid()
+        cj = lf.lattice_coords(j, lat.n)
+        acc_drho = dtype(0.0)
+        acc_dvol = dtype(0.0)
+        acc_mom = vec()
+        for k in range(nodes5):
+            o = lf.block_node(k, 5) - centre
+            p = lf.neighbour_index_any(cj, o, lat.n)
+            dp = parts.d[p] * lat.inv_h
+            w = rk.gather_weight(-o[0], dp[0]) * rk.gather_weight(-o[1], dp[1])
+            if wp.static(dim == 3):
+                w = w * rk.gather_weight(-o[2], dp[2])
+            w_minus_delta = w
+            if o[0] == 0 and o[1] == 0 and o[2] == 0:
+                ez = dtype(0.0)
+                if wp.static(dim == 3):
+                    ez = sf.m4p_defect0(dp[2])
+                w_minus_delta = rk.home_defect(sf.m4p_defect0(dp[0]), sf.m4p_defect0(dp[1]), ez)
+            if w != dtype(0.0) or w_minus_delta != dtype(0.0):
+                dr = parts.drho0[p]
+                ev = dtype(0.0)
+                if wp.static(eq17):
+                    ev = parts.eps_v[p]
+                to_drho, to_mom, to_dvol = rk.node_share(w, w_minus_delta, dr, ev, (rho0 + dr) * parts.u[p], rho0)
+                acc_mom += to_mom
+                acc_drho += to_drho
+                if wp.static(eq17):
+                    acc_dvol += to_dvol
+        nodes.drho[j] = acc_drho
+        nodes.mom[j] = acc_mom
+        if wp.static(eq17):
+            nodes.dvol[j] = acc_dvol
+
+    @rolled_kernel
+    def filter_block(lat: Lattice, rho0: dtype, nodes: NodeSums, mask: FilterMask, parts: Particles):
+        j = wp.tid()
+        cj = lf.lattice_coords(j, lat.n)
+        dr_plain = nodes.drho[j]
+        mom_plain = nodes.mom[j]
+        dv_plain = dtype(0.0)
+        if wp.static(eq17):
+            dv_plain = nodes.dvol[j]
+        dr = dtype(0.0)
+        dv = dtype(0.0)
+        mom = vec()
+        for k in range(nodes5):
+            c = lf.block_node(k, 5)
+            w = rk.filter_weight(c[0]) * rk.filter_weight(c[1])
+            if wp.static(dim == 3):
+                w = w * rk.filter_weight(c[2])
+            q = lf.neighbour_index_any(cj, c - centre, lat.n)
+            if wp.static(filter_masked):
+                w = w * rk.filter_mask(mask.phi[q], mask.lo, mask.inv_width)
+                dr += w * (nodes.drho[q] - dr_plain)
+                mom += w * (nodes.mom[q] - mom_plain)
+                if wp.static(eq17):
+                    dv += w * (nodes.dvol[q] - dv_plain)
+            else:
+                dr += w * nodes.drho[q]
+                mom += w * nodes.mom[q]
+                if wp.static(eq17):
+                    dv += w * nodes.dvol[q]
+        if wp.static(filter_masked):
+            m_j = rk.filter_mask(mask.phi[j], mask.lo, mask.inv_width)
+            dr = dr_plain + m_j * dr
+            mom = mom_plain + m_j * mom
+            dv = dv_plain + m_j * dv
+        if wp.static(eq17):
+            u_new = mom / ((rho0 + dr / (dtype(1.0) + dv)) * (dtype(1.0) + dv))
+            rk.new_particle(parts, j, u_new, dr / (dtype(1.0) + dv))
+        else:
+            rk.new_particle(parts, j, mom / (rho0 + dr), dr)
+
+    return rk, gather_block, filter_block
+
+
+def block_walk_args(dim, dtype, cells, rng):
+    """Lattice, particles (displaced up to 0.9 h, a tenth of them on their nodes), node sums and a filter mask
+    (0, ramping and 1) on a periodic lattice of ``cells`` nodes, random; and a fresh Particles and NodeSums."""
+    args, vec = pass_structs(dim, dtype), wp.types.vector(dim, dtype)
+    count, h = int(np.prod(cells)), 0.1
+    lat = args.Lattice()
+    lat.n, lat.h, lat.inv_h = wp.vec3i(*cells, *([1] * (3 - dim))), dtype(h), dtype(1.0 / h)
+
+    def scalars(a):
+        return wp.array(a, dtype=dtype, device="cpu")
+
+    def vectors(a):
+        return wp.array(a, dtype=vec, device="cpu")
+
+    def particles(d, u, drho0, eps_v):
+        parts = args.Particles()
+        parts.d, parts.u, parts.drho0, parts.eps_v = vectors(d), vectors(u), scalars(drho0), scalars(eps_v)
+        return parts
+
+    def node_sums(drho, mom, dvol):
+        nodes = args.NodeSums()
+        nodes.drho, nodes.mom, nodes.dvol = scalars(drho), vectors(mom), scalars(dvol)
+        return nodes
+
+    d = rng.uniform(-0.9 * h, 0.9 * h, (count, dim))
+    d[rng.random(count) < 0.1] = 0.0
+    small = rng.uniform(-0.05, 0.05, (4, count))
+    parts = particles(d, rng.normal(size=(count, dim)), small[0], small[1])
+    nodes = node_sums(small[2], rng.normal(size=(count, dim)), small[3])
+    mask = args.FilterMask()
+    mask.phi, mask.lo, mask.inv_width = scalars(rng.uniform(-h, 5.0 * h, count)), dtype(h), dtype(1.0 / (2.0 * h))
+    zeros = np.zeros((count, dim))
+    return lat, parts, nodes, mask, lambda: particles(zeros, zeros, zeros[:, 0], zeros[:, 0]), \
+        lambda: node_sums(zeros[:, 0], zeros, zeros[:, 0])  # fmt: skip
+
+
+def struct_bytes(s, fields) -> list[bytes]:
+    return [getattr(s, f).numpy().tobytes() for f in fields]
+
+
+@pytest.mark.parametrize("precision", ["float32", "float64"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_gather_and_filter_walk_the_block_in_block_node_order(dim, precision):
+    """The gather and the filter walk a node's 5^d block row by row (a loop of five along x per row; the x index
+    stepped, the rows' y and z wrapped once per row): the same nodes with the same weights in the same order as one
+    loop over block_node(k, 5), so their sums are the same to the last bit (CPU). Plain M4' and Eq. 17, the filter
+    of order 2 and masked of order 4, on lattices with seams in every stencil and with fewer than 5 nodes on an axis
+    (the block wraps onto itself)."""
+    dtype = wp.float32 if precision == "float32" else wp.float64
+    rng = np.random.default_rng(11 + dim)
+    shapes = [(9, 7), (2, 3), (1, 4)] if dim == 2 else [(6, 5, 7), (4, 2, 3), (1, 3, 2)]
+    configs = [("m4p", 2, False), ("m4p-eq17", 4, True)]
+    for cells in shapes:
+        lat, parts, nodes, mask, new_parts, new_nodes = block_walk_args(dim, dtype, cells, rng)
+        count, rho0 = int(np.prod(cells)), dtype(1.0)
+        for scheme, order, masked in configs:
+            rk, gather_block, filter_block = block_node_walks(dim, dtype, scheme, order, masked)
+            sums = {}
+            for name, kernel in (("rows", rk.remesh_gather_m4p), ("block", gather_block)):
+                out = new_nodes()
+                inputs = [lat, rho0, parts, out] + ([wp.zeros(1, dtype=wp.float64, device="cpu"), wp.float64(0.0)]
+                                                    if name == "rows" else [])  # fmt: skip
+                wp.launch(kernel, dim=count, inputs=inputs, device="cpu")
+                sums[name] = struct_bytes(out, ("drho", "mom", "dvol"))
+            assert sums["rows"] == sums["block"], (cells, scheme)
+            assert np.count_nonzero(np.frombuffer(sums["rows"][0], dtype=parts.drho0.dtype)) == count
+            new = {}
+            for name, kernel in (("rows", rk.remesh_finalize_filtered), ("block", filter_block)):
+                out = new_parts()
+                wp.launch(kernel, dim=count, inputs=[lat, rho0, nodes, mask, out], device="cpu")
+                new[name] = struct_bytes(out, ("u", "drho0"))
+            assert new["rows"] == new["block"], (cells, scheme, order, masked)
+            assert new["rows"][1] != nodes.drho.numpy().tobytes()  # the filter changed the sums
 
 
 def test_gather_runs_are_bit_identical_and_match_scatter(device):
