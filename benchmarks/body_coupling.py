@@ -3,7 +3,9 @@ shear, their orders over three resolutions, the Galilean pair's drag difference,
 
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing] [--cases couette channel galilean cylinder20]
 
-Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
+Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it. The
+Couette rows carry the control-volume torques (warp_rsph.ghost.control_volume_forces; cv_inner / cv_outer over the
+inner / outer half of the gap, cv_gap over the whole), the cylinder rows the control-volume Cd of three shells.
 """
 
 import argparse
@@ -14,7 +16,8 @@ import warp as wp
 
 from warp_rsph import analytic_flows as af
 
-RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "galilean": (32, 48), "cylinder20": (8, 12)}
+RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "galilean": (32, 48), "cylinder20": (8, 12, 16)}
+CV_SHELLS = ((1.2, 3.0), (1.5, 4.0), (2.0, 5.0))  # the cylinder's control volumes [body radii]
 
 
 def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
@@ -35,8 +38,13 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
     hist = sim.history_arrays()
     t, cd = hist["time"], hist["drag_coefficient"][:, 0]
     late = t > 18.0
+    # the momentum balance of smooth shells from a to b radii (steady part: the rate of the shell's momentum is
+    # below 1e-4 of 1/2 rho U^2 d at t = 18-20): the flow's drag away from the wall, whatever the coupling reports
+    q = 0.5 * scene.fluid.density * scene.fluid.velocity**2 * scene.bodies[0].diameter
+    r = 0.5 * scene.bodies[0].diameter
+    cv = sim.solver.bodies.control_volume_forces([(0, a * r, b * r) for a, b in CV_SHELLS])[:, 0] / q
     return {"cells": per_d, "h": 1.0 / per_d, "cd": float(cd[late].mean()), "cd_swing": float(np.ptp(cd[late])),
-            "steps": sim.step_count}
+            "cd_control_volume": [round(float(c), 5) for c in cv], "steps": sim.step_count}
 
 
 def main() -> None:
@@ -67,6 +75,8 @@ def main() -> None:
                 orders["torque_inner"] = af.observed_order(hs, [abs(-r["torque_inner"] - ex) for r in rows])
                 orders["torque_outer"] = af.observed_order(hs, [abs(r["torque_outer"] - ex) for r in rows])
                 orders["torque_mismatch"] = [abs(r["torque_inner"] + r["torque_outer"]) / ex for r in rows]
+                orders["cv_torque_gap"] = af.observed_order(hs, [abs(-r["cv_gap"] - ex) for r in rows])
+                orders["cv_torque_mismatch"] = [abs(r["cv_inner"] + r["cv_outer"]) / ex for r in rows]
             else:
                 ex = rows[0]["wall_shear_exact"]
                 orders["wall_shear"] = af.observed_order(hs, [abs(r["wall_shear"] - ex) for r in rows])

@@ -48,6 +48,24 @@ def test_couette_torques_converge(couette_ghost):
     assert mismatch[-1] < mismatch[0] and mismatch[-1] < 0.012, mismatch
 
 
+def test_couette_control_volume_torques(couette_ghost):
+    """The torques from the momentum balance of a smooth control volume (warp_rsph.ghost.control_volume_forces: the
+    inner half of the gap for the inner cylinder, the outer half for the outer one, disjoint) against the exact
+    one: order >= 2.5 (measured errors over the whole gap 0.97%, 0.30%, 0.12%: order 3.1) and opposite to < 1e-3
+    at h = 1/64 (measured 8.1e-3, 1.1e-3, 4.3e-4): the discrete flow carries the exact torque, the surface fit's
+    (test above) is what errs."""
+    hs = [r["h"] for r in couette_ghost]
+    exact = couette_ghost[0]["torque_exact"]
+    gap = [abs(-r["cv_gap"] - exact) / exact for r in couette_ghost]
+    assert af.observed_order(hs, gap) >= 2.5, gap
+    assert gap[-1] < 2e-3, gap
+    for key, sign in (("cv_inner", -1.0), ("cv_outer", 1.0)):
+        err = [abs(sign * r[key] - exact) / exact for r in couette_ghost]
+        assert err[-1] < 2e-3, (key, err)  # measured 0.34%, 0.36%, 0.14% inner; 1.15%, 0.25%, 0.10% outer
+    mismatch = [abs(r["cv_inner"] + r["cv_outer"]) / exact for r in couette_ghost]
+    assert mismatch[-1] < 1e-3 and mismatch[-1] < mismatch[0], mismatch
+
+
 def test_inclined_channel_second_order(channel_ghost):
     """Poiseuille flow between the faces of a slab at slope 1/2 (walls on no lattice line): velocity error
     (measured 5.39e-3, 2.79e-3, 1.65e-3 of the peak at h = 1/32-1/64, 7.8e-4 at 1/96: order 1.83 between the two
@@ -95,6 +113,45 @@ def test_free_cylinder_momentum_budget():
         fluid = (sim.densities()[:, None] * sim.velocities() * h * h)[sim.solver.bodies.phi.numpy() > 0].sum(axis=0)
         assert body[1] < -0.01 * mass  # it falls
         assert abs(fluid[1] + body[1]) < 0.03 * abs(body[1]), (fluid, body)
+
+
+def test_control_volume_force_balances_the_shells_momentum():
+    """numerics.ghost_force = "control-volume" on the fixed cylinder of the Galilean pair (d = 8 h, impulsive start,
+    acoustic waves in the periodic box): two different shells report the same mean drag over t = 0.1-0.25 once the
+    rate of their momentum is taken (measured 0.1596, 0.1595: 0.11%); their steady parts alone differ by a factor
+    two (-0.116, -0.235)."""
+    drags = []
+    for shell in ((1.2, 3.0), (1.6, 3.8)):
+        scene = af.galilean_scene(32, False, "ghost", t_end=0.25, ghost_force="control-volume",
+                                  ghost_force_shell=list(shell))  # fmt: skip
+        sim = wr.Simulation(scene.replace(**{"output.diagnostics_every": 5}), device="cpu", precision="float64")
+        rows = []
+        while sim.time < 0.25 - 1e-12:
+            for _ in range(5):
+                sim.step()
+            ib = sim.solver.bodies
+            rows.append((sim.time, -ib.forces(sim.time)[0, 0], -ib.forces()[0, 0]))
+        rows = np.asarray(rows)
+        drags.append(rows[rows[:, 0] > 0.1, 1:].mean(axis=0))
+    (full_a, steady_a), (full_b, steady_b) = drags
+    assert abs(full_a - full_b) < 0.01 * abs(full_a), drags
+    assert abs(steady_a - steady_b) > 0.2 * abs(full_a), drags
+
+
+@pytest.mark.parametrize("numerics, bodies, message", [
+    ({}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, "inside": True}], "fixed cylinders"),
+    ({}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, "motion": "prescribed",
+           "velocity": [1.0, 0.0]}], "fixed cylinders"),
+    ({"ghost_force_shell": [3.0, 2.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}], "1 < a < b"),
+    ({"ghost_force_shell": [1.2, 6.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}],
+     "does not fit"),
+    ({}, [{"kind": "cylinder", "center": [0.28, 0.5], "diameter": 0.1},
+          {"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.1}], "reaches bodies.1"),
+])  # fmt: skip
+def test_control_volume_force_refuses_what_it_cannot_do(numerics, bodies, message):
+    with pytest.raises(wr.SceneError, match=message):
+        wr.scene_from_dict({"numerics": {"body_coupling": "ghost", "ghost_force": "control-volume", **numerics},
+                            "bodies": bodies})
 
 
 def test_ghost_coupling_off_costs_nothing():

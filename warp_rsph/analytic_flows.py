@@ -23,6 +23,10 @@ from .simulation import Simulation
 COUETTE_CENTER = (0.5 + 0.0123, 0.5 - 0.0171)
 COUETTE_R1, COUETTE_R2 = 0.15, 0.3
 COUETTE_NU = 0.1
+# the control volumes of the torque (warp_rsph.ghost.control_volume_forces: body, shell from a to b): the inner half
+# of the gap for the inner cylinder, the outer half for the outer one (disjoint), and the whole gap
+COUETTE_MID = 0.5 * (COUETTE_R1 + COUETTE_R2)
+COUETTE_SHELLS = ((0, COUETTE_R1, COUETTE_MID), (1, COUETTE_MID, COUETTE_R2), (0, COUETTE_R1, COUETTE_R2))
 
 
 def couette_scene(cells: int, coupling: str = "direct-forcing", t_end: float = 0.1, mach: float = 0.1,
@@ -140,8 +144,10 @@ def run_couette(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
     err = float(np.abs(sim.velocities()[fluid] - exact[fluid]).max())
     torques = sim.solver.bodies.surface_torques()
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    cv = sim.solver.bodies.control_volume_torques(COUETTE_SHELLS)
     return {"cells": cells, "h": scene.domain.h, "error": err, "torque_inner": float(torques[0]),
-            "torque_outer": float(torques[1]), "torque_exact": couette_torque_exact(mu), "steps": sim.step_count}
+            "torque_outer": float(torques[1]), "torque_exact": couette_torque_exact(mu), "cv_inner": float(cv[0]),
+            "cv_outer": float(cv[1]), "cv_gap": float(cv[2]), "steps": sim.step_count}
 
 
 def run_channel(cells: int, coupling: str = "direct-forcing", **kw) -> dict:

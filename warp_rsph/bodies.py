@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .ghost import GhostVelocities, surface_forces_torques, surface_tractions
+from .ghost import GhostVelocities, control_volume_forces, surface_forces_torques, surface_tractions
 from .kernels.arguments import pass_structs
 from .kernels.ib import body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
@@ -281,6 +281,12 @@ class ImmersedBodies:
             if self.halo is not None:
                 raise SceneError("numerics.body_coupling = 'ghost' runs on one rank only")
             self.ghost_velocities = GhostVelocities(self)
+        self.cv_shells = None  # numerics.ghost_force = "control-volume": (body, a, b) per body [length]
+        if self.ghost_velocities is not None and scene.numerics.ghost_force == "control-volume":
+            a, b = scene.numerics.ghost_force_shell
+            self.cv_shells = [(i, a * 0.5 * body.diameter, b * 0.5 * body.diameter)
+                              for i, body in enumerate(scene.bodies)]  # fmt: skip
+            self.cv_samples = []  # (time, momentum in each shell) of the last calls
 
     def _build_normalisation(self, scene: Scene) -> None:
         """numerics.ib_normalise: the forcing uses dV_b / (A 1)_b (kernels/ib.py, ib_normalise_kernels); fixed
@@ -462,10 +468,14 @@ class ImmersedBodies:
         return {"force_acc": self.force_acc, **carried({self.motion_name: self.motion})}
 
     # --- diagnostics ----------------------------------------------------------------------------------------
-    def forces(self) -> np.ndarray:
+    def forces(self, time: float | None = None) -> np.ndarray:
         """Force of the fluid on each body over the last step [mass length/time^2 (per unit depth in 2D)]; with the
-        ghost coupling the surface integral of the fluid's stress now (kernels/ghost.py, ghost_traction)."""
+        ghost coupling the surface integral of the fluid's stress now (kernels/ghost.py, ghost_traction), or with
+        numerics.ghost_force = "control-volume" the momentum balance of a shell around each body
+        (``control_volume_balance``; ``time``: the state's, for the rate of the shell's momentum)."""
         if self.ghost_velocities is not None:
+            if self.cv_shells is not None:
+                return self.control_volume_balance(time)
             self.ghost_velocities.surface_sums()
             return self.ghost_velocities.sums.numpy()[:, 0, : self.dim].copy()
         self.forces_buf.zero_()
@@ -500,6 +510,37 @@ class ImmersedBodies:
             t = self.ghost_velocities.sums.numpy()[:, 1, :]
             return t[:, 2].copy() if self.dim == 2 else t.copy()
         return surface_forces_torques(self)[1]
+
+    def control_volume_balance(self, time: float | None = None) -> np.ndarray:
+        """numerics.ghost_force = "control-volume": the force on each body from the momentum balance of its shell
+        (numerics.ghost_force_shell; warp_rsph/ghost.py, control_volume_forces), less the rate of the shell's
+        momentum: the derivative at ``time`` of the interpolant through this call's momentum and the last two
+        calls' (the first call: none; the second: their difference). Without ``time`` the steady part only."""
+        force, _, momentum = control_volume_forces(self, self.cv_shells)
+        if time is None:
+            return force
+        samples = [s for s in self.cv_samples if s[0] < time]  # a restart or a repeated call: from here
+        samples = (samples + [(time, momentum)])[-3:]
+        self.cv_samples = samples
+        t = [s[0] for s in samples]
+        p = [s[1] for s in samples]
+        if len(samples) == 2:
+            force = force - (p[1] - p[0]) / (t[1] - t[0])
+        elif len(samples) == 3:  # d/dt at t2 of the quadratic through the three samples
+            rate = (p[2] * (2.0 * t[2] - t[0] - t[1]) / ((t[2] - t[0]) * (t[2] - t[1]))
+                    - p[1] * (t[2] - t[0]) / ((t[1] - t[0]) * (t[2] - t[1]))
+                    + p[0] * (t[2] - t[1]) / ((t[1] - t[0]) * (t[2] - t[0])))  # fmt: skip
+            force = force - rate
+        return force
+
+    def control_volume_forces(self, shells) -> np.ndarray:
+        """Force of the fluid on bodies from the momentum balance of smooth control volumes around them, steady
+        flows, 2D (warp_rsph/ghost.py, control_volume_forces; ``shells``: rows (body, a, b)): (len(shells), dim)."""
+        return control_volume_forces(self, shells)[0]
+
+    def control_volume_torques(self, shells) -> np.ndarray:
+        """Torque about the centre of the fluid on bodies, as ``control_volume_forces``: (len(shells),)."""
+        return control_volume_forces(self, shells)[1]
 
     def interpolate_velocity(self) -> np.ndarray:
         """Velocity of the fluid at the boundary points now (the IB's delta, volume-weighted), host (count, dim)."""

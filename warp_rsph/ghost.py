@@ -152,3 +152,72 @@ def surface_forces_torques(ib, **fit) -> tuple[np.ndarray, np.ndarray]:
         else:
             torque[i] = np.cross(r, f).sum(axis=0)
     return force, torque
+
+
+def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(force (k, dim), torque about the centre (k,), momentum in the control volume (k, dim)) of the fluid on a
+    body from the momentum balance of a smooth control volume around it, 2D, one row per shell (body, a, b):
+    chi(r) = 1 - S((r - a) / (b - a)) of the distance r to the body's centre (S the C2 smoothstep
+    10 s^3 - 15 s^4 + 6 s^5; R <= a < b for a body with the fluid outside; chi = S((r - a) / (b - a)) for a cylinder
+    with the fluid inside), host. Steady part (the force is this minus d/dt of the momentum sum_p v_p chi rho u):
+
+        F = sum_p v_p (rho_p u_p u_p - sigma_p) . grad chi(x_p),   T = sum_p v_p (x_p - c) x [...],
+
+    over the fluid particles (phi > 0), sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0),
+    grad u the operators' corrected SPH gradient (of the velocity the operators read: with the ghost coupling
+    ``u_ops`` the ghost-filled one). The integrand is smooth and zero at the shell's ends, so the sum is the
+    volume integral to high order: the force is the flow's, measured away from the wall."""
+    sv = ib.solver
+    s, scene = sv.state, sv.scene
+    lat = s.lattice
+    h, dim = lat.h, lat.dim
+    if dim != 2:
+        raise ValueError("control_volume_forces: 2D only")
+    box = np.asarray(lat.cells[:dim]) * h
+    x = lat.node_positions() - np.asarray(lat.origin[:dim]) + s.d.numpy().astype(np.float64)
+    eps_v = s.eps_v.numpy().astype(np.float64)
+    rho0 = scene.fluid.density
+    drho = (s.drho0.numpy().astype(np.float64) - rho0 * eps_v) / (1.0 + eps_v)
+    rho = rho0 + drho
+    vol = h**dim * (1.0 + eps_v)
+    u = s.velocities().astype(np.float64)
+    uo = u
+    gv = ib.ghost_velocities
+    if u_ops and gv is not None:
+        gv.fill()
+        uo = gv.u_ops.numpy().astype(np.float64)
+    grad = np.zeros((s.count, dim, dim))  # grad[p, c, a] = d u_c / d x_a
+    for c in range(dim):
+        g, _, _ = sv.apply_operators(uo[:, c], uo)
+        grad[:, c, :] = g
+    mu = rho0 * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
+    div = np.trace(grad, axis1=1, axis2=2)
+    sigma = mu * (grad + np.transpose(grad, (0, 2, 1))) - (scene.fluid.sound_speed**2 * drho
+                                                           + (2.0 / 3.0) * mu * div)[:, None, None] * np.eye(dim)
+    phi = ib.phi.numpy()
+    centers = ib.center.numpy().astype(np.float64)
+    kinds = ib.kind.numpy()
+    forces, torques, momenta = [], [], []
+    for body, a, b in shells:
+        rel = x - centers[body][:dim]
+        rel -= np.round(rel / box) * box
+        r = np.linalg.norm(rel, axis=1)
+        t = (r - a) / (b - a)
+        fluid = phi > 0.0
+        tc = np.clip(t[fluid], 0.0, 1.0)
+        chi = 1.0 - tc**3 * (10.0 - 15.0 * tc + 6.0 * tc**2)
+        if kinds[body] == 2:
+            chi = 1.0 - chi
+        momenta.append(((chi * rho[fluid] * vol[fluid])[:, None] * u[fluid]).sum(axis=0))
+        sel = (t > 0.0) & (t < 1.0) & fluid
+        ts = t[sel]
+        dchi = -30.0 * ts**2 * (1.0 - ts) ** 2 / (b - a)  # d chi / dr (fluid outside)
+        if kinds[body] == 2:  # the fluid inside
+            dchi = -dchi
+        gchi = dchi[:, None] * rel[sel] / r[sel, None]
+        flux = rho[sel, None] * u[sel] * (u[sel] * gchi).sum(axis=1)[:, None]
+        integrand = vol[sel, None] * (flux - np.einsum("pca,pa->pc", sigma[sel], gchi))
+        forces.append(integrand.sum(axis=0))
+        arm = rel[sel]
+        torques.append((arm[:, 0] * integrand[:, 1] - arm[:, 1] * integrand[:, 0]).sum())
+    return np.asarray(forces), np.asarray(torques), np.asarray(momenta)

@@ -458,6 +458,15 @@ class Numerics(_Model):
                                                          "(the fluid's quadratic fit through the wall value, "
                                                          "continued into the body) or 'odd' (2 u_wall - u(image "
                                                          "across the surface), as wall_reflection).")
+    ghost_force: Literal["surface", "control-volume"] = Field("surface", description="The force and Cd that the "
+                                                              "ghost coupling reports: 'surface' (the surface "
+                                                              "integral of the fitted stress) or 'control-volume' "
+                                                              "(the momentum balance of a smooth shell around each "
+                                                              "body, with the rate of its momentum between "
+                                                              "diagnostics; fixed cylinders in 2D; docs/method.md).")
+    ghost_force_shell: tuple[float, float] = Field((1.2, 3.0), description="The control volume's shell "
+                                                   "(ghost_force = 'control-volume'): from a to b body radii from "
+                                                   "the centre, 1 < a < b.")
 
 
 class Output(_Model):
@@ -655,7 +664,37 @@ class Scene(_Model):
         if not self.numerics.ib_interior:
             raise ValueError("numerics.body_coupling = 'ghost' needs numerics.ib_interior = true (the enclosed "
                              "particles move with the body)")  # fmt: skip
+        if self.numerics.ghost_force == "control-volume":
+            self._control_volume_usable()
         return self
+
+    def _control_volume_usable(self) -> None:
+        """numerics.ghost_force = 'control-volume': fixed cylinders in 2D, each shell clear of the other bodies, of
+        its own periodic images, of the inlet and of the sponge."""
+        a, b = self.numerics.ghost_force_shell
+        if not 1.0 < a < b:
+            raise ValueError(f"numerics.ghost_force_shell = {[a, b]}: needs 1 < a < b (body radii)")
+        if self.domain.dim != 2:
+            raise ValueError("numerics.ghost_force = 'control-volume' runs in 2D only")
+        lengths = self.domain.lengths
+        bounds = self.boundaries
+        for i, body in enumerate(self.bodies):
+            where = f"bodies.{i} ({body.kind})"
+            if body.kind != "cylinder" or body.inside or body.motion != "fixed":
+                raise ValueError(f"{where}: numerics.ghost_force = 'control-volume' serves fixed cylinders with the "
+                                 f"fluid outside")  # fmt: skip
+            r = b * 0.5 * body.diameter
+            for axis in range(2):
+                if 2.0 * r >= lengths[axis]:
+                    raise ValueError(f"{where}: the control volume's shell (radius {r:.3g}) does not fit the "
+                                     f"domain along axis {axis}")  # fmt: skip
+            x = body.center[0]
+            if bounds.x == "inflow-outflow" and (x - r <= 0.0 or x + r >= lengths[0] - bounds.sponge_length):
+                raise ValueError(f"{where}: the control volume's shell (radius {r:.3g}) reaches the inlet or the "
+                                 f"sponge")  # fmt: skip
+            for j, other in enumerate(self.bodies):
+                if j != i and math.dist(body.center, other.center) <= r + 0.5 * other.diameter:
+                    raise ValueError(f"{where}: the control volume's shell (radius {r:.3g}) reaches bodies.{j}")
 
     @model_validator(mode="after")
     def _wall_reflection_usable(self):

@@ -336,7 +336,7 @@ class Simulation:
                "acoustic_energy": tot["acoustic_energy"], "max_speed": tot["max_speed"],
                "nonfinite": tot["nonfinite"], "wall_time": self.wall_time}  # fmt: skip
         if self.solver.bodies is not None:
-            forces = self.solver.bodies.forces()
+            forces = self.solver.bodies.forces(self.time)
             padded = np.zeros((len(forces), 3))
             padded[:, : forces.shape[1]] = forces
             coef = self.force_coefficients(forces)
