@@ -145,7 +145,7 @@ def test_control_volume_force_balances_the_shells_momentum():
     ({"ghost_force_shell": [3.0, 2.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}], "1 < a < b"),
     ({"ghost_force_shell": [1.2, 6.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}],
      "does not fit"),
-    ({}, [{"kind": "cylinder", "center": [0.28, 0.5], "diameter": 0.1},
+    ({}, [{"kind": "cylinder", "center": [0.32, 0.5], "diameter": 0.1},
           {"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.1}], "reaches bodies.1"),
 ])  # fmt: skip
 def test_control_volume_force_refuses_what_it_cannot_do(numerics, bodies, message):
