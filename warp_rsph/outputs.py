@@ -42,7 +42,8 @@ from .simulation import Simulation
 OUTPUT_NAMES = ("diagnostics.h5", "fields.h5", "fields.xdmf", "stage.usda", "stage_clips", "checkpoints", "plots")
 # the files a run (and ``warp-rsph plot``) writes into each of those folders: --overwrite removes these only
 OUTPUT_FILES = {
-    ".": r"(diagnostics\.h5|fields\.h5|fields\.xdmf|stage\.usda|stage\.tmp\.usda)(\.tmp)?",
+    # stage.tmp.XXXXXX: USD's own temporary of stage.tmp.usda (its save writes "<stem>.<6 random>", then renames)
+    ".": r"(diagnostics\.h5|fields\.h5|fields\.xdmf|stage\.usda|stage\.tmp\.usda|stage\.tmp\.[A-Za-z0-9_]{6})(\.tmp)?",
     "checkpoints": r"(step_\d+\.h5|latest)(\.tmp)?",
     "stage_clips": CLIP_FILES,
     "plots": r"(energy|mass|forces|vorticity)\.png",

@@ -48,7 +48,8 @@ def colormap(values: np.ndarray, lo: float, hi: float, name: str = "viridis") ->
     return ((1.0 - f) * stops[i] + f * stops[i + 1]).astype(np.float32)
 
 
-CLIP_FILES = r"[^/]+\.(\d{6}(\.tmp)?\.usdc|manifest\.usda)"  # what a writer puts into the clips folder
+# what a writer puts into the clips folder (NNNNNN.tmp.XXXXXX: USD's own temporary of a clip's NNNNNN.tmp.usdc)
+CLIP_FILES = r"[^/]+\.(\d{6}(\.tmp)?\.usdc|\d{6}\.tmp\.[A-Za-z0-9_]{6}|manifest\.usda)"
 
 
 def remove_clips(folder: Path) -> None:
