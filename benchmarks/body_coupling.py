@@ -1,11 +1,14 @@
 """The body couplings on the analytic body flows (warp_rsph/analytic_flows.py): velocity error, torque and wall
 shear, their orders over three resolutions, the Galilean pair's drag difference, and the CPU seconds per step.
 
-    python benchmarks/body_coupling.py [--coupling ghost direct-forcing] [--cases couette channel galilean cylinder20]
+    python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
+        [--cases couette channel channel-aligned galilean cylinder20]
 
-Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it. The
-Couette rows carry the control-volume torques (warp_rsph.ghost.control_volume_forces; cv_inner / cv_outer over the
-inner / outer half of the gap, cv_gap over the whole), the cylinder rows the control-volume Cd of three shells.
+Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
+"channel-aligned" is the channel along the lattice's x axis (af.CHANNEL_ALIGNED: the inclined one's shear without
+the remeshing's dispersion across the lattice). The Couette rows carry the control-volume torques
+(warp_rsph.ghost.control_volume_forces; cv_inner / cv_outer over the inner / outer half of the gap, cv_gap over the
+whole), the cylinder rows the control-volume Cd of three shells.
 """
 
 import argparse
@@ -16,7 +19,8 @@ import warp as wp
 
 from warp_rsph import analytic_flows as af
 
-RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "galilean": (32, 48), "cylinder20": (8, 12, 16)}
+RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "channel-aligned": (32, 48, 64), "galilean": (32, 48),
+               "cylinder20": (8, 12, 16)}  # fmt: skip
 CV_SHELLS = ((1.2, 3.0), (1.5, 4.0), (2.0, 5.0))  # the cylinder's control volumes [body radii]
 
 
@@ -60,8 +64,12 @@ def main() -> None:
             rows = []
             for n in RESOLUTIONS[case]:
                 t0 = time.process_time()
-                run = run_cylinder20 if case == "cylinder20" else getattr(af, "run_" + case)
-                row = run(n, coupling, **kw)
+                if case == "cylinder20":
+                    row = run_cylinder20(n, coupling, **kw)
+                elif case == "channel-aligned":
+                    row = af.run_channel(n, coupling, **af.CHANNEL_ALIGNED, **kw)
+                else:
+                    row = getattr(af, "run_" + case)(n, coupling, **kw)
                 row.pop("history", None)
                 row.update(case=case, coupling=coupling, cpu_s=round(time.process_time() - t0, 2), **kw)
                 rows.append(row)

@@ -79,6 +79,22 @@ def test_inclined_channel_second_order(channel_ghost):
     assert errors[-1] < 2e-3 and shear[-1] < 1e-4, (errors, shear)
 
 
+def test_aligned_channel_shows_the_inclined_ones_error_is_the_remeshing():
+    """The same channel along the lattice's x axis (faces off the lattice lines; af.CHANNEL_ALIGNED): velocity error
+    order >= 2.2 and below 1e-5 at h = 1/64 (measured 2.68e-5, 1.07e-5, 4.69e-6: order 2.50; wall shear 3.1e-5,
+    4.1e-6, 1.2e-6), 100x and more below the inclined channel's. What the inclined one adds is the M4' remeshing's
+    dispersion of a shear across the lattice (af.run_shear_wave, tests/test_remesh.py), not the coupling."""
+    rows = [af.run_channel(n, "ghost", **af.CHANNEL_ALIGNED) for n in CELLS]
+    hs = [r["h"] for r in rows]
+    errors = [r["error"] for r in rows]
+    assert af.observed_order(hs, errors) >= 2.2, errors
+    assert errors[-1] < 1e-5, errors
+    shear = [abs(r["wall_shear"] - r["wall_shear_exact"]) / r["wall_shear_exact"] for r in rows]
+    assert shear[-1] < 1e-5, shear
+    inclined = af.run_channel(CELLS[0], "ghost")["error"]
+    assert errors[0] < 0.01 * inclined, (errors, inclined)
+
+
 def test_galilean_pair_forces_agree():
     """A cylinder (d = 12 h, Re = 20, Mach 0.2) moving at U through fluid at rest and the same cylinder fixed in fluid
     starting at -U: the mean drags over t = 0.5-1 agree to < 1% (measured 0.32%; over 0.25-0.5: 0.9%; the direct

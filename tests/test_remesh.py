@@ -454,3 +454,21 @@ def test_remesh_sums_auto_picks_the_scatter_on_the_cpu():
         assert wr.Simulation(scene, device="cuda:0").solver.remesh_sums == "gather"
         flat = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16]})
         assert wr.Simulation(flat, device="cuda:0").solver.remesh_sums == "scatter"
+
+
+def test_m4p_dispersion_of_a_shear_across_the_lattice():
+    """A shear wave u = sin(K s) t at slope 1/2 (no bodies, warp_rsph.analytic_flows.run_shear_wave): M4' remeshing
+    conserves moments only up to the second, so each step adds -(h^2 / 6) sum_a d_a^3 (delta_a rho u) with
+    delta = u dt, a sin(2 K s) harmonic that a flow along a lattice axis never gets. Measured at a quarter of the
+    stable dt against its analytic amplitude: 2.510e-3 / 2.720e-3 (h = 1/32), 6.496e-4 / 6.799e-4 (1/64), within
+    10% and order 2; the cos(2 K s) part and the aligned wave's harmonic are rounding. The inclined channel's
+    antisymmetric error (docs/method.md, "Body coupling") is this source."""
+    from warp_rsph import analytic_flows as af
+
+    rows = [af.run_shear_wave(n, dt_factor=0.25) for n in (32, 64)]
+    for r in rows:
+        assert abs(r["harmonic"] / r["predicted"] - 1.0) < 0.1, r
+        assert abs(r["harmonic_cos"]) < 1e-12, r
+    assert math.log(rows[0]["harmonic"] / rows[1]["harmonic"]) / math.log(2.0) > 1.9, rows
+    aligned = af.run_shear_wave(32, periods=(0, 1), dt_factor=0.25)
+    assert aligned["predicted"] == 0.0 and abs(aligned["harmonic"]) < 1e-12, aligned

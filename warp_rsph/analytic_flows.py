@@ -74,11 +74,14 @@ CHANNEL_WIDTH = 0.2
 CHANNEL_NU = 0.1
 CHANNEL_CENTER = (0.5 + 0.0117, 0.25 + 0.0063)  # a point of the slab's mid-line, off the nodes
 CHANNEL_PERIODS = (-1, 1)
+# the same channel along the lattice's x axis (a slab with periods [0, 1]), both faces off the lattice lines at
+# h = 1/32, 1/48, 1/64: the shear of the inclined one without its inclination (the remeshing's dispersion, below)
+CHANNEL_ALIGNED = {"periods": (0, 1), "center": (0.5 + 0.0117, 0.25 + 0.0134)}
 
 
-def channel_geometry() -> tuple[np.ndarray, np.ndarray, float, float]:
+def channel_geometry(periods=CHANNEL_PERIODS) -> tuple[np.ndarray, np.ndarray, float, float]:
     """(unit normal n, unit tangent t, spacing of the slab's repeats, slab thickness)."""
-    k = np.array([CHANNEL_PERIODS[0] / 1.0, CHANNEL_PERIODS[1] / 0.5])
+    k = np.array([periods[0] / 1.0, periods[1] / 0.5])
     n = k / np.linalg.norm(k)
     t = np.array([n[1], -n[0]])
     if t[0] < 0:
@@ -88,9 +91,10 @@ def channel_geometry() -> tuple[np.ndarray, np.ndarray, float, float]:
 
 
 def channel_scene(cells: int, coupling: str = "direct-forcing", t_end: float = 0.15, mach: float = 0.1,
-                  **numerics) -> Scene:  # fmt: skip
-    """Box 1 x 1/2 of cells x cells/2 nodes; channel width 0.2, nu = 0.1, peak speed 1 (G = 8 nu / H^2)."""
-    n, t, spacing, thickness = channel_geometry()
+                  periods=CHANNEL_PERIODS, center=CHANNEL_CENTER, **numerics) -> Scene:  # fmt: skip
+    """Box 1 x 1/2 of cells x cells/2 nodes; channel width 0.2, nu = 0.1, peak speed 1 (G = 8 nu / H^2).
+    ``periods`` / ``center``: another slab (CHANNEL_ALIGNED: the same channel along the lattice's x axis)."""
+    n, t, spacing, thickness = channel_geometry(periods)
     g = 8.0 * CHANNEL_NU / CHANNEL_WIDTH**2
     return scene_from_dict({
         "name": "inclined-channel",
@@ -100,16 +104,15 @@ def channel_scene(cells: int, coupling: str = "direct-forcing", t_end: float = 0
         "effects": {"body_force": list(g * t)},
         "time": {"t_end": t_end},
         "numerics": {"body_coupling": coupling, **numerics},
-        "bodies": [{"kind": "slab", "center": list(CHANNEL_CENTER), "thickness": thickness,
-                    "periods": list(CHANNEL_PERIODS)}],
+        "bodies": [{"kind": "slab", "center": list(center), "thickness": thickness, "periods": list(periods)}],
         "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
     })  # fmt: skip
 
 
-def channel_exact(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def channel_exact(x: np.ndarray, periods=CHANNEL_PERIODS, center=CHANNEL_CENTER) -> tuple[np.ndarray, np.ndarray]:
     """(u exact (n, 2), mask of the fluid) at the points x: s is the distance from the face below the channel."""
-    n, t, spacing, thickness = channel_geometry()
-    eta = (x - np.asarray(CHANNEL_CENTER)) @ n / spacing
+    n, t, spacing, thickness = channel_geometry(periods)
+    eta = (x - np.asarray(center)) @ n / spacing
     eta = eta - np.floor(eta)  # in [0, 1): the slab is within thickness / 2 of 0 and of 1
     s = eta * spacing - 0.5 * thickness
     fluid = (s > 0.0) & (s < CHANNEL_WIDTH)
@@ -150,24 +153,68 @@ def run_couette(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
             "cv_outer": float(cv[1]), "cv_gap": float(cv[2]), "steps": sim.step_count}
 
 
-def run_channel(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
+def run_channel(cells: int, coupling: str = "direct-forcing", periods=CHANNEL_PERIODS, center=CHANNEL_CENTER,
+                scene_set: dict | None = None, **kw) -> dict:  # fmt: skip
     """Run the inclined channel from the exact field; returns the velocity error (L-inf over the fluid / peak) and
-    the mean wall shear along the channel on the two faces (surface traction) against the exact one."""
-    scene = channel_scene(cells, coupling, **kw)
+    the mean wall shear along the channel on the two faces (surface traction) against the exact one. ``scene_set``:
+    dotted scene keys to replace (e.g. {"time.integrator": "euler"})."""
+    scene = channel_scene(cells, coupling, periods=periods, center=center, **kw)
+    if scene_set:
+        scene = scene.replace(**scene_set)
     sim = Simulation(scene, device="cpu", precision="float64")
     x = sim.state.lattice.node_positions()
-    u0, fluid = channel_exact(x)
+    u0, fluid = channel_exact(x, periods, center)
     start_from(sim, u0)
     sim.run()
     x = sim.state.lattice.node_positions() + sim.state.d.numpy()
-    exact, fluid = channel_exact(x)
+    exact, fluid = channel_exact(x, periods, center)
     err = float(np.abs(sim.velocities()[fluid] - exact[fluid]).max())
     traction, area = sim.solver.bodies.surface_tractions()
-    n, t, spacing, thickness = channel_geometry()
+    n, t, spacing, thickness = channel_geometry(periods)
     shear = float((traction @ t * area).sum() / area.sum())
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity
     return {"cells": cells, "h": scene.domain.h, "error": err, "wall_shear": shear,
             "wall_shear_exact": channel_wall_shear_exact(mu), "steps": sim.step_count}
+
+
+def run_shear_wave(cells: int, periods=CHANNEL_PERIODS, t_end: float = 0.02, dt_factor: float = 1.0) -> dict:
+    """The remeshing's dispersion on a shear flow across the lattice, no bodies: the decaying wave u = sin(K s) t
+    (s along the normal of the slab with ``periods`` in the channel's 1 x 1/2 box, K = 2 pi |k|, t the tangent; nu =
+    0.1, Mach 0.1), an exact Navier-Stokes solution. Remeshing particles displaced by delta = u dt, M4' conserves the
+    moments up to the second but not the third (sum_j M4'(a - j) (j - a)^3 = a + O(a^2)), so every step adds
+    -(h^2 / 6) sum_a d_a^3 (delta_a rho u), zero for a flow along a lattice axis; for the wave a source
+    (2/3) h^2 c K^3 sin(2 K s) t per unit time, c = sum_a n_a^3 t_a (6/25 at slope 1/2), whose mode decays at
+    4 nu K^2. Returns the sin(2 K s) and cos(2 K s) harmonics of u . t at t_end and that prediction
+    (``dt_factor`` scales the stable time step: the prediction is its limit dt -> 0)."""
+    nu = 0.1
+    h = 1.0 / cells
+    scene = scene_from_dict({
+        "name": "shear-wave",
+        "domain": {"dim": 2, "cells": [cells, cells // 2], "length": [1.0, 0.5]},
+        "fluid": {"reynolds": 1.0 / nu, "mach": 0.1},
+        "initial": {"kind": "rest"},
+        "time": {"t_end": t_end},
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+    if dt_factor != 1.0:
+        scene = scene.replace(**{"time.dt": dt_factor * scene.time_step()})
+    n, t, spacing, thickness = channel_geometry(periods)
+    big_k = 2.0 * math.pi / spacing
+    sim = Simulation(scene, device="cpu", precision="float64")
+    x = sim.state.lattice.node_positions()
+    start_from(sim, np.sin(big_k * (x @ n))[:, None] * t[None, :])
+    sim.run()
+    x = sim.state.lattice.node_positions() + sim.state.d.numpy()
+    s, ut = x @ n, sim.velocities() @ t
+    c = float(np.sum(n**3 * t))
+    rate = nu * big_k**2
+    tt = sim.time
+    growth = math.exp(-4.0 * rate * tt) * math.expm1(2.0 * rate * tt) / (2.0 * rate)  # int_0^t e^-4r(t-t') e^-2rt'
+    predicted = (2.0 / 3.0) * h**2 * c * big_k**3 * growth
+    return {"cells": cells, "h": h, "harmonic": float(2.0 * np.mean(ut * np.sin(2.0 * big_k * s))),
+            "harmonic_cos": float(2.0 * np.mean(ut * np.cos(2.0 * big_k * s))), "predicted": float(predicted),
+            "mode": float(2.0 * np.mean(ut * np.sin(big_k * s))), "mode_exact": math.exp(-rate * tt),
+            "steps": sim.step_count}
 
 
 GALILEAN_D = 0.25
