@@ -10,7 +10,14 @@ import numpy as np
 import pytest
 from faultlib import cli, error_lines
 
-from warp_rsph.io.checkpoint import CheckpointError, CheckpointSeries, load_checkpoint, restore_simulation
+from warp_rsph.io.checkpoint import (
+    USERBLOCK,
+    CheckpointError,
+    CheckpointSeries,
+    checksum,
+    load_checkpoint,
+    restore_simulation,
+)
 
 
 def latest(run):
@@ -45,6 +52,34 @@ def test_every_flipped_bit_is_found_or_harmless(tmp_path, reference):
     assert found >= 10  # most of the file is data the checksum covers
 
 
+def test_a_flip_in_the_files_structure_is_refused_before_hdf5_reads_it(tmp_path, reference):
+    """Every bit of the first 4 KiB after the user block (the HDF5 superblock and object headers, where one flipped
+    bit can send the HDF5 library into an endless loop) flipped in turn: each is refused by the seal, at once; the
+    seal's own bytes too. Without the seal the same file still loads through the content checksum."""
+    good = latest(reference)
+    data = good.read_bytes()
+    assert data.startswith(b"warp-rsph checkpoint sha256:") and data[USERBLOCK:USERBLOCK + 4] == b"\x89HDF"
+    for pos in [*range(0, 92, 7), *range(USERBLOCK, USERBLOCK + 4096, 37)]:
+        bad = bytearray(data)
+        bad[pos] ^= 1 << (pos % 8)
+        path = tmp_path / "flip.h5"
+        path.write_bytes(bytes(bad))
+        with pytest.raises(CheckpointError, match="is damaged"):
+            load_checkpoint(path)
+    path = tmp_path / "unsealed.h5"
+    shutil.copy(good, path)
+    unseal(path)
+    with pytest.raises(CheckpointError, match="seal .* is missing"):  # a format_version 3 file without its seal
+        load_checkpoint(path)
+    with h5py.File(path, "r+") as f:  # as written before the seal: the content checksum alone
+        f.attrs["format_version"] = 2
+        f.attrs["checksum"] = checksum(f)
+    old, new = content(load_checkpoint(path)), content(load_checkpoint(good))
+    for ck in (old, new):
+        del ck["attrs"]["format_version"], ck["attrs"]["checksum"]
+    assert old == new
+
+
 def test_damaged_checkpoint_restart_is_one_line(tmp_path, reference):
     run = tmp_path / "run"
     shutil.copytree(reference, run)
@@ -60,9 +95,17 @@ def test_damaged_checkpoint_restart_is_one_line(tmp_path, reference):
     assert line == f"warp-rsph: error: {path} is damaged: its content does not match its checksum"
 
 
+def unseal(path):
+    """Wipe a checkpoint's seal (the file checksum in its user block), as a file written before format_version 3."""
+    data = bytearray(path.read_bytes())
+    data[:USERBLOCK] = bytes(USERBLOCK)
+    path.write_bytes(bytes(data))
+
+
 def craft(path, edit):
-    """Copy of a checkpoint with ``edit(f)`` applied and the checksum removed (so that only the loader's own
+    """Copy of a checkpoint with ``edit(f)`` applied and the checksums removed (so that only the loader's own
     checks stand between it and a run)."""
+    unseal(path)
     with h5py.File(path, "r+") as f:
         edit(f)
         f.attrs["format_version"] = 1

@@ -13,6 +13,9 @@ A checkpoint is one HDF5 file holding everything a run needs to continue bit for
 
 The attribute ``checksum`` (format_version 2) is the SHA-256 of the datasets and the attributes that define the
 state (:func:`checksum`): a damaged file is refused with a CheckpointError instead of continuing a different run.
+Since format_version 3 the file also starts with a 512-byte HDF5 user block holding ``FILE_MAGIC`` and the SHA-256
+of the rest of the file (:func:`_seal`), checked before HDF5 parses anything: a flipped bit in the file's own
+structure (which can send the HDF5 library into an endless loop) is refused like one in the data.
 Loading also checks that the parts fit together (the arrays' shapes and types against ``cells`` and ``precision``,
 ``time`` = ``step_count`` x ``dt``, history series of one length).
 
@@ -40,7 +43,10 @@ from ..state import ParticleState
 from .files import write_atomic
 
 FORMAT = "warp-rsph checkpoint"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
+READ_VERSIONS = (1, 2, 3)
+USERBLOCK = 512  # bytes before the HDF5 superblock, which HDF5 skips: the file's seal
+FILE_MAGIC = b"warp-rsph checkpoint sha256:"
 STATE_ARRAYS = ParticleState.CARRIED  # the datasets of /state
 LATEST = "latest"
 
@@ -106,12 +112,34 @@ def save_checkpoint(path: str | os.PathLike, sim) -> Path:
         "device": str(sim.device),
     }
     buf = io.BytesIO()
-    with h5py.File(buf, "w") as f:
+    with h5py.File(buf, "w", userblock_size=USERBLOCK) as f:
         for key, value in attrs.items():
             f.attrs[key] = value
         _write_arrays(f, sim)
         f.attrs["checksum"] = checksum(f)
-    return write_atomic(path, buf.getvalue(), "the checkpoint", fsync=True)
+    return write_atomic(path, _seal(buf.getvalue()), "the checkpoint", fsync=True)
+
+
+def _seal(data: bytes) -> bytes:
+    """``data`` (an HDF5 file with a ``USERBLOCK``-byte user block) with ``FILE_MAGIC`` and the hex SHA-256 of
+    everything after the user block written into it."""
+    block = FILE_MAGIC + hashlib.sha256(data[USERBLOCK:]).hexdigest().encode() + b"\n"
+    return block.ljust(USERBLOCK, b"\0") + data[USERBLOCK:]
+
+
+def _sealed(path: Path) -> bool:
+    """Whether ``path`` carries a seal (:func:`_seal`); CheckpointError when the rest of the file does not match it.
+    Read in chunks, before HDF5 opens the file."""
+    with open(path, "rb") as fh:
+        head = fh.read(USERBLOCK)
+        if not head.startswith(FILE_MAGIC):
+            return False
+        h = hashlib.sha256()
+        for chunk in iter(lambda: fh.read(1 << 24), b""):
+            h.update(chunk)
+    if head[len(FILE_MAGIC):len(FILE_MAGIC) + 64] != h.hexdigest().encode():
+        raise CheckpointError(f"{path} is damaged: its content does not match its checksum")
+    return True
 
 
 # the attributes the checksum covers (warp_rsph_version and device say where a file came from, not what it holds)
@@ -167,13 +195,16 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
 
     path = resolve_checkpoint(path)
     try:
+        sealed = _sealed(path)
         with h5py.File(path, "r") as f:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in f.attrs.items()}
             if attrs.get("format") != FORMAT:
                 raise CheckpointError(f"{path} is not a warp-rsph checkpoint (no format = '{FORMAT}' attribute)")
-            if _version(attrs) not in (1, FORMAT_VERSION):
+            if _version(attrs) not in READ_VERSIONS:
                 raise CheckpointError(f"{path}: format_version = {_shown(attrs.get('format_version'))} is not one "
-                                      f"this version reads (1 or {FORMAT_VERSION})")  # fmt: skip
+                                      f"this version reads ({', '.join(map(str, READ_VERSIONS))})")  # fmt: skip
+            if _version(attrs) >= 3 and not sealed:
+                raise CheckpointError(f"{path} is damaged: its seal (the file's checksum) is missing")
             stored = attrs.get("checksum")
             if stored is None and _version(attrs) >= 2:
                 raise CheckpointError(f"{path} has no checksum attribute (a damaged or foreign file)")
