@@ -120,8 +120,9 @@ class FieldsWriter:
             None: start a new file.
 
     A file another program holds open (HDF5's file lock) is an OutputError, and nothing is changed. A file that
-    cannot be opened for appending (a run killed while writing a frame) is rebuilt from the frames that can still be
-    read, and kept aside as ``fields.h5.broken`` (``.broken-2``, ... if that name is taken).
+    cannot be opened for appending, or whose links cannot be changed (a run killed while writing a frame), is rebuilt
+    from the frames that can still be read, and kept aside as ``fields.h5.broken`` (``.broken-2``, ... if that name
+    is taken).
     """
 
     def __init__(self, path: str | os.PathLike, *, attrs: dict | None = None, truncate_after: int | None = None):
@@ -156,16 +157,21 @@ class FieldsWriter:
                 raise _locked(self.path) from None
             self._rebuild(attrs, truncate_after, err)
             return
-        with f:
-            readable = readable_frames(f)
-            for name in list(f.get("fields", {})):
-                if name not in readable or readable[name].attrs["step"] > truncate_after:
-                    del f["fields"][name]  # a later frame, or the one a killed run was writing
-            restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
-            _write_attrs(f, attrs)
-            f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
+        try:
+            with f:
+                readable = readable_frames(f)
+                for name in list(f.get("fields", {})):
+                    if name not in readable or readable[name].attrs["step"] > truncate_after:
+                        del f["fields"][name]  # a later frame, or the one a killed run was writing
+                if "diagnostics" in f:  # recorded past the checkpoint: the next frame writes the restored history
+                    del f["diagnostics"]
+                restarts = [*np.atleast_1d(f.attrs.get("restarts", np.zeros(0, dtype=np.int64))), truncate_after]
+                _write_attrs(f, attrs)
+                f.attrs["restarts"] = np.asarray(restarts, dtype=np.int64)
+        except (KeyError, RuntimeError, ValueError) as err:  # links a killed write left broken (HDF5 refuses them)
+            self._rebuild(attrs, truncate_after, err)
 
-    def _rebuild(self, attrs: dict, truncate_after: int, err: OSError) -> None:
+    def _rebuild(self, attrs: dict, truncate_after: int, err: Exception) -> None:
         """A new file with the readable frames up to ``truncate_after`` of a broken one, which is kept aside."""
         import h5py
 
