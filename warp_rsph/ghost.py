@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.ghost import TRACTION_RADIUS, ghost_kernels
+from .kernels.levelset import BODY_BALL_INSIDE
 
 
 class GhostVelocities:
@@ -206,13 +207,13 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
         fluid = phi > 0.0
         tc = np.clip(t[fluid], 0.0, 1.0)
         chi = 1.0 - tc**3 * (10.0 - 15.0 * tc + 6.0 * tc**2)
-        if kinds[body] == 2:
+        if kinds[body] == BODY_BALL_INSIDE:
             chi = 1.0 - chi
         momenta.append(((chi * rho[fluid] * vol[fluid])[:, None] * u[fluid]).sum(axis=0))
         sel = (t > 0.0) & (t < 1.0) & fluid
         ts = t[sel]
         dchi = -30.0 * ts**2 * (1.0 - ts) ** 2 / (b - a)  # d chi / dr (fluid outside)
-        if kinds[body] == 2:  # the fluid inside
+        if kinds[body] == BODY_BALL_INSIDE:  # the fluid inside
             dchi = -dchi
         gchi = dchi[:, None] * rel[sel] / r[sel, None]
         flux = rho[sel, None] * u[sel] * (u[sel] * gchi).sum(axis=1)[:, None]
