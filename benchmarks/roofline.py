@@ -57,7 +57,8 @@ launch, the share of the profiled kernels' time, the DRAM bytes per launch, and 
 (total bytes and flops over total time): GB/s and its fraction of the DRAM peak, GFLOP/s and its fraction of the
 FP32 peak, the arithmetic intensity (flop per DRAM byte). **Bound**: ``latency`` when both fractions are under
 30% (neither roof is near: too few threads in flight, dependent loads, atomics, or cache-served reads that DRAM
-counters do not see); otherwise ``memory`` when the bandwidth fraction is the larger, ``compute`` when the FP32
+counters do not see), or ``SM issue`` when ncu's SM throughput is at least 60% there (busy with instructions other
+than FP32 arithmetic); otherwise ``memory`` when the bandwidth fraction is the larger, ``compute`` when the FP32
 one is. The peaks come from the metrics when the CSV has them (per launch, at the clocks it ran at), else from
 ``--peak-bandwidth`` and ``--peak-fp32``.
 """
@@ -111,7 +112,9 @@ LAUNCH_COUNT = 1000
 """ncu's ``--launch-count``: a bound only; the profiled steps launch fewer kernels (about 10 a Taylor-Green RK2 step,
 a few tens a cylinder RK4 step)."""
 LATENCY_BELOW = 0.30
-"""A kernel under this fraction of both the DRAM and the FP32 peak is ``latency`` bound."""
+"""A kernel under this fraction of both the DRAM and the FP32 peak is ``latency`` bound (or ``SM issue``)."""
+SM_ISSUE_FROM = 60.0
+"""ncu's SM throughput [%] from which a kernel under both roofs is ``SM issue`` bound rather than ``latency``."""
 
 
 @dataclass(frozen=True)
@@ -219,18 +222,21 @@ def run(case: str, device: str, *, warmup: int | None = None, steps: int | None 
 
 # --- reading ncu's raw CSV ----------------------------------------------------------------------------------------
 _PREFIX = {"": 1.0, "K": 1e3, "M": 1e6, "G": 1e9, "T": 1e12, "P": 1e15, "m": 1e-3, "u": 1e-6, "n": 1e-9}
+_SECOND_ABBREVIATIONS = {"s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 _BASE_UNITS = ("second", "byte", "cycle", "instruction", "inst", "hz", "warp", "thread", "sector", "request",
                "wavefront")
 
 
 def unit_scale(unit: str) -> float:
-    """The factor to base units of ncu's ``unit``: ``byte`` 1, ``Mbyte`` 1e6, ``nsecond`` 1e-9, ``cycle/nsecond``
-    1e9, ``Ghz`` 1e9, ``%`` and empty 1. An unknown unit raises ValueError."""
+    """The factor to base units of ncu's ``unit``: ``byte`` 1, ``Mbyte`` 1e6, ``nsecond`` and ``ns`` 1e-9,
+    ``cycle/nsecond`` 1e9, ``Ghz`` 1e9, ``%`` and empty 1. An unknown unit raises ValueError."""
 
     def one(part: str) -> float:
         p = part.strip()
         if p in ("", "%"):
             return 1.0
+        if p in _SECOND_ABBREVIATIONS:  # ncu 2025.3 writes gpu__time_duration in "ns" even with base units
+            return _SECOND_ABBREVIATIONS[p]
         for base in _BASE_UNITS:
             if p.lower().endswith(base) and p[: len(p) - len(base)] in _PREFIX:
                 return _PREFIX[p[: len(p) - len(base)]]
@@ -316,11 +322,14 @@ def kernel_label(name: str) -> str:
 
 
 # --- the table ----------------------------------------------------------------------------------------------------
-def bound(bandwidth_fraction: float, fp32_fraction: float) -> str:
-    """``latency`` when both fractions are under :data:`LATENCY_BELOW`, else ``memory`` when the bandwidth fraction
-    is the larger (or equal), ``compute`` when the FP32 one is."""
+def bound(bandwidth_fraction: float, fp32_fraction: float, sm_sol_pct: float | None = None) -> str:
+    """When both fractions are under :data:`LATENCY_BELOW`: ``SM issue`` if ncu's SM throughput (the busiest SM
+    pipeline's share of its peak) is at least :data:`SM_ISSUE_FROM` percent (the kernel is busy, but with
+    instructions other than FP32 arithmetic: integer index math, loads through the caches, conversions), else
+    ``latency``. Otherwise ``memory`` when the bandwidth fraction is the larger (or equal), ``compute`` when the
+    FP32 one is."""
     if max(bandwidth_fraction, fp32_fraction) < LATENCY_BELOW:
-        return "latency"
+        return "SM issue" if sm_sol_pct is not None and sm_sol_pct >= SM_ISSUE_FROM else "latency"
     return "memory" if bandwidth_fraction >= fp32_fraction else "compute"
 
 
@@ -366,7 +375,8 @@ def kernel_rows(launches: list[dict], *, peak_bandwidth: float | None = None, pe
             "flops_per_s": flops_s,
             "fp32_fraction": flops_s / peak_fp,
             "intensity": flops / nbytes if nbytes > 0 else math.inf,
-            "bound": bound(gbs / peak_bw, flops_s / peak_fp),
+            "bound": bound(gbs / peak_bw, flops_s / peak_fp,
+                           statistics.median(sol[SM_SOL]) if sol[SM_SOL] else None),
             "peak_bandwidth": peak_bw, "peak_bandwidth_from": bw[0][1],
             "peak_fp32": peak_fp, "peak_fp32_from": fp[0][1],
             "dram_sol_pct": statistics.median(sol[DRAM_SOL]) if sol[DRAM_SOL] else None,
@@ -388,7 +398,8 @@ def format_table(rows: list[dict]) -> str:
 
     lines = [f"peaks: DRAM {span(bw, 1e9, 'GB/s', rows[0]['peak_bandwidth_from'])}, FP32 "
              f"{span(fp, 1e12, 'TFLOP/s', rows[0]['peak_fp32_from'])}; bound: latency when both "
-             f"fractions are under {100 * LATENCY_BELOW:.0f}%, else the larger fraction's roof",
+             f"fractions are under {100 * LATENCY_BELOW:.0f}% (SM issue where ncu's SM throughput is at least "
+             f"{SM_ISSUE_FROM:.0f}%), else the larger fraction's roof",
              "",
              "| kernel | launches | median time us | share of time | DRAM GB per launch | GB/s | % of peak BW "
              "| GFLOP/s | % of FP32 peak | flop/byte | bound | ncu DRAM SOL | ncu SM SOL |",

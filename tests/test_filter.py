@@ -61,6 +61,15 @@ def exchange_filter_reference(f: np.ndarray, m: np.ndarray, cells, order: int) -
     return out.reshape(f.shape)
 
 
+def assert_same_remeshing(got, ref, device, eps=np.finfo(np.float64).eps):
+    """Two remeshings' values at the same nodes: bit for bit on the CPU; on CUDA to rounding of the node sums, whose
+    atomic additions come in another order in each (a few units in the last place of the largest value)."""
+    if device == "cpu":
+        np.testing.assert_array_equal(got, ref)
+    else:
+        np.testing.assert_allclose(got, ref, rtol=0, atol=8 * eps * np.abs(ref).max())
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("order", [2, 4])
 @pytest.mark.parametrize("momentum", [True, False], ids=["mass+momentum", "density"])
@@ -99,7 +108,7 @@ def test_masked_filter_is_the_exchange_formula_and_conserves(device, dim, order,
     spared = phi < BAND * lat.h
     assert spared.sum() > 10
     for k in ("u", "drho0"):
-        np.testing.assert_array_equal(got[k][spared], unf[k][spared])
+        assert_same_remeshing(got[k][spared], unf[k][spared], device)
     assert np.abs(got["drho0"][~spared] - unf["drho0"][~spared]).max() > 1e-3
 
 
@@ -228,7 +237,7 @@ def test_masked_filter_in_float32_follows_float64(device):
     unf32, got32 = out["float32"]
     _, got64 = out["float64"]
     for k in ("u", "drho0"):
-        np.testing.assert_array_equal(got32[k][spared], unf32[k][spared])
+        assert_same_remeshing(got32[k][spared], unf32[k][spared], device, eps=np.finfo(np.float32).eps)
     assert np.abs(got32["u"] - got64["u"]).max() < 1e-5 * np.abs(got64["u"]).max()
     assert np.abs(got32["drho0"] - got64["drho0"]).max() < 1e-6
 

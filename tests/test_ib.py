@@ -309,7 +309,8 @@ def test_steps_with_either_boundary_point_pass(device, lanes):
     against the default selection: the same flow and body motion to rounding; the launches are the chosen form's."""
     runs = {}
     for choice in (None, lanes):
-        sim = wr.Simulation(free_body_scene(2), device=device, precision="float64", ib_lanes=choice)
+        # no CUDA graph: its replays launch without counting, and the counts are part of the check
+        sim = wr.Simulation(free_body_scene(2), device=device, precision="float64", ib_lanes=choice, graph=False)
         rng = np.random.default_rng(3)
         sim.state.set(u=0.05 * rng.normal(size=(sim.state.count, 2)))
         sim.step(3)

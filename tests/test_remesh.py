@@ -26,9 +26,9 @@ import warp_rsph as wr
 RHO0 = 1.0
 
 
-def make_sim(device, dim, n, scheme="m4p", precision="float64"):
+def make_sim(device, dim, n, scheme="m4p", precision="float64", sums="auto"):
     scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d").replace(
-        **{"domain.cells": [n] * dim, "numerics.remesh": scheme}
+        **{"domain.cells": [n] * dim, "numerics.remesh": scheme, "numerics.remesh_sums": sums}
     )
     sim = wr.Simulation(scene, device=device, precision=precision)
     assert sim.scene.fluid.density == RHO0
@@ -74,7 +74,9 @@ def test_plain_m4p_conserves_mass_momentum_and_moments(device, dim, n, jitter):
     ``jitter`` is the largest displacement per axis in h; 2.5 h also moves particles off their home
     node's stencil (the remesh must still account for the node they leave).
     """
-    sim = make_sim(device, dim, n, "m4p")
+    # the gather ("auto" on CUDA in 3D) is exact only under one cell of displacement (kernels/remesh.py); beyond
+    # it the scatter is the remeshing that must conserve
+    sim = make_sim(device, dim, n, "m4p", sums="scatter" if jitter > 1.0 else "auto")
     st, lat = sim.state, sim.state.lattice
     h, hd = lat.h, lat.h**dim
     X = lat.node_positions()
@@ -229,8 +231,11 @@ def test_gather_equals_scatter(device, dim, n, scheme, filtered):
         out[sums] = read(sim.state)
         assert sim.solver.launch_counts[f"remesh_{sums}_m4p"] == 1
     assert np.abs(out["scatter"]["drho0"] - drho).max() > 1e-3  # the remesh moved something
-    np.testing.assert_allclose(out["gather"]["drho0"], out["scatter"]["drho0"], rtol=0, atol=1e-14)
-    scale = np.abs(out["scatter"]["u"]).max()  # order-of-summation rounding, relative to the largest velocity
+    # order-of-summation rounding (on CUDA the scatter's atomic additions come in any order), relative to the
+    # largest value
+    scale = np.abs(out["scatter"]["drho0"]).max()
+    np.testing.assert_allclose(out["gather"]["drho0"], out["scatter"]["drho0"], rtol=0, atol=1e-13 * scale)
+    scale = np.abs(out["scatter"]["u"]).max()
     np.testing.assert_allclose(out["gather"]["u"], out["scatter"]["u"], rtol=0, atol=1e-13 * scale)
     assert np.all(out["gather"]["d"] == 0.0) and np.all(out["gather"]["eps_v"] == 0.0)
 

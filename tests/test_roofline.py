@@ -116,6 +116,9 @@ def test_the_bound_rule():
     assert roofline.bound(0.50, 0.40) == "memory"
     assert roofline.bound(0.20, 0.31) == "compute"
     assert roofline.bound(0.30, 0.30) == "memory"  # at the threshold, a tie goes to memory
+    # under both roofs, a busy SM (ncu's SM throughput) is issue bound, an idle one latency bound
+    assert roofline.bound(0.02, 0.27, 88.0) == "SM issue" and roofline.bound(0.02, 0.27, 59.9) == "latency"
+    assert roofline.bound(0.50, 0.10, 88.0) == "memory"
 
 
 def test_peaks_from_the_options_when_the_csv_has_none(raw_csv, capsys):
@@ -167,6 +170,8 @@ def test_without_units_line_the_base_units_and_a_repeated_header_is_skipped(tmp_
 
 def test_units_and_numbers():
     assert roofline.unit_scale("nsecond") == 1e-9 and roofline.unit_scale("usecond") == pytest.approx(1e-6)
+    # ncu 2025.3 writes the duration in "ns" even under --print-units base
+    assert roofline.unit_scale("ns") == 1e-9 and roofline.unit_scale("us") == 1e-6 and roofline.unit_scale("s") == 1
     assert roofline.unit_scale("Mbyte") == 1e6 and roofline.unit_scale("msecond") == 1e-3
     assert roofline.unit_scale("cycle/nsecond") == pytest.approx(1e9) and roofline.unit_scale("Ghz") == 1e9
     assert roofline.unit_scale("%") == 1 and roofline.unit_scale("") == 1
