@@ -74,24 +74,24 @@ def rk_increment_func(*, first: bool, last: bool, accumulate: bool):
 
 
 @cache
-def rk_stage_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
-    """The stage update of particle p: rk_stage_update's body (the open boundary's fused stage, kernels/boundaries.py,
-    applies it to the image particles too)."""
+def rk_stage_values_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The stage update of particle p without its writes: stage_values(p, ...) -> (d, u, eps_v, u_n, acc_d, acc_u,
+    acc_e), the values rk_stage_update stores (u_n is the copy of u_n the first of several stages keeps; the
+    accumulators are the ones stored where the scheme keeps them, and not before its last stage). It reads p's values
+    and stage work only, so a thread may form the post-stage values of a particle whose own thread writes them in
+    the same launch only if it reads nothing that thread writes first (kernels/boundaries.py)."""
     args = pass_structs(dim, dtype)
     Particles, StageWork, vec = args.Particles, args.StageWork, args.vec
     rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
     reads_acc = accumulate and not (first and not last)  # the first stage of several starts the sums
 
     @wp.func
-    def stage_update(p: int, dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
+    def stage_values(p: int, dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
         kd = parts.u[p]
         ku = work.dudt[p]
         ke = (dtype(1.0) + parts.eps_v[p]) * work.div_u[p]
         un = kd
-        if wp.static(first):
-            if wp.static(not last):  # a one-stage scheme keeps no copy
-                work.u0[p] = un
-        else:
+        if wp.static(not first):
             un = work.u0[p]
         acc_d = vec()
         acc_u = vec()
@@ -103,13 +103,44 @@ def rk_stage_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool)
         inc_d, acc_d = rk(acc_d, kd, b, dt_b, dt_a)
         inc_u, acc_u = rk(acc_u, ku, b, dt_b, dt_a)
         inc_e, acc_e = rk(acc_e, ke, b, dt_b, dt_a)
+        return inc_d, un + inc_u, inc_e, un, acc_d, acc_u, acc_e
+
+    return stage_values
+
+
+@cache
+def rk_stage_store_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The stage work that stage_values' u_n and accumulators go to (where the scheme keeps them)."""
+    args = pass_structs(dim, dtype)
+    StageWork, vec = args.StageWork, args.vec
+
+    @wp.func
+    def store_work(p: int, un: vec, acc_d: vec, acc_u: vec, acc_e: dtype, work: StageWork):
+        if wp.static(first and not last):  # a one-stage scheme keeps no copy
+            work.u0[p] = un
         if wp.static(accumulate and not last):
             work.acc_d[p] = acc_d
             work.acc_u[p] = acc_u
             work.acc_e[p] = acc_e
-        parts.d[p] = inc_d
-        parts.u[p] = un + inc_u
-        parts.eps_v[p] = inc_e
+
+    return store_work
+
+
+@cache
+def rk_stage_func(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The stage update of particle p: rk_stage_update's body (stage_values and their writes)."""
+    args = pass_structs(dim, dtype)
+    Particles, StageWork = args.Particles, args.StageWork
+    stage_values = rk_stage_values_func(dim, dtype, first=first, last=last, accumulate=accumulate)
+    store_work = rk_stage_store_func(dim, dtype, first=first, last=last, accumulate=accumulate)
+
+    @wp.func
+    def stage_update(p: int, dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
+        d, u, eps_v, un, acc_d, acc_u, acc_e = stage_values(p, dt_a, dt_b, b, parts, work)
+        store_work(p, un, acc_d, acc_u, acc_e, work)
+        parts.d[p] = d
+        parts.u[p] = u
+        parts.eps_v[p] = eps_v
 
     return stage_update
 

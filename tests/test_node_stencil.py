@@ -187,3 +187,146 @@ def test_fused_stage_update_with_the_images_is_bit_identical(integrator):
     assert np.abs(runs[0][1]).max() > 0.0
     for a, b in zip(*runs, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def reference_open_stage(dim: int, dtype, *, first: bool, last: bool, accumulate: bool):
+    """The open-boundary stage update as it was written first: the first (last) fluid node of each row advances
+    itself, then its row's images one after another, then resets them one after another from its stored values."""
+    from warp_rsph.kernels.arguments import pass_structs
+    from warp_rsph.kernels.integrate import rk_increment_func
+    from warp_rsph.kernels.sph import pair_funcs
+
+    args = pass_structs(dim, dtype)
+    Lattice, Particles, StageWork, Inflow, vec = args.Lattice, args.Particles, args.StageWork, args.Inflow, args.vec
+    rk = rk_increment_func(first=first, last=last, accumulate=accumulate)
+    reads_acc = accumulate and not (first and not last)
+    pf = pair_funcs(dim, dtype)
+
+    @wp.func
+    def stage_update(p: int, dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork):
+        kd = parts.u[p]
+        ku = work.dudt[p]
+        ke = (dtype(1.0) + parts.eps_v[p]) * work.div_u[p]
+        un = kd
+        if wp.static(first):
+            if wp.static(not last):
+                work.u0[p] = un
+        else:
+            un = work.u0[p]
+        acc_d = vec()
+        acc_u = vec()
+        acc_e = dtype(0.0)
+        if wp.static(reads_acc):
+            acc_d = work.acc_d[p]
+            acc_u = work.acc_u[p]
+            acc_e = work.acc_e[p]
+        inc_d, acc_d = rk(acc_d, kd, b, dt_b, dt_a)
+        inc_u, acc_u = rk(acc_u, ku, b, dt_b, dt_a)
+        inc_e, acc_e = rk(acc_e, ke, b, dt_b, dt_a)
+        if wp.static(accumulate and not last):
+            work.acc_d[p] = acc_d
+            work.acc_u[p] = acc_u
+            work.acc_e[p] = acc_e
+        parts.d[p] = inc_d
+        parts.u[p] = un + inc_u
+        parts.eps_v[p] = inc_e
+
+    @wp.func
+    def reset_image(lat: Lattice, inflow: Inflow, t_offset: wp.float64, clock: wp.array(dtype=wp.float64),
+                    parts: Particles, row: int, slot: int):  # fmt: skip
+        n = lat.n
+        layers, nx_fluid, inflow_u, ramp_time = inflow.layers, inflow.nx_fluid, inflow.inflow_u, inflow.ramp_time
+        perturbation, perturbation_period = inflow.perturbation, inflow.perturbation_period
+        rho0, c0 = inflow.rho0, inflow.c0
+        u, drho0, eps_v = parts.u, parts.drho0, parts.eps_v
+        base = row * n[0]
+        t = dtype(clock[0] + t_offset)
+        speed = inflow_u
+        if t < ramp_time:
+            s = wp.sin(dtype(0.5 * wp.pi) * t / ramp_time)
+            speed = inflow_u * s * s
+        p = int(0)
+        if slot < layers:
+            p = base + slot
+            src = base + layers
+            rho_src = pf.density_pert(drho0[src], eps_v[src], rho0)
+            uin = vec()
+            uin[0] = speed - c0 * rho_src / rho0
+            if t < inflow.perturbation_until:
+                uin[1] = perturbation * inflow_u * wp.sin(dtype(2.0 * wp.pi) * t / perturbation_period)
+            u[p] = uin
+            drho0[p] = rho_src
+        else:
+            p = base + nx_fluid + slot
+            src = base + layers + nx_fluid - 1
+            us = u[src]
+            u[p] = us
+            drho0[p] = rho0 * (us[0] - speed) / c0
+        eps_v[p] = dtype(0.0)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def reference_stage_open(dt_a: dtype, dt_b: dtype, b: dtype, parts: Particles, work: StageWork, lat: Lattice,
+                             inflow: Inflow, t_offset: wp.float64, clock: wp.array(dtype=wp.float64)):  # fmt: skip
+        p = wp.tid()
+        nx = lat.n[0]
+        i = p % nx
+        layers, nx_fluid = inflow.layers, inflow.nx_fluid
+        if i >= layers and i < layers + nx_fluid:
+            stage_update(p, dt_a, dt_b, b, parts, work)
+            row = p // nx
+            if i == layers:
+                for slot in range(layers):
+                    stage_update(row * nx + slot, dt_a, dt_b, b, parts, work)
+                for slot in range(layers):
+                    reset_image(lat, inflow, t_offset, clock, parts, row, slot)
+            if i == layers + nx_fluid - 1:
+                for slot in range(layers, 2 * layers):
+                    stage_update(row * nx + nx_fluid + slot, dt_a, dt_b, b, parts, work)
+                for slot in range(layers, 2 * layers):
+                    reset_image(lat, inflow, t_offset, clock, parts, row, slot)
+
+    return reference_stage_open
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+@pytest.mark.parametrize("integrator", ["rk4", "rk2"])
+def test_open_stage_update_gives_the_serial_image_chain_bit_for_bit(integrator, precision):
+    """rk_stage_update_open (each row end reads its own and its images' values first, then writes them all) against
+    the kernel it replaced (the row end advancing and resetting its images one after another): from one random
+    state and stage work, inside the inflow's ramp and perturbation, every stage gives the same particles and stage
+    work to the last bit."""
+    sim = wr.Simulation(cylinder().replace(**{"time.integrator": integrator}), device="cpu", precision=precision,
+                        unsafe=True)  # fmt: skip
+    sv, s, ob = sim.solver, sim.state, sim.solver.open_x
+    tab, n, dim = sv.tableau, s.count, s.lattice.dim
+    b = sim.scene.boundaries
+    t0 = 0.3 * b.ramp_time
+    assert ob.layers >= 2 and t0 < b.ramp_time and t0 < b.perturbation_until
+    ob.set_time(t0)
+    rng = np.random.default_rng(5)
+    arrays = {"d": s.d, "u": s.u, "drho0": s.drho0, "eps_v": s.eps_v, "div_u": sv.div_u, "dudt": sv.dudt,
+              "u0": sv.u0, "acc_d": sv.acc_d, "acc_u": sv.acc_u, "acc_e": sv.acc_e}  # fmt: skip
+    for name, a in arrays.items():
+        if a.shape[0] == n:
+            shape = (n, dim) if a.dtype != sv.dtype else (n,)
+            a.assign((1.0 if name == "u" else 1e-2) * rng.normal(size=shape).astype(a.numpy().dtype))
+    dt = sim.dt
+    for stage in range(tab.stages):
+        last = stage == tab.stages - 1
+        before = {k: a.numpy().copy() for k, a in arrays.items()}
+        ob.stage_update(stage, dt)
+        new = {k: a.numpy().copy() for k, a in arrays.items()}
+        for k, a in arrays.items():
+            a.assign(before[k])
+        ref = reference_open_stage(dim, sv.dtype, first=stage == 0, last=last, accumulate=tab.needs_accumulator)
+        wp.launch(ref, dim=n, device="cpu",
+                  inputs=[sv.dtype((0.0 if last else tab.a[stage]) * dt), sv.dtype(dt), sv.dtype(tab.b[stage]),
+                          sv.particle_args(), sv.work_args(), sv.lattice_args(), ob.inflow,
+                          wp.float64((1.0 if last else tab.a[stage]) * dt), ob.clock])  # fmt: skip
+        for k, a in arrays.items():
+            np.testing.assert_array_equal(new[k], a.numpy(), err_msg=f"{k} after stage {stage}")
+        assert np.any(new["u"] != before["u"]) and np.any(new["d"] != before["d"])
+    g, nx = ob.layers, s.lattice.cells[0]
+    u = s.u.numpy().reshape(-1, nx, dim)
+    assert np.all(u[:, :g, 1] != 0.0)  # the inlet's perturbation is on
+    np.testing.assert_array_equal(u[:, -g:], np.repeat(u[:, -g - 1:-g], g, axis=1))  # outflow: the last node's u

@@ -27,7 +27,8 @@ class OpenBoundaryX:
         self.clock = wp.zeros(1, dtype=wp.float64, device=solver.device)
         tab, acc = scene.tableau, scene.tableau.needs_accumulator
         self.stage_kernels = [open_stage_kernel(lat.dim, solver.dtype, first=(s == 0), last=(s == tab.stages - 1),
-                                                accumulate=acc) for s in range(tab.stages)]  # fmt: skip
+                                                accumulate=acc, layers=self.layers)
+                              for s in range(tab.stages)]  # fmt: skip
 
     def carried_arrays(self) -> dict:
         """The clock (start of the step) that the ramp and perturbation of the inflow read."""
