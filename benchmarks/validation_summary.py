@@ -4,9 +4,9 @@
     python benchmarks/validation_summary.py --plots docs/images   # also convergence.png and convergence-series.png
 
 Every value is read from a summary line of examples/flow_past_body.py, examples/swimmer.py or
-examples/falling_sphere.py (``--json``); St is recomputed from the stored lift history with
-``warp_rsph.diagnostics.strouhal`` over the run's averaging window, orders with ``richardson_order``. Errors are
-relative to the named reference (``REFERENCES``).
+examples/falling_sphere.py (``--json``) or a row of ``warp-rsph study accuracy-cost``; St is recomputed from the
+stored lift history with ``warp_rsph.diagnostics.strouhal`` over the run's averaging window, orders with
+``richardson_order``. Errors are relative to the named reference (``REFERENCES``).
 """
 
 import argparse
@@ -261,6 +261,131 @@ def inlet_and_body_series(say) -> None:
     say(f"## falling sphere h 1/8, repeated: U(10) {u:.4f} ({err(u, 'falling_u')}), {r['wall_s']:.1f} s, {card(r)}")
 
 
+SPHERE_DOMAIN = "sphere-re100-domain-inlet8-box15-h8-h100-2026-12-23.jsonl"
+INLET32_T150 = "cylinder-re100-box30-inlet32-t150-h0.078-h100-2026-12-23.jsonl"
+FALLING_T20 = "falling-sphere-h16-t20-h100-2026-12-23.jsonl"
+SWIMMER3D_H88 = ("swimmer3d-h88-7cycles-h200-2026-12-14.jsonl", "swimmer3d-h88-h100-2026-12-23.jsonl")
+ACCURACY_COST_BOX30 = "cylinder-box30-accuracy-cost-h100-2026-12-23.jsonl"
+
+
+def per_cycle_speed(r: dict, period: float = 1.0) -> list[float]:
+    """The swimmer's mean forward speed (-u_x) over the stored records of each period [k T, (k + 1) T)."""
+    t = np.asarray(r["history"]["time"])
+    u = -np.asarray(r["history"]["velocity"])[:, 0]
+    return [float(u[(t >= k * period) & (t < (k + 1) * period)].mean()) for k in range(int(round(t[-1] / period)))]
+
+
+def domain_and_long_runs(say) -> None:
+    """The sphere's inlet and box at d/8, the cylinder's 32 d inlet to t = 150, the falling sphere to t = 20 and the
+    3D swimmer at h = L/88 repeated (NVIDIA H100, 2026-12-23, runs sharing the card)."""
+    say("## sphere Re 100, h = d/8: inlet 8 d (19 x 10 x 10) and box 15 d (15 x 15 x 15) against the scene's domain "
+        "(15 x 10 x 10, inlet 4 d), t = 14-20")
+    base = runs(SPHERE_RE100)[0]
+    fine = runs(SPHERE_RE100)[2]
+    dom = {r["case"]: r for r in runs(SPHERE_DOMAIN)}
+    effect = {}
+    for name, r in {"scene's domain": base, **dom}.items():
+        effect[name] = r["cd_mean"] / base["cd_mean"] - 1.0
+        (a, _, _), (b, _, _) = window_means(r, ((14.0, 17.0), (17.0, 20.001)))
+        say(f"{name}: Cd {r['cd_mean']:.4f} ({100 * effect[name]:+.2f}% against the scene's domain; t = 14-17: "
+            f"{a:.4f}, 17-20: {b:.4f}); {r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, "
+            f"{card(r)}" + (f", {r['jobs']} runs sharing the card" if "jobs" in r else ""))
+    inlet = 1.0 + effect["sphere-re100-inlet8-h8"]
+    both = inlet * (1.0 + effect["sphere-re100-box15-h8"])
+    say(f"estimate (the d/8 relative effect taken as independent of h): d/16 {fine['cd_mean']:.4f} with the 8 d "
+        f"inlet {fine['cd_mean'] * inlet:.4f} ({err(fine['cd_mean'] * inlet, 'sphere_cd_re100')}); with the 15 d box "
+        f"too {fine['cd_mean'] * both:.4f} ({err(fine['cd_mean'] * both, 'sphere_cd_re100')})")
+
+    say("## cylinder Re 100, 30 d box, inlet 32 d, h = 0.078 d, to t = 150")
+    r = runs(INLET32_T150)[0]
+    old = {x["case"]: x for x in runs(INLET32)}["cylinder-re100-box30-inlet32-h0.078"]
+    r16 = {x["case"]: x for x in runs(DOMAIN)}["cylinder-re100-box30-inlet16-h0.078"]
+    say(f"summary (t = 100-150): Cd {r['cd_mean']:.4f}, St {st_from(r, 100.0):.4f}, C_L amplitude "
+        f"{r['cl_amplitude']:.4f}; {r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, "
+        f"{card(r)}, {r['jobs']} runs sharing the card")
+    windows = ((40.0, 60.0), (60.0, 80.0), (80.0, 100.0), (90.0, 120.0), (120.0, 150.001))
+    say("windows: " + "; ".join(f"t = {t0:.0f}-{t1:.0f}: Cd {cd:.4f}, C_L max {cl:.4f}, St {st:.4f}"
+                                for (t0, t1), (cd, cl, st) in zip(windows, window_means(r, windows), strict=True)))
+    n = len(old["history"]["time"])
+    dcd = np.abs(np.subtract(r["history"]["cd"][:n], old["history"]["cd"])).max()
+    dcl = np.abs(np.subtract(r["history"]["cl"][:n], old["history"]["cl"])).max()
+    say(f"against the run to t = 100 ({card(old)}) over its {n} records: largest |dCd| {dcd:.1e}, |dC_L| {dcl:.1e}")
+    st32, st16 = st_from(r, 100.0), st_from(r16, 60.0)
+    shift = {"Cd": r["cd_mean"] / r16["cd_mean"], "St": st32 / st16, "C_L": r["cl_amplitude"] / r16["cl_amplitude"]}
+    say(f"inlet 16 d -> 32 d (16 d: t = 60-100, Cd {r16['cd_mean']:.4f}, St {st16:.4f}, C_L amplitude "
+        f"{r16['cl_amplitude']:.4f}): " + ", ".join(f"{k} {100 * (v - 1):+.2f}%" for k, v in shift.items()))
+    conv = {x["case"]: x for x in runs(CONVERGENCE)}["cylinder-re100-direct-forcing-box30-inlet16-h0.039"]
+    est = {"Cd": conv["cd_mean"] * shift["Cd"], "St": st_from(conv, 50.0) * shift["St"],
+           "C_L": conv["cl_amplitude"] * shift["C_L"]}
+    say(f"estimate (the h = 0.078 d shift taken as independent of h) of h = 0.039 d with a 32 d inlet: Cd "
+        f"{est['Cd']:.4f} ({err(est['Cd'], 'cd_re100')}), St {est['St']:.4f} ({err(est['St'], 'st_re100')}), "
+        f"C_L amplitude {est['C_L']:.4f}")
+
+    say("## falling sphere h 1/16 to t = 20")
+    r = runs(FALLING_T20)[0]
+    t, u = np.asarray(r["history"]["time"]), np.abs(np.asarray(r["history"]["velocity"]))
+    at = {k: abs(v) for k, v in r["velocity_at"].items()}
+    u20 = abs(r["velocity_end"])
+    say(f"U(2, 4, 6, 8, 10) {', '.join(f'{v:.3f}' for v in at.values())}; U(20) {u20:.4f} ({err(u20, 'falling_u')}; "
+        f"{100 * (0.97 - u20):.1f} points short of the 3% band); {r['particles']:,} particles, {r['steps']:,} steps, "
+        f"{r['wall_s']:.1f} s, {card(r)}, {r['jobs']} runs sharing the card")
+
+    def u_at(x: float) -> float:
+        return float(u[np.argmin(np.abs(t - x))])
+
+    say("rise: " + ", ".join(f"t = {a}-{b}: {u_at(b) - u_at(a):+.4f}" for a, b in ((10, 15), (15, 20), (18, 20))))
+    last = t >= 15.0 - 1e-9
+    late = t >= 10.0 - 1e-9
+    say(f"largest fall between consecutive records after t = 10: {-np.diff(u[late]).min():.1e}")
+    say(f"least-squares slope over t = 15-20: {np.polyfit(t[last], u[last], 1)[0]:.2e} per time unit; fallen "
+        f"{np.trapezoid(u, t):.1f} d by t = 20 (box 20 d long); mass drift {r['mass_drift']:.1e}, lateral speed "
+        f"{r['max_lateral_velocity'] / u20 * 100:.2f}% of U(20)")
+    old = [x for x in runs("falling-sphere-h8-h16-h200-2026-12-13.jsonl") if x["h"] == r["h"]][0]
+    n = len(old["history"]["time"])
+    du = np.abs(u[:n] - np.abs(old["history"]["velocity"])).max()
+    say(f"against the run to t = 10 ({card(old)}): largest |dU| {du:.1e} over its {n} records")
+
+    say("## 3D swimmer h = L/88, t = 5-7 (cycles 6-7)")
+    rs = [runs(f)[0] for f in SWIMMER3D_H88]
+    for r in rs:
+        say(f"{card(r)}: U {r['forward_velocity']:.4f} ({err(r['forward_velocity'], 'swimmer3d_u')}), A "
+            f"{r['tail_beat_amplitude']:.4f}, mass drift {r['mass_drift']:.2e}, non-finite {r['nonfinite']}, "
+            f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s"
+            + (f", {r['jobs']} runs sharing the card" if "jobs" in r else "")
+            + "; per cycle " + ", ".join(f"{v:.3f}" for v in per_cycle_speed(r)))
+    say(f"U: the repeat against the first {100 * (rs[1]['forward_velocity'] / rs[0]['forward_velocity'] - 1):+.3f}%")
+
+
+def accuracy_cost_box30(say) -> None:
+    """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
+    row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
+    baseline, the Pareto front, and the rows that repeat runs of the convergence series."""
+    from warp_rsph.study import cylinder_box30_configs, pareto_front
+
+    label = {c.key: ("baseline" if "baseline" in c.sweeps else "; ".join(f"{s}: {c.values[s]}" for s in c.sweeps))
+             for c in cylinder_box30_configs()}  # fmt: skip
+    rows = runs(ACCURACY_COST_BOX30)
+    base = next(r for r in rows if label[r["key"]] == "baseline")
+    conv = {x["case"]: x for x in runs(CONVERGENCE)}
+    finest = conv["cylinder-re100-direct-forcing-box30-inlet16-h0.039"]
+    fcd, fst = finest["cd_mean"], st_from(finest, 50.0)
+    front = {rows[i]["key"] for i in pareto_front([(r["wall_s"], r["error"]) for r in rows])}
+    say(f"## cylinder Re 100, 30 d box, 16 d inlet, accuracy against cost ({card(base)}, t = 80, Cd and St over "
+        f"t = 50-80); against the series' finest (h = 0.039 d: Cd {fcd:.4f}, St {fst:.4f})")
+    for r in rows:
+        say(f"{label[r['key']]}: Cd {r['cd']:.4f} ({err(r['cd'], 'cd_re100')}), St {r['strouhal']:.4f} "
+            f"({err(r['strouhal'], 'st_re100')}), error {100 * r['error']:.2f}%; against the finest Cd "
+            f"{100 * (r['cd'] / fcd - 1):+.2f}%, St {100 * (r['strouhal'] / fst - 1):+.2f}%; {r['wall_s']:.2f} s "
+            f"({r['wall_s'] / base['wall_s']:.2f}x the baseline), {1e3 * r['wall_s'] / r['steps']:.2f} ms/step"
+            + (", on the front" if r["key"] in front else ""))
+    for cells, h in (((486, 384), "0.078"), ((729, 576), "0.052")):
+        names = ("baseline", f"resolution: {cells[0]}x{cells[1]}")
+        r = next(x for x in rows if tuple(x["cells"]) == cells and label[x["key"]] in names)
+        c = conv[f"cylinder-re100-direct-forcing-box30-inlet16-h{h}"]
+        say(f"{cells[0]}x{cells[1]} ({card(r)}) against the series' h = {h} d run ({card(c)}): Cd "
+            f"{r['cd']:.6f} / {c['cd_mean']:.6f}, St {r['strouhal']:.6f} / {st_from(c, 50.0):.6f}")
+
+
 def body_tables(say) -> dict:
     r = runs("sphere-re100-h12-h200-2026-12-13.jsonl")[0]
     say(f"## sphere Re 100, h = d/12: Cd {r['cd_mean']:.3f} ({err(r['cd_mean'], 'sphere_cd_re100')}), "
@@ -400,6 +525,8 @@ def main():
     cyl = cylinder_tables(print)
     cylinder_domain_and_convergence(print)
     inlet_and_body_series(print)
+    domain_and_long_runs(print)
+    accuracy_cost_box30(print)
     bodies = body_tables(print)
     if args.plots:
         plot(cyl, bodies, Path(args.plots))
