@@ -35,6 +35,10 @@ from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
 REMESH_SCHEMES = ("m4p", "m4p-eq17")
+TILE_BOX = {2: (16, 8, 1), 3: (8, 4, 4)}
+TILE_THREADS = 128
+"""The box of particles (x, y, z) of one block of the tiled scatter (remesh_scatter_m4p_tiled): 128 threads; its
+shared tile holds the nodes within two cells of it, 20 x 12 (2D) or 12 x 8 x 8 (3D)."""
 FILTER_MASK_RAMP = 2.0  # [h] width over which a body-masked filter's mask rises from 0 to 1
 
 
@@ -183,6 +187,122 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                 wp.atomic_add(nodes.dvol, p, dtype(-1.0))
             else:
                 wp.atomic_add(nodes.drho, p, -rho0)
+
+    # the tiled scatter: a block of TILE_BOX particles (a box of the lattice) adds its shares to a shared-memory
+    # tile of the nodes they can reach, then adds the tile to the lattice, 30 atomics per particle instead of 5 4^d
+    tbx, tby, tbz = TILE_BOX[dim]
+    nbx, nby, nbz = tbx + 4, tby + 4, (tbz + 4 if dim == 3 else 1)  # the nodes within two cells of the box
+    tile_nodes = nbx * nby * nbz
+    tile_threads = tbx * tby * tbz
+    quantities = 1 + dim + (1 if eq17 else 0)  # drho, mom, (dvol)
+    vecq = wp.types.vector(quantities, dtype)
+
+    @wp.func
+    def add_share(nodes: NodeSums, j: int, to_drho: dtype, to_mom: vec, to_dvol: dtype):
+        wp.atomic_add(nodes.mom, j, to_mom)
+        wp.atomic_add(nodes.drho, j, to_drho)
+        if wp.static(eq17):
+            wp.atomic_add(nodes.dvol, j, to_dvol)
+
+    @_kernel4
+    def remesh_scatter_m4p_tiled(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums,
+                                 clock: wp.array(dtype=wp.float64), clock_dt: wp.float64):  # fmt: skip
+        """remesh_scatter_m4p by blocks (launch_tiled, dim = the blocks of TILE_BOX particles covering the lattice,
+        block_dim = their count): a particle displaced less than one cell per axis adds its 4^d shares to the
+        block's shared-memory tile of the nodes within two cells of the box (tile_scatter_add), a particle
+        displaced further adds them to the lattice itself as remesh_scatter_m4p does; then the block's threads add
+        the tile's nonzero nodes to the lattice (wrapped periodically). The same sums in another order: equal to
+        the scatter to rounding. Thread l takes the box's particles l, l + block_dim, ... (one each on CUDA; all of
+        them with one thread per block, the CPU without warp.config.enable_cpu_blocks)."""
+        blk, lane = wp.tid()
+        n = lat.n
+        blocks_x = (n[0] + tbx - 1) // tbx
+        blocks_y = (n[1] + tby - 1) // tby
+        corner = wp.vec3i(tbx * (blk % blocks_x), tby * ((blk // blocks_x) % blocks_y),
+                          tbz * (blk // (blocks_x * blocks_y)))
+        tile = wp.tile_zeros(dtype=vecq, shape=tile_nodes, storage="shared")
+        nz = 1
+        if wp.static(dim == 3):
+            nz = 4
+        for q in range(lane, tile_threads, wp.block_dim()):
+            lc = wp.vec3i(q % tbx, (q // tbx) % tby, q // (tbx * tby))
+            cp = corner + lc
+            inside = cp[0] < n[0] and cp[1] < n[1]
+            if wp.static(dim == 3):
+                inside = inside and cp[2] < n[2]
+            p = int(0)
+            dr = dtype(0.0)
+            ev = dtype(0.0)
+            mom = vec()
+            base = wp.vec3i(-1, -1, 0)
+            wx = vec4()
+            wy = vec4()
+            wz = vec4()
+            home = wp.vec3i(-1, -1, -1)
+            home_w_minus_delta = dtype(0.0)
+            near = bool(False)
+            if inside:
+                p = cp[0] + n[0] * (cp[1] + n[1] * cp[2])
+                if wp.static(advance_clock):
+                    if p == 0:
+                        clock[0] = clock[0] + clock_dt
+                dr = parts.drho0[p]
+                mom = (rho0 + dr) * parts.u[p]
+                ev = parts.eps_v[p]
+                base, wx, wy, wz, home, home_w_minus_delta = particle_weights(parts.d[p] * lat.inv_h)
+                near = base[0] >= -2 and base[0] <= -1 and base[1] >= -2 and base[1] <= -1
+                if wp.static(dim == 3):
+                    near = near and base[2] >= -2 and base[2] <= -1
+            home_seen = bool(False)
+            for c in range(nz):
+                for b in range(4):
+                    wyz = wy[b] * wz[c]
+                    for a in range(4):
+                        share = vecq()
+                        k = int(0)
+                        if inside:
+                            w = wx[a] * wyz
+                            w_minus_delta = w
+                            if a == home[0] and b == home[1] and c == home[2]:
+                                w_minus_delta = home_w_minus_delta
+                                home_seen = True
+                            to_drho, to_mom, to_dvol = node_share(w, w_minus_delta, dr, ev, mom, rho0)
+                            if near:
+                                o = lc + base + wp.vec3i(a + 2, b + 2, c + 2)
+                                if wp.static(dim == 2):
+                                    o = wp.vec3i(o[0], o[1], 0)
+                                k = o[0] + nbx * (o[1] + nby * o[2])
+                                share[0] = to_drho
+                                for e in range(dim):
+                                    share[1 + e] = to_mom[e]
+                                if wp.static(eq17):
+                                    share[1 + dim] = to_dvol
+                            else:
+                                add_share(nodes, lf.neighbour_index_any(cp, base + wp.vec3i(a, b, c), n), to_drho,
+                                          to_mom, to_dvol)  # fmt: skip
+                        wp.tile_scatter_add(tile, k, share, inside and near)  # every thread of the block takes part
+            if inside and not home_seen:  # as in remesh_scatter_m4p: a particle two cells or more from home
+                if wp.static(eq17):
+                    wp.atomic_add(nodes.dvol, p, dtype(-1.0))
+                else:
+                    wp.atomic_add(nodes.drho, p, -rho0)
+        for k in range(lane, tile_nodes, wp.block_dim()):
+            v = tile[k]
+            nonzero = bool(False)
+            for e in range(quantities):
+                if v[e] != dtype(0.0):
+                    nonzero = True
+            if nonzero:
+                o = wp.vec3i(k % nbx - 2, (k // nbx) % nby - 2, k // (nbx * nby) - 2)
+                if wp.static(dim == 2):
+                    o = wp.vec3i(o[0], o[1], 0)
+                to_mom = vec()
+                for e in range(dim):
+                    to_mom[e] = v[1 + e]
+                to_dvol = dtype(0.0)
+                if wp.static(eq17):
+                    to_dvol = v[1 + dim]
+                add_share(nodes, lf.neighbour_index_any(corner, o, n), v[0], to_mom, to_dvol)
 
     @wp.func
     def gather_weight(k: int, delta: dtype) -> dtype:
@@ -372,6 +492,6 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         f[p] = acc
 
     # the kernels, and the node sums' functions (the tests' references of the block walks build on them)
-    return named(remesh_scatter_m4p, remesh_gather_m4p, remesh_finalize, remesh_finalize_filtered, remesh_clear,
-                 interpolate_m4p, gather_weight, home_defect, node_share, new_particle, filter_weight, filter_mask,
-                 eq17=eq17, filter_masked=filter_masked)
+    return named(remesh_scatter_m4p, remesh_scatter_m4p_tiled, remesh_gather_m4p, remesh_finalize,
+                 remesh_finalize_filtered, remesh_clear, interpolate_m4p, gather_weight, home_defect, node_share,
+                 new_particle, filter_weight, filter_mask, eq17=eq17, filter_masked=filter_masked)

@@ -18,7 +18,7 @@ import pytest
 import warp as wp
 from warp_rsph.kernels.arguments import pass_structs, rolled_kernel
 from warp_rsph.kernels.neighbours import lattice_funcs
-from warp_rsph.kernels.remesh import remesh_kernels
+from warp_rsph.kernels.remesh import TILE_THREADS, remesh_kernels
 from warp_rsph.kernels.smoothing import smoothing_funcs
 
 import warp_rsph as wr
@@ -68,15 +68,18 @@ def momentum_moments(x, m, u):
 
 @pytest.mark.parametrize("dim, n, jitter", [(2, 24, 0.5), (3, 14, 0.5), (2, 24, 2.5), (3, 16, 2.5)],
                          ids=["2d", "3d", "2d-far", "3d-far"])  # fmt: skip
-def test_plain_m4p_conserves_mass_momentum_and_moments(device, dim, n, jitter):
-    """Plain M4': totals of mass and momentum and their first and second moments conserved to rounding.
+@pytest.mark.parametrize("sums", ["default", "tiled"])
+def test_plain_m4p_conserves_mass_momentum_and_moments(device, dim, n, jitter, sums):
+    """Plain M4': totals of mass and momentum and their first and second moments conserved to rounding, by the
+    scene's remeshing sums and by the tiled scatter.
 
     ``jitter`` is the largest displacement per axis in h; 2.5 h also moves particles off their home
     node's stencil (the remesh must still account for the node they leave).
     """
     # the gather ("auto" on CUDA in 3D) is exact only under one cell of displacement (kernels/remesh.py); beyond
     # it the scatter is the remeshing that must conserve
-    sim = make_sim(device, dim, n, "m4p", sums="scatter" if jitter > 1.0 else "auto")
+    default = "scatter" if jitter > 1.0 else "auto"
+    sim = make_sim(device, dim, n, "m4p", sums=default if sums == "default" else sums)
     st, lat = sim.state, sim.state.lattice
     h, hd = lat.h, lat.h**dim
     X = lat.node_positions()
@@ -238,6 +241,61 @@ def test_gather_equals_scatter(device, dim, n, scheme, filtered):
     scale = np.abs(out["scatter"]["u"]).max()
     np.testing.assert_allclose(out["gather"]["u"], out["scatter"]["u"], rtol=0, atol=1e-13 * scale)
     assert np.all(out["gather"]["d"] == 0.0) and np.all(out["gather"]["eps_v"] == 0.0)
+
+
+def scatter_node_sums(sim, sums: str) -> dict:
+    """The node sums (drho, mom, dvol) of one scatter of the state, by the plain or the tiled scatter."""
+    sv = sim.solver
+    inputs = [sv.lattice_args(), sv.rho0, sv.particle_args(), sv.node_args(), sv.clock, wp.float64(0.0)]
+    if sums == "tiled":
+        sv.launch(sv.remesh_k.remesh_scatter_m4p_tiled, dim=sv.tile_blocks, inputs=inputs, block_dim=TILE_THREADS)
+    else:
+        sv.launch(sv.remesh_k.remesh_scatter_m4p, dim=sim.state.count, inputs=inputs)
+    return {k: getattr(sv, f"node_{k}").numpy().astype(np.float64) for k in ("drho", "mom", "dvol")}
+
+
+@pytest.mark.parametrize("dim, n", [(2, 19), (3, 10), (3, 13)])  # 19, 13: the blocks overhang the lattice
+@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17"])
+@pytest.mark.parametrize("jitter", [0.5, 2.5], ids=["near", "far"])
+@pytest.mark.parametrize("cpu_blocks", [False, True], ids=["one-thread-blocks", "128-thread-blocks"])
+def test_tiled_scatter_equals_scatter(device, dim, n, scheme, jitter, cpu_blocks):
+    """``numerics.remesh_sums = "tiled"`` (blocks of particles into a shared-memory tile of their nodes, the tile to
+    the lattice) forms the scatter's node sums in another order: equal to float64 rounding, with volume strain,
+    across the periodic faces, where the blocks overhang the lattice, and with particles displaced beyond one cell
+    (which add to the lattice directly). On the CPU both with blocks of one thread (Warp's default: one thread walks
+    the block's particles) and of 128 (warp.config.enable_cpu_blocks: the CUDA layout). (The node sums, not the
+    finalised particles: where a node gets little mass or volume the finalisation's division magnifies any
+    rounding.)"""
+    if cpu_blocks and device != "cpu":
+        pytest.skip("CUDA blocks are always the full block")
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = cpu_blocks
+    try:
+        sim = make_sim(device, dim, n, scheme)
+        lat = sim.state.lattice
+        X = lat.node_positions()
+        rng = np.random.default_rng(11 + dim)
+        sim.state.set(d=rng.uniform(-jitter * lat.h, jitter * lat.h, X.shape), u=rng.normal(size=X.shape),
+                      drho0=rng.uniform(-0.05, 0.05, lat.count), eps_v=rng.uniform(-0.05, 0.05, lat.count))  # fmt: skip
+        out = {sums: scatter_node_sums(sim, sums) for sums in ("scatter", "tiled")}
+        # the nodes are not cleared in between: the tiled sums come on top of the scatter's
+        tiled = {k: out["tiled"][k] - out["scatter"][k] for k in out["tiled"]}
+    finally:
+        wp.config.enable_cpu_blocks = saved
+    keys = ("drho", "mom", "dvol") if scheme == "m4p-eq17" else ("drho", "mom")
+    for k in keys:
+        scale = np.abs(out["scatter"][k]).max()
+        assert scale > 1e-3, k
+        np.testing.assert_allclose(tiled[k], out["scatter"][k], rtol=0, atol=1e-13 * scale, err_msg=k)
+
+
+def test_tiled_remeshing_is_the_solver_choice():
+    """A scene with numerics.remesh_sums = "tiled" remeshes with the tiled scatter only (one launch per remesh)."""
+    sim = make_sim("cpu", 3, 10, "m4p-eq17", sums="tiled")
+    sim.step(2)
+    counts = sim.solver.launch_counts
+    assert counts["remesh_scatter_m4p_tiled"] == 2 and "remesh_scatter_m4p" not in counts
+    assert "remesh_gather_m4p" not in counts
 
 
 @cache

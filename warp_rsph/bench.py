@@ -211,8 +211,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="default: float64 on the CPU, float32 on CUDA (with --scene: the scene's own, if it sets one)")
     p.add_argument("--integrator", default=_DefaultStr("rk2"), choices=["euler", "rk2", "rk4"],
                    help="the step's time integrator")
-    p.add_argument("--remesh-sums", nargs="+", default=_Default(["scatter"]), choices=["scatter", "gather"],
-                   help="remeshing by atomic scatter or by gather (deterministic); both: a side-by-side table")
+    p.add_argument("--remesh-sums", nargs="+", default=_Default(["scatter"]), choices=["scatter", "gather", "tiled"],
+                   help="remeshing by atomic scatter, by gather (deterministic) or by the tiled scatter (blocks of "
+                        "particles into shared memory); several: a row each")
     p.add_argument("--scene", nargs="+", action="extend", default=None, metavar="NAME",
                    help="instead of the Taylor-Green rows, time these scenes (built-in names or scene TOML files; a "
                         "row each) at their own setup: lattice, integrator, bodies, boundaries; no outputs written. "
@@ -287,6 +288,8 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     row("remesh (scatter + finalize)", sv.remesh, n * s * (2 * dim + 2 + 2 * nodes * (dim + 1) + 4 * dim + 4))
     gs = Simulation(scene.replace(**{"numerics.remesh_sums": "gather"}), device=device, graph=False)
     row("remesh (gather + finalize)", gs.solver.remesh, n * s * (2 * dim + 2 + (dim + 1) + 4 * dim + 4))
+    ts = Simulation(scene.replace(**{"numerics.remesh_sums": "tiled"}), device=device, graph=False)
+    row("remesh (tiled scatter + finalize)", ts.solver.remesh, n * s * (2 * dim + 2 + (dim + 1) + 4 * dim + 4))
     hs = Simulation(scene.replace(**{"numerics.neighbours": "hashgrid"}), device=device, graph=False)
     row("hash_grid_build", hs.solver.build_neighbours, n * s * 3 * 4)
     row("eval_divergence (hashgrid)", hs.solver.eval_divergence, n * s * (2 * dim + 2))

@@ -416,12 +416,12 @@ class Numerics(_Model):
                                                "'m4p' conserves mass exactly but needs viscosity or the filter.")
     # "auto" picks what was measured faster: the gather for 3D on CUDA (4.5% on an H100), the scatter otherwise
     # (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster); docs/performance.md
-    remesh_sums: Literal["auto", "scatter", "gather"] = Field("auto", description="How the remeshing sums are "
-                                                              "formed: 'scatter' (each particle adds to 4^dim nodes "
-                                                              "with atomics), 'gather' (each node sums the particles "
-                                                              "around it: no atomics, CUDA runs repeat bit for bit), "
-                                                              "'auto' (the gather for 3D on CUDA on one rank, the "
-                                                              "scatter otherwise).")
+    remesh_sums: Literal["auto", "scatter", "gather", "tiled"] = Field(
+        "auto", description="How the remeshing sums are formed: 'scatter' (each particle adds to 4^dim nodes with "
+        "atomics), 'gather' (each node sums the particles around it: no atomics, CUDA runs repeat bit for bit), "
+        "'tiled' (the scatter by blocks of 128 particles into a shared-memory tile of their nodes, then the tile "
+        "to the lattice with atomics: 30 atomics per particle instead of 5 4^dim), 'auto' (the gather for 3D on "
+        "CUDA on one rank, the scatter otherwise).")
     precision: Literal["float32", "float64"] | None = Field(None, description="Floating-point type of the particle "
                                                             "arrays. None: float64 on the CPU, float32 on CUDA.")
     neighbours: Literal["lattice", "hashgrid"] = Field("lattice", description="Neighbour search: 'lattice' (a fixed "

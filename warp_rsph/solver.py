@@ -12,6 +12,7 @@ arrays they would need are not allocated. Every launch goes through ``Solver.lau
 launches per kernel name (``Solver.launch_counts``) so tests can prove what a scene runs.
 """
 
+import math
 from collections import Counter
 from functools import partial
 
@@ -23,7 +24,7 @@ from .boundaries import OpenBoundaryX
 from .kernels.arguments import pass_structs
 from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
-from .kernels.remesh import FILTER_MASK_RAMP, remesh_kernels
+from .kernels.remesh import FILTER_MASK_RAMP, TILE_BOX, TILE_THREADS, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
 from .kernels.sph import MomentumTerms, sph_kernels
 from .rigid import fluid_counterweight
@@ -96,6 +97,8 @@ class Solver:
                     and not scene.unsafe_reasons() else "scatter")  # fmt: skip
         self.remesh_sums = sums
         self.remesh_gather = sums == "gather"
+        box = TILE_BOX[self.dim]  # the tiled scatter's blocks: boxes of particles covering the lattice
+        self.tile_blocks = math.prod(-(-n // b) for n, b in zip(lat.cells[: self.dim], box, strict=False))
 
     def _body_force(self, scene: Scene) -> list[float] | None:
         """effects.body_force, plus the uniform force by which the fluid balances the free bodies' net weight."""
@@ -377,8 +380,11 @@ class Solver:
         effects only: the scatter does it)."""
         k, count = self.remesh_k, self.state.count
         lat, parts, nodes = self.lattice_args(), self.particle_args(), self.node_args()
-        self.launch(k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p, dim=count,
-                    inputs=[lat, self.rho0, parts, nodes, self.clock, wp.float64(clock_dt)])  # fmt: skip
+        inputs = [lat, self.rho0, parts, nodes, self.clock, wp.float64(clock_dt)]
+        if self.remesh_sums == "tiled":
+            self.launch(k.remesh_scatter_m4p_tiled, dim=self.tile_blocks, inputs=inputs, block_dim=TILE_THREADS)
+        else:
+            self.launch(k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p, dim=count, inputs=inputs)
         if filtered:
             self.launch(k.remesh_finalize_filtered, dim=count,
                         inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
