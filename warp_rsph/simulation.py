@@ -182,8 +182,10 @@ class Simulation:
         every = self.scene.effects.filter_every
         return every is not None and (self.step_count + 1) % every == 0
 
-    def step(self, count: int = 1) -> None:
-        """Advance by ``count`` steps of ``self.dt`` (a whole number >= 0)."""
+    def step(self, count: int = 1, *, wait: bool = True) -> None:
+        """Advance by ``count`` steps of ``self.dt`` (a whole number >= 0). ``wait=False`` (CUDA): return once the
+        steps are enqueued on the device's current stream, without waiting for them (``warp_rsph.concurrent``:
+        several runs on streams of their own); ``wall_time`` then counts the enqueueing only."""
         if isinstance(count, bool) or not isinstance(count, int | np.integer) or count < 0:
             raise ValueError(f"step: count must be a whole number of steps >= 0, got {count!r}")
         t0 = _time.perf_counter()
@@ -204,8 +206,8 @@ class Simulation:
                     self.solver.step(self.dt, filtered=filtered)
                 self.step_count += 1
                 self.time = self.step_count * self.dt
-        if self.device.is_cuda:
-            wp.synchronize_device(self.device)
+        if self.device.is_cuda and wait:
+            wp.synchronize_stream(wp.get_stream(self.device))  # this run's work is all on the current stream
         self.wall_time += _time.perf_counter() - t0
 
     def _load_modules(self) -> None:
@@ -303,12 +305,7 @@ class Simulation:
                     guard.check(tot)
                 if self.step_count % every == 0 or done == total:
                     self.record(tot)
-                    if guard is None and self.history["nonfinite"][-1] > 0:
-                        what, p, pos, where = locate_blow_up(self)
-                        raise BlowUpError(step=self.step_count, time=self.time, quantity="non-finite",
-                                          detail=f"non-finite {what} ({int(self.history['nonfinite'][-1])} values, "
-                                                 f"{where})", particle=p, position=pos, last_good_step=None,
-                                          last_good_time=None)  # fmt: skip
+                    self.raise_if_nonfinite()
                     if callback is not None:
                         callback(self)
                 if outputs is not None and outputs(self, done == total):
@@ -316,6 +313,15 @@ class Simulation:
         finally:
             if bar is not None:
                 bar.close()
+
+    def raise_if_nonfinite(self) -> None:
+        """Without the guard: a BlowUpError (the failed state left in place) if the last record counted non-finite
+        values. (With the guard on, its check has already put the last good state back and raised.)"""
+        if self.guard is None and self.history["nonfinite"][-1] > 0:
+            what, p, pos, where = locate_blow_up(self)
+            raise BlowUpError(step=self.step_count, time=self.time, quantity="non-finite",
+                              detail=f"non-finite {what} ({int(self.history['nonfinite'][-1])} values, {where})",
+                              particle=p, position=pos, last_good_step=None, last_good_time=None)  # fmt: skip
 
     # --- diagnostics -----------------------------------------------------------------------------------
     def totals(self) -> dict:

@@ -1,0 +1,54 @@
+"""Several runs in one process (warp_rsph.concurrent.run_concurrently): each run's history and final state are
+those of the same scene run alone, with diagnostics at the same steps; on CUDA each on a stream of its own."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warp_rsph as wr
+from warp_rsph.concurrent import run_concurrently
+
+
+def scenes():
+    """Two small periodic runs of different lengths and record cadences; the gather makes the remeshing's sums (the
+    only atomics of this step) deterministic on CUDA too, so alone and together must agree bit for bit."""
+    base = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "numerics.remesh_sums": "gather"})
+    return [base.replace(**{"time.t_end": 0.05, "output.diagnostics_every": 5}),
+            base.replace(**{"time.t_end": 0.08, "output.diagnostics_every": 7, "fluid.reynolds": 50.0})]
+
+
+def test_runs_together_give_the_runs_alone(device):
+    together = run_concurrently(scenes(), device=device, precision="float64")
+    for scene, sim in zip(scenes(), together, strict=True):
+        alone = wr.Simulation(scene, device=device, precision="float64")
+        alone.run()
+        assert sim.step_count == alone.step_count == alone.steps_to() and sim.step_count > 10
+        assert sim.history["step"] == alone.history["step"]  # records at the same steps
+        for key in ("kinetic_energy", "mass", "max_speed"):
+            assert np.array_equal(np.asarray(sim.history[key]), np.asarray(alone.history[key])), key
+        assert np.array_equal(sim.state.u.numpy(), alone.state.u.numpy())
+    # the two runs differ (different Reynolds numbers and lengths): nothing was shared between them
+    assert together[0].history["kinetic_energy"][-1] != together[1].history["kinetic_energy"][-1]
+
+
+def test_callback_sees_each_record_of_each_run():
+    seen = []
+    sims = run_concurrently(scenes(), device="cpu", callback=lambda i, sim: seen.append((i, sim.step_count)))
+    for i, sim in enumerate(sims):
+        assert [s for j, s in seen if j == i] == sim.history["step"][1:]  # the first record is the initial state
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(wr.SceneError, match="no scenes"):
+        run_concurrently([], device="cpu")
+    with pytest.raises(TypeError, match="Scenes"):
+        run_concurrently(["taylor-green"], device="cpu")
+    with pytest.raises(wr.SceneError, match="t_end"):
+        run_concurrently(scenes(), device="cpu", t_end=-1.0)
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA streams")
+def test_on_cuda_each_run_steps_by_its_own_graph():
+    sims = run_concurrently(scenes(), device="cuda:0")
+    assert all(s.use_graph and s._graphs for s in sims)
+    assert len({id(g) for s in sims for g in s._graphs.values()}) == len(sims)

@@ -1,0 +1,118 @@
+"""Several simulations at once on one GPU, in one process: a CUDA stream and a CUDA graph per run.
+
+A small run (the cylinder scene: 75,648 particles) leaves most of a GPU idle: its launches are few-thread and
+latency bound (docs/performance.md, "Roofline"). Runs on separate streams of one device can execute at the same
+time, without the CUDA MPS daemon that separate processes need. :func:`run_concurrently` builds each scene's
+:class:`~warp_rsph.simulation.Simulation` on a stream of its own (so its arrays, its captured graph and every
+launch of its step and diagnostics go to that stream) and runs them together from one host thread, round robin:
+each run in turn takes its diagnostics record (waiting for its own stream only: the others keep the GPU busy) and
+enqueues its steps up to the next record without waiting (``Simulation.step(wait=False)``).
+
+Every run executes the same kernels with the same arguments in the same order as alone, so a run's results are the
+same as alone (bit for bit where its kernels are deterministic; with the atomic scatter or the IB's spreading the
+order of the additions on a GPU varies from run to run in any case). Warp's current stream is a property of the
+device, not of a host thread, so the runs share one host thread rather than one each.
+
+On the CPU (no streams) the same round robin runs each chunk to its end before the next run's.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+
+import warp as wp
+
+from .guard import MIN_CHECKS
+from .scene import Scene, SceneError
+from .simulation import Simulation
+
+
+class _Run:
+    """One simulation of :func:`run_concurrently`: its stream and its place in the run."""
+
+    def __init__(self, sim: Simulation | None, stream, t_end: float):
+        self.sim, self.stream = sim, stream
+        if sim is None:  # only the stream's scope, to build the simulation in
+            return
+        self.total = max(0, sim.steps_to(t_end) - sim.step_count)
+        self.done = 0
+        every = sim.scene.output.diagnostics_every
+        guard = sim.guard
+        self.guard_every = None if guard is None else min(guard.every, max(1, self.total // MIN_CHECKS))
+        self.cadences = (every, *((self.guard_every,) if guard is not None else ()))
+
+    def scope(self):
+        return wp.ScopedStream(self.stream, sync_enter=False) if self.stream is not None else _Nothing()
+
+    def next_chunk(self) -> int:
+        sim = self.sim
+        return min(min(c - sim.step_count % c for c in self.cadences), self.total - self.done)
+
+
+class _Nothing:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+
+def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_end: float | None = None,
+                     precision: str | None = None, callback: Callable[[int, Simulation], None] | None = None,
+                     **simulation_options) -> list[Simulation]:  # fmt: skip
+    """Run ``scenes`` to ``t_end`` (default: each scene's own) together on ``device``, each on a CUDA stream and graph
+    of its own; return their simulations (histories recorded every ``output.diagnostics_every`` steps, as
+    :meth:`Simulation.run` records them; the blow-up guard checks as there). ``callback(i, sim)`` after each record
+    of run i. ``simulation_options``: passed to every :class:`Simulation` (``graph``, ``unsafe``, ...). On the CPU
+    each chunk runs to its end before the next run's. Wall time: the caller's clock around the call (a run's
+    ``wall_time`` counts its enqueueing and waiting only)."""
+    scenes = list(scenes)
+    if not scenes:
+        raise SceneError("run_concurrently: no scenes")
+    for s in scenes:
+        if not isinstance(s, Scene):
+            raise TypeError(f"run_concurrently needs Scenes (warp_rsph.load_scene(name)), got {type(s).__name__}")
+    if t_end is not None and not t_end > 0.0:
+        raise SceneError(f"run_concurrently: t_end must be > 0, got {t_end!r}")
+    dev = wp.get_device(device)
+    runs = []
+    for scene in scenes:
+        stream = wp.Stream(dev) if dev.is_cuda else None  # the CPU: the same round robin, each step synchronous
+        run = _Run(None, stream, 0.0)
+        with run.scope():
+            sim = Simulation(scene, device=str(dev), precision=precision, **simulation_options)
+        runs.append(_Run(sim, stream, scene.time.t_end if t_end is None else t_end))
+    for r in runs:  # each run's first steps, enqueued before any run waits
+        with r.scope():
+            if r.sim.guard is not None:
+                r.sim.guard.check()
+            r.pending = r.next_chunk() if r.total else 0
+            r.sim.step(r.pending, wait=False)
+    active = [r for r in runs if r.pending]
+    every = {id(r): r.sim.scene.output.diagnostics_every for r in runs}
+    while active:
+        still = []
+        for i, r in ((runs.index(r), r) for r in active):
+            sim = r.sim
+            with r.scope():
+                if r.stream is not None:
+                    t0 = time.perf_counter()
+                    wp.synchronize_stream(r.stream)
+                    sim.wall_time += time.perf_counter() - t0
+                r.done += r.pending
+                tot = None
+                if sim.guard is not None:
+                    tot = sim.totals()
+                    sim.guard.check(tot)
+                if sim.step_count % every[id(r)] == 0 or r.done == r.total:
+                    sim.record(tot)
+                    sim.raise_if_nonfinite()
+                    if callback is not None:
+                        callback(i, sim)
+                if r.done < r.total:
+                    r.pending = r.next_chunk()
+                    sim.step(r.pending, wait=False)
+                    still.append(r)
+        active = still
+    return [r.sim for r in runs]
