@@ -309,8 +309,11 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
 
     @rolled_kernel
     def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
-                    work: StageWork):  # fmt: skip
+                    work: StageWork, index: wp.array(dtype=int)):  # fmt: skip
         """Particles inside a body (phi < 0) are forced to the body's velocity u_b: f_p = (u_b - u*_p) / c.
+
+        Launched over every particle with an empty ``index``, or over a list of particles (``index``, ascending:
+        fixed bodies' enclosed particles, warp_rsph/bodies.py); the threads of the others return at once.
 
         The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
         the smoothed boundary); the level set identifies the enclosed particles. Moving bodies: u_b = u + w x r
@@ -318,6 +321,8 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         also accumulates the rate of change of the enclosed momentum, rho0 v (u_b - u_n) / c: the force on the body
         is the forcing plus that rate (paper Sec. 3.3)."""
         p = wp.tid()
+        if index.shape[0] > 0:
+            p = index[p]
         bid = bodies.inside[p]
         if bid < 0:
             return

@@ -86,12 +86,16 @@ def levelset_kernels(dim: int, dtype):
 
     @rolled_kernel
     def ghost_density(lat: Lattice, band: dtype, offsets: wp.array(dtype=wp.vec3i), phi: wp.array(dtype=dtype),
-                      drho0: wp.array(dtype=dtype)):  # fmt: skip
+                      index: wp.array(dtype=int), drho0: wp.array(dtype=dtype)):  # fmt: skip
         """Particles with -band < phi < 0 take the kernel-weighted mean density of their fluid neighbours.
 
-        Only fluid particles (phi > 0) are read and only ghosts are written, so the update is in place.
+        Only fluid particles (phi > 0) are read and only ghosts are written, so the update is in place. Launched
+        over every particle with an empty ``index``, or over a list of particles (``index``: fixed bodies' band,
+        warp_rsph/bodies.py).
         """
         p = wp.tid()
+        if index.shape[0] > 0:
+            p = index[p]
         ph = phi[p]
         if ph >= dtype(0.0) or ph <= -band:
             return

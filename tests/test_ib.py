@@ -340,6 +340,54 @@ def test_no_bodies_no_ib_launches():
     assert body.solver.launch_counts["ib_interior"] == 2 * 2  # before and after the surface passes
 
 
+def channel_cylinder(**changes) -> wr.Scene:
+    """A fixed cylinder between inflow and outflow image layers: interior forcing, ghost density, RK4."""
+    return wr.load_scene("cylinder").replace(**{"domain.cells": [96, 48], "domain.length": [7.5, 3.75],
+                                                "bodies.0.center": [2.0, 1.875], "bodies.0.diameter": 0.5,
+                                                **changes})  # fmt: skip
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_fixed_body_index_lists_give_the_full_launches_bit_for_bit(precision):
+    """Fixed bodies launch ib_interior over their enclosed particles and ghost_density over their ghost band
+    (ImmersedBodies.set_index_lists, made with the level set): three steps from a perturbed state give, to the last
+    bit, the state, forces and launches of the full launches over every particle."""
+    runs = []
+    for listed in (True, False):
+        sim = wr.Simulation(channel_cylinder(), device="cpu", precision=precision, unsafe=True)
+        sv, s, ib = sim.solver, sim.state, sim.solver.bodies
+        if not listed:
+            ib.index_lists = False
+            ib.set_index_lists(False)
+        assert (ib.index_store is not None) == listed
+        rng = np.random.default_rng(3)
+        s.set(u=0.1 * rng.normal(size=(s.count, 2)) + [1.0, 0.0], drho0=1e-3 * rng.normal(size=s.count))
+        sim.step(3)
+        runs.append(([a.numpy() for a in sim.carried_arrays().values()], ib.forces(), dict(sv.launch_counts)))
+        if listed:
+            inside, phi = ib.inside.numpy(), ib.phi.numpy()
+            interior, ghosts = ib.interior_index.numpy(), ib.ghost_index.numpy()
+            band = 2.5 * sim.scene.eps  # QUARTIC_SUPPORT
+            np.testing.assert_array_equal(interior, np.flatnonzero(inside >= 0))
+            assert set(np.flatnonzero((phi < 0) & (phi > -0.999 * band))) <= set(ghosts.tolist())
+            assert np.all(phi[ghosts] < 0) and 0 < ghosts.size < interior.size < s.count // 50
+            assert ib.index_store.shape[0] == interior.size + ghosts.size
+    (arrays, forces, counts), (full_arrays, full_forces, full_counts) = runs
+    assert counts == full_counts and counts["ib_interior"] == 3 * 8 and counts["ghost_density"] == 3 + 1
+    assert np.abs(forces).max() > 0.0
+    np.testing.assert_array_equal(forces, full_forces)
+    for a, b in zip(arrays, full_arrays, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_moving_bodies_launch_over_every_particle():
+    """A prescribed (moving) body's level set changes every step: no index lists, full launches."""
+    sim = wr.Simulation(body_scene(2, **{"bodies.0.motion": "prescribed", "bodies.0.velocity": [0.3, 0.0]}),
+                        device="cpu")  # fmt: skip
+    sim.step(1)
+    assert sim.solver.bodies.index_store is None and sim.solver.bodies.interior_index.shape[0] == 0
+
+
 def test_levelset_is_signed_distance():
     sim = wr.Simulation(body_scene(2), device="cpu", precision="float64")
     x = sim.state.lattice.node_positions()

@@ -270,6 +270,11 @@ class ImmersedBodies:
         self.ls = levelset_kernels(dim, dtype)
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
+        # fixed bodies: ib_interior and ghost_density launched over the particles they can touch (set_index_lists)
+        self.index_lists = True
+        self.no_index = wp.empty(0, dtype=int, device=device)
+        self.index_store = None  # int32: the enclosed particles, then the ghost band (ascending); None: full launches
+        self.interior_index = self.ghost_index = self.no_index
 
     def _build_motion(self, scene: Scene) -> None:
         """The motion of moving bodies (the swimmer's, or the rigid bodies'; None for fixed bodies) and, with
@@ -437,9 +442,12 @@ class ImmersedBodies:
 
     def _interior(self, k, c: float, stage: int, dt: float, first_call: bool = True) -> None:
         sv, tab = self.solver, self.solver.tableau
-        sv.launch(k.ib_interior, dim=sv.state.count,
+        count = sv.state.count if self.index_store is None else self.interior_index.shape[0]
+        if count == 0:
+            return  # a listed launch with no enclosed particle
+        sv.launch(k.ib_interior, dim=count,
                   inputs=[sv.lattice_args(), self.stage_forcing(c, tab.b[stage], dt), 1 if first_call else 0,
-                          self.enclosed_args(), sv.particle_args(), sv.work_args()])  # fmt: skip
+                          self.enclosed_args(), sv.particle_args(), sv.work_args(), self.interior_index])  # fmt: skip
 
     # --- after remeshing ----------------------------------------------------------------------------------
     def levelset(self) -> None:
@@ -464,14 +472,43 @@ class ImmersedBodies:
         sv = self.solver
         if geometry:
             self.levelset()
+        if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
+            self.halo.fill_halo(self.inside, -1)
+        if geometry and self.index_store is None and self.index_lists and self.motion is None:
+            self.set_index_lists(True)  # once: a fixed body's level set is the same every time it is made
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])
-            sv.launch(self.ls.ghost_density, dim=sv.state.count,
-                      inputs=[sv.lattice_args(), self.ghost_band, sv.lattice_offsets, self.phi],
-                      outputs=[sv.state.drho0])  # fmt: skip
-        if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
-            self.halo.fill_halo(self.inside, -1)
+            count = sv.state.count if self.index_store is None else self.ghost_index.shape[0]
+            if count > 0:
+                sv.launch(self.ls.ghost_density, dim=count,
+                          inputs=[sv.lattice_args(), self.ghost_band, sv.lattice_offsets, self.phi, self.ghost_index],
+                          outputs=[sv.state.drho0])  # fmt: skip
+
+    def set_index_lists(self, listed: bool) -> None:
+        """Fixed bodies (``listed``): ib_interior and ghost_density launch over the particles they can touch, not
+        over the lattice. Their level set is made once (the lattice does not move), so the lists are made with it:
+        the enclosed particles (inside >= 0, ascending, so the CPU's atomic sums keep their order) and the ghost
+        band (-band < phi < 0, with a margin: the kernels test their condition again), in one int32 array of
+        (enclosed + band) entries, ``index_store``. Otherwise (moving bodies, or ``listed`` False) full launches.
+        reset_levelset makes them the first time it makes a fixed body's level set (unless ``index_lists`` is
+        False)."""
+        self.index_store = None
+        self.interior_index = self.ghost_index = self.no_index
+        if not listed:
+            return
+        inside = self.inside.numpy()
+        phi = self.phi.numpy().astype(np.float64)
+        band = float(QUARTIC_SUPPORT * self.scene.eps)
+        interior = np.flatnonzero(inside >= 0) if self.interior_forcing else np.zeros(0, dtype=np.int64)
+        ghosts = np.flatnonzero((phi < 0.0) & (phi > -1.01 * band)) if self.ghost else np.zeros(0, dtype=np.int64)
+        store = np.concatenate([interior, ghosts]).astype(np.int32)
+        self.index_store = wp.array(store, dtype=int, device=self.device)
+        n = interior.size
+        if n > 0:
+            self.interior_index = self.index_store[:n]
+        if ghosts.size > 0:
+            self.ghost_index = self.index_store[n:]
 
     def carried_arrays(self) -> dict:
         """Device arrays that carry state from one step to the next, by name: the step's force (``force_acc``)
