@@ -4,9 +4,11 @@ import math
 
 import numpy as np
 import pytest
-from pxr import Gf, Usd, UsdGeom
 
-from warp_rsph.io.usd import UsdWriter, colormap, transform_matrix
+pxr = pytest.importorskip("pxr", reason="usd-core (a core dependency) is not installed here")
+from pxr import Gf, Usd, UsdGeom  # noqa: E402
+
+from warp_rsph.io.usd import UsdWriter, colormap, transform_matrix  # noqa: E402
 
 FACES = np.array([[0, 1, 2], [0, 1, 3], [0, 2, 3], [1, 2, 3]])
 TET = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
