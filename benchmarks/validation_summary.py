@@ -344,6 +344,21 @@ def domain_and_long_runs(say) -> None:
     n = len(old["history"]["time"])
     du = np.abs(u[:n] - np.abs(old["history"]["velocity"])).max()
     say(f"against the run to t = 10 ({card(old)}): largest |dU| {du:.1e} over its {n} records")
+    # the drag at t = 20 from the sphere's equation of motion: weight less buoyancy less (m + added mass) dU/dt
+    d, rho_s, g, nu = 1.0, 1.041, 20.0, 0.01  # the falling-sphere scene
+    vol, area = np.pi * d**3 / 6.0, np.pi * d**2 / 4.0
+    slope = np.polyfit(t[last], u[last], 1)[0]
+    drag = (rho_s - 1.0) * vol * g - (rho_s + 0.5) * vol * slope
+    cd_eff = drag / (0.5 * u20**2 * area)
+    re20 = u20 * d / nu
+    cd_sn = 24.0 / re20 * (1.0 + 0.15 * re20**0.687)
+    fixed = [x for x in runs(SPHERE_RE100) if x["h_over_d"] == r["h"]][0]
+    cd_sn100 = 24.0 / 100.0 * (1.0 + 0.15 * 100.0**0.687)
+    say(f"drag at t = 20 from the force balance (net weight {(rho_s - 1.0) * vol * g:.4f}, less (m + added mass) "
+        f"dU/dt {(rho_s + 0.5) * vol * slope:.1e}): {drag:.4f}, Cd {cd_eff:.4f} at Re {re20:.1f}; Schiller & Naumann "
+        f"there {cd_sn:.4f}: {100 * (cd_eff / cd_sn - 1):+.1f}%; the fixed sphere at the same d/h = {1 / r['h']:.0f}, "
+        f"Re 100: {fixed['cd_mean']:.4f}, {100 * (fixed['cd_mean'] / cd_sn100 - 1):+.1f}% against Schiller & "
+        f"Naumann's {cd_sn100:.4f}")
 
     say("## 3D swimmer h = L/88, t = 5-7 (cycles 6-7)")
     rs = [runs(f)[0] for f in SWIMMER3D_H88]
