@@ -189,7 +189,8 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                 wp.atomic_add(nodes.drho, p, -rho0)
 
     # the tiled scatter: a block of TILE_BOX particles (a box of the lattice) adds its shares to a shared-memory
-    # tile of the nodes they can reach, then adds the tile to the lattice, 30 atomics per particle instead of 5 4^d
+    # tile of the nodes they can reach, then adds the tile to the lattice: (tile nodes x quantities) / 128 atomics per
+    # particle instead of quantities x 4^d (3D: 30 instead of 320 with Eq. 17, 24 instead of 256 without)
     tbx, tby, tbz = TILE_BOX[dim]
     nbx, nby, nbz = tbx + 4, tby + 4, (tbz + 4 if dim == 3 else 1)  # the nodes within two cells of the box
     tile_nodes = nbx * nby * nbz

@@ -420,7 +420,8 @@ class Numerics(_Model):
         "auto", description="How the remeshing sums are formed: 'scatter' (each particle adds to 4^dim nodes with "
         "atomics), 'gather' (each node sums the particles around it: no atomics, CUDA runs repeat bit for bit), "
         "'tiled' (the scatter by blocks of 128 particles into a shared-memory tile of their nodes, then the tile "
-        "to the lattice with atomics: 30 atomics per particle instead of 5 4^dim), 'auto' (the gather for 3D on "
+        "to the lattice with atomics: at most 30 atomics per particle instead of 320 in 3D with Eq. 17; plain M4' "
+        "24 instead of 256; 2D 7.5 instead of 64, plain 5.6 instead of 48), 'auto' (the gather for 3D on "
         "CUDA on one rank, the scatter otherwise).")
     precision: Literal["float32", "float64"] | None = Field(None, description="Floating-point type of the particle "
                                                             "arrays. None: float64 on the CPU, float32 on CUDA.")
