@@ -43,7 +43,9 @@ def pass_structs(dim: int, dtype):
     class Lattice:
         """n: nodes per axis (1 beyond dim); h, inv_h: spacing and its inverse [length, 1/length]; inv_eps: 1 / the
         kernel width; box: the periodic box [length]; offsets: the neighbour offset table (lattice search; empty
-        for the hash grid); grid, points: the hash grid and its points (hash-grid search; 0 and empty otherwise)."""
+        for the hash grid); linear: each offset's shift of the lattice index, q - p, for a particle whose node is
+        at least linear_margin nodes from every face (where no offset wraps); empty: no such shortcut; grid,
+        points: the hash grid and its points (hash-grid search; 0 and empty otherwise)."""
 
         n: wp.vec3i
         h: dtype
@@ -51,6 +53,8 @@ def pass_structs(dim: int, dtype):
         inv_eps: dtype
         box: vec
         offsets: wp.array(dtype=wp.vec3i)
+        linear: wp.array(dtype=int)
+        linear_margin: int
         grid: wp.uint64
         points: wp.array(dtype=vec3)
 
@@ -121,12 +125,14 @@ def pass_structs(dim: int, dtype):
     class NodeStencil:
         """The first RK stage's pair weights (lattice neighbours): right after remeshing every particle sits on its
         node with volume h^d, so grad W, the PSE weights and the correction matrix depend on the offset only.
-        offsets: the offset table's entries within the kernel's support (in the table's order); g, eta: their
+        offsets: the offset table's entries within the kernel's support (in the table's order); linear: their
+        lattice-index shifts (Lattice.linear; empty: none); g, eta: their
         g_pq and eta_pq; b_inv = B^-1, b_inv_t = B^-T / eps; lap_scale = 2 d / (eps^2 sum_q eta_pq |r / eps|^2).
         Made by node_stencil_table (kernels/sph.py) from the same functions and sums as the general pass, so that
         both give the same floating-point values."""
 
         offsets: wp.array(dtype=wp.vec3i)
+        linear: wp.array(dtype=int)
         g: wp.array(dtype=vec)
         eta: wp.array(dtype=dtype)
         b_inv: wp.types.matrix((dim, dim), dtype)

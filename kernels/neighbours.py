@@ -67,6 +67,14 @@ def lattice_funcs(dim: int, dtype):
         return i + n[0] * (j + n[1] * k)
 
     @wp.func
+    def away_from_faces(c: wp.vec3i, n: wp.vec3i, margin: int) -> bool:
+        """Node c is at least ``margin`` nodes from every face of the lattice (along the dim axes)."""
+        inside = c[0] >= margin and c[0] < n[0] - margin and c[1] >= margin and c[1] < n[1] - margin
+        if wp.static(dim == 3):
+            inside = inside and c[2] >= margin and c[2] < n[2] - margin
+        return inside
+
+    @wp.func
     def wrap_any(i: int, n: int) -> int:
         r = i % n
         if r < 0:
@@ -123,7 +131,7 @@ def lattice_funcs(dim: int, dtype):
             return vec3(x[0], x[1], x[2])
 
     return named(lattice_coords, wrap, wrap_any, neighbour_index, neighbour_index_any, offset_vector, node_position,
-                 min_image, pair_displacement_wrapped, to_vec3, block_node, vec=vec)
+                 min_image, pair_displacement_wrapped, to_vec3, block_node, away_from_faces, vec=vec)
 
 
 @cache

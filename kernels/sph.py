@@ -119,9 +119,15 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                                                          lat.box)  # fmt: skip
                         sums = pair(sums, lat, parts, args, cp, wp.vec3i(0, 0, 0), q, r)
             else:
+                # away from the faces no offset wraps: q = p + linear[k], the same q without the three wraps
+                away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and lat.linear.shape[0] > 0
                 for k in range(lat.offsets.shape[0]):
                     o = lat.offsets[k]
-                    q = lf.neighbour_index(cp, o, lat.n)
+                    q = int(0)
+                    if away:
+                        q = p + lat.linear[k]
+                    else:
+                        q = lf.neighbour_index(cp, o, lat.n)
                     r = dp - parts.d[q] - lf.offset_vector(o, lat.h)
                     sums = pair(sums, lat, parts, args, cp, o, q, r)
             return sums
@@ -317,8 +323,13 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         cp = lf.lattice_coords(p, lat.n)
         up = parts.u[p]
         S = mat()
+        away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and st.linear.shape[0] > 0
         for k in range(st.offsets.shape[0]):
-            q = lf.neighbour_index(cp, st.offsets[k], lat.n)
+            q = int(0)
+            if away:
+                q = p + st.linear[k]
+            else:
+                q = lf.neighbour_index(cp, st.offsets[k], lat.n)
             S = S + wp.outer(parts.u[q] - up, st.g[k])
         work.div_u[p] = wp.trace(S * st.b_inv * lat.inv_eps)
 
@@ -334,9 +345,14 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         g_rho = vec()
         lap = vec()
         g_div = vec()
+        away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and st.linear.shape[0] > 0
         for k in range(st.offsets.shape[0]):
             o = st.offsets[k]
-            q = lf.neighbour_index(cp, o, lat.n)
+            q = int(0)
+            if away:
+                q = p + st.linear[k]
+            else:
+                q = lf.neighbour_index(cp, o, lat.n)
             g = st.g[k]
             g_rho = g_rho + (parts.drho0[q] - rp) * g
             if wp.static(terms.viscosity):

@@ -15,6 +15,7 @@ from warp_rsph.kernels.arguments import pass_structs
 from warp_rsph.kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from warp_rsph.kernels.sph import sph_kernels
 
+import warp_rsph as wr
 from warp_rsph.state import Lattice
 
 JITTER = 0.3  # largest displacement per axis, in h
@@ -154,3 +155,30 @@ def test_lattice_offsets_are_the_integer_ball(dim, radius):
     assert np.all(np.diff(r2) >= 0)  # nearest first
     with pytest.raises(ValueError):
         lattice_offsets(dim, 0.0)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_index_shortcut_away_from_the_faces_gives_the_same_steps(device, dim):
+    """Away from the faces the lattice passes take q = p + linear[k] (Lattice.linear, NodeStencil.linear) instead of
+    wrapping the three coordinates: three RK2 steps (the node-stencil first stage and the general later one) with the
+    shortcut and without it (empty tables: every particle wraps) are the same to the last bit, on a lattice where
+    both kinds of particle are many."""
+    cells = [16] * dim if dim == 2 else [12] * dim
+    scene = wr.load_scene("taylor-green" if dim == 2 else "taylor-green-3d").replace(**{"domain.cells": cells})
+    out = []
+    for shortcut in (True, False):
+        sim = wr.Simulation(scene, device=device, precision="float64")
+        sv = sim.solver
+        if not shortcut:  # before the first step packs them
+            sv.offsets_linear = wp.empty(0, dtype=int, device=device)
+            sv.lattice_args().linear = sv.offsets_linear
+        margin = sv.offsets_margin
+        away = np.all([(c >= margin) & (c < n - margin) for c, n in
+                       zip(np.rint(sim.state.lattice.node_positions() / sim.state.lattice.h).T, cells, strict=True)],
+                      axis=0)  # fmt: skip
+        assert 0.2 < away.mean() < 0.8  # both kinds
+        assert (sv.lattice_args().linear.shape[0] > 0) == shortcut
+        sim.step(3)
+        assert sv.node_stencil().linear.shape[0] == (sv.node_stencil().offsets.shape[0] if shortcut else 0)
+        out.append({k: getattr(sim.state, k).numpy().tobytes() for k in ("u", "d", "drho0", "eps_v")})
+    assert out[0] == out[1]

@@ -177,10 +177,17 @@ class Solver:
                 f"needs more than {2.0 * reach:.1f} nodes"
             )
         if self.neighbours == "lattice":
-            self.offsets = wp.array(lattice_offsets(dim, reach), dtype=wp.vec3i, device=device)
+            table = lattice_offsets(dim, reach)
+            self.offsets = wp.array(table, dtype=wp.vec3i, device=device)
+            # the offsets' lattice-index shifts for particles at least `margin` nodes from every face
+            n = list(lat.cells) + [1] * (3 - dim)
+            self.offsets_margin = int(np.abs(table).max())
+            self.offsets_linear = wp.array(table[:, 0] + n[0] * (table[:, 1] + n[1] * table[:, 2]), dtype=int,
+                                           device=device)  # fmt: skip
             self.hash_grid = None
         else:
             self.offsets = wp.empty(0, dtype=wp.vec3i, device=device)
+            self.offsets_linear, self.offsets_margin = wp.empty(0, dtype=int, device=device), 0
             self.hash_grid = PeriodicHashGrid(
                 dim=dim, cells=lat.cells, h=lat.h, radius=support * lat.h, dtype=self.dtype, device=device
             )
@@ -263,6 +270,7 @@ class Solver:
             lat = pass_structs(self.dim, self.dtype).Lattice()
             lat.n, lat.h, lat.inv_h, lat.inv_eps, lat.box = self.n, self.h, self.inv_h, self.inv_eps, self.box
             lat.offsets = self.offsets
+            lat.linear, lat.linear_margin = self.offsets_linear, self.offsets_margin
             lat.grid = wp.uint64(0) if self.hash_grid is None else self.hash_grid.id
             lat.points = self._empty_points if self.hash_grid is None else self.hash_grid.points
             return lat
@@ -359,6 +367,8 @@ class Solver:
             keep = np.flatnonzero(within.numpy())
             st = pass_structs(dim, dtype).NodeStencil()
             st.offsets = wp.array(self.offsets.numpy()[keep], dtype=wp.vec3i, device=device)
+            linear = self.offsets_linear.numpy()
+            st.linear = wp.array(linear[keep] if linear.size else linear, dtype=int, device=device)
             st.g = wp.array(g.numpy()[keep], dtype=vec, device=device)
             st.eta = wp.array(eta.numpy()[keep], dtype=dtype, device=device)
             st.b_inv, st.b_inv_t = mat(*b_inv.numpy()[0].reshape(-1)), mat(*b_inv_t.numpy()[0].reshape(-1))
