@@ -217,3 +217,33 @@ def test_ghost_coupling_refuses_what_it_cannot_do(body, message):
 def test_bad_slab_or_inside_is_refused(body, message):
     with pytest.raises(wr.SceneError, match=message):
         wr.scene_from_dict({"bodies": [body]})
+
+
+def test_wall_vorticity_fit_on_the_exact_couette_field():
+    """The wall vorticity from the surface fit (warp_rsph.ghost.wall_vorticity: cubic within 3.5 h, the wall value
+    exact) on the exact Couette field, whose vorticity is 2 A everywhere: on both cylinders its RMS error falls at
+    order >= 1.8 over h = 1/48-1/96, is under 1.5% (inner, R1 = 14.4 h) at 1/96, and below the quadratic 2.5 h
+    fit's (the traction's) on the curved inner wall at every h."""
+    from warp_rsph.ghost import wall_vorticity
+
+    omega = 1.0 / af.COUETTE_R1
+    a = -omega * af.COUETTE_R1**2 / (af.COUETTE_R2**2 - af.COUETTE_R1**2)
+    cells = (48, 64, 96)
+    errs, quad = [], []
+    for n in cells:
+        sim = wr.Simulation(af.couette_scene(n, "ghost"), device="cpu", precision="float64")
+        u0, _, fluid = af.couette_exact(sim.state.lattice.node_positions())
+        af.start_from(sim, np.where(fluid[:, None], u0, 0.0))
+        body = sim.solver.bodies.points.body
+
+        def rms(w, body=body):
+            return [np.sqrt(np.mean((w[body == b] - 2.0 * a) ** 2)) / abs(2.0 * a) for b in (0, 1)]
+
+        errs.append(rms(sim.solver.bodies.wall_vorticity()))
+        quad.append(rms(wall_vorticity(sim.solver.bodies, order=2, radius=2.5)))
+    errs, quad = np.asarray(errs), np.asarray(quad)
+    hs = 1.0 / np.asarray(cells)
+    for b in (0, 1):
+        assert af.observed_order(hs, errs[:, b]) >= 1.8, (b, errs[:, b])
+    assert errs[-1, 0] < 0.015
+    assert np.all(errs[:, 0] < quad[:, 0]), (errs[:, 0], quad[:, 0])

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .ghost import GhostVelocities, control_volume_forces, surface_forces_torques, surface_tractions
+from .ghost import GhostVelocities, control_volume_forces, surface_forces_torques, surface_tractions, wall_vorticity
 from .kernels.arguments import pass_structs
 from .kernels.ib import LANES, body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
@@ -549,6 +549,11 @@ class ImmersedBodies:
             self.ghost_velocities.surface_sums()
             return self.ghost_velocities.traction.numpy().astype(np.float64), self.points.area.copy()
         return surface_tractions(self)
+
+    def wall_vorticity(self) -> np.ndarray:
+        """The vorticity at every boundary point from a quadratic fit of the fluid's velocity with the wall value
+        exact (host, warp_rsph/ghost.py ``wall_vorticity``; either coupling): 2D omega_z, 3D |omega|."""
+        return wall_vorticity(self)
 
     def surface_torques(self) -> np.ndarray:
         """Torque of the fluid on each body about its centre from the surface traction: (bodies,) about z in 2D,

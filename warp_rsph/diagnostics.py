@@ -242,6 +242,10 @@ def flow_past_body_summary(sim, average_from: float) -> dict:
         order = np.argsort(surf["angle_deg"])
         out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
         out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
+        # at the wall from a quadratic fit with the wall value exact (no smoothing over the IB's stencil)
+        fit = sim.solver.bodies.wall_vorticity()
+        out["surface"]["vorticity_fit"] = fit[order].tolist()
+        out["wall_vorticity_fit_rms"] = surface_rms(fit)
         # the wall value is smoothed over the +-2 h of the stencil, half of it inside the body; sampled a fixed
         # distance off the wall the value's reach into the body shrinks with h: the Richardson study uses both
         out["vorticity_rms_off_wall"] = {

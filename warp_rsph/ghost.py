@@ -67,11 +67,12 @@ class GhostVelocities:
                   outputs=[self.traction, sums])  # fmt: skip
 
 
-def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
-    """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
-    host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0); n points into the fluid.
-    grad u: a weighted least-squares fit u - u_wall = G r + r^T H r / 2 over the fluid particles within
-    TRACTION_RADIUS h (the wall value exact at the point: second order in the gradient); rho: a linear fit."""
+def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray,
+                                                                                  np.ndarray]:
+    """(grad u (count, dim, dim), grad[b, c, a] = d u_c / d x_a; rho - rho0 (count,); the normal into the fluid
+    (count, dim)) at every boundary point, host: a weighted least-squares fit u - u_wall = G r + r^T H r / 2 over
+    the fluid particles within ``radius`` h (the wall value exact at the point: second order in the gradient), and a
+    linear fit of the density."""
     sv = ib.solver
     s, scene = sv.state, sv.scene
     lat = s.lattice
@@ -96,14 +97,12 @@ def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) ->
     u = s.velocities()
     eps_v = s.eps_v.numpy().astype(np.float64)
     drho = (s.drho0.numpy().astype(np.float64) - scene.fluid.density * eps_v) / (1.0 + eps_v)
-    mu = scene.fluid.density * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
-    c0_sq = scene.fluid.sound_speed**2
     reach = int(np.ceil(radius)) + 1
     offs = np.stack(np.meshgrid(*[np.arange(-reach, reach + 1)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
     terms = [(a,) for a in range(dim)]  # monomials of r (multi-indices) of degree 1 to order
     for deg in range(2, order + 1):
         terms += [t for t in _multi_indices(dim, deg)]
-    out = np.zeros((len(xb), dim))
+    grads, rhos = np.zeros((len(xb), dim, dim)), np.zeros(len(xb))
     for i, x0 in enumerate(xb):
         nodes = np.floor(x0 / h).astype(int) + offs
         wrapped = np.mod(nodes, cells)
@@ -117,10 +116,44 @@ def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) ->
         coef = np.linalg.lstsq(w[:, None] * a, w[:, None] * (u[idx] - ub[i]), rcond=None)[0]
         grad = coef[:dim].T / h  # grad[c, a] = d u_c / d x_a
         a1 = np.concatenate([np.ones((len(r), 1)), r], 1)
-        rho_b = np.linalg.lstsq(w[:, None] * a1, w * drho[idx], rcond=None)[0][0]
-        sigma = mu * (grad + grad.T - (2.0 / 3.0) * np.trace(grad) * np.eye(dim)) - c0_sq * rho_b * np.eye(dim)
-        out[i] = sigma @ normal[i]
-    return out, ib.points.area.copy()
+        grads[i] = grad
+        rhos[i] = np.linalg.lstsq(w[:, None] * a1, w * drho[idx], rcond=None)[0][0]
+    return grads, rhos, normal
+
+
+def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
+    """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
+    host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0); n points into the fluid;
+    grad u and rho from ``surface_fits`` (TRACTION_RADIUS h: second order in the gradient)."""
+    scene = ib.solver.scene
+    grads, rhos, normal = surface_fits(ib, order=order, radius=radius)
+    dim = grads.shape[1]
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
+    c0_sq = scene.fluid.sound_speed**2
+    eye = np.eye(dim)
+    sym = grads + np.transpose(grads, (0, 2, 1)) - (2.0 / 3.0) * np.trace(grads, axis1=1, axis2=2)[:, None, None] * eye
+    sigma = mu * sym - c0_sq * rhos[:, None, None] * eye
+    return np.einsum("bca,ba->bc", sigma, normal), ib.points.area.copy()
+
+
+WALL_VORTICITY_FIT = {"order": 3, "radius": 3.5}
+"""The wall vorticity's fit: cubic over the fluid particles within 3.5 h. On the exact circular Couette field the
+quadratic fit within 2.5 h (the traction's) errs by 11%, 6.7%, 4.5%, 2.2% (RMS over the inner cylinder, R1 = 4.8-14.4 h,
+h = 1/32-1/96): its truncation is O((2.5 h / R)^2) on a curved wall; this one by 7.7%, 4.3%, 2.5%, 1.0%
+(tests/test_body_coupling.py::test_wall_vorticity_fit_on_the_exact_couette_field). A cubic fit within 3 h was
+ill-conditioned at some points (29% at h = 1/48)."""
+
+
+def wall_vorticity(ib, *, order: int = WALL_VORTICITY_FIT["order"],
+                   radius: float = WALL_VORTICITY_FIT["radius"]) -> np.ndarray:  # fmt: skip
+    """The vorticity at every boundary point from the surface fit's velocity gradient (``surface_fits``), host:
+    omega_z = d v / d x - d u / d y in 2D (count,), |curl u| in 3D (count,). At the wall itself, with the wall
+    value exact in the fit: no smoothing over the IB's stencil (docs/method.md)."""
+    g, _, _ = surface_fits(ib, order=order, radius=radius)
+    if g.shape[1] == 2:
+        return g[:, 1, 0] - g[:, 0, 1]
+    curl = np.stack([g[:, 2, 1] - g[:, 1, 2], g[:, 0, 2] - g[:, 2, 0], g[:, 1, 0] - g[:, 0, 1]], axis=1)
+    return np.linalg.norm(curl, axis=1)
 
 
 def _multi_indices(dim: int, degree: int) -> list[tuple[int, ...]]:
