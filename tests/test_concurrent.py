@@ -52,3 +52,27 @@ def test_on_cuda_each_run_steps_by_its_own_graph():
     sims = run_concurrently(scenes(), device="cuda:0")
     assert all(s.use_graph and s._graphs for s in sims)
     assert len({id(g) for s in sims for g in s._graphs.values()}) == len(sims)
+
+
+def test_a_run_that_blows_up_stops_alone_or_stops_all():
+    """A NaN put into run 0's velocity at its second record: with errors="keep" that run ends in a BlowUpError (its
+    simulation attached, stopped before its end) and run 1 runs through to the same state as alone; with the default
+    "raise" the error comes out of the call."""
+    from warp_rsph.guard import BlowUpError
+
+    def inject(i, sim):
+        if i == 0 and len(sim.history["step"]) == 3:
+            u = sim.state.u.numpy().copy()
+            u[7, 0] = np.nan
+            sim.state.u.assign(u)
+
+    out = run_concurrently(scenes(), device="cpu", precision="float64", callback=inject, errors="keep")
+    assert isinstance(out[0], BlowUpError) and out[0].simulation.step_count < out[0].simulation.steps_to()
+    alone = wr.Simulation(scenes()[1], device="cpu", precision="float64")
+    alone.run()
+    assert isinstance(out[1], wr.Simulation) and out[1].step_count == alone.step_count
+    assert np.array_equal(out[1].state.u.numpy(), alone.state.u.numpy())
+    with pytest.raises(BlowUpError):
+        run_concurrently(scenes(), device="cpu", precision="float64", callback=inject)
+    with pytest.raises(wr.SceneError, match="errors"):
+        run_concurrently(scenes(), device="cpu", errors="ignore")

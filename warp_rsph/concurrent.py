@@ -23,7 +23,7 @@ from collections.abc import Callable, Sequence
 
 import warp as wp
 
-from .guard import MIN_CHECKS
+from .guard import MIN_CHECKS, BlowUpError
 from .scene import Scene, SceneError
 from .simulation import Simulation
 
@@ -60,19 +60,26 @@ class _Nothing:
 
 def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_end: float | None = None,
                      precision: str | None = None, callback: Callable[[int, Simulation], None] | None = None,
-                     **simulation_options) -> list[Simulation]:  # fmt: skip
+                     errors: str = "raise", **simulation_options) -> list[Simulation | BlowUpError]:  # fmt: skip
     """Run ``scenes`` to ``t_end`` (default: each scene's own) together on ``device``, each on a CUDA stream and graph
     of its own; return their simulations (histories recorded every ``output.diagnostics_every`` steps, as
     :meth:`Simulation.run` records them; the blow-up guard checks as there). ``callback(i, sim)`` after each record
     of run i. ``simulation_options``: passed to every :class:`Simulation` (``graph``, ``unsafe``, ...). On the CPU
     each chunk runs to its end before the next run's. Wall time: the caller's clock around the call (a run's
-    ``wall_time`` counts its enqueueing and waiting only)."""
+    ``wall_time`` counts its enqueueing and waiting only).
+
+    ``errors``: what a run that blows up (:class:`~warp_rsph.guard.BlowUpError`) does to the others. "raise": the
+    error is raised at once (the other runs are left where they are). "keep": that run stops, the others go on, and
+    its place in the returned list holds the error, whose ``simulation`` attribute is the run (put back to its last
+    good state where the guard is on), so a sweep keeps every configuration that ran through."""
     scenes = list(scenes)
     if not scenes:
         raise SceneError("run_concurrently: no scenes")
     for s in scenes:
         if not isinstance(s, Scene):
             raise TypeError(f"run_concurrently needs Scenes (warp_rsph.load_scene(name)), got {type(s).__name__}")
+    if errors not in ("raise", "keep"):
+        raise SceneError(f"run_concurrently: errors must be 'raise' or 'keep', got {errors!r}")
     if t_end is not None and not t_end > 0.0:
         raise SceneError(f"run_concurrently: t_end must be > 0, got {t_end!r}")
     dev = wp.get_device(device)
@@ -91,28 +98,43 @@ def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_en
             r.sim.step(r.pending, wait=False)
     active = [r for r in runs if r.pending]
     every = {id(r): r.sim.scene.output.diagnostics_every for r in runs}
+    failed: dict[int, BlowUpError] = {}
     while active:
         still = []
         for i, r in ((runs.index(r), r) for r in active):
             sim = r.sim
-            with r.scope():
-                if r.stream is not None:
-                    t0 = time.perf_counter()
-                    wp.synchronize_stream(r.stream)
-                    sim.wall_time += time.perf_counter() - t0
-                r.done += r.pending
-                tot = None
-                if sim.guard is not None:
-                    tot = sim.totals()
-                    sim.guard.check(tot)
-                if sim.step_count % every[id(r)] == 0 or r.done == r.total:
-                    sim.record(tot)
-                    sim.raise_if_nonfinite()
-                    if callback is not None:
-                        callback(i, sim)
-                if r.done < r.total:
-                    r.pending = r.next_chunk()
-                    sim.step(r.pending, wait=False)
+            try:
+                if _advance(r, i, every[id(r)], callback):
                     still.append(r)
+            except BlowUpError as err:
+                if errors == "raise":
+                    raise
+                err.simulation = sim
+                failed[i] = err
         active = still
-    return [r.sim for r in runs]
+    return [failed.get(i, r.sim) for i, r in enumerate(runs)]
+
+
+def _advance(r: _Run, i: int, every: int, callback) -> bool:
+    """Run ``r``'s turn: wait for its stream, check and record, enqueue its next steps; whether it goes on."""
+    sim = r.sim
+    with r.scope():
+        if r.stream is not None:
+            t0 = time.perf_counter()
+            wp.synchronize_stream(r.stream)
+            sim.wall_time += time.perf_counter() - t0
+        r.done += r.pending
+        tot = None
+        if sim.guard is not None:
+            tot = sim.totals()
+            sim.guard.check(tot)
+        if sim.step_count % every == 0 or r.done == r.total:
+            sim.record(tot)
+            sim.raise_if_nonfinite()
+            if callback is not None:
+                callback(i, sim)
+        if r.done < r.total:
+            r.pending = r.next_chunk()
+            sim.step(r.pending, wait=False)
+            return True
+    return False
