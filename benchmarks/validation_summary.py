@@ -393,6 +393,18 @@ def accuracy_cost_box30(say) -> None:
             f"{100 * (r['cd'] / fcd - 1):+.2f}%, St {100 * (r['strouhal'] / fst - 1):+.2f}%; {r['wall_s']:.2f} s "
             f"({r['wall_s'] / base['wall_s']:.2f}x the baseline), {1e3 * r['wall_s'] / r['steps']:.2f} ms/step"
             + (", on the front" if r["key"] in front else ""))
+    # Mach and dt change together in the Mach sweep: the time-step sweep's straight line (Mach 0.05) at each Mach
+    # row's dt is what dt alone would give it
+    steps = [r for r in rows if label[r["key"]] == "baseline" or label[r["key"]].startswith("time-step")]
+    x = np.array([r["dt"] for r in steps])
+    fits = {q: np.polyfit(x, np.array([r[q] for r in steps]), 1) for q in ("cd", "strouhal")}
+    say(f"time-step sweep, straight lines in dt (Mach 0.05): Cd {fits['cd'][1]:.4f} {fits['cd'][0]:+.2f} dt, St "
+        f"{fits['strouhal'][1]:.5f} {fits['strouhal'][0]:+.3f} dt")
+    for r in (x for x in rows if label[x["key"]].startswith("mach")):
+        pcd, pst = (np.polyval(fits[q], r["dt"]) for q in ("cd", "strouhal"))
+        say(f"{label[r['key']]} (dt {r['dt']:g}): Cd {r['cd']:.4f}, the dt line {pcd:.4f} "
+            f"({100 * (r['cd'] / pcd - 1):+.2f}%); St {r['strouhal']:.5f}, the dt line {pst:.5f} "
+            f"({100 * (r['strouhal'] / pst - 1):+.2f}%)")
     for cells, h in (((486, 384), "0.078"), ((729, 576), "0.052")):
         names = ("baseline", f"resolution: {cells[0]}x{cells[1]}")
         r = next(x for x in rows if tuple(x["cells"]) == cells and label[x["key"]] in names)
