@@ -39,6 +39,10 @@ from .rigid import rigid_funcs
 from .smoothing import smoothing_funcs
 from .swimmer import swimmer_geometry_kernels
 
+FUSED_THREADS = 256
+"""Threads of the block of ``ib_stage_fused`` (one block per stage)."""
+FUSED_POINTS = 512
+"""The most boundary points ``ib_stage_fused`` serves (its shared tile of the points' sums)."""
 LANES = 32
 """Threads per boundary point of ``ib_interpolate_lanes`` (its launch's block_dim): one warp. The 25 nodes of a 2D
 block take one round (7 lanes idle), the 125 of a 3D block four (the last with 29 of 32 lanes busy: 98% of the
@@ -307,22 +311,10 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         ub[1] = ub[1] + wseg * rq[0]
         return ub
 
-    @rolled_kernel
-    def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
-                    work: StageWork, index: wp.array(dtype=int)):  # fmt: skip
-        """Particles inside a body (phi < 0) are forced to the body's velocity u_b: f_p = (u_b - u*_p) / c.
-
-        Launched over every particle with an empty ``index``, or over a list of particles (``index``, ascending:
-        fixed bodies' enclosed particles, warp_rsph/bodies.py); the threads of the others return at once.
-
-        The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
-        the smoothed boundary); the level set identifies the enclosed particles. Moving bodies: u_b = u + w x r
-        (r from the body centre; the swimmer: its midline's velocity), and the first of the two calls of a stage
-        also accumulates the rate of change of the enclosed momentum, rho0 v (u_b - u_n) / c: the force on the body
-        is the forcing plus that rate (paper Sec. 3.3)."""
-        p = wp.tid()
-        if index.shape[0] > 0:
-            p = index[p]
+    @wp.func
+    def interior_one(p: int, lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
+                     work: StageWork):  # fmt: skip
+        """ib_interior's work for particle p."""
         bid = bodies.inside[p]
         if bid < 0:
             return
@@ -367,7 +359,97 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                     wp.atomic_add(bodies.stage_sum, bid, 2, dp3)
                     wp.atomic_add(bodies.stage_sum, bid, 3, wp.cross(r3, dp3))
 
-    return named(ib_interpolate, ib_spread, ib_interpolate_lanes, ib_spread_lanes, ib_interior, nodes=nodes)
+    @rolled_kernel
+    def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
+                    work: StageWork, index: wp.array(dtype=int)):  # fmt: skip
+        """Particles inside a body (phi < 0) are forced to the body's velocity u_b: f_p = (u_b - u*_p) / c.
+
+        Launched over every particle with an empty ``index``, or over a list of particles (``index``, ascending:
+        fixed bodies' enclosed particles, warp_rsph/bodies.py); the threads of the others return at once.
+
+        The surface forcing alone leaves the enclosed fluid free to circulate (driven by body forces or by
+        the smoothed boundary); the level set identifies the enclosed particles. Moving bodies: u_b = u + w x r
+        (r from the body centre; the swimmer: its midline's velocity), and the first of the two calls of a stage
+        also accumulates the rate of change of the enclosed momentum, rho0 v (u_b - u_n) / c: the force on the body
+        is the forcing plus that rate (paper Sec. 3.3)."""
+        p = wp.tid()
+        if index.shape[0] > 0:
+            p = index[p]
+        interior_one(p, lat, co, first_call, bodies, parts, work)
+
+    @wp.func
+    def pair_weight(t: int, lat: Lattice, pts: BoundaryPoints, parts: Particles):
+        """Pair t of the (point, node) pairs: the point b = t // nodes, the node's particle q and W_bq (the order of
+        ib_spread_lanes)."""
+        b = t // nodes
+        k = t - b * nodes
+        x = pts.xb[b]
+        cq, q = sf.stencil_node(sf.stencil_base(x, lat.inv_h), k // 5, k % 5, lat.n)
+        return b, q, sf.weight(x, cq, parts.d[q], lat.h, lat.inv_h)
+
+    @rolled_kernel
+    def ib_stage_fused(lat: Lattice, co: StageForcing, passes: int, points: int, bodies: Enclosed,
+                       pts: BoundaryPoints, parts: Particles, work: StageWork, index: wp.array(dtype=int)):  # fmt: skip
+        """A stage's whole forcing in one block (launch_tiled, dim = 1, block_dim = FUSED_THREADS) for fixed bodies
+        with at most FUSED_POINTS boundary points: the interior forcing of the listed enclosed particles
+        (``index``), ``passes`` times interpolation (the (point, node) pairs over the threads, each point's sums in a
+        shared tile), the points' forcing, the spreading, then the interior forcing again; the block's barriers
+        (those of tile_scatter_add) order the phases, where the separate launches (ib_interior,
+        ib_interpolate_lanes, ib_spread_lanes) are ordered by the stream. The same terms as those launches, summed
+        in another order: equal to rounding."""
+        blk, lane = wp.tid()
+        nt = wp.block_dim()
+        acc = wp.tile_zeros(dtype=sums, shape=FUSED_POINTS, storage="shared")
+        zero = sums()
+        for t in range(lane, index.shape[0], nt):
+            interior_one(index[t], lat, co, 1, bodies, parts, work)
+        wp.tile_scatter_add(acc, 0, zero, False)  # a barrier: the interior's du/dt before the interpolation
+        pairs = points * nodes
+        rounds = (pairs + nt - 1) // nt  # the same count in every thread: tile_scatter_add is block-wide
+        slots = (FUSED_POINTS + nt - 1) // nt
+        for it in range(passes):
+            for r in range(rounds):
+                t = lane + r * nt
+                share = sums()
+                b = int(0)
+                add = bool(False)
+                if t < pairs:
+                    b, q, w = pair_weight(t, lat, pts, parts)
+                    if w != dtype(0.0):
+                        vw = w * (dtype(1.0) + parts.eps_v[q])
+                        vu = vw * (tentative_velocity(q, co, parts, work) + co.c * work.dudt[q])
+                        share[0] = vw
+                        for a in range(dim):
+                            share[a + 1] = vu[a]
+                        add = True
+                wp.tile_scatter_add(acc, b, share, add)
+            first_pass = int(0)
+            if it == 0:
+                first_pass = 1
+            for b in range(lane, points, nt):
+                total = acc[b]
+                us = vec()
+                for a in range(dim):
+                    us[a] = total[a + 1]
+                point_forcing(b, total[0], us, lat, co, first_pass, pts)
+            wp.tile_scatter_add(acc, 0, zero, False)  # a barrier: every strength before the spreading
+            for r in range(rounds):
+                t = lane + r * nt
+                if t < pairs:
+                    b, q, w = pair_weight(t, lat, pts, parts)
+                    if w != dtype(0.0):
+                        wp.atomic_add(work.dudt, q, w * pts.strength[b])
+            for r in range(slots):  # the tile back to zero for the next pass (x - x = 0 exactly); a barrier
+                b = lane + r * nt
+                v = sums()
+                if b < FUSED_POINTS:
+                    v = -acc[b]
+                wp.tile_scatter_add(acc, b, v, b < FUSED_POINTS)
+        for t in range(lane, index.shape[0], nt):
+            interior_one(index[t], lat, co, 0, bodies, parts, work)
+
+    return named(ib_interpolate, ib_spread, ib_interpolate_lanes, ib_spread_lanes, ib_interior, ib_stage_fused,
+                 nodes=nodes)
 
 
 @cache

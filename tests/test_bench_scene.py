@@ -211,8 +211,8 @@ def test_a_failing_baseline_scene_timing_is_one_line(tmp_path, capsys):
 
 
 def test_ib_passes_time_each_version_and_their_ratio(tmp_path, monkeypatch, capsys):
-    """--ib-passes threads lanes: a row per version of the boundary-point passes, each a Simulation with that
-    ib_lanes (seen by a wrapper), and the threads / lanes ratio of their times."""
+    """--ib-passes threads lanes fused: a row per version of the boundary-point passes, each a Simulation with that
+    ib_lanes / ib_fused (seen by a wrapper), and each one's speed-up over the first (threads)."""
     import warp_rsph.bench as bench
 
     (tmp_path / "small.toml").write_text(SMALL)
@@ -221,21 +221,24 @@ def test_ib_passes_time_each_version_and_their_ratio(tmp_path, monkeypatch, caps
     real = bench.Simulation
 
     def spy(scene, **kw):
-        made.append(kw.get("ib_lanes"))
+        made.append((kw.get("ib_lanes"), kw.get("ib_fused")))
         return real(scene, **kw)
 
     monkeypatch.setattr(bench, "Simulation", spy)
     code = main(["bench", "--device", "cpu", "--scene", "small.toml", "--repeats", "1", "--steps", "1",
-                 "--ib-passes", "threads", "lanes"])  # fmt: skip
+                 "--ib-passes", "threads", "lanes", "fused"])  # fmt: skip
     out, err = capsys.readouterr()
     assert code == 0, err
-    assert made == [False, True]
-    ms = {v: float(table_row(out, f"small-cylinder [ib {v}]")[9]) for v in ("threads", "lanes")}
-    line = next(ln for ln in out.split("threads / lanes:")[1].splitlines() if ln.startswith("| small-cylinder |"))
+    assert made == [(False, False), (True, False), (None, True)]
+    versions = ("threads", "lanes", "fused")
+    ms = {v: float(table_row(out, f"small-cylinder [ib {v}]")[9]) for v in versions}
+    table = out.split("ib passes, against the first given:")[1]
+    line = next(ln for ln in table.splitlines() if ln.startswith("| small-cylinder |"))
     cells = [c.strip() for c in line.strip().strip("|").split("|")]
     assert cells[:3] == ["small-cylinder", "64x32", "float64"]
-    assert (float(cells[3]), float(cells[4])) == (ms["threads"], ms["lanes"])
-    assert float(cells[5].rstrip("x")) == pytest.approx(ms["threads"] / ms["lanes"], abs=0.01)
+    assert tuple(float(c) for c in cells[3:6]) == tuple(ms[v] for v in versions)
+    for cell, v in zip(cells[6:8], versions[1:], strict=True):
+        assert float(cell.rstrip("x")) == pytest.approx(ms["threads"] / ms[v], abs=0.01)
 
 
 @pytest.mark.parametrize("argv, line", [

@@ -643,3 +643,32 @@ def test_amplifying_forcing_is_reported(device):
         wr.Simulation(wr.scene_from_dict({**data, "numerics": {"ib_normalise": True}}), device=device)
         sim = wr.Simulation(body_scene(2), device=device)
     assert sim.solver.bodies.forcing_gain < 1.2
+
+
+@pytest.mark.parametrize("fibers", [False, True], ids=["one-thread-block", "256-thread-block"])
+def test_fused_stage_forcing_matches_the_separate_launches(fibers):
+    """Simulation(ib_fused=True): each RK stage's forcing of a fixed body (interior forcing, two passes of
+    interpolation and spreading, interior forcing again) in one launch of ib_stage_fused. Three steps from a
+    perturbed state give the separate launches' state and forces to rounding (the same sums in another order), on
+    the CPU with blocks of one thread (one thread walks every phase) and of 256 (Warp's CPU fibers: the CUDA
+    layout, the phases ordered by the block's barriers); one launch per stage, none of the separate kernels."""
+    runs = {}
+    for fused in (False, True):
+        with cpu_blocks(fibers and fused):
+            sim = wr.Simulation(channel_cylinder(), device="cpu", precision="float64", unsafe=True, ib_fused=fused)
+            ib = sim.solver.bodies
+            assert ib.fused == fused
+            rng = np.random.default_rng(5)
+            s = sim.state
+            s.set(u=0.1 * rng.normal(size=(s.count, 2)) + [1.0, 0.0], drho0=1e-3 * rng.normal(size=s.count))
+            sim.step(3)
+        runs[fused] = (s.u.numpy().copy(), s.d.numpy().copy(), ib.forces(), dict(sim.solver.launch_counts))
+    (u0, d0, f0, c0), (u1, d1, f1, c1) = runs[False], runs[True]
+    assert np.abs(f0).max() > 0.0
+    np.testing.assert_allclose(f1, f0, rtol=1e-10, atol=1e-12 * np.abs(f0).max())
+    np.testing.assert_allclose(u1, u0, rtol=0, atol=1e-11 * np.abs(u0).max())
+    np.testing.assert_allclose(d1, d0, rtol=0, atol=1e-11 * np.abs(d0).max())
+    assert c1["ib_stage_fused"] == 3 * 4
+    for name in ("ib_interior", "ib_interpolate", "ib_spread", "ib_interpolate_lanes", "ib_spread_lanes"):
+        assert name not in c1, name
+    assert c0["ib_interior"] == 3 * 8 and "ib_stage_fused" not in c0

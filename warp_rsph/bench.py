@@ -125,14 +125,15 @@ def bench_scene(source: str, *, precision: str | None = None) -> Scene:
     return scene
 
 
-def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10, ib_lanes: bool | None = None) -> dict:
+def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10, ib_lanes: bool | None = None,
+               ib_fused: bool = False) -> dict:  # fmt: skip
     """Median seconds per step of ``scene``'s own step (its lattice, integrator, bodies and boundaries); a row of
     :func:`format_scene_table`. Give it a scene from :func:`bench_scene` (no outputs). ``ib_lanes``: the boundary
     points' passes (``Simulation``'s option; None: the device's default)."""
     for key, value in SCENE_OUTPUTS_OFF.items():
         if getattr(scene.output, key.split(".")[1]) != value:
             raise ValueError(f"time_scene: {key} must be None (the bench writes no outputs); use bench_scene()")
-    sim = Simulation(scene, device=device, **({} if ib_lanes is None else {"ib_lanes": ib_lanes}))
+    sim = Simulation(scene, device=device, ib_fused=ib_fused, **({} if ib_lanes is None else {"ib_lanes": ib_lanes}))
     samples = step_samples(sim, repeats=repeats, steps=steps)
     t = statistics.median(samples)
     count = int(sim.state.count)  # with the particles of an open boundary's buffers
@@ -224,10 +225,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="another checkout of the code: the same bench runs with it first, then a before/after table")
     p.add_argument("--kernels", action="store_true",
                    help="time each kernel of the step (and the IB on a sphere/cylinder scene) instead of whole steps")
-    p.add_argument("--ib-passes", nargs="+", choices=["lanes", "threads"], default=None,
+    p.add_argument("--ib-passes", nargs="+", choices=["lanes", "threads", "fused"], default=None,
                    help="with --scene: time each scene with these versions of the immersed boundary's boundary-point "
-                        "passes (lanes: a warp per point, CUDA's default; threads: a thread per point, the CPU's), a "
-                        "row each and their ratio; not with --baseline")  # fmt: skip
+                        "passes (lanes: a warp per point, CUDA's default; threads: a thread per point, the CPU's; "
+                        "fused: a stage's whole forcing of fixed bodies in one launch), a row each and their ratios; "
+                        "not with --baseline")  # fmt: skip
 
 
 def copy_bandwidth(device, nbytes: int = 1 << 28, repeats: int = 5) -> float:
@@ -500,7 +502,8 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
     for scene in scenes:
         for choice in list(dict.fromkeys(passes)) if passes else [None]:
             row = time_scene(scene, device=str(device), repeats=args.repeats, steps=args.steps,
-                             ib_lanes=None if choice is None else choice == "lanes")  # fmt: skip
+                             ib_lanes=None if choice in (None, "fused") else choice == "lanes",
+                             ib_fused=choice == "fused")  # fmt: skip
             if choice is not None:
                 row["scene"] += f" [ib {choice}]"
                 row["ib_passes"] = choice
@@ -511,22 +514,26 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
     if base is not None:
         print("before / after:")
         print(format_scene_comparison(base, rows))
-    if passes and len(set(passes)) == 2:
-        print("ib passes, threads / lanes:")
-        print(format_ib_passes_comparison(rows))
+    if passes and len(set(passes)) >= 2:
+        print("ib passes, against the first given:")
+        print(format_ib_passes_comparison(rows, list(dict.fromkeys(passes))))
     return rows
 
 
-def format_ib_passes_comparison(rows: list[dict]) -> str:
-    """Per scene: ms per step with the thread passes and with the lane passes, and their ratio."""
-    lines = ["| scene | lattice | precision | threads ms/step | lanes ms/step | speed-up |",
-             "|---|---|---|---|---|---|"]
+def format_ib_passes_comparison(rows: list[dict], choices: list[str] | None = None) -> str:
+    """Per scene: ms per step with each version of the boundary-point passes (``choices``, in order; default threads,
+    lanes) and each one's speed-up over the first."""
+    choices = choices or ["threads", "lanes"]
+    lines = ["| scene | lattice | precision | " + " | ".join(f"{c} ms/step" for c in choices) + " | "
+             + " | ".join(f"{c} speed-up" for c in choices[1:]) + " |",
+             "|---|---|---|" + "---|" * (2 * len(choices) - 1)]  # fmt: skip
     by = {}
     for r in rows:
         by.setdefault((r["scene"].rsplit(" [ib ", 1)[0], r["lattice"], r["precision"]), {})[r["ib_passes"]] = r
-    for (scene, lattice, precision), pair in by.items():
-        t, la = pair["threads"]["ms_per_step"], pair["lanes"]["ms_per_step"]
-        lines.append(f"| {scene} | {lattice} | {precision} | {t:.3f} | {la:.3f} | {t / la:.2f}x |")
+    for (scene, lattice, precision), got in by.items():
+        ms = [got[c]["ms_per_step"] for c in choices]
+        lines.append(f"| {scene} | {lattice} | {precision} | " + " | ".join(f"{m:.3f}" for m in ms) + " | "
+                     + " | ".join(f"{ms[0] / m:.2f}x" for m in ms[1:]) + " |")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -13,7 +13,7 @@ import warp as wp
 
 from .ghost import GhostVelocities, control_volume_forces, surface_forces_torques, surface_tractions, wall_vorticity
 from .kernels.arguments import pass_structs
-from .kernels.ib import LANES, body_force_kernel, ib_kernels, ib_normalise_kernels
+from .kernels.ib import FUSED_POINTS, FUSED_THREADS, LANES, body_force_kernel, ib_kernels, ib_normalise_kernels
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
@@ -220,6 +220,10 @@ class ImmersedBodies:
         # the CPU, whose backend runs one thread
         lanes = self.solver.ib_lanes
         self.lanes = wp.get_device(self.device).is_cuda if lanes is None else bool(lanes)
+        # one launch per stage (kernels/ib.py ib_stage_fused): fixed bodies forced at the surface and inside, one rank
+        self.fused = (self.solver.ib_fused and not self.moving and self.swimmer_table is None and self.halo is None
+                      and scene.numerics.body_coupling != "ghost" and scene.numerics.ib_interior
+                      and self.points.count <= FUSED_POINTS)  # fmt: skip
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         self.stage_kernels = [
             ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),
@@ -363,11 +367,17 @@ class ImmersedBodies:
         k = self.stage_kernels[stage]
         if self.swimmer is not None:
             self.swimmer.before_stage(stage)  # the moving frame's fictitious force, if enabled
+        if self.interior_forcing and stage == 0:
+            self.interior_force.zero_()
+            if self.motion is not None:
+                self.motion.interior_dp.zero_()
+        if self.fused and self.index_store is not None:  # the whole stage in one block
+            sv.launch(k.ib_stage_fused, dim=1, block_dim=FUSED_THREADS,
+                      inputs=[sv.lattice_args(), self.stage_forcing(c, tab.b[stage], dt), self.iterations,
+                              self.points.count, self.enclosed_args(), self.point_args(), sv.particle_args(),
+                              sv.work_args(), self.interior_index])  # fmt: skip
+            return
         if self.interior_forcing:
-            if stage == 0:
-                self.interior_force.zero_()
-                if self.motion is not None:
-                    self.motion.interior_dp.zero_()
             self._interior(k, c, stage, dt, first_call=True)
         halo = self.halo
         if halo is not None:  # the stencils of points near a slab face read halo particles' du/dt

@@ -101,11 +101,16 @@ class Simulation:
             both compute the same sums, to rounding. Default (None): the former on CUDA devices (a thread per point
             makes launches of a few tens of threads, each walking its stencil in series), the latter on the CPU,
             whose backend runs one thread. For tests and benchmarks.
+        ib_fused: each RK stage's whole forcing of fixed bodies (the interior forcing, the passes over the boundary
+            points, the interior forcing again) in one launch of one block (kernels/ib.py ``ib_stage_fused``) instead
+            of six; where it cannot apply (moving bodies, the ghost coupling, several ranks, more than
+            ``FUSED_POINTS`` points) the separate launches stay. The same sums in another order. Default False: not
+            yet timed on a GPU.
     """
 
     def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
                  graph: bool | None = None, unsafe: bool = False, comm=None,
-                 ib_lanes: bool | None = None):  # fmt: skip
+                 ib_lanes: bool | None = None, ib_fused: bool = False):  # fmt: skip
         if not isinstance(scene, Scene):
             raise TypeError(f"Simulation needs a Scene (warp_rsph.load_scene(name)), got {type(scene).__name__}")
         if wp.config.log_level == wp.LOG_INFO:  # Warp's default: its banner, CUDA notice and module loads stay quiet
@@ -148,7 +153,7 @@ class Simulation:
         with wp.ScopedDevice(self.device):
             local = self.partition.local if self.partition is not None else None
             self.state = initial_state(scene, self.dtype, self.device, local)
-            self.solver = Solver(scene, self.state, halo=self.partition, ib_lanes=ib_lanes)
+            self.solver = Solver(scene, self.state, halo=self.partition, ib_lanes=ib_lanes, ib_fused=ib_fused)
             self.solver.prepare(0.0)
             self._totals = wp.zeros(TOTALS_SIZE, dtype=wp.float64, device=self.device)
             self._totals_kernel = totals_kernel(scene.domain.dim, self.dtype)

@@ -41,13 +41,16 @@ def _kernel_name(kernel) -> str:
 class Solver:
     """Advances a :class:`ParticleState` by one time step of rSPH for a :class:`Scene`."""
 
-    def __init__(self, scene: Scene, state: ParticleState, halo=None, *, ib_lanes: bool | None = None):
+    def __init__(self, scene: Scene, state: ParticleState, halo=None, *, ib_lanes: bool | None = None,
+                 ib_fused: bool = False):  # fmt: skip
         """``halo``: this rank's :class:`warp_rsph.distributed.Partition` in a run over several ranks, else None.
         ``ib_lanes``: the immersed boundary's passes over the boundary points with the stencil's nodes spread over
         threads (True; kernels/ib.py ib_interpolate_lanes, ib_spread_lanes) or one thread per point (False);
-        None (default): the former on CUDA devices, the latter on the CPU."""
+        None (default): the former on CUDA devices, the latter on the CPU. ``ib_fused``: each stage's whole forcing
+        of fixed bodies in one launch (kernels/ib.py ib_stage_fused; ImmersedBodies.fused says where it applies)."""
         self.scene = scene
         self.ib_lanes = ib_lanes
+        self.ib_fused = bool(ib_fused)
         self.halo = halo
         self.state = state
         self.dim, self.dtype, self.device = state.lattice.dim, state.dtype, state.device
