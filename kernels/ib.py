@@ -26,7 +26,9 @@ spread over threads (``ib_interpolate_lanes``: a block of LANES threads per poin
 ``ib_spread_lanes``: one thread per (point, node) pair; CUDA's). A scene has a few tens to a few hundred points, so
 a thread-per-point launch on a GPU is a few tens of threads, each walking 25 or 125 nodes in series, each node a
 chain of dependent global loads; spread over lanes, each thread takes one node (2D) or up to four (3D).
-``ImmersedBodies`` picks them (``Simulation(ib_lanes=...)``; docs/performance.md).
+``ImmersedBodies`` picks them (``Simulation(ib_lanes=...)``; docs/performance.md). For fixed bodies a third form,
+``ib_stage_fused`` (``Simulation(ib_fused=True)``), runs a stage's interior forcing, its passes and the interior
+forcing again in one block, the phases ordered by the block's barriers instead of by separate launches.
 """
 
 from functools import cache
