@@ -561,7 +561,7 @@ class ImmersedBodies:
         return surface_tractions(self)
 
     def wall_vorticity(self) -> np.ndarray:
-        """The vorticity at every boundary point from a quadratic fit of the fluid's velocity with the wall value
+        """The vorticity at every boundary point from a cubic fit of the fluid's velocity with the wall value
         exact (host, warp_rsph/ghost.py ``wall_vorticity``; either coupling): 2D omega_z, 3D |omega|."""
         return wall_vorticity(self)
 

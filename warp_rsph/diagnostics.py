@@ -242,7 +242,7 @@ def flow_past_body_summary(sim, average_from: float) -> dict:
         order = np.argsort(surf["angle_deg"])
         out["surface"] = {k: surf[k][order].tolist() for k in ("angle_deg", "cp", "vorticity")}
         out["wall_vorticity_rms"] = surface_rms(surf["vorticity"])
-        # at the wall from a quadratic fit with the wall value exact (no smoothing over the IB's stencil)
+        # at the wall from a cubic fit within 3.5 h with the wall value exact (no smoothing over the IB's stencil)
         fit = sim.solver.bodies.wall_vorticity()
         out["surface"]["vorticity_fit"] = fit[order].tolist()
         out["wall_vorticity_fit_rms"] = surface_rms(fit)
