@@ -45,6 +45,10 @@ FUSED_THREADS = 256
 """Threads of the block of ``ib_stage_fused`` (one block per stage)."""
 FUSED_POINTS = 512
 """The most boundary points ``ib_stage_fused`` serves (its shared tile of the points' sums)."""
+FUSED_PAIRS = 8192
+"""The most (point, node) pairs ``ib_stage_fused`` serves: 32 rounds of its block per phase. Its one block runs on
+one multiprocessor, so a body with many more pairs (the sphere scene: 452 points x 125 nodes) keeps the separate
+launches, which spread them over the card."""
 LANES = 32
 """Threads per boundary point of ``ib_interpolate_lanes`` (its launch's block_dim): one warp. The 25 nodes of a 2D
 block take one round (7 lanes idle), the 125 of a 3D block four (the last with 29 of 32 lanes busy: 98% of the

@@ -672,3 +672,17 @@ def test_fused_stage_forcing_matches_the_separate_launches(fibers):
     for name in ("ib_interior", "ib_interpolate", "ib_spread", "ib_interpolate_lanes", "ib_spread_lanes"):
         assert name not in c1, name
     assert c0["ib_interior"] == 3 * 8 and "ib_stage_fused" not in c0
+
+
+def test_fused_forcing_is_left_out_where_it_does_not_apply():
+    """ib_fused=True leaves the separate launches where one block would not do: more than FUSED_PAIRS (point, node)
+    pairs (a sphere of 78 points, 9,750 pairs) and moving bodies."""
+    from warp_rsph.kernels.ib import FUSED_PAIRS
+
+    sphere = wr.load_scene("sphere").replace(**{"domain.cells": [40, 24, 24], "domain.length": [8.0, 4.8, 4.8],
+                                                "bodies.0.center": [2.5, 2.4, 2.4]})  # fmt: skip
+    ib = wr.Simulation(sphere, device="cpu", ib_fused=True).solver.bodies
+    assert ib.points.count * 125 > FUSED_PAIRS and not ib.fused
+    moving = channel_cylinder(**{"bodies.0.motion": "prescribed", "bodies.0.velocity": [0.1, 0.0]})
+    assert not wr.Simulation(moving, device="cpu", unsafe=True, ib_fused=True).solver.bodies.fused
+    assert wr.Simulation(channel_cylinder(), device="cpu", unsafe=True, ib_fused=True).solver.bodies.fused

@@ -13,7 +13,15 @@ import warp as wp
 
 from .ghost import GhostVelocities, control_volume_forces, surface_forces_torques, surface_tractions, wall_vorticity
 from .kernels.arguments import pass_structs
-from .kernels.ib import FUSED_POINTS, FUSED_THREADS, LANES, body_force_kernel, ib_kernels, ib_normalise_kernels
+from .kernels.ib import (
+    FUSED_PAIRS,
+    FUSED_POINTS,
+    FUSED_THREADS,
+    LANES,
+    body_force_kernel,
+    ib_kernels,
+    ib_normalise_kernels,
+)
 from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL, levelset_kernels
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
@@ -223,7 +231,8 @@ class ImmersedBodies:
         # one launch per stage (kernels/ib.py ib_stage_fused): fixed bodies forced at the surface and inside, one rank
         self.fused = (self.solver.ib_fused and not self.moving and self.swimmer_table is None and self.halo is None
                       and scene.numerics.body_coupling != "ghost" and scene.numerics.ib_interior
-                      and self.points.count <= FUSED_POINTS)  # fmt: skip
+                      and self.points.count <= FUSED_POINTS
+                      and self.points.count * 5**self.dim <= FUSED_PAIRS)  # fmt: skip
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         self.stage_kernels = [
             ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),

@@ -104,8 +104,8 @@ class Simulation:
         ib_fused: each RK stage's whole forcing of fixed bodies (the interior forcing, the passes over the boundary
             points, the interior forcing again) in one launch of one block (kernels/ib.py ``ib_stage_fused``) instead
             of six; where it cannot apply (moving bodies, the ghost coupling, several ranks, more than
-            ``FUSED_POINTS`` points) the separate launches stay. The same sums in another order. Default False: not
-            yet timed on a GPU.
+            ``FUSED_POINTS`` points or ``FUSED_PAIRS`` (point, node) pairs) the separate launches stay. The same
+            sums in another order. Default False: not yet timed on a GPU.
     """
 
     def __init__(self, scene: Scene, *, device: str | None = None, precision: str | None = None,
