@@ -115,8 +115,32 @@ def test_wall_vorticity(tmp_path):
     assert all(r["rms_vorticity_0d"] > 0.0 for r in rows)
 
 
+def test_body_sweep_runs_give_the_single_runs(tmp_path):
+    """body_sweep.py runs every combination together (warp_rsph.concurrent): two Reynolds numbers give, in their
+    JSON lines, the drag and lift of flow_past_body.py's runs of the same scenes to the last digit, and a sweep value
+    that no scene accepts is one line and exit status 2."""
+    small = ["--set", "domain.cells=[48,24]", "--set", "domain.length=[12.0,6.0]", "--set", "bodies.0.center=[3.0,3.0]",
+             "--set", "boundaries.ramp_time=0.5", "--set", "fluid.mach=0.2", "--set", "time.dt=none"]  # fmt: skip
+    out = tmp_path / "sweep.jsonl"
+    proc = run_script("body_sweep.py", "--device", "cpu", *small, "--sweep", "fluid.reynolds", "40", "100",
+                      "--t-end", "1", "--average-from", "0.5", "--json", str(out), cwd=tmp_path)  # fmt: skip
+    swept = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["sweep"] for r in swept] == [{"fluid.reynolds": 40}, {"fluid.reynolds": 100}]
+    assert "2 runs on cpu" in proc.stdout and "0 failed" in proc.stdout
+    for r in swept:
+        single = tmp_path / f"single-{r['reynolds']:g}.jsonl"
+        run_script("flow_past_body.py", "--device", "cpu", *small, "--set", f"fluid.reynolds={r['reynolds']:g}",
+                   "--t-end", "1", "--average-from", "0.5", "--json", str(single), cwd=tmp_path)  # fmt: skip
+        alone = json.loads(single.read_text().splitlines()[-1])
+        for key in ("cd_mean", "cd_std", "cl_amplitude", "steps", "particles"):
+            assert r[key] == alone[key], key
+    assert swept[0]["cd_mean"] != swept[1]["cd_mean"]
+    bad = run_script("body_sweep.py", "--device", "cpu", "--sweep", "fluid.reynolds", "-5", cwd=tmp_path, check=False)
+    assert bad.returncode == 2 and len(bad.stderr.splitlines()) == 1 and "body_sweep.py: error:" in bad.stderr
+
+
 ALL = ["taylor_green.py", "poiseuille.py", "flow_past_body.py", "falling_sphere.py", "swimmer.py",
-       "wall_vorticity.py"]  # fmt: skip
+       "wall_vorticity.py", "body_sweep.py"]  # fmt: skip
 
 
 @pytest.mark.parametrize("script", ALL)
