@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 
 import warp as wp
 
@@ -28,34 +29,29 @@ from .scene import Scene, SceneError
 from .simulation import Simulation
 
 
+def _stream_scope(stream):
+    """The stream as the device's current one (CUDA), or nothing (the CPU)."""
+    return wp.ScopedStream(stream, sync_enter=False) if stream is not None else nullcontext()
+
+
 class _Run:
     """One simulation of :func:`run_concurrently`: its stream and its place in the run."""
 
-    def __init__(self, sim: Simulation | None, stream, t_end: float):
+    def __init__(self, sim: Simulation, stream, t_end: float):
         self.sim, self.stream = sim, stream
-        if sim is None:  # only the stream's scope, to build the simulation in
-            return
         self.total = max(0, sim.steps_to(t_end) - sim.step_count)
         self.done = 0
-        every = sim.scene.output.diagnostics_every
+        self.every = sim.scene.output.diagnostics_every
         guard = sim.guard
         self.guard_every = None if guard is None else min(guard.every, max(1, self.total // MIN_CHECKS))
-        self.cadences = (every, *((self.guard_every,) if guard is not None else ()))
+        self.cadences = (self.every, *((self.guard_every,) if guard is not None else ()))
 
     def scope(self):
-        return wp.ScopedStream(self.stream, sync_enter=False) if self.stream is not None else _Nothing()
+        return _stream_scope(self.stream)
 
     def next_chunk(self) -> int:
         sim = self.sim
         return min(min(c - sim.step_count % c for c in self.cadences), self.total - self.done)
-
-
-class _Nothing:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_end: float | None = None,
@@ -86,8 +82,7 @@ def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_en
     runs = []
     for scene in scenes:
         stream = wp.Stream(dev) if dev.is_cuda else None  # the CPU: the same round robin, each step synchronous
-        run = _Run(None, stream, 0.0)
-        with run.scope():
+        with _stream_scope(stream):
             sim = Simulation(scene, device=str(dev), precision=precision, **simulation_options)
         runs.append(_Run(sim, stream, scene.time.t_end if t_end is None else t_end))
     for r in runs:  # each run's first steps, enqueued before any run waits
@@ -96,16 +91,15 @@ def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_en
                 r.sim.guard.check()
             r.pending = r.next_chunk() if r.total else 0
             r.sim.step(r.pending, wait=False)
-    active = [r for r in runs if r.pending]
-    every = {id(r): r.sim.scene.output.diagnostics_every for r in runs}
+    active = [(i, r) for i, r in enumerate(runs) if r.pending]
     failed: dict[int, BlowUpError] = {}
     while active:
         still = []
-        for i, r in ((runs.index(r), r) for r in active):
+        for i, r in active:
             sim = r.sim
             try:
-                if _advance(r, i, every[id(r)], callback):
-                    still.append(r)
+                if _advance(r, i, callback):
+                    still.append((i, r))
             except BlowUpError as err:
                 if errors == "raise":
                     raise
@@ -115,7 +109,7 @@ def run_concurrently(scenes: Sequence[Scene], *, device: str | None = None, t_en
     return [failed.get(i, r.sim) for i, r in enumerate(runs)]
 
 
-def _advance(r: _Run, i: int, every: int, callback) -> bool:
+def _advance(r: _Run, i: int, callback) -> bool:
     """Run ``r``'s turn: wait for its stream, check and record, enqueue its next steps; whether it goes on."""
     sim = r.sim
     with r.scope():
@@ -128,7 +122,7 @@ def _advance(r: _Run, i: int, every: int, callback) -> bool:
         if sim.guard is not None:
             tot = sim.totals()
             sim.guard.check(tot)
-        if sim.step_count % every == 0 or r.done == r.total:
+        if sim.step_count % r.every == 0 or r.done == r.total:
             sim.record(tot)
             sim.raise_if_nonfinite()
             if callback is not None:
