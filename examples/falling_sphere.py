@@ -79,6 +79,8 @@ def summarise(sim: wr.Simulation) -> dict:
     down = g / np.linalg.norm(g)
     v = h["body_velocity"][:, 0, :3] @ down  # falling speed of body 0
     mass = h["mass"]
+    flow = fluid_around_body(sim, down)
+    force = h["body_force"][:, 0, :3] @ down  # the fluid's force on body 0 along the fall (negative: drag)
     return {
         "scene": scene.name,
         "h": scene.domain.h,
@@ -91,11 +93,37 @@ def summarise(sim: wr.Simulation) -> dict:
         "mass_drift": float((mass[-1] - mass[0]) / mass[0]),
         "max_lateral_velocity": float(np.max(np.linalg.norm(h["body_velocity"][:, 0, :3] - np.outer(v, down),
                                                             axis=1))),
+        "fluid_velocity_ahead": flow["ahead"],
+        "fluid_velocity_mean": flow["mean"],
+        "relative_velocity_end": float(v[-1] - flow["ahead"]),
+        "drag_end": float(-force[-1]),
         "wall_s": sim.wall_time,
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,
         "history": {"time": t.tolist(), "velocity": v.tolist()},
     }
+
+
+def fluid_around_body(sim: wr.Simulation, down: np.ndarray) -> dict:
+    """The fluid's falling-direction velocity at the end: its mean over the box outside the sphere, and its mean
+    ahead of the sphere (within one diameter of the axis of the fall, 2 to 4 diameters ahead of the centre).
+
+    In the periodic box the fluid carries the opposite of the sphere's weight less buoyancy, spread uniformly, while
+    the drag puts the same momentum into the wake: the fluid the sphere has not yet reached rises, so the sphere's
+    speed relative to it is the falling speed less this (negative) ahead velocity."""
+    scene = sim.scene
+    body = scene.bodies[0]
+    d = float(body.diameter)
+    centre = sim.history_arrays()["body_position"][-1, 0, : scene.domain.dim]
+    box = np.asarray(scene.domain.length, dtype=np.float64)
+    r = sim.state.positions() - centre
+    r -= box * np.round(r / box)  # minimum image from the centre
+    u = sim.state.velocities() @ down
+    along = r @ down
+    lateral = np.linalg.norm(r - np.outer(along, down), axis=1)
+    outside = np.linalg.norm(r, axis=1) > 0.5 * d
+    ahead = (along > 2.0 * d) & (along < 4.0 * d) & (lateral < d)
+    return {"ahead": float(u[ahead].mean()) if ahead.any() else float("nan"), "mean": float(u[outside].mean())}
 
 
 if __name__ == "__main__":

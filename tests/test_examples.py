@@ -88,6 +88,11 @@ def test_falling_sphere(tmp_path):
     assert 0.5 * with_added_mass < res["velocity_end"] < without_added_mass
     assert f"U(t = {t_end:g}) = {res['velocity_end']:.4f}" in proc.stdout
     assert res["max_lateral_velocity"] < 1e-3 * res["velocity_end"] and abs(res["mass_drift"]) < 1e-6
+    # the fluid carries the opposite of the sphere's net weight: its momentum balances the sphere's
+    volume_s, volume_f = math.pi / 6.0, 3.0 * 6.0 * 3.0 - math.pi / 6.0
+    balance = -rho_s * volume_s * res["velocity_end"] / volume_f
+    assert abs(res["fluid_velocity_mean"] - balance) < 0.03 * abs(balance)
+    assert 0.0 < res["drag_end"] < (rho_s - 1.0) * volume_s * g  # still accelerating: the drag below the net weight
 
 
 def test_swimmer(tmp_path):
