@@ -104,6 +104,18 @@ def test_galilean_pair_forces_agree():
     assert r["fixed"] > 0.0
 
 
+def test_galilean_pair_control_volume_forces_agree():
+    """numerics.ghost_force = "control-volume" on the Galilean pair at d = 8 h: the moving body's shell moves with it
+    (the flux of u - U; the momentum of all its particles less the enclosed region's rigid share). The mean drags
+    over t = 0.5-1 agree to < 1% (measured 0.54%; at d = 12 h, 16 h: 0.65%, 0.37%; the surface integral 2.2% at
+    8 h), and the moving drag is that of the surface integral to 2% (measured 1.4%)."""
+    r = af.run_galilean(32, "ghost", windows=((0.5, 1.0),), ghost_force="control-volume",
+                        ghost_force_shell=(1.5, 3.0))  # fmt: skip
+    assert r["difference"] < 0.01, (r["moving"], r["fixed"])
+    surface = af.run_galilean(32, "ghost", windows=((0.5, 1.0),))
+    assert abs(r["moving"] - surface["moving"]) < 0.02 * surface["moving"], (r["moving"], surface["moving"])
+
+
 def test_free_cylinder_momentum_budget():
     """A free cylinder (density 2, d = 8 h) falling under gravity with the ghost coupling: its body equations take the
     surface stress at every stage; the fluid's and the body's momentum together stay within 3% of the body's (the
@@ -155,9 +167,7 @@ def test_control_volume_force_balances_the_shells_momentum():
 
 
 @pytest.mark.parametrize("numerics, bodies, message", [
-    ({}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, "inside": True}], "fixed cylinders"),
-    ({}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, "motion": "prescribed",
-           "velocity": [1.0, 0.0]}], "fixed cylinders"),
+    ({}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, "inside": True}], "fluid outside"),
     ({"ghost_force_shell": [3.0, 2.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}], "1 < a < b"),
     ({"ghost_force_shell": [1.2, 6.0]}, [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2}],
      "does not fit"),

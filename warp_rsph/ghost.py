@@ -195,9 +195,17 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
     10 s^3 - 15 s^4 + 6 s^5; R <= a < b for a body with the fluid outside; chi = S((r - a) / (b - a)) for a cylinder
     with the fluid inside), host. Steady part (the force is this minus d/dt of the momentum sum_p v_p chi rho u):
 
-        F = sum_p v_p (rho_p u_p u_p - sigma_p) . grad chi(x_p),   T = sum_p v_p (x_p - c) x [...],
+        F = sum_p v_p (rho_p u_p (u_p - U) - sigma_p) . grad chi(x_p) + B,   T = sum_p v_p (x_p - c) x [...],
 
-    over the fluid particles (phi > 0), sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0),
+    over the fluid particles (phi > 0), chi centred on the body's centre c now and moving with its velocity U (the
+    Reynolds transport of the moving region: its momentum flux is of u - U), B = -rho0 pi R^2 omega z x U the
+    momentum that the fluid on a wall spinning at omega and translating at U carries across the region's inner face
+    (zero unless both; the torque is that of a body whose centre does not move). The momentum whose rate the force
+    subtracts is, for a fixed body, that of the fluid particles in the region; for a moving one, that of all the
+    particles in it (the enclosed ones too) less rho0 pi R^2 U, the rigid momentum of the enclosed region: the
+    same quantity without the jumps of particles the surface covers and uncovers, which the fluid-only sum has at
+    every step (the continuous region's surface term that balances them averages to zero only over the whole
+    surface), sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0),
     grad u the operators' corrected SPH gradient (of the velocity the operators read: with the ghost coupling
     ``u_ops`` the ghost-filled one). The integrand is smooth and zero at the shell's ends, so the sum is the
     volume integral to high order: the force is the flow's, measured away from the wall."""
@@ -231,6 +239,10 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
     phi = ib.phi.numpy()
     centers = ib.center.numpy().astype(np.float64)
     kinds = ib.kind.numpy()
+    body_u = ib.body_u.numpy().astype(np.float64)[:, :dim]
+    radii = ib.radius.numpy().astype(np.float64)
+    body_w = (ib.motion.body_w.numpy().astype(np.float64)[:, 2] if ib.motion is not None
+              else np.zeros(len(centers)))  # fmt: skip
     forces, torques, momenta = [], [], []
     for body, a, b in shells:
         rel = x - centers[body][:dim]
@@ -242,16 +254,28 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
         chi = 1.0 - tc**3 * (10.0 - 15.0 * tc + 6.0 * tc**2)
         if kinds[body] == BODY_BALL_INSIDE:
             chi = 1.0 - chi
-        momenta.append(((chi * rho[fluid] * vol[fluid])[:, None] * u[fluid]).sum(axis=0))
+        if scene.bodies[body].motion == "fixed":
+            momenta.append(((chi * rho[fluid] * vol[fluid])[:, None] * u[fluid]).sum(axis=0))
+        else:  # the enclosed particles too, less the body's rigid share rho0 pi R^2 U (derivation below)
+            ta = np.clip(t, 0.0, 1.0)
+            chi_all = 1.0 - ta**3 * (10.0 - 15.0 * ta + 6.0 * ta**2)
+            mass = np.where(fluid, rho * vol, rho0 * h**dim)  # the enclosed particles' ghost densities are reset
+            momenta.append(((chi_all * mass)[:, None] * u).sum(axis=0)
+                           - rho0 * np.pi * radii[body] ** 2 * body_u[body])  # fmt: skip
         sel = (t > 0.0) & (t < 1.0) & fluid
         ts = t[sel]
         dchi = -30.0 * ts**2 * (1.0 - ts) ** 2 / (b - a)  # d chi / dr (fluid outside)
         if kinds[body] == BODY_BALL_INSIDE:  # the fluid inside
             dchi = -dchi
         gchi = dchi[:, None] * rel[sel] / r[sel, None]
-        flux = rho[sel, None] * u[sel] * (u[sel] * gchi).sum(axis=1)[:, None]
+        ub = body_u[body]  # the shell moves with the body: the flux is of the velocity relative to it
+        flux = rho[sel, None] * u[sel] * ((u[sel] - ub) * gchi).sum(axis=1)[:, None]
         integrand = vol[sel, None] * (flux - np.einsum("pca,pa->pc", sigma[sel], gchi))
-        forces.append(integrand.sum(axis=0))
+        # the fluid on a spinning, translating wall crosses the moving region's inner face: -rho0 pi R^2 w z x U
+        wall = np.zeros(dim)
+        if body_w[body] != 0.0 and np.any(ub != 0.0):
+            wall = -rho0 * np.pi * radii[body] ** 2 * body_w[body] * np.array([-ub[1], ub[0]])
+        forces.append(integrand.sum(axis=0) + wall)
         arm = rel[sel]
         torques.append((arm[:, 0] * integrand[:, 1] - arm[:, 1] * integrand[:, 0]).sum())
     return np.asarray(forces), np.asarray(torques), np.asarray(momenta)

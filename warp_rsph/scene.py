@@ -464,7 +464,8 @@ class Numerics(_Model):
                                                               "integral of the fitted stress) or 'control-volume' "
                                                               "(the momentum balance of a smooth shell around each "
                                                               "body, with the rate of its momentum between "
-                                                              "diagnostics; fixed cylinders in 2D; docs/method.md).")
+                                                              "diagnostics; cylinders in 2D, the shell moving "
+                                                              "with the body; docs/method.md).")
     ghost_force_shell: tuple[float, float] = Field((1.2, 3.0), description="The control volume's shell "
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
                                                    "the centre, 1 < a < b.")
@@ -670,8 +671,9 @@ class Scene(_Model):
         return self
 
     def _control_volume_usable(self) -> None:
-        """numerics.ghost_force = 'control-volume': fixed cylinders in 2D, each shell clear of the other bodies, of
-        its own periodic images, of the inlet and of the sponge."""
+        """numerics.ghost_force = 'control-volume': cylinders with the fluid outside in 2D (fixed, prescribed or free:
+        the shell moves with the body), each shell clear of the other bodies, of its own periodic images, of the
+        inlet and of the sponge (a moving body's where it starts)."""
         a, b = self.numerics.ghost_force_shell
         if not 1.0 < a < b:
             raise ValueError(f"numerics.ghost_force_shell = {[a, b]}: needs 1 < a < b (body radii)")
@@ -681,9 +683,9 @@ class Scene(_Model):
         bounds = self.boundaries
         for i, body in enumerate(self.bodies):
             where = f"bodies.{i} ({body.kind})"
-            if body.kind != "cylinder" or body.inside or body.motion != "fixed":
-                raise ValueError(f"{where}: numerics.ghost_force = 'control-volume' serves fixed cylinders with the "
-                                 f"fluid outside")  # fmt: skip
+            if body.kind != "cylinder" or body.inside:
+                raise ValueError(f"{where}: numerics.ghost_force = 'control-volume' serves cylinders with the fluid "
+                                 f"outside")  # fmt: skip
             r = b * 0.5 * body.diameter
             for axis in range(2):
                 if 2.0 * r >= lengths[axis]:
