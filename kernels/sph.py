@@ -24,6 +24,7 @@ grad div u applies the corrected gradient to the divergence of the previous pass
 passes per RK stage).
 """
 
+import math
 from dataclasses import dataclass
 from functools import cache
 
@@ -77,15 +78,44 @@ def pair_funcs(dim: int, dtype) -> "object":
     return named(grad_weight, pse_weight, density_pert)
 
 
+NEIGHBOUR_TILE_BOXES = ((8, 4, 4), (4, 4, 4))
+"""The boxes of particles (x, y, z) that one block of the tiled neighbour passes takes (eval_divergence_tiled,
+eval_momentum_rhs_tiled; numerics.neighbour_tiles), the first whose shared tile fits NEIGHBOUR_TILE_BYTES: a block
+has a thread per particle of its box (128 or 64)."""
+NEIGHBOUR_TILE_BYTES = 48 * 1024
+
+
+def neighbour_tile_fields(viscosity: bool) -> dict[str, int]:
+    """The numbers each node of a tiled pass's shared tile holds (3D): the divergence pass d, u and the weight
+    w = 1 + eps_v; the momentum pass d, w, rho - rho0 and, with viscosity, u and div u."""
+    return {"divergence": 7, "momentum": 9 if viscosity else 5}
+
+
+def neighbour_tile_layout(halo: int, scalar_bytes: int, viscosity: bool):
+    """(box, tile nodes, bytes of the larger of the two passes' tiles) for a halo of ``halo`` nodes (the offset
+    table's largest component) and scalars of ``scalar_bytes``: the first of NEIGHBOUR_TILE_BOXES within
+    NEIGHBOUR_TILE_BYTES, or None. The tile holds the box and ``halo`` nodes around it on every side; float32 with
+    the default table (halo 2): 12 x 8 x 8 = 768 nodes, 27,648 bytes (momentum with viscosity; divergence 21,504)."""
+    per_node = max(neighbour_tile_fields(viscosity).values()) * scalar_bytes
+    for box in NEIGHBOUR_TILE_BOXES:
+        nodes = math.prod(b + 2 * halo for b in box)
+        if nodes * per_node <= NEIGHBOUR_TILE_BYTES:
+            return box, nodes, nodes * per_node
+    return None
+
+
 @cache
-def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms(), reuse_sums: bool = False):
+def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms(), reuse_sums: bool = False,
+                tile: tuple | None = None):
     """Build eval_divergence, eval_momentum_rhs, eval_operators and list_neighbours for one configuration.
 
     ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid). Every kernel takes the
     Lattice, the Particles and one struct of its own (kernels/arguments.py). ``reuse_sums``: eval_divergence keeps
     each particle's correction matrix B and density perturbation (StageWork.B, rho_pert) and eval_momentum_rhs reads
     them instead of forming them again (the same values: the same sums over the same pairs), for one more array of
-    dim^2 + 1 numbers per particle.
+    dim^2 + 1 numbers per particle. ``tile`` = (box, halo): also the tiled lattice passes eval_divergence_tiled and
+    eval_momentum_rhs_tiled (3D; a block per box of particles, its neighbours' fields in a shared tile of the box
+    and ``halo`` nodes around it; numerics.neighbour_tiles).
     """
     if neighbours not in ("lattice", "hashgrid"):
         raise ValueError(f"neighbours must be 'lattice' or 'hashgrid', got {neighbours!r}")
@@ -433,5 +463,191 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums = list_sum(lat, parts, out, p, out.radius, sums)
         out.count[p] = sums.count
 
-    return named(eval_divergence, eval_momentum_rhs, eval_operators, list_neighbours, node_stencil_table,
-                 eval_divergence_on_nodes, eval_momentum_rhs_on_nodes)
+    kernels = [eval_divergence, eval_momentum_rhs, eval_operators, list_neighbours, node_stencil_table,
+               eval_divergence_on_nodes, eval_momentum_rhs_on_nodes]
+    if tile is not None:
+        if dim != 3 or use_hash or terms.wall_reflection:
+            raise ValueError("the tiled passes are for 3D lattice neighbours without wall reflection")
+        kernels += tiled_passes(lf, pf, args, dtype, terms, reuse_sums, tile, correction_pair, pse_pair, momentum_rhs,
+                                DivergenceSums, MomentumSums)  # fmt: skip
+    return named(*kernels)
+
+
+def tiled_passes(lf, pf, args, dtype, terms: MomentumTerms, reuse_sums: bool, tile: tuple, correction_pair, pse_pair,
+                 momentum_rhs, DivergenceSums, MomentumSums) -> list:  # fmt: skip
+    """eval_divergence_tiled and eval_momentum_rhs_tiled (sph_kernels' ``tile``; 3D lattice neighbours).
+
+    A block (wp.launch_tiled, dim = the blocks of ``box`` particles covering the lattice, block_dim = their count)
+    first copies into one shared tile, node by node, what the pass reads of the particles whose home nodes lie in
+    the box or within ``halo`` nodes of it (wrapped periodically: the offsets reach no further), packed as one
+    vector per node (neighbour_tile_fields); the copy's writes end in a barrier (wp.tile_scatter_masked). Then
+    each thread sums over its particle's offsets reading the tile, in the offset table's order and with the pair
+    terms of the general pass (r = d_p - d_q - o h, w_q = 1 + eps_v_q, rho_q from the same function): the same
+    values as eval_divergence and eval_momentum_rhs. Thread l takes the box's particles l, l + block_dim, ...
+    (one each on CUDA; all of them with one thread per block on the CPU without warp.config.enable_cpu_blocks);
+    the particles of a block that overhangs the lattice (cells not a multiple of the box) are skipped."""
+    Lattice, Particles, StageWork, Momentum = args.Lattice, args.Particles, args.StageWork, args.Momentum
+    vec = lf.vec
+    two_d = dtype(6.0)
+    (tbx, tby, tbz), halo = tile
+    nbx, nby, nbz = tbx + 2 * halo, tby + 2 * halo, tbz + 2 * halo
+    tile_nodes = nbx * nby * nbz
+    box_count = tbx * tby * tbz
+    fields = neighbour_tile_fields(terms.viscosity)
+    DivNode = wp.types.vector(fields["divergence"], dtype)  # d, u, w
+    MomNode = wp.types.vector(fields["momentum"], dtype)  # d, w, rho - rho0, [u, div u]
+    viscosity = terms.viscosity
+
+    @wp.func
+    def block_corner(blk: int, n: wp.vec3i) -> wp.vec3i:
+        """The first node of block blk's box (blocks x fastest, then y, then z)."""
+        blocks_x = (n[0] + tbx - 1) // tbx
+        blocks_y = (n[1] + tby - 1) // tby
+        return wp.vec3i(tbx * (blk % blocks_x), tby * ((blk // blocks_x) % blocks_y),
+                        tbz * (blk // (blocks_x * blocks_y)))
+
+    @wp.func
+    def tile_source(corner: wp.vec3i, k: int, n: wp.vec3i) -> int:
+        """The lattice index of the particle whose home node is tile node k (x fastest), wrapped periodically."""
+        o = wp.vec3i(k % nbx - halo, (k // nbx) % nby - halo, k // (nbx * nby) - halo)
+        return lf.neighbour_index_any(corner, o, n)
+
+    @wp.func
+    def box_particle(corner: wp.vec3i, i: int, n: wp.vec3i):
+        """Particle i of the box: its node, lattice index (-1 beyond the lattice) and tile node."""
+        lc = wp.vec3i(i % tbx, (i // tbx) % tby, i // (tbx * tby))
+        cp = corner + lc
+        p = int(-1)
+        if cp[0] < n[0] and cp[1] < n[1] and cp[2] < n[2]:
+            p = cp[0] + n[0] * (cp[1] + n[1] * cp[2])
+        return cp, p, (lc[0] + halo) + nbx * ((lc[1] + halo) + nby * (lc[2] + halo))
+
+    @wp.func
+    def tile_offset(o: wp.vec3i) -> int:
+        """The tile-index shift of lattice offset o."""
+        return o[0] + nbx * (o[1] + nby * o[2])
+
+    # --- eval_divergence_tiled ----------------------------------------------------------------------------------
+    @rolled_kernel
+    def eval_divergence_tiled(lat: Lattice, parts: Particles, work: StageWork):
+        """eval_divergence by blocks of particles with their neighbours' d, u and 1 + eps_v in a shared tile."""
+        blk, lane = wp.tid()
+        n = lat.n
+        corner = block_corner(blk, n)
+        t = wp.tile_zeros(dtype=DivNode, shape=tile_nodes, storage="shared")
+        bd = wp.block_dim()
+        for rnd in range((tile_nodes + bd - 1) // bd):  # the same rounds on every thread: the copy is cooperative
+            k = lane + rnd * bd
+            v = DivNode()
+            has = k < tile_nodes
+            if has:
+                q = tile_source(corner, k, n)
+                dq = parts.d[q]
+                uq = parts.u[q]
+                v = DivNode(dq[0], dq[1], dq[2], uq[0], uq[1], uq[2], dtype(1.0) + parts.eps_v[q])
+            else:
+                k = 0
+            wp.tile_scatter_masked(t, k, v, has)  # every thread of the block takes part; a barrier
+        inv_eps = lat.inv_eps
+        for i in range(lane, box_count, bd):
+            cp, p, c = box_particle(corner, i, n)
+            if p >= 0:
+                dp = parts.d[p]
+                up = parts.u[p]
+                sums = DivergenceSums()
+                sums.up = up
+                for k in range(lat.offsets.shape[0]):
+                    o = lat.offsets[k]
+                    v = t[c + tile_offset(o)]
+                    r = dp - vec(v[0], v[1], v[2]) - lf.offset_vector(o, lat.h)
+                    wq = v[6]
+                    B, g = correction_pair(sums.B, r, wq, inv_eps)
+                    sums.B = B
+                    sums.S = sums.S + wq * wp.outer(vec(v[3], v[4], v[5]) - sums.up, g)
+                grad_u = sums.S * wp.inverse(sums.B) * inv_eps
+                work.div_u[p] = wp.trace(grad_u)
+                if wp.static(reuse_sums):
+                    work.B[p] = sums.B
+                    work.rho_pert[p] = pf.density_pert(parts.drho0[p], parts.eps_v[p], work.rho0)
+
+    # --- eval_momentum_rhs_tiled --------------------------------------------------------------------------------
+    @wp.func
+    def momentum_node(parts: Particles, mom: Momentum, q: int) -> MomNode:
+        """Tile node of particle q: d, w = 1 + eps_v, rho - rho0 (eval_divergence's where the solver reuses it, as
+        the general pass reads it), [u, div u]."""
+        dq = parts.d[q]
+        ev = parts.eps_v[q]
+        rho_q = dtype(0.0)
+        if wp.static(reuse_sums):
+            rho_q = mom.rho_pert[q]
+        else:
+            rho_q = pf.density_pert(parts.drho0[q], ev, mom.rho0)
+        v = MomNode()
+        v[0] = dq[0]
+        v[1] = dq[1]
+        v[2] = dq[2]
+        v[3] = dtype(1.0) + ev
+        v[4] = rho_q
+        if wp.static(viscosity):
+            uq = parts.u[q]
+            v[5] = uq[0]
+            v[6] = uq[1]
+            v[7] = uq[2]
+            v[8] = mom.div_u[q]
+        return v
+
+    @rolled_kernel
+    def eval_momentum_rhs_tiled(lat: Lattice, parts: Particles, mom: Momentum):
+        """eval_momentum_rhs by blocks of particles with their neighbours' d, 1 + eps_v, rho - rho0 and (viscosity)
+        u and div u in a shared tile."""
+        blk, lane = wp.tid()
+        n = lat.n
+        corner = block_corner(blk, n)
+        t = wp.tile_zeros(dtype=MomNode, shape=tile_nodes, storage="shared")
+        bd = wp.block_dim()
+        for rnd in range((tile_nodes + bd - 1) // bd):  # the same rounds on every thread: the copy is cooperative
+            k = lane + rnd * bd
+            v = MomNode()
+            has = k < tile_nodes
+            if has:
+                v = momentum_node(parts, mom, tile_source(corner, k, n))
+            else:
+                k = 0
+            wp.tile_scatter_masked(t, k, v, has)  # every thread of the block takes part; a barrier
+        inv_eps = lat.inv_eps
+        for i in range(lane, box_count, bd):
+            cp, p, c = box_particle(corner, i, n)
+            if p >= 0:
+                sums = MomentumSums()
+                sums.up = parts.u[p]
+                sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+                sums.divp = mom.div_u[p]
+                dp = parts.d[p]
+                for k in range(lat.offsets.shape[0]):
+                    o = lat.offsets[k]
+                    v = t[c + tile_offset(o)]
+                    r = dp - vec(v[0], v[1], v[2]) - lf.offset_vector(o, lat.h)
+                    wq = v[3]
+                    g = vec()
+                    if wp.static(reuse_sums):
+                        g = pf.grad_weight(r, inv_eps)
+                    else:
+                        B, g_pq = correction_pair(sums.B, r, wq, inv_eps)
+                        sums.B = B
+                        g = g_pq
+                    sums.g_rho = sums.g_rho + (wq * (v[4] - sums.rp)) * g
+                    if wp.static(viscosity):
+                        lap, m2 = pse_pair(sums.lap, sums.m2, r, wq, vec(v[5], v[6], v[7]) - sums.up, inv_eps)
+                        sums.lap = lap
+                        sums.m2 = m2
+                        sums.g_div = sums.g_div + (wq * (v[8] - sums.divp)) * g
+                if wp.static(reuse_sums):
+                    sums.B = mom.B[p]
+                b_inv_t = wp.inverse(wp.transpose(sums.B)) * inv_eps
+                lap_u = vec()
+                if wp.static(viscosity):
+                    lap_u = sums.lap * (two_d * inv_eps * inv_eps / sums.m2)
+                mom.dudt[p] = momentum_rhs(lat, parts, mom, p, sums.up, sums.rp, b_inv_t, sums.g_rho, lap_u,
+                                           sums.g_div)  # fmt: skip
+
+    return [eval_divergence_tiled, eval_momentum_rhs_tiled]
