@@ -15,8 +15,8 @@ bench goes on without the comparison (exit status 1).
 A body scene at its own setup: ``--scene NAME ...`` (built-in scene names or scene TOML files) times each scene's
 step as the scene defines it (its lattice, integrator, bodies, boundaries; ``--precision`` still applies) with the
 same method, a row each with the scene's name. Nothing of the scene's outputs is written (its ``output`` settings
-are switched off in memory). ``--dim``, ``--cells``, ``--neighbours``, ``--integrator``, ``--remesh-sums`` and
-``--kernels`` belong to the Taylor-Green rows and are refused with it:
+are switched off in memory). ``--dim``, ``--cells``, ``--neighbours``, ``--integrator``, ``--remesh-sums``,
+``--neighbour-tiles`` and ``--kernels`` belong to the Taylor-Green rows and are refused with it:
 
     warp-rsph bench --device cuda:0 --scene cylinder sphere --baseline /tmp/rsph-base
 
@@ -28,9 +28,16 @@ With ``--baseline`` the scenes are timed in the checkout's process by its own ``
 thread per point, the CPU's), one after the other in this process, a row each and their ratio:
 
     warp-rsph bench --device cuda:0 --scene cylinder sphere --ib-passes threads lanes
+
+``--neighbour-tiles off on`` times the 3D lattice rows with ``numerics.neighbour_tiles`` off and on (the divergence
+and momentum passes by blocks of particles reading a shared-memory tile of their neighbours' fields), a row each and
+the speed-up of the second over the first:
+
+    warp-rsph bench --device cuda:0 --dim 3 --cells 256 --neighbours lattice --neighbour-tiles off on
 """
 
 import argparse
+import itertools
 import json
 import os
 import statistics
@@ -47,7 +54,8 @@ from .simulation import Simulation
 
 
 def taylor_green_scene(*, dim: int, cells: int, neighbours: str = "lattice", precision: str | None = None,
-                       integrator: str = "rk2", remesh_sums: str = "scatter") -> Scene:  # fmt: skip
+                       integrator: str = "rk2", remesh_sums: str = "scatter",
+                       neighbour_tiles: bool = False) -> Scene:  # fmt: skip
     """The ``cells^dim`` periodic Taylor-Green scene that the bench's rows time (benchmarks/roofline.py profiles
     the same one)."""
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
@@ -57,15 +65,18 @@ def taylor_green_scene(*, dim: int, cells: int, neighbours: str = "lattice", pre
         "time.integrator": integrator,
         "numerics.precision": precision,
         "numerics.remesh_sums": remesh_sums,
+        "numerics.neighbour_tiles": neighbour_tiles,
     })  # fmt: skip
 
 
 def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice", precision: str | None = None,
               integrator: str = "rk2", repeats: int = 5, steps: int = 10,
-              remesh_sums: str = "scatter") -> dict:  # fmt: skip
-    """Median seconds per step of a ``cells^dim`` periodic Taylor-Green scene."""
+              remesh_sums: str = "scatter", neighbour_tiles: bool = False) -> dict:  # fmt: skip
+    """Median seconds per step of a ``cells^dim`` periodic Taylor-Green scene (``neighbour_tiles``: with
+    numerics.neighbour_tiles on)."""
     scene = taylor_green_scene(dim=dim, cells=cells, neighbours=neighbours, precision=precision,
-                               integrator=integrator, remesh_sums=remesh_sums)  # fmt: skip
+                               integrator=integrator, remesh_sums=remesh_sums,
+                               neighbour_tiles=neighbour_tiles)  # fmt: skip
     sim = Simulation(scene, device=device)
     samples = step_samples(sim, repeats=repeats, steps=steps)
     t = statistics.median(samples)
@@ -78,6 +89,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "precision": sim.precision,
         "integrator": integrator,
         "remesh_sums": remesh_sums,
+        "neighbour_tiles": bool(neighbour_tiles),
         "offsets": int(sim.solver.offsets.shape[0]),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -176,8 +188,9 @@ def format_table(rows: list[dict]) -> str:
     lines = [head, sep]
     for r in rows:
         lattice = "x".join([str(r["cells"])] * r["dim"])
+        neighbours = r["neighbours"] + (" tiles" if r.get("neighbour_tiles") else "")
         lines.append(
-            f"| {r['device']} ({r['device_name']}) | {r['dim']} | {lattice} | {r['particles']:,} | {r['neighbours']} "
+            f"| {r['device']} ({r['device_name']}) | {r['dim']} | {lattice} | {r['particles']:,} | {neighbours} "
             f"| {r.get('remesh_sums', 'scatter')} | {r['precision']} | {r['integrator']} | {r['ms_per_step']:.3f} "
             f"| {r['updates_per_s']:.3e} |"
         )
@@ -196,7 +209,7 @@ def _given(value) -> bool:
     return value is not None and value is not False and not isinstance(value, _Default | _DefaultStr)
 
 
-TAYLOR_GREEN_OPTIONS = ("dim", "cells", "neighbours", "integrator", "remesh_sums", "kernels")
+TAYLOR_GREEN_OPTIONS = ("dim", "cells", "neighbours", "integrator", "remesh_sums", "neighbour_tiles", "kernels")
 """The options of the Taylor-Green rows, refused with ``--scene`` (the scene sets its own)."""
 
 
@@ -215,10 +228,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--remesh-sums", nargs="+", default=_Default(["scatter"]), choices=["scatter", "gather", "tiled"],
                    help="remeshing by atomic scatter, by gather (deterministic) or by the tiled scatter (blocks of "
                         "particles into shared memory); several: a row each")
+    p.add_argument("--neighbour-tiles", nargs="+", choices=["off", "on"], default=None,
+                   help="3D lattice rows with numerics.neighbour_tiles off and/or on (the divergence and momentum "
+                        "passes by blocks of particles reading a shared-memory tile), a row each and the speed-up "
+                        "of on over off; needs --dim 3 --neighbours lattice; not with --baseline or --kernels")
     p.add_argument("--scene", nargs="+", action="extend", default=None, metavar="NAME",
                    help="instead of the Taylor-Green rows, time these scenes (built-in names or scene TOML files; a "
                         "row each) at their own setup: lattice, integrator, bodies, boundaries; no outputs written. "
-                        "Not with --dim, --cells, --neighbours, --integrator, --remesh-sums or --kernels")
+                        "Not with --dim, --cells, --neighbours, --integrator, --remesh-sums, --neighbour-tiles or "
+                        "--kernels")
     p.add_argument("--repeats", type=int, default=5, help="timed batches; the table gives the median")
     p.add_argument("--steps", type=int, default=10, help="steps per timed batch")
     p.add_argument("--baseline", default=None, metavar="CHECKOUT",
@@ -286,6 +304,10 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
 
     row("eval_divergence (lattice)", sv.eval_divergence, n * s * (2 * dim + 2))
     row("eval_momentum_rhs (lattice)", sv.eval_momentum_rhs, n * s * (3 * dim + 3))
+    if dim == 3:  # numerics.neighbour_tiles: the same passes by blocks reading a shared tile
+        tiled = Simulation(scene.replace(**{"numerics.neighbour_tiles": True}), device=device, graph=False).solver
+        row("eval_divergence (lattice tiles)", tiled.eval_divergence, n * s * (2 * dim + 2))
+        row("eval_momentum_rhs (lattice tiles)", tiled.eval_momentum_rhs, n * s * (3 * dim + 3))
     row("rk_stage_update", lambda: sv.rk_stage_update(0, 0.0), n * s * (5 * dim + 3))
     row("remesh (scatter + finalize)", sv.remesh, n * s * (2 * dim + 2 + 2 * nodes * (dim + 1) + 4 * dim + 4))
     gs = Simulation(scene.replace(**{"numerics.remesh_sums": "gather"}), device=device, graph=False)
@@ -537,12 +559,36 @@ def format_ib_passes_comparison(rows: list[dict], choices: list[str] | None = No
     return "\n".join(lines)
 
 
+def format_neighbour_tiles_comparison(rows: list[dict], choices: list[str]) -> str:
+    """Per lattice, remeshing and precision: ms per step with numerics.neighbour_tiles as in ``choices`` ("off",
+    "on", in order) and the speed-up of the second over the first."""
+    lines = ["| dim | lattice | remesh sums | precision | RK | " + " | ".join(f"tiles {c} ms/step" for c in choices)
+             + " | speed-up |", "|---|---|---|---|---|" + "---|" * (len(choices) + 1)]  # fmt: skip
+    by = {}
+    for r in rows:
+        key = (r["dim"], "x".join([str(r["cells"])] * r["dim"]), r["remesh_sums"], r["precision"], r["integrator"])
+        by.setdefault(key, {})["on" if r.get("neighbour_tiles") else "off"] = r["ms_per_step"]
+    for (dim, lattice, sums, precision, rk), got in by.items():
+        ms = [got[c] for c in choices]
+        lines.append(f"| {dim} | {lattice} | {sums} | {precision} | {rk} | " + " | ".join(f"{m:.3f}" for m in ms)
+                     + f" | {ms[0] / ms[1]:.2f}x |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def main(args: argparse.Namespace) -> list[dict]:
     device = example_device(args.device)  # a device this machine lacks: a SceneError naming the ones it has
     if getattr(args, "ib_passes", None) and not getattr(args, "scene", None):
         raise BenchError("--ib-passes times body scenes: give it with --scene NAME ...")
     if getattr(args, "scene", None):
         return scene_main(args, device)
+    tiles = list(dict.fromkeys(getattr(args, "neighbour_tiles", None) or []))
+    if tiles:
+        if getattr(args, "baseline", None) or getattr(args, "kernels", False):
+            raise BenchError("--neighbour-tiles compares the two passes in one process: it cannot go with --baseline "
+                             "or --kernels (--kernels times the tiled passes in 3D anyway)")  # fmt: skip
+        if "on" in tiles and (list(args.dim) != [3] or list(args.neighbours) != ["lattice"]):
+            raise BenchError("--neighbour-tiles on needs --dim 3 --neighbours lattice (the tiled passes are 3D "
+                             "lattice ones)")  # fmt: skip
     wanted = bool(getattr(args, "baseline", None)) and not getattr(args, "kernels", False)
     base = baseline_rows(args) if wanted else None
     args.baseline_failed = wanted and base is None  # the command's exit status is then 1
@@ -568,14 +614,18 @@ def main(args: argparse.Namespace) -> list[dict]:
                 cells = [64, 128] if dim == 2 else [16, 32]
         for n in cells:
             for nb in args.neighbours:
-                for sums in getattr(args, "remesh_sums", ["scatter"]):
+                for sums, tile in itertools.product(getattr(args, "remesh_sums", ["scatter"]), tiles or ["off"]):
                     row = time_step(dim=dim, cells=n, device=str(device), neighbours=nb, precision=args.precision,
                                     integrator=str(args.integrator), repeats=args.repeats,
-                                    steps=args.steps, remesh_sums=str(sums))  # fmt: skip
+                                    steps=args.steps, remesh_sums=str(sums), neighbour_tiles=tile == "on")  # fmt: skip
                     rows.append(row)
-                    print(f"  {dim}D {n}^{dim} {nb:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
+                    label = f"{nb}{' tiles' if tile == 'on' else ''}"
+                    print(f"  {dim}D {n}^{dim} {label:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
                           f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
     print(format_table(rows))
+    if len(tiles) >= 2:
+        print("neighbour tiles, against the first given:")
+        print(format_neighbour_tiles_comparison(rows, tiles))
     if base is not None:
         print("before / after:")
         print(format_comparison(base, rows))

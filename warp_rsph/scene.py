@@ -428,6 +428,13 @@ class Numerics(_Model):
     neighbours: Literal["lattice", "hashgrid"] = Field("lattice", description="Neighbour search: 'lattice' (a fixed "
                                                        "offset table, the particles being near their nodes) or "
                                                        "'hashgrid' (wp.HashGrid; one rank only).")
+    neighbour_tiles: bool = Field(False, description="3D lattice neighbours: the divergence and momentum passes "
+                                  "of the RK stages after the first by blocks of 8 x 4 x 4 particles (4 x 4 x 4 "
+                                  "where that would pass 48 KB), each block first copying its particles' "
+                                  "neighbours' fields into a shared-memory tile (27 KB in float32 with the default "
+                                  "table), then summing from it: the same values as without. Not with "
+                                  "numerics.wall_reflection, 2D, the hash grid or several ranks. Opt-in: not yet "
+                                  "timed on a GPU.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
     ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "
@@ -698,6 +705,23 @@ class Scene(_Model):
             for j, other in enumerate(self.bodies):
                 if j != i and math.dist(body.center, other.center) <= r + 0.5 * other.diameter:
                     raise ValueError(f"{where}: the control volume's shell (radius {r:.3g}) reaches bodies.{j}")
+
+    @model_validator(mode="after")
+    def _neighbour_tiles_usable(self):
+        """numerics.neighbour_tiles: the tile holds what the 3D lattice passes read of the neighbours, and not the
+        mirrored velocities of the wall reflection."""
+        if not self.numerics.neighbour_tiles:
+            return self
+        if self.domain.dim != 3:
+            raise ValueError(f"numerics.neighbour_tiles needs domain.dim = 3, got {self.domain.dim} (the tiled "
+                             f"passes are 3D only)")  # fmt: skip
+        if self.numerics.neighbours != "lattice":
+            raise ValueError("numerics.neighbour_tiles needs numerics.neighbours = 'lattice' (the tile is a box of "
+                             "the lattice and its halo)")  # fmt: skip
+        if self.numerics.wall_reflection and self.effects.viscosity:
+            raise ValueError("numerics.neighbour_tiles cannot go with numerics.wall_reflection: the reflected "
+                             "velocity is read at the mirror node across the wall, which the tile does not hold")
+        return self
 
     @model_validator(mode="after")
     def _wall_reflection_usable(self):

@@ -26,7 +26,7 @@ from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from .kernels.remesh import FILTER_MASK_RAMP, TILE_BOX, TILE_THREADS, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
-from .kernels.sph import MomentumTerms, sph_kernels
+from .kernels.sph import NEIGHBOUR_TILE_BYTES, MomentumTerms, neighbour_tile_layout, sph_kernels
 from .rigid import fluid_counterweight
 from .scene import Scene, SceneError
 from .state import ParticleState, carried
@@ -151,6 +151,7 @@ class Solver:
         # docs/performance.md); on CUDA it forms them again (not measured there yet: no extra memory traffic)
         self.reuse_sums = wp.get_device(self.device).is_cpu
         self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums)
+        self.sph_tiles = self._neighbour_tiles(scene) if scene.numerics.neighbour_tiles else None
         stages, accumulate = self.tableau.stages, self.tableau.needs_accumulator
         self.stage_kernels = [
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
@@ -160,6 +161,27 @@ class Solver:
         self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, fx.filter_momentum, fx.filter_order,
                                        fx.filter_body_band is not None,
                                        advance_clock=scene.boundaries.x == "inflow-outflow")  # fmt: skip
+
+    def _neighbour_tiles(self, scene: Scene):
+        """numerics.neighbour_tiles: the tiled lattice passes (kernels/sph.py, eval_divergence_tiled and
+        eval_momentum_rhs_tiled) for the offset table's halo, the box whose tile fits NEIGHBOUR_TILE_BYTES, and the
+        blocks that cover the lattice (``tile_box``, ``tile_bytes``, ``neighbour_tile_blocks``). The scene has
+        already refused 2D, the hash grid and the wall reflection."""
+        if self.halo is not None:
+            raise SceneError("numerics.neighbour_tiles runs on one rank (a slab's lattice and its halo rows are "
+                             "not served by the tiled passes)")  # fmt: skip
+        halo = self.offsets_margin
+        layout = neighbour_tile_layout(halo, wp.types.type_size_in_bytes(self.dtype), self.terms.viscosity)
+        if layout is None:
+            raise SceneError(f"numerics.neighbour_tiles: the offset table reaches {halo} nodes (numerics.kernel_width "
+                             f"* 2.5 + 2 * numerics.max_displacement = {scene.neighbour_reach:.2f} h), and even a "
+                             f"4 x 4 x 4 box's tile with that halo passes {NEIGHBOUR_TILE_BYTES} bytes of shared "
+                             f"memory in {wp.types.type_repr(self.dtype)}; switch it off")  # fmt: skip
+        box, _, self.tile_bytes = layout
+        self.tile_box = box
+        self.neighbour_tile_threads = math.prod(box)
+        self.neighbour_tile_blocks = math.prod(-(-n // b) for n, b in zip(self.state.lattice.cells, box, strict=True))
+        return sph_kernels(self.dim, self.dtype, self.neighbours, self.terms, self.reuse_sums, tile=(box, halo))
 
     def _build_effects(self, scene: Scene) -> None:
         """The optional effects: nothing here exists unless the scene asks for it."""
@@ -336,6 +358,9 @@ class Solver:
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()]
         if on_nodes:
             self.launch(self.sph.eval_divergence_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
+        elif self.sph_tiles is not None:
+            self.launch(self.sph_tiles.eval_divergence_tiled, dim=self.neighbour_tile_blocks, inputs=args,
+                        block_dim=self.neighbour_tile_threads)  # fmt: skip
         else:
             self.launch(self.sph.eval_divergence, dim=self.state.count, inputs=args)
 
@@ -344,6 +369,9 @@ class Solver:
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.momentum_args()]
         if on_nodes:
             self.launch(self.sph.eval_momentum_rhs_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
+        elif self.sph_tiles is not None:
+            self.launch(self.sph_tiles.eval_momentum_rhs_tiled, dim=self.neighbour_tile_blocks, inputs=args,
+                        block_dim=self.neighbour_tile_threads)  # fmt: skip
         else:
             self.launch(self.sph.eval_momentum_rhs, dim=self.state.count, inputs=args)
 

@@ -1,0 +1,152 @@
+"""numerics.neighbour_tiles (kernels/sph.py eval_divergence_tiled, eval_momentum_rhs_tiled): the 3D lattice passes
+by blocks of particles that first copy their neighbours' fields into a shared-memory tile, then sum from it.
+
+They form the general lattice passes' sums over the same offsets in the same order from the same values, so they
+give the same div u, correction matrices, density perturbations and du/dt: to 1e-12 of the largest value in float64
+and 1e-5 in float32 (the CPU gives identical numbers). The lattices are not multiples of either box
+(8 x 4 x 4 or 4 x 4 x 4) along any axis, so blocks overhang the lattice on every axis, and their halos wrap across
+every periodic face.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+from warp_rsph.kernels.sph import neighbour_tile_layout, sph_kernels
+
+import warp_rsph as wr
+
+CELLS = [14, 10, 9]  # 14 % 8, 14 % 4, 10 % 4 and 9 % 4 are not 0
+TOL = {"float64": 1e-12, "float32": 1e-5}
+
+
+def tiles_scene(cells=CELLS, **over) -> wr.Scene:
+    return wr.load_scene("taylor-green-3d").replace(**{
+        "domain.cells": list(cells), "domain.length": [c / cells[0] for c in cells],
+        "numerics.neighbour_tiles": True, "output.usd_every": None, **over,
+    })  # fmt: skip
+
+
+def displace(sim, seed: int) -> None:
+    """Random displacements within the table's limit (|d| <= numerics.max_displacement h), velocities, density
+    perturbations and volume strains."""
+    lat = sim.state.lattice
+    rng = np.random.default_rng(seed)
+    count = lat.count
+    direction = rng.normal(size=(count, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    radius = sim.scene.numerics.max_displacement * lat.h * rng.uniform(0.0, 1.0, (count, 1)) ** (1.0 / 3.0)
+    sim.state.set(d=direction * radius, u=rng.normal(size=(count, 3)), drho0=rng.uniform(-0.05, 0.05, count),
+                  eps_v=rng.uniform(-0.05, 0.05, count))  # fmt: skip
+
+
+def poisoned(*arrays) -> None:
+    """NaN in every output before a pass: a particle that the pass does not write shows."""
+    for a in arrays:
+        a.assign(np.full((a.shape[0], *a.dtype._shape_), np.nan) if hasattr(a.dtype, "_shape_")
+                 else np.full(a.shape, np.nan))  # fmt: skip
+
+
+def run_passes(sim, kernels, tiled: bool) -> dict:
+    """div u (and B, rho - rho0 where the sums are reused) and du/dt of the state by the general or tiled passes;
+    the momentum pass reads the divergence pass's outputs of this call."""
+    sv = sim.solver
+    lat, parts, work, mom = sv.lattice_args(), sv.particle_args(), sv.work_args(), sv.momentum_args()
+    launch = (dict(dim=sv.neighbour_tile_blocks, block_dim=sv.neighbour_tile_threads) if tiled
+              else dict(dim=sim.state.count))  # fmt: skip
+    run = wp.launch_tiled if tiled else wp.launch
+    poisoned(sv.div_u, sv.pair_B, sv.rho_pert)
+    run(kernels.eval_divergence_tiled if tiled else kernels.eval_divergence, inputs=[lat, parts, work], device="cpu",
+        **launch)  # fmt: skip
+    out = {"div_u": sv.div_u.numpy().copy(), "B": sv.pair_B.numpy().copy(), "rho_pert": sv.rho_pert.numpy().copy()}
+    poisoned(sv.dudt)
+    run(kernels.eval_momentum_rhs_tiled if tiled else kernels.eval_momentum_rhs, inputs=[lat, parts, mom],
+        device="cpu", **launch)  # fmt: skip
+    out["dudt"] = sv.dudt.numpy().copy()
+    return out
+
+
+@pytest.mark.parametrize("precision, kernel_width, viscosity, reuse_sums, box", [
+    ("float64", 1.0, True, True, (4, 4, 4)),  # 8 x 4 x 4 would pass 48 KB in float64
+    ("float64", 1.0, True, False, (4, 4, 4)),  # CUDA's: the momentum pass forms B and rho - rho0 itself
+    ("float32", 1.0, True, True, (8, 4, 4)),
+    ("float32", 1.0, True, False, (8, 4, 4)),
+    ("float32", 1.2, True, False, (4, 4, 4)),  # a table of halo 3
+    ("float64", 1.0, False, False, (8, 4, 4)),  # no viscosity: the momentum tile holds d, w, rho - rho0 only
+], ids=["f64-reuse", "f64", "f32-reuse", "f32", "f32-halo3", "f64-inviscid"])  # fmt: skip
+@pytest.mark.parametrize("cpu_blocks", [False, True], ids=["one-thread-blocks", "full-blocks"])
+def test_tiled_passes_equal_the_lattice_passes(precision, kernel_width, viscosity, reuse_sums, box, cpu_blocks):
+    """The tiled passes' div u, B, rho - rho0 and du/dt equal the general lattice passes' (module docstring) with
+    particles displaced up to the table's limit, with volume strain, on the CPU both with blocks of one thread
+    (one thread walks the box's particles) and of the full box (warp.config.enable_cpu_blocks: CUDA's layout)."""
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = cpu_blocks
+    try:
+        sim = wr.Simulation(tiles_scene(**{"numerics.kernel_width": kernel_width, "effects.viscosity": viscosity}),
+                            device="cpu", precision=precision)  # fmt: skip
+        sv = sim.solver
+        assert sv.tile_box == box and sv.neighbour_tile_threads == np.prod(box)
+        assert sv.offsets_margin == (3 if kernel_width > 1.0 else 2)
+        displace(sim, seed=7)
+        general = sph_kernels(3, sv.dtype, "lattice", sv.terms, reuse_sums)
+        tiled = sph_kernels(3, sv.dtype, "lattice", sv.terms, reuse_sums, tile=(sv.tile_box, sv.offsets_margin))
+        ref = run_passes(sim, general, tiled=False)
+        got = run_passes(sim, tiled, tiled=True)
+    finally:
+        wp.config.enable_cpu_blocks = saved
+    keys = ("div_u", "B", "rho_pert", "dudt") if reuse_sums else ("div_u", "dudt")
+    for k in keys:
+        assert np.all(np.isfinite(ref[k])) and np.all(np.isfinite(got[k])), k
+        scale = np.abs(ref[k]).max()
+        assert scale > 1e-2, k
+        np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=TOL[precision] * scale, err_msg=k)
+
+
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_a_run_with_neighbour_tiles_equals_one_without(precision):
+    """Three RK2 steps of the 3D Taylor-Green vortex on 13^3 with numerics.neighbour_tiles on give the run's
+    velocities and densities without it to rounding; the second stage of each step runs the tiled passes in place
+    of the general ones (the first, every particle on its node, keeps the node stencil), and with the option off
+    nothing tiled is built or launched."""
+    out = {}
+    for on in (False, True):
+        scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [13] * 3, "numerics.neighbour_tiles": on,
+                                                            "output.usd_every": None})  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision=precision)
+        assert (sim.solver.sph_tiles is not None) == on
+        sim.step(3)
+        out[on] = {"u": sim.state.u.numpy().astype(np.float64), "drho0": sim.state.drho0.numpy().astype(np.float64),
+                   "counts": dict(sim.solver.launch_counts)}  # fmt: skip
+    on, off = out[True]["counts"], out[False]["counts"]
+    assert on["eval_divergence_tiled"] == on["eval_momentum_rhs_tiled"] == 3
+    assert "eval_divergence" not in on and "eval_momentum_rhs" not in on
+    assert on["eval_divergence_on_nodes"] == off["eval_divergence_on_nodes"] == 3
+    assert off["eval_divergence"] == off["eval_momentum_rhs"] == 3
+    assert not any("tiled" in name for name in off)
+    for k in ("u", "drho0"):
+        scale = np.abs(out[False][k]).max()
+        assert scale > 1e-4, k
+        np.testing.assert_allclose(out[True][k], out[False][k], rtol=0, atol=TOL[precision] * scale, err_msg=k)
+
+
+@pytest.mark.parametrize("over, words", [
+    ({"domain.dim": 2, "domain.cells": [16, 16], "domain.length": None}, "needs domain.dim = 3"),
+    ({"numerics.neighbours": "hashgrid"}, "needs numerics.neighbours = 'lattice'"),
+    ({"numerics.wall_reflection": True, "initial.kind": "rest",
+      "bodies": [{"kind": "wall", "axis": 1, "position": 0.25}, {"kind": "wall", "axis": 1, "position": 0.75}]},
+     "cannot go with numerics.wall_reflection"),
+], ids=["2d", "hashgrid", "wall-reflection"])  # fmt: skip
+def test_neighbour_tiles_refused_where_the_tile_does_not_serve(over, words):
+    """The scene refuses numerics.neighbour_tiles where the tiled passes do not apply, naming the key and why."""
+    with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles") as err:
+        tiles_scene(cells=[16, 16, 16], **over)
+    assert words in str(err.value)
+
+
+def test_neighbour_tiles_refused_beyond_the_shared_memory():
+    """A table too wide for a 4 x 4 x 4 box's tile within 48 KB (kernel_width 3: halo 7) is refused at set-up."""
+    assert neighbour_tile_layout(7, 4, True) is None
+    assert neighbour_tile_layout(2, 4, True) == ((8, 4, 4), 768, 768 * 9 * 4)
+    assert neighbour_tile_layout(2, 4, False) == ((8, 4, 4), 768, 768 * 7 * 4)  # the divergence tile, the larger
+    with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles: the offset table reaches 7 nodes"):
+        wr.Simulation(tiles_scene(cells=[16, 16, 16], **{"numerics.kernel_width": 3.0}), device="cpu",
+                      precision="float32")  # fmt: skip
