@@ -475,7 +475,8 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
 
 def tiled_passes(lf, pf, args, dtype, terms: MomentumTerms, reuse_sums: bool, tile: tuple, correction_pair, pse_pair,
                  momentum_rhs, DivergenceSums, MomentumSums) -> list:  # fmt: skip
-    """eval_divergence_tiled and eval_momentum_rhs_tiled (sph_kernels' ``tile``; 3D lattice neighbours).
+    """eval_divergence_tiled and eval_momentum_rhs_tiled, and their node-stencil forms eval_divergence_on_nodes_tiled
+    and eval_momentum_rhs_on_nodes_tiled for the first stage (sph_kernels' ``tile``; 3D lattice neighbours).
 
     A block (wp.launch_tiled, dim = the blocks of ``box`` particles covering the lattice, block_dim = their count)
     first copies into one shared tile, node by node, what the pass reads of the particles whose home nodes lie in
@@ -483,7 +484,8 @@ def tiled_passes(lf, pf, args, dtype, terms: MomentumTerms, reuse_sums: bool, ti
     vector per node (neighbour_tile_fields); the copy's writes end in a barrier (wp.tile_scatter_masked). Then
     each thread sums over its particle's offsets reading the tile, in the offset table's order and with the pair
     terms of the general pass (r = d_p - d_q - o h, w_q = 1 + eps_v_q, rho_q from the same function): the same
-    values as eval_divergence and eval_momentum_rhs. Thread l takes the box's particles l, l + block_dim, ...
+    values as eval_divergence and eval_momentum_rhs (the node-stencil forms: the stencil's offsets and weights, the
+    tile holding u, and drho0 and div u for the momentum pass). Thread l takes the box's particles l, l + block_dim, ...
     (one each on CUDA; all of them with one thread per block on the CPU without warp.config.enable_cpu_blocks);
     the particles of a block that overhangs the lattice (cells not a multiple of the box) are skipped."""
     Lattice, Particles, StageWork, Momentum = args.Lattice, args.Particles, args.StageWork, args.Momentum
@@ -650,4 +652,83 @@ def tiled_passes(lf, pf, args, dtype, terms: MomentumTerms, reuse_sums: bool, ti
                 mom.dudt[p] = momentum_rhs(lat, parts, mom, p, sums.up, sums.rp, b_inv_t, sums.g_rho, lap_u,
                                            sums.g_div)  # fmt: skip
 
-    return [eval_divergence_tiled, eval_momentum_rhs_tiled]
+    # --- the first stage: particles on their nodes (eval_divergence_on_nodes, eval_momentum_rhs_on_nodes) ------
+    NodeStencil = args.NodeStencil
+    DivOnNode = wp.types.vector(3, dtype)  # u
+    mat3 = wp.types.matrix((3, 3), dtype)
+    MomOnNode = wp.types.vector(5 if viscosity else 1, dtype)  # drho0, [u, div u]
+
+    @rolled_kernel
+    def eval_divergence_on_nodes_tiled(lat: Lattice, parts: Particles, work: StageWork, st: NodeStencil):
+        """eval_divergence_on_nodes by blocks of particles with their neighbours' u in a shared tile."""
+        blk, lane = wp.tid()
+        n = lat.n
+        corner = block_corner(blk, n)
+        t = wp.tile_zeros(dtype=DivOnNode, shape=tile_nodes, storage="shared")
+        bd = wp.block_dim()
+        for rnd in range((tile_nodes + bd - 1) // bd):  # the same rounds on every thread: the copy is cooperative
+            k = lane + rnd * bd
+            v = DivOnNode()
+            has = k < tile_nodes
+            if has:
+                v = parts.u[tile_source(corner, k, n)]
+            else:
+                k = 0
+            wp.tile_scatter_masked(t, k, v, has)  # every thread of the block takes part; a barrier
+        for i in range(lane, box_count, bd):
+            cp, p, c = box_particle(corner, i, n)
+            if p >= 0:
+                up = parts.u[p]
+                S = mat3()
+                for k in range(st.offsets.shape[0]):
+                    S = S + wp.outer(t[c + tile_offset(st.offsets[k])] - up, st.g[k])
+                work.div_u[p] = wp.trace(S * st.b_inv * lat.inv_eps)
+
+    @rolled_kernel
+    def eval_momentum_rhs_on_nodes_tiled(lat: Lattice, parts: Particles, mom: Momentum, st: NodeStencil):
+        """eval_momentum_rhs_on_nodes by blocks of particles with their neighbours' drho0 and (viscosity) u and
+        div u in a shared tile."""
+        blk, lane = wp.tid()
+        n = lat.n
+        corner = block_corner(blk, n)
+        t = wp.tile_zeros(dtype=MomOnNode, shape=tile_nodes, storage="shared")
+        bd = wp.block_dim()
+        for rnd in range((tile_nodes + bd - 1) // bd):  # the same rounds on every thread: the copy is cooperative
+            k = lane + rnd * bd
+            v = MomOnNode()
+            has = k < tile_nodes
+            if has:
+                q = tile_source(corner, k, n)
+                v[0] = parts.drho0[q]
+                if wp.static(viscosity):
+                    uq = parts.u[q]
+                    v[1] = uq[0]
+                    v[2] = uq[1]
+                    v[3] = uq[2]
+                    v[4] = mom.div_u[q]
+            else:
+                k = 0
+            wp.tile_scatter_masked(t, k, v, has)  # every thread of the block takes part; a barrier
+        for i in range(lane, box_count, bd):
+            cp, p, c = box_particle(corner, i, n)
+            if p >= 0:
+                up = parts.u[p]
+                rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+                divp = mom.div_u[p]
+                g_rho = vec()
+                lap = vec()
+                g_div = vec()
+                for k in range(st.offsets.shape[0]):
+                    v = t[c + tile_offset(st.offsets[k])]
+                    g = st.g[k]
+                    g_rho = g_rho + (v[0] - rp) * g
+                    if wp.static(viscosity):
+                        lap = lap + st.eta[k] * (vec(v[1], v[2], v[3]) - up)
+                        g_div = g_div + (v[4] - divp) * g
+                lap_u = vec()
+                if wp.static(viscosity):
+                    lap_u = lap * st.lap_scale
+                mom.dudt[p] = momentum_rhs(lat, parts, mom, p, up, rp, st.b_inv_t, g_rho, lap_u, g_div)
+
+    return [eval_divergence_tiled, eval_momentum_rhs_tiled, eval_divergence_on_nodes_tiled,
+            eval_momentum_rhs_on_nodes_tiled]

@@ -1,7 +1,8 @@
-"""numerics.neighbour_tiles (kernels/sph.py eval_divergence_tiled, eval_momentum_rhs_tiled): the 3D lattice passes
-by blocks of particles that first copy their neighbours' fields into a shared-memory tile, then sum from it.
+"""numerics.neighbour_tiles (kernels/sph.py eval_divergence_tiled, eval_momentum_rhs_tiled and the node-stencil forms
+eval_divergence_on_nodes_tiled, eval_momentum_rhs_on_nodes_tiled): the 3D lattice passes by blocks of particles that
+first copy their neighbours' fields into a shared-memory tile, then sum from it.
 
-They form the general lattice passes' sums over the same offsets in the same order from the same values, so they
+They form the lattice passes' sums over the same offsets in the same order from the same values, so they
 give the same div u, correction matrices, density perturbations and du/dt: to 1e-12 of the largest value in float64
 and 1e-5 in float32 (the CPU gives identical numbers). The lattices are not multiples of either box
 (8 x 4 x 4 or 4 x 4 x 4) along any axis, so blocks overhang the lattice on every axis, and their halos wrap across
@@ -46,21 +47,21 @@ def poisoned(*arrays) -> None:
                  else np.full(a.shape, np.nan))  # fmt: skip
 
 
-def run_passes(sim, kernels, tiled: bool) -> dict:
-    """div u (and B, rho - rho0 where the sums are reused) and du/dt of the state by the general or tiled passes;
-    the momentum pass reads the divergence pass's outputs of this call."""
+def run_passes(sim, kernels, tiled: bool, on_nodes: bool = False) -> dict:
+    """div u (and B, rho - rho0 where the sums are reused) and du/dt of the state by the general or tiled passes, or
+    by their node-stencil forms; the momentum pass reads the divergence pass's outputs of this call."""
     sv = sim.solver
     lat, parts, work, mom = sv.lattice_args(), sv.particle_args(), sv.work_args(), sv.momentum_args()
     launch = (dict(dim=sv.neighbour_tile_blocks, block_dim=sv.neighbour_tile_threads) if tiled
               else dict(dim=sim.state.count))  # fmt: skip
     run = wp.launch_tiled if tiled else wp.launch
+    name = ("_on_nodes" if on_nodes else "") + ("_tiled" if tiled else "")
+    stencil = [sv.node_stencil()] if on_nodes else []
     poisoned(sv.div_u, sv.pair_B, sv.rho_pert)
-    run(kernels.eval_divergence_tiled if tiled else kernels.eval_divergence, inputs=[lat, parts, work], device="cpu",
-        **launch)  # fmt: skip
+    run(getattr(kernels, "eval_divergence" + name), inputs=[lat, parts, work, *stencil], device="cpu", **launch)
     out = {"div_u": sv.div_u.numpy().copy(), "B": sv.pair_B.numpy().copy(), "rho_pert": sv.rho_pert.numpy().copy()}
     poisoned(sv.dudt)
-    run(kernels.eval_momentum_rhs_tiled if tiled else kernels.eval_momentum_rhs, inputs=[lat, parts, mom],
-        device="cpu", **launch)  # fmt: skip
+    run(getattr(kernels, "eval_momentum_rhs" + name), inputs=[lat, parts, mom, *stencil], device="cpu", **launch)
     out["dudt"] = sv.dudt.numpy().copy()
     return out
 
@@ -91,6 +92,10 @@ def test_tiled_passes_equal_the_lattice_passes(precision, kernel_width, viscosit
         tiled = sph_kernels(3, sv.dtype, "lattice", sv.terms, reuse_sums, tile=(sv.tile_box, sv.offsets_margin))
         ref = run_passes(sim, general, tiled=False)
         got = run_passes(sim, tiled, tiled=True)
+        # the first stage's: every particle on its node with volume h^3 (after remeshing)
+        sim.state.set(d=np.zeros((sim.state.count, 3)), eps_v=np.zeros(sim.state.count))
+        ref_nodes = run_passes(sim, general, tiled=False, on_nodes=True)
+        got_nodes = run_passes(sim, tiled, tiled=True, on_nodes=True)
     finally:
         wp.config.enable_cpu_blocks = saved
     keys = ("div_u", "B", "rho_pert", "dudt") if reuse_sums else ("div_u", "dudt")
@@ -99,14 +104,20 @@ def test_tiled_passes_equal_the_lattice_passes(precision, kernel_width, viscosit
         scale = np.abs(ref[k]).max()
         assert scale > 1e-2, k
         np.testing.assert_allclose(got[k], ref[k], rtol=0, atol=TOL[precision] * scale, err_msg=k)
+    for k in ("div_u", "dudt"):
+        assert np.all(np.isfinite(ref_nodes[k])) and np.all(np.isfinite(got_nodes[k])), k
+        scale = np.abs(ref_nodes[k]).max()
+        assert scale > 1e-2, k
+        np.testing.assert_allclose(got_nodes[k], ref_nodes[k], rtol=0, atol=TOL[precision] * scale,
+                                   err_msg=f"{k} on nodes")  # fmt: skip
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
 def test_a_run_with_neighbour_tiles_equals_one_without(precision):
     """Three RK2 steps of the 3D Taylor-Green vortex on 13^3 with numerics.neighbour_tiles on give the run's
-    velocities and densities without it to rounding; the second stage of each step runs the tiled passes in place
-    of the general ones (the first, every particle on its node, keeps the node stencil), and with the option off
-    nothing tiled is built or launched."""
+    velocities and densities without it to rounding; every stage runs the tiled passes in place of the general ones
+    (the first, every particle on its node, their node-stencil forms), and with the option off nothing tiled is
+    built or launched."""
     out = {}
     for on in (False, True):
         scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [13] * 3, "numerics.neighbour_tiles": on,
@@ -118,9 +129,10 @@ def test_a_run_with_neighbour_tiles_equals_one_without(precision):
                    "counts": dict(sim.solver.launch_counts)}  # fmt: skip
     on, off = out[True]["counts"], out[False]["counts"]
     assert on["eval_divergence_tiled"] == on["eval_momentum_rhs_tiled"] == 3
-    assert "eval_divergence" not in on and "eval_momentum_rhs" not in on
-    assert on["eval_divergence_on_nodes"] == off["eval_divergence_on_nodes"] == 3
+    assert on["eval_divergence_on_nodes_tiled"] == on["eval_momentum_rhs_on_nodes_tiled"] == 3
+    assert not any(name.startswith("eval_") and not name.endswith("_tiled") for name in on), on
     assert off["eval_divergence"] == off["eval_momentum_rhs"] == 3
+    assert off["eval_divergence_on_nodes"] == off["eval_momentum_rhs_on_nodes"] == 3
     assert not any("tiled" in name for name in off)
     for k in ("u", "drho0"):
         scale = np.abs(out[False][k]).max()

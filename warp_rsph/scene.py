@@ -429,10 +429,10 @@ class Numerics(_Model):
                                                        "offset table, the particles being near their nodes) or "
                                                        "'hashgrid' (wp.HashGrid; one rank only).")
     neighbour_tiles: bool = Field(False, description="3D lattice neighbours: the divergence and momentum passes "
-                                  "of the RK stages after the first by blocks of 8 x 4 x 4 particles (4 x 4 x 4 "
-                                  "where that would pass 48 KB), each block first copying its particles' "
-                                  "neighbours' fields into a shared-memory tile (27 KB in float32 with the default "
-                                  "table), then summing from it: the same values as without. Not with "
+                                  "(the node-stencil ones of the first RK stage too) by blocks of 8 x 4 x 4 "
+                                  "particles (4 x 4 x 4 where that would pass 48 KB), each block first copying its "
+                                  "particles' neighbours' fields into a shared-memory tile (27 KB in float32 with "
+                                  "the default table), then summing from it: the same values as without. Not with "
                                   "numerics.wall_reflection, 2D, the hash grid or several ranks. Opt-in: not yet "
                                   "timed on a GPU.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "

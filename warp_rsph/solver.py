@@ -163,10 +163,11 @@ class Solver:
                                        advance_clock=scene.boundaries.x == "inflow-outflow")  # fmt: skip
 
     def _neighbour_tiles(self, scene: Scene):
-        """numerics.neighbour_tiles: the tiled lattice passes (kernels/sph.py, eval_divergence_tiled and
-        eval_momentum_rhs_tiled) for the offset table's halo, the box whose tile fits NEIGHBOUR_TILE_BYTES, and the
-        blocks that cover the lattice (``tile_box``, ``tile_bytes``, ``neighbour_tile_blocks``). The scene has
-        already refused 2D, the hash grid and the wall reflection."""
+        """numerics.neighbour_tiles: the tiled lattice passes (kernels/sph.py, eval_divergence_tiled,
+        eval_momentum_rhs_tiled and their node-stencil forms for the first stage) for the offset table's halo, the
+        box whose tile fits NEIGHBOUR_TILE_BYTES, and the blocks that cover the lattice (``tile_box``,
+        ``tile_bytes``, ``neighbour_tile_blocks``). The scene has already refused 2D, the hash grid and the wall
+        reflection."""
         if self.halo is not None:
             raise SceneError("numerics.neighbour_tiles runs on one rank (a slab's lattice and its halo rows are "
                              "not served by the tiled passes)")  # fmt: skip
@@ -356,22 +357,26 @@ class Solver:
     def eval_divergence(self, *, on_nodes: bool = False) -> None:
         """div u of the stage; ``on_nodes``: with the node stencil (every particle on its node, ``node_stencil``)."""
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()]
-        if on_nodes:
+        if self.sph_tiles is not None:  # numerics.neighbour_tiles
+            tiles = self.sph_tiles
+            kernel = tiles.eval_divergence_on_nodes_tiled if on_nodes else tiles.eval_divergence_tiled
+            self.launch(kernel, dim=self.neighbour_tile_blocks, block_dim=self.neighbour_tile_threads,
+                        inputs=[*args, self.node_stencil()] if on_nodes else args)  # fmt: skip
+        elif on_nodes:
             self.launch(self.sph.eval_divergence_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
-        elif self.sph_tiles is not None:
-            self.launch(self.sph_tiles.eval_divergence_tiled, dim=self.neighbour_tile_blocks, inputs=args,
-                        block_dim=self.neighbour_tile_threads)  # fmt: skip
         else:
             self.launch(self.sph.eval_divergence, dim=self.state.count, inputs=args)
 
     def eval_momentum_rhs(self, *, on_nodes: bool = False) -> None:
         """du/dt of the stage; ``on_nodes`` as for eval_divergence."""
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.momentum_args()]
-        if on_nodes:
+        if self.sph_tiles is not None:  # numerics.neighbour_tiles
+            tiles = self.sph_tiles
+            kernel = tiles.eval_momentum_rhs_on_nodes_tiled if on_nodes else tiles.eval_momentum_rhs_tiled
+            self.launch(kernel, dim=self.neighbour_tile_blocks, block_dim=self.neighbour_tile_threads,
+                        inputs=[*args, self.node_stencil()] if on_nodes else args)  # fmt: skip
+        elif on_nodes:
             self.launch(self.sph.eval_momentum_rhs_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
-        elif self.sph_tiles is not None:
-            self.launch(self.sph_tiles.eval_momentum_rhs_tiled, dim=self.neighbour_tile_blocks, inputs=args,
-                        block_dim=self.neighbour_tile_threads)  # fmt: skip
         else:
             self.launch(self.sph.eval_momentum_rhs, dim=self.state.count, inputs=args)
 
