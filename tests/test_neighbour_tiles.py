@@ -162,3 +162,38 @@ def test_neighbour_tiles_refused_beyond_the_shared_memory():
     with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles: the offset table reaches 7 nodes"):
         wr.Simulation(tiles_scene(cells=[16, 16, 16], **{"numerics.kernel_width": 3.0}), device="cpu",
                       precision="float32")  # fmt: skip
+
+
+def test_bench_times_neighbour_tiles_off_and_on(capsys):
+    """bench --neighbour-tiles off on: a 3D lattice row each (the second's neighbours 'lattice tiles'), then the
+    speed-up of on over off from those rows."""
+    from warp_rsph.cli import main
+
+    code = main(["bench", "--device", "cpu", "--dim", "3", "--cells", "12", "--neighbours", "lattice", "--repeats",
+                 "1", "--steps", "1", "--neighbour-tiles", "off", "on"])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in out.splitlines() if ln.startswith("| cpu")]
+    assert [r[4] for r in rows] == ["lattice", "lattice tiles"]
+    ms = [float(r[8]) for r in rows]
+    table = out.split("neighbour tiles, against the first given:")[1]
+    line = next(ln for ln in table.splitlines() if ln.startswith("| 3 |"))
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    assert cells[:5] == ["3", "12x12x12", "scatter", "float64", "rk2"]
+    assert [float(c) for c in cells[5:7]] == ms
+    assert float(cells[7].rstrip("x")) == pytest.approx(ms[0] / ms[1], abs=0.01)
+
+
+@pytest.mark.parametrize("argv, line", [
+    (["--neighbour-tiles", "on"], "warp-rsph: error: --neighbour-tiles on needs --dim 3 --neighbours lattice"),
+    (["--dim", "3", "--neighbours", "lattice", "--neighbour-tiles", "off", "on", "--baseline", "."],
+     "warp-rsph: error: --neighbour-tiles compares"),
+    (["--scene", "sphere", "--neighbour-tiles", "on"], "warp-rsph: error: --scene times each scene at its own"),
+])  # fmt: skip
+def test_bench_neighbour_tiles_refused_where_it_does_not_apply(tmp_path, monkeypatch, capsys, argv, line):
+    from warp_rsph.cli import main
+
+    monkeypatch.chdir(tmp_path)
+    code = main(["bench", "--device", "cpu", *argv])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and err.startswith(line), err
