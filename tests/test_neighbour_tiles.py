@@ -58,10 +58,11 @@ def run_passes(sim, kernels, tiled: bool, on_nodes: bool = False) -> dict:
     name = ("_on_nodes" if on_nodes else "") + ("_tiled" if tiled else "")
     stencil = [sv.node_stencil()] if on_nodes else []
     poisoned(sv.div_u, sv.pair_B, sv.rho_pert)
-    run(getattr(kernels, "eval_divergence" + name), inputs=[lat, parts, work, *stencil], device="cpu", **launch)
+    run(getattr(kernels, "eval_divergence" + name), inputs=[lat, parts, work, *stencil], device=sim.device, **launch)
     out = {"div_u": sv.div_u.numpy().copy(), "B": sv.pair_B.numpy().copy(), "rho_pert": sv.rho_pert.numpy().copy()}
     poisoned(sv.dudt)
-    run(getattr(kernels, "eval_momentum_rhs" + name), inputs=[lat, parts, mom, *stencil], device="cpu", **launch)
+    run(getattr(kernels, "eval_momentum_rhs" + name), inputs=[lat, parts, mom, *stencil], device=sim.device,
+        **launch)  # fmt: skip
     out["dudt"] = sv.dudt.numpy().copy()
     return out
 
@@ -75,15 +76,18 @@ def run_passes(sim, kernels, tiled: bool, on_nodes: bool = False) -> dict:
     ("float64", 1.0, False, False, (8, 4, 4)),  # no viscosity: the momentum tile holds d, w, rho - rho0 only
 ], ids=["f64-reuse", "f64", "f32-reuse", "f32", "f32-halo3", "f64-inviscid"])  # fmt: skip
 @pytest.mark.parametrize("cpu_blocks", [False, True], ids=["one-thread-blocks", "full-blocks"])
-def test_tiled_passes_equal_the_lattice_passes(precision, kernel_width, viscosity, reuse_sums, box, cpu_blocks):
+def test_tiled_passes_equal_the_lattice_passes(device, precision, kernel_width, viscosity, reuse_sums, box,
+                                               cpu_blocks):  # fmt: skip
     """The tiled passes' div u, B, rho - rho0 and du/dt equal the general lattice passes' (module docstring) with
     particles displaced up to the table's limit, with volume strain, on the CPU both with blocks of one thread
     (one thread walks the box's particles) and of the full box (warp.config.enable_cpu_blocks: CUDA's layout)."""
+    if device != "cpu" and (cpu_blocks or reuse_sums):
+        pytest.skip("CUDA blocks are always the full box, and the CUDA solver forms the sums in each pass")
     saved = wp.config.enable_cpu_blocks
     wp.config.enable_cpu_blocks = cpu_blocks
     try:
         sim = wr.Simulation(tiles_scene(**{"numerics.kernel_width": kernel_width, "effects.viscosity": viscosity}),
-                            device="cpu", precision=precision)  # fmt: skip
+                            device=device, precision=precision)  # fmt: skip
         sv = sim.solver
         assert sv.tile_box == box and sv.neighbour_tile_threads == np.prod(box)
         assert sv.offsets_margin == (3 if kernel_width > 1.0 else 2)
@@ -113,7 +117,7 @@ def test_tiled_passes_equal_the_lattice_passes(precision, kernel_width, viscosit
 
 
 @pytest.mark.parametrize("precision", ["float64", "float32"])
-def test_a_run_with_neighbour_tiles_equals_one_without(precision):
+def test_a_run_with_neighbour_tiles_equals_one_without(device, precision):
     """Three RK2 steps of the 3D Taylor-Green vortex on 13^3 with numerics.neighbour_tiles on give the run's
     velocities and densities without it to rounding; every stage runs the tiled passes in place of the general ones
     (the first, every particle on its node, their node-stencil forms), and with the option off nothing tiled is
@@ -122,7 +126,7 @@ def test_a_run_with_neighbour_tiles_equals_one_without(precision):
     for on in (False, True):
         scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [13] * 3, "numerics.neighbour_tiles": on,
                                                             "output.usd_every": None})  # fmt: skip
-        sim = wr.Simulation(scene, device="cpu", precision=precision)
+        sim = wr.Simulation(scene, device=device, precision=precision, graph=False)  # every launch counted
         assert (sim.solver.sph_tiles is not None) == on
         sim.step(3)
         out[on] = {"u": sim.state.u.numpy().astype(np.float64), "drho0": sim.state.drho0.numpy().astype(np.float64),
