@@ -201,3 +201,12 @@ def test_bench_neighbour_tiles_refused_where_it_does_not_apply(tmp_path, monkeyp
     code = main(["bench", "--device", "cpu", *argv])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and err.startswith(line), err
+
+
+def test_neighbour_tiles_refused_on_several_ranks():
+    """A partitioned run (warp_rsph/distributed.py) refuses numerics.neighbour_tiles before anything is allocated."""
+    from warp_rsph.distributed import check_scene
+
+    check_scene(tiles_scene(**{"numerics.neighbour_tiles": False}))
+    with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles runs on one rank only"):
+        check_scene(tiles_scene())

@@ -114,6 +114,9 @@ def check_scene(scene: Scene) -> None:
                          "spheres, fixed, prescribed or free)")  # fmt: skip
     if scene.numerics.wall_reflection:
         raise SceneError("numerics.wall_reflection runs on one rank only (the mirror node may lie beyond the halo)")
+    if scene.numerics.neighbour_tiles:
+        raise SceneError("numerics.neighbour_tiles runs on one rank only (a slab's lattice and its halo rows are not "
+                         "served by the tiled passes)")  # fmt: skip
     if any(b.kind == "swimmer" for b in scene.bodies):
         raise SceneError("bodies: a swimmer runs on one rank only (several ranks: cylinders and spheres, fixed, "
                          "prescribed or free)")  # fmt: skip
