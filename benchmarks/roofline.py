@@ -8,12 +8,13 @@ FP32 flops, the achieved fractions of the card's DRAM bandwidth and FP32 peak, a
 
 Cases (``--run``): ``tg3d-256`` is the step that ``warp-rsph bench --device cuda:0 --dim 3 --cells 256 --neighbours
 lattice --precision float32`` times (3D periodic Taylor-Green, RK2, M4' remeshing by scatter, lattice neighbours,
-float32; the scene of ``warp_rsph.bench.taylor_green_scene``); ``cylinder`` is the cylinder scene at its own size
-(``Simulation(load_scene("cylinder"), graph=False)``: 2D, RK4, the immersed boundary). Both run without the CUDA
-graph, so that each kernel is a launch of its own: a few warm-up steps (which compile the kernels), then the
-profiled steps between ``cuProfilerStart`` and ``cuProfilerStop`` (ncu ``--profile-from-start off`` profiles only
-those). The kernel filter keeps Warp's kernels (``*_cuda_kernel_forward``: the solver's), not the native helpers
-(memset, scans).
+float32; the scene of ``warp_rsph.bench.taylor_green_scene``); ``tg3d-256-tiles`` the same step with
+``numerics.neighbour_tiles`` on (the neighbour passes by blocks reading a shared-memory tile); ``cylinder`` is the
+cylinder scene at its own size (``Simulation(load_scene("cylinder"), graph=False)``: 2D, RK4, the immersed
+boundary). All run without the CUDA graph, so that each kernel is a launch of its own: a few warm-up steps (which
+compile the kernels), then the profiled steps between ``cuProfilerStart`` and ``cuProfilerStop`` (ncu
+``--profile-from-start off`` profiles only those). The kernel filter keeps Warp's kernels
+(``*_cuda_kernel_forward``: the solver's), not the native helpers (memset, scans).
 
 The ncu command (``--profile``) asks for these metrics (``--page raw --csv``: one row per kernel launch):
 
@@ -127,6 +128,8 @@ class Case:
 
 CASES = {c.name: c for c in (
     Case("tg3d-256", "3D periodic Taylor-Green 256^3, RK2, lattice neighbours, float32 (warp-rsph bench's step)", 2, 2),
+    Case("tg3d-256-tiles", "tg3d-256 with numerics.neighbour_tiles on (the neighbour passes through shared-memory "
+         "tiles)", 2, 2),
     Case("cylinder", "the cylinder scene at its own size (2D, RK4, immersed boundary)", 2, 2),
 )}  # fmt: skip
 
@@ -158,14 +161,15 @@ def build(case: str, device: str, cells: int | None = None):
     from warp_rsph.scene import load_scene
     from warp_rsph.simulation import Simulation
 
-    if case == "tg3d-256":
+    if case in ("tg3d-256", "tg3d-256-tiles"):
         from warp_rsph.bench import taylor_green_scene
 
         scene = taylor_green_scene(dim=3, cells=cells or 256, neighbours="lattice", precision="float32",
-                                   integrator="rk2", remesh_sums="scatter")  # fmt: skip
+                                   integrator="rk2", remesh_sums="scatter",
+                                   neighbour_tiles=case == "tg3d-256-tiles")  # fmt: skip
         return Simulation(scene, device=device, graph=False)
     if cells is not None:
-        raise RooflineError("--cells is for tg3d-256 only")
+        raise RooflineError("--cells is for tg3d-256 and tg3d-256-tiles only")
     return Simulation(load_scene("cylinder"), device=device, graph=False)
 
 
@@ -495,7 +499,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=None, help="--run: steps before the profiled ones (default 2)")
     p.add_argument("--steps", type=int, default=None, help="--run: profiled steps (default 2)")
     p.add_argument("--cells", type=int, default=None,
-                   help="--run tg3d-256: another lattice (a try on the CPU: --device cpu --cells 16)")
+                   help="--run tg3d-256 (or tg3d-256-tiles): another lattice (a try on the CPU: --device cpu "
+                        "--cells 16)")
     p.add_argument("--peak-bandwidth", type=float, default=None, metavar="GBS",
                    help="the card's DRAM bandwidth [GB/s] where the CSV has no peak metrics; NVIDIA's datasheets: "
                         "H100 SXM 3350, H200 4800")

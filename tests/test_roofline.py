@@ -240,3 +240,13 @@ def test_campaign_reports_ncu_errors(tmp_path, monkeypatch, capsys):
     report = (out / "roofline.md").read_text()
     assert "no table: ncu exited with status 1" in report and "ERR_NVGPUCTRPERM" in report
     assert "no table for cylinder" in capsys.readouterr().err
+
+
+def test_run_tiles_case_profiles_the_tiled_neighbour_passes():
+    """--run tg3d-256-tiles is tg3d-256's step with numerics.neighbour_tiles: its profiled step launches the four tiled
+    neighbour passes (RK2: one each) in place of the general ones (a try on the CPU at 12^3)."""
+    launched = roofline.run("tg3d-256-tiles", "cpu", warmup=1, steps=1, cells=12)
+    for name in ("eval_divergence_tiled", "eval_momentum_rhs_tiled", "eval_divergence_on_nodes_tiled",
+                 "eval_momentum_rhs_on_nodes_tiled"):  # fmt: skip
+        assert launched[name] == 1, launched
+    assert "eval_divergence" not in launched and "eval_momentum_rhs_on_nodes" not in launched
