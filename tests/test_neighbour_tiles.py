@@ -210,3 +210,28 @@ def test_neighbour_tiles_refused_on_several_ranks():
     check_scene(tiles_scene(**{"numerics.neighbour_tiles": False}))
     with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles runs on one rank only"):
         check_scene(tiles_scene())
+
+
+@pytest.mark.parametrize("coupling", ["direct-forcing", "ghost"])
+def test_a_sphere_in_an_open_channel_with_neighbour_tiles_equals_one_without(coupling):
+    """The tiled passes read what the general ones read with bodies and an inflow-outflow boundary too (the operators'
+    velocity with the ghost coupling's band filled in, the image layers, the sponge from the particle's own
+    displacement): one RK4 step of a sphere in a 46 x 24 x 24 channel (image layers included) gives the same
+    velocities and densities with numerics.neighbour_tiles on and off."""
+    base = wr.load_scene("sphere").replace(**{
+        "domain.cells": [36, 24, 24], "domain.length": [6.0, 4.0, 4.0], "boundaries.sponge_length": 1.5,
+        "boundaries.ramp_time": 0.0, "bodies.0.center": [2.0, 2.0, 2.0], "numerics.body_coupling": coupling,
+        "output.usd_every": None, "output.fields_every": None,
+    })  # fmt: skip
+    out = {}
+    for on in (False, True):
+        sim = wr.Simulation(base.replace(**{"numerics.neighbour_tiles": on}), device="cpu", precision="float64",
+                            graph=False)  # fmt: skip
+        sim.step(1)
+        out[on] = {"u": sim.state.u.numpy(), "drho0": sim.state.drho0.numpy(), "counts": sim.solver.launch_counts}
+    assert out[True]["counts"]["eval_divergence_tiled"] == out[True]["counts"]["eval_momentum_rhs_tiled"] == 3
+    assert out[True]["counts"]["eval_divergence_on_nodes_tiled"] == 1 and "eval_divergence" not in out[True]["counts"]
+    for k in ("u", "drho0"):
+        scale = np.abs(out[False][k]).max()
+        assert scale > 1e-2, k
+        np.testing.assert_allclose(out[True][k], out[False][k], rtol=0, atol=TOL["float64"] * scale, err_msg=k)
