@@ -188,6 +188,28 @@ def surface_forces_torques(ib, **fit) -> tuple[np.ndarray, np.ndarray]:
     return force, torque
 
 
+def operator_stress(ib, drho: np.ndarray, *, u_ops: bool = True) -> np.ndarray:
+    """sigma = -p I + mu (grad u + grad u^T - 2/3 div u I) at every particle, (count, dim, dim), p = c0^2 drho, grad u
+    the operators' corrected SPH gradient of the velocity they read (``u_ops``: the ghost-filled one), host."""
+    sv = ib.solver
+    s, scene = sv.state, sv.scene
+    dim = s.lattice.dim
+    uo = s.velocities().astype(np.float64)
+    gv = ib.ghost_velocities
+    if u_ops and gv is not None:
+        gv.fill()
+        uo = gv.u_ops.numpy().astype(np.float64)
+    grad = np.zeros((s.count, dim, dim))  # grad[p, c, a] = d u_c / d x_a
+    for c in range(dim):
+        g, _, _ = sv.apply_operators(uo[:, c], uo)
+        grad[:, c, :] = g
+    rho0 = scene.fluid.density
+    mu = rho0 * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
+    div = np.trace(grad, axis1=1, axis2=2)
+    return mu * (grad + np.transpose(grad, (0, 2, 1))) - (scene.fluid.sound_speed**2 * drho
+                                                          + (2.0 / 3.0) * mu * div)[:, None, None] * np.eye(dim)
+
+
 def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(force (k, dim), torque about the centre (k,), momentum in the control volume (k, dim)) of the fluid on a
     body from the momentum balance of a smooth control volume around it, 2D, one row per shell (body, a, b):
@@ -223,19 +245,7 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
     rho = rho0 + drho
     vol = h**dim * (1.0 + eps_v)
     u = s.velocities().astype(np.float64)
-    uo = u
-    gv = ib.ghost_velocities
-    if u_ops and gv is not None:
-        gv.fill()
-        uo = gv.u_ops.numpy().astype(np.float64)
-    grad = np.zeros((s.count, dim, dim))  # grad[p, c, a] = d u_c / d x_a
-    for c in range(dim):
-        g, _, _ = sv.apply_operators(uo[:, c], uo)
-        grad[:, c, :] = g
-    mu = rho0 * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
-    div = np.trace(grad, axis1=1, axis2=2)
-    sigma = mu * (grad + np.transpose(grad, (0, 2, 1))) - (scene.fluid.sound_speed**2 * drho
-                                                           + (2.0 / 3.0) * mu * div)[:, None, None] * np.eye(dim)
+    sigma = operator_stress(ib, drho, u_ops=u_ops)
     phi = ib.phi.numpy()
     centers = ib.center.numpy().astype(np.float64)
     kinds = ib.kind.numpy()
