@@ -371,6 +371,37 @@ def domain_and_long_runs(say) -> None:
     say(f"U: the repeat against the first {100 * (rs[1]['forward_velocity'] / rs[0]['forward_velocity'] - 1):+.3f}%")
 
 
+FALLING_VARIANTS = None  # the falling sphere at h = 1/8 to t = 20, one setup change per run (docs/data file name)
+
+
+def falling_variants(say) -> None:
+    """Each variant's U(20), its drag from the equation of motion (as for h = 1/16 above), and that drag's Cd with
+    the speed relative to the fluid ahead of the sphere (which rises in the periodic box)."""
+    if FALLING_VARIANTS is None:
+        return
+    say("## falling sphere h 1/8 to t = 20: one change of the setup per run")
+    d, nu, g = 1.0, 0.01, 20.0
+    vol, area = np.pi * d**3 / 6.0, np.pi * d**2 / 4.0
+    for r in runs(FALLING_VARIANTS):
+        t, u = np.asarray(r["history"]["time"]), np.abs(np.asarray(r["history"]["velocity"]))
+        late = t >= 15.0 - 1e-9
+        slope = np.polyfit(t[late], u[late], 1)[0]
+        rho_s = 1.041
+        drag = (rho_s - 1.0) * vol * g - (rho_s + 0.5) * vol * slope
+        u20 = abs(r["velocity_end"])
+        rel = r.get("relative_velocity_end", float("nan"))
+        cd, cd_rel = drag / (0.5 * u20**2 * area), drag / (0.5 * rel**2 * area)
+        re = rel * d / nu
+        cd_sn = 24.0 / re * (1.0 + 0.15 * re**0.687)
+        say(f"{r['case']}: U(20) {u20:.4f} ({err(u20, 'falling_u')}), slope t = 15-20 {slope:.1e}; fluid ahead "
+            f"{-r.get('fluid_velocity_ahead', float('nan')):+.4f} (rising +), relative speed {rel:.4f}; "
+            f"drag {drag:.4f}: "
+            f"Cd {cd:.4f} with U, {cd_rel:.4f} with the relative speed (Re {re:.1f}; Schiller & Naumann {cd_sn:.4f}: "
+            f"{100 * (cd_rel / cd_sn - 1):+.1f}%); drag at the end {r.get('drag_end', float('nan')):.4f}; "
+            f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}"
+            + (f", {r['jobs']} runs sharing the card" if "jobs" in r else ""))
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -553,6 +584,7 @@ def main():
     cylinder_domain_and_convergence(print)
     inlet_and_body_series(print)
     domain_and_long_runs(print)
+    falling_variants(print)
     accuracy_cost_box30(print)
     bodies = body_tables(print)
     if args.plots:
