@@ -95,6 +95,27 @@ def test_aligned_channel_shows_the_inclined_ones_error_is_the_remeshing():
     assert errors[0] < 0.01 * inclined, (errors, inclined)
 
 
+def test_direct_forcing_retraction_halves_the_couette_and_channel_errors():
+    """numerics.ib_retraction = 0.1 moves the direct forcing's points 0.1 h into their bodies (the diagnostics' points
+    stay on the surfaces). On Couette (h = 1/32) and the inclined channel (h = 1/48) the velocity error falls to
+    about half (measured 9.04e-2 -> 4.55e-2, 5.82e-2 -> 2.75e-2); 0.25 h overshoots on both at h = 1/64."""
+    plain, moved = (af.run_couette(32, "direct-forcing", ib_retraction=r)["error"] for r in (0.0, 0.1))
+    assert moved < 0.6 * plain, (plain, moved)
+    plain, moved = (af.run_channel(48, "direct-forcing", ib_retraction=r)["error"] for r in (0.0, 0.1))
+    assert moved < 0.6 * plain, (plain, moved)
+    sim = wr.Simulation(af.couette_scene(32, "direct-forcing", ib_retraction=0.1), device="cpu", precision="float64")
+    ib, h = sim.solver.bodies, sim.scene.domain.h
+    forcing = ib.xb.numpy() + np.asarray(sim.state.lattice.origin[:2])
+    r_forcing = np.linalg.norm(forcing - np.asarray(af.COUETTE_CENTER), axis=1)
+    r_surface = np.linalg.norm(ib.points.x - np.asarray(af.COUETTE_CENTER), axis=1)
+    inner = ib.points.body == 0
+    np.testing.assert_allclose(r_surface[inner], af.COUETTE_R1, atol=1e-12)  # the diagnostics' points: on the wall
+    np.testing.assert_allclose(r_forcing[inner], af.COUETTE_R1 - 0.1 * h, atol=1e-12)
+    np.testing.assert_allclose(r_forcing[~inner], af.COUETTE_R2 + 0.1 * h, atol=1e-12)
+    with pytest.raises(wr.SceneError, match="ghost coupling has none"):
+        af.couette_scene(32, "ghost", ib_retraction=0.1)
+
+
 def test_galilean_pair_forces_agree():
     """A cylinder (d = 12 h, Re = 20, Mach 0.2) moving at U through fluid at rest and the same cylinder fixed in fluid
     starting at -U: the mean drags over t = 0.5-1 agree to < 1% (measured 0.32%; over 0.25-0.5: 0.9%; the direct

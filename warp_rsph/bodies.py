@@ -52,6 +52,21 @@ class BoundaryPoints:
     def count(self) -> int:
         return len(self.area)
 
+    def retracted(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+        """(positions, surface elements) where the direct forcing acts: the points moved numerics.ib_retraction h
+        into their body along the normal (Breugem 2012), the elements of a cylinder or sphere scaled with its
+        radius there ((R -+ r h) / R to the power dim - 1; slabs and walls: unchanged). Without retraction the
+        points themselves."""
+        r = scene.numerics.ib_retraction * scene.domain.h
+        if r == 0.0:
+            return self.x, self.area
+        scale = np.ones(self.count)
+        for i, b in enumerate(scene.bodies):
+            if b.kind in ("cylinder", "sphere"):
+                radius = 0.5 * b.diameter
+                scale[self.body == i] = ((radius + r if b.inside else radius - r) / radius) ** (scene.domain.dim - 1)
+        return self.x - r * self.normal, self.area * scale
+
 
 def cylinder_points(center, diameter: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """N ~ pi d / h points evenly on the circle, offset by half a spacing."""
@@ -208,9 +223,10 @@ class ImmersedBodies:
         s, pts, dtype, vec, device = self.solver.state, self.points, self.dtype, self.solver.state.vec, self.device
         origin = np.asarray(s.lattice.origin[: self.dim])
         np_dtype = wp.dtype_to_numpy(dtype)
-        self.xb = wp.array((pts.x - origin).astype(np_dtype), dtype=vec, device=device)
+        self.forcing_x, forcing_area = pts.retracted(scene)  # the points themselves unless numerics.ib_retraction
+        self.xb = wp.array((self.forcing_x - origin).astype(np_dtype), dtype=vec, device=device)
         self.ub = wp.array(pts.velocity.astype(np_dtype), dtype=vec, device=device)
-        self.dvb = wp.array((pts.area * s.lattice.h).astype(np_dtype), dtype=dtype, device=device)
+        self.dvb = wp.array((forcing_area * s.lattice.h).astype(np_dtype), dtype=dtype, device=device)
         self.body_id = wp.array(pts.body, dtype=int, device=device)
         self.strength = wp.zeros(pts.count, dtype=vec, device=device)
         self.force_acc = wp.zeros(pts.count, dtype=vec, device=device)

@@ -246,7 +246,7 @@ class BodyMotion:
         self.rigid = RigidBodies(specs, sv.tableau, dim, dtype, device, points=point_arrays)
         # reference offsets r_b = X_b - x in the body frame (the initial orientation is the identity)
         r_ref = np.zeros((pts.count, 3))
-        r_ref[:, :dim] = pts.x - np.asarray(refs, dtype=np.float64)[body]
+        r_ref[:, :dim] = ib.forcing_x - np.asarray(refs, dtype=np.float64)[body]
         self.r_ref = wp.array(r_ref, dtype=wp.vec3d, device=device)
         self.is_wall = wp.array(np.array([b.kind == "wall" for b in scene.bodies], dtype=np.int32), dtype=int,
                                 device=device)  # fmt: skip
