@@ -2,7 +2,7 @@
 shear, their orders over three resolutions, the Galilean pair's drag difference, and the CPU seconds per step.
 
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
-        [--cases couette channel channel-aligned galilean cylinder20]
+        [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1]
 
 Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
 "channel-aligned" is the channel along the lattice's x axis (af.CHANNEL_ALIGNED: the inclined one's shear without
@@ -56,10 +56,13 @@ def main() -> None:
     ap.add_argument("--coupling", nargs="+", default=["ghost", "direct-forcing"])
     ap.add_argument("--cases", nargs="+", default=["couette", "channel", "galilean"], choices=list(RESOLUTIONS))
     ap.add_argument("--extension", default=None, help="numerics.ghost_extension (ghost coupling)")
+    ap.add_argument("--retraction", type=float, default=None, help="numerics.ib_retraction [h] (direct forcing)")
     args = ap.parse_args()
     wp.config.quiet = True
     for coupling in args.coupling:
         kw = {"ghost_extension": args.extension} if (args.extension and coupling == "ghost") else {}
+        if args.retraction is not None and coupling == "direct-forcing":
+            kw["ib_retraction"] = args.retraction
         for case in args.cases:
             rows = []
             for n in RESOLUTIONS[case]:
