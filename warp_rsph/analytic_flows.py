@@ -243,9 +243,10 @@ def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t
 
 def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 0.25),), **kw) -> dict:
     """Drag (the force along -x) history of both; returns for each window (t0, t1) the mean drags, their relative
-    difference, the largest step-to-step jump of each drag in it and its largest spike |D_k - (D_k-1 + D_k+1) / 2|
-    (for the moving body: with the particles it uncovers); keys suffixed by the window's index (none for the
-    first). The drag is the coupling's force at every step (``forces(time)``)."""
+    difference (``change``: (moving - fixed) / fixed; ``difference``: its size), the largest step-to-step jump of
+    each drag in it and its largest spike |D_k - (D_k-1 + D_k+1) / 2| (for the moving body: with the particles it
+    uncovers); keys suffixed by the window's index (none for the first). The drag is the coupling's force at
+    every step (``forces(time)``)."""
     t_end = max(w[1] for w in windows)
     hist = {}
     for moving in (True, False):
@@ -265,7 +266,8 @@ def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 
             out[key + "_jump" + tag] = float(np.abs(np.diff(drag[sel, 1])).max())
             d = drag[sel, 1]
             out[key + "_spike" + tag] = float(np.abs(d[1:-1] - 0.5 * (d[:-2] + d[2:])).max())
-        out["difference" + tag] = abs(out["moving" + tag] - out["fixed" + tag]) / abs(out["fixed" + tag])
+        out["change" + tag] = (out["moving" + tag] - out["fixed" + tag]) / abs(out["fixed" + tag])
+        out["difference" + tag] = abs(out["change" + tag])
     out["history"] = {k: v.tolist() for k, v in hist.items()}
     return out
 
