@@ -188,13 +188,14 @@ def surface_forces_torques(ib, **fit) -> tuple[np.ndarray, np.ndarray]:
     return force, torque
 
 
-def operator_stress(ib, drho: np.ndarray, *, u_ops: bool = True) -> np.ndarray:
+def operator_stress(ib, u: np.ndarray, drho: np.ndarray, *, u_ops: bool = True) -> np.ndarray:
     """sigma = -p I + mu (grad u + grad u^T - 2/3 div u I) at every particle, (count, dim, dim), p = c0^2 drho, grad u
-    the operators' corrected SPH gradient of the velocity they read (``u_ops``: the ghost-filled one), host."""
+    the operators' corrected SPH gradient of the velocity they read (``u``, the particles' (count, dim); ``u_ops``:
+    the ghost-filled one), host."""
     sv = ib.solver
     s, scene = sv.state, sv.scene
     dim = s.lattice.dim
-    uo = s.velocities().astype(np.float64)
+    uo = u
     gv = ib.ghost_velocities
     if u_ops and gv is not None:
         gv.fill()
@@ -245,7 +246,7 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
     rho = rho0 + drho
     vol = h**dim * (1.0 + eps_v)
     u = s.velocities().astype(np.float64)
-    sigma = operator_stress(ib, drho, u_ops=u_ops)
+    sigma = operator_stress(ib, u, drho, u_ops=u_ops)
     phi = ib.phi.numpy()
     centers = ib.center.numpy().astype(np.float64)
     kinds = ib.kind.numpy()

@@ -357,28 +357,23 @@ class Solver:
     def eval_divergence(self, *, on_nodes: bool = False) -> None:
         """div u of the stage; ``on_nodes``: with the node stencil (every particle on its node, ``node_stencil``)."""
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.work_args()]
-        if self.sph_tiles is not None:  # numerics.neighbour_tiles
-            tiles = self.sph_tiles
-            kernel = tiles.eval_divergence_on_nodes_tiled if on_nodes else tiles.eval_divergence_tiled
-            self.launch(kernel, dim=self.neighbour_tile_blocks, block_dim=self.neighbour_tile_threads,
-                        inputs=[*args, self.node_stencil()] if on_nodes else args)  # fmt: skip
-        elif on_nodes:
-            self.launch(self.sph.eval_divergence_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
-        else:
-            self.launch(self.sph.eval_divergence, dim=self.state.count, inputs=args)
+        self._neighbour_pass("eval_divergence", args, on_nodes)
 
     def eval_momentum_rhs(self, *, on_nodes: bool = False) -> None:
         """du/dt of the stage; ``on_nodes`` as for eval_divergence."""
         args = [self.lattice_args(), self.particle_args(u=self.operator_velocity()), self.momentum_args()]
-        if self.sph_tiles is not None:  # numerics.neighbour_tiles
-            tiles = self.sph_tiles
-            kernel = tiles.eval_momentum_rhs_on_nodes_tiled if on_nodes else tiles.eval_momentum_rhs_tiled
-            self.launch(kernel, dim=self.neighbour_tile_blocks, block_dim=self.neighbour_tile_threads,
-                        inputs=[*args, self.node_stencil()] if on_nodes else args)  # fmt: skip
-        elif on_nodes:
-            self.launch(self.sph.eval_momentum_rhs_on_nodes, dim=self.state.count, inputs=[*args, self.node_stencil()])
+        self._neighbour_pass("eval_momentum_rhs", args, on_nodes)
+
+    def _neighbour_pass(self, name: str, args: list, on_nodes: bool) -> None:
+        """Launch the pass ``name`` (its ``_on_nodes`` form with the node stencil), by shared-memory tiles with
+        numerics.neighbour_tiles (``_tiled``: a block per box of particles), else a thread per particle."""
+        if on_nodes:
+            name, args = name + "_on_nodes", [*args, self.node_stencil()]
+        if self.sph_tiles is not None:
+            self.launch(getattr(self.sph_tiles, name + "_tiled"), dim=self.neighbour_tile_blocks,
+                        block_dim=self.neighbour_tile_threads, inputs=args)  # fmt: skip
         else:
-            self.launch(self.sph.eval_momentum_rhs, dim=self.state.count, inputs=args)
+            self.launch(getattr(self.sph, name), dim=self.state.count, inputs=args)
 
     def stage_on_nodes(self, stage: int) -> bool:
         """Whether the stage may use the node stencil: the first stage on the lattice path, the particles on their
