@@ -2,7 +2,7 @@
 shear, their orders over three resolutions, the Galilean pair's drag difference, and the CPU seconds per step.
 
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
-        [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1]
+        [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1] [--remesh lambda42]
 
 Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
 "channel-aligned" is the channel along the lattice's x axis (af.CHANNEL_ALIGNED: the inclined one's shear without
@@ -57,12 +57,15 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", default=["couette", "channel", "galilean"], choices=list(RESOLUTIONS))
     ap.add_argument("--extension", default=None, help="numerics.ghost_extension (ghost coupling)")
     ap.add_argument("--retraction", type=float, default=None, help="numerics.ib_retraction [h] (direct forcing)")
+    ap.add_argument("--remesh", default=None, help="numerics.remesh (m4p, m4p-eq17, lambda42; both couplings)")
     args = ap.parse_args()
     wp.config.quiet = True
     for coupling in args.coupling:
         kw = {"ghost_extension": args.extension} if (args.extension and coupling == "ghost") else {}
         if args.retraction is not None and coupling == "direct-forcing":
             kw["ib_retraction"] = args.retraction
+        if args.remesh is not None:
+            kw["remesh"] = args.remesh
         for case in args.cases:
             rows = []
             for n in RESOLUTIONS[case]:
@@ -74,7 +77,9 @@ def main() -> None:
                 else:
                     row = getattr(af, "run_" + case)(n, coupling, **kw)
                 row.pop("history", None)
-                row.update(case=case, coupling=coupling, cpu_s=round(time.process_time() - t0, 2), **kw)
+                cpu_s = time.process_time() - t0
+                row.update(case=case, coupling=coupling, cpu_s=round(cpu_s, 2),
+                           cpu_ms_per_step=round(1e3 * cpu_s / row["steps"], 3), **kw)  # fmt: skip
                 rows.append(row)
                 print(json.dumps(row), flush=True)
             if case in ("galilean", "cylinder20"):

@@ -22,6 +22,12 @@ Two finalisations, chosen per scene:
   and rho_j - rho0 = node_drho / (1 + node_dvol). The velocity is the same as with plain weights (mass and
   momentum share the factor). Consistent, but total mass drifts when particle volumes do not tile space.
 
+* ``lambda42`` and ``lambda42-eq17``: the two finalisations above with the kernel Lambda_{4,2} of Cottet,
+  Etancelin, Perret & Weynans 2014 in place of M4': C2, support 3, 6^d nodes per particle; it conserves the moments
+  up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion (M4' conserves them up to
+  the second only). The scatter only (no gather, no tiled scatter: REMESH_REACH), in the same perturbation form
+  (the home node's defect from smoothing_funcs.lambda42_defect0).
+
 New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisation zeroes the node
 buffers it has read, so the next scatter needs no separate clearing pass.
 """
@@ -34,7 +40,10 @@ from .arguments import named, pass_structs, rolled_kernel
 from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
-REMESH_SCHEMES = ("m4p", "m4p-eq17")
+REMESH_SCHEMES = ("m4p", "m4p-eq17", "lambda42", "lambda42-eq17")
+REMESH_REACH = {"m4p": 2, "m4p-eq17": 2, "lambda42": 3, "lambda42-eq17": 3}
+"""Cells from its node (beyond its displacement) to which a particle's remeshing stencil reaches, per scheme: the
+gather's block, the tiled scatter's tile, a slab's halo and the inflow/outflow image layers are built for 2."""
 TILE_BOX = {2: (16, 8, 1), 3: (8, 4, 4)}
 TILE_THREADS = 128
 """The box of particles (x, y, z) of one block of the tiled scatter (remesh_scatter_m4p_tiled): 128 threads; its
@@ -55,7 +64,10 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     launch of its own; the remeshing does not read the clock)."""
     if scheme not in REMESH_SCHEMES:
         raise ValueError(f"remesh scheme must be one of {REMESH_SCHEMES}, got {scheme!r}")
-    eq17 = scheme == "m4p-eq17"
+    eq17 = scheme in ("m4p-eq17", "lambda42-eq17")
+    wide = scheme.startswith("lambda42")  # Lambda_{4,2}: 6 nodes per axis, the scatter and the finalisations only
+    width = 6 if wide else 4  # the stencil's nodes per axis, from base = floor(delta) - lo
+    lo = 2 if wide else 1
     if filter_order not in (2, 4):
         raise ValueError(f"filter order must be 2 or 4, got {filter_order}")
     # symmetric, conservative 1D filters: transfer 1 - sin^2(kh/2) (order 2) or 1 - sin^4(kh/2) (order 4);
@@ -65,6 +77,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     sf = smoothing_funcs(dtype)
     vec = lf.vec
     vec4 = wp.types.vector(4, dtype)
+    vecw = wp.types.vector(width, dtype)  # one axis's weights (vec4 for M4')
     args = pass_structs(dim, dtype)
     Lattice, Particles = args.Lattice, args.Particles
     NodeSums, FilterMask = args.NodeSums, args.FilterMask
@@ -107,16 +120,22 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
 
     @wp.func
     def axis_weights(delta: dtype):
-        """Base offset, the 4 M4' weights of one axis, the home node's slot (or -1) and its defect."""
+        """Base offset, the 4 M4' (6 Lambda_{4,2}) weights of one axis, the home node's slot (or -1) and its
+        defect."""
         base = int(0)
         if wp.isfinite(delta):  # a non-finite displacement scatters NaN near home, never out of bounds
-            base = int(wp.floor(wp.clamp(delta, dtype(-1.0e6), dtype(1.0e6)))) - 1
-        w = vec4()
-        for a in range(4):
-            w[a] = sf.m4p_offset(base + a, delta)
+            base = int(wp.floor(wp.clamp(delta, dtype(-1.0e6), dtype(1.0e6)))) - lo
+        w = vecw()
+        for a in range(width):
+            if wp.static(wide):
+                w[a] = sf.lambda42_offset(base + a, delta)
+            else:
+                w[a] = sf.m4p_offset(base + a, delta)
         home = -base
-        if home < 0 or home > 3:
+        if home < 0 or home > width - 1:
             home = -1
+        if wp.static(wide):
+            return base, w, home, sf.lambda42_defect0(delta)
         return base, w, home, sf.m4p_defect0(delta)
 
     @wp.func
@@ -129,12 +148,13 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
 
     @wp.func
     def particle_weights(dp: vec):
-        """The particle's 4^d stencil from its displacement dp (in h): base offset, the weights of each axis, the
-        home node's slot per axis (or -1) and the home node's W - 1."""
+        """The particle's 4^d (6^d) stencil from its displacement dp (in h): base offset, the weights of each axis,
+        the home node's slot per axis (or -1) and the home node's W - 1."""
         bx, wx, hx, ex = axis_weights(dp[0])
         by, wy, hy, ey = axis_weights(dp[1])
         bz = int(0)
-        wz = vec4(dtype(1.0), dtype(0.0), dtype(0.0), dtype(0.0))
+        wz = vecw()
+        wz[0] = dtype(1.0)
         hz = int(0)
         ez = dtype(0.0)
         if wp.static(dim == 3):
@@ -152,7 +172,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     @_kernel4
     def remesh_scatter_m4p(lat: Lattice, rho0: dtype, parts: Particles, nodes: NodeSums,
                            clock: wp.array(dtype=wp.float64), clock_dt: wp.float64):  # fmt: skip
-        """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16)."""
+        """Scatter mass, momentum (and for Eq. 17 volume) to the 4^d nearest nodes (Eq. 16); Lambda_{4,2}: 6^d."""
         p = wp.tid()
         if wp.static(advance_clock):
             if p == 0:
@@ -164,12 +184,12 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         base, wx, wy, wz, home, home_w_minus_delta = particle_weights(parts.d[p] * lat.inv_h)
         nz = 1
         if wp.static(dim == 3):
-            nz = 4
+            nz = width
         home_seen = bool(False)
         for c in range(nz):
-            for b in range(4):
+            for b in range(width):
                 wyz = wy[b] * wz[c]
-                for a in range(4):
+                for a in range(width):
                     w = wx[a] * wyz
                     j = lf.neighbour_index_any(cp, base + wp.vec3i(a, b, c), lat.n)
                     w_minus_delta = w
@@ -182,7 +202,7 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
                     if wp.static(eq17):
                         wp.atomic_add(nodes.dvol, j, to_dvol)
         if not home_seen:
-            # a particle displaced by two cells or more: its home node still owes the -delta_pj terms
+            # a particle displaced by two cells or more (Lambda_{4,2}: three): its home node still owes the -delta_pj
             if wp.static(eq17):
                 wp.atomic_add(nodes.dvol, p, dtype(-1.0))
             else:
@@ -493,6 +513,9 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         f[p] = acc
 
     # the kernels, and the node sums' functions (the tests' references of the block walks build on them)
-    return named(remesh_scatter_m4p, remesh_scatter_m4p_tiled, remesh_gather_m4p, remesh_finalize,
-                 remesh_finalize_filtered, remesh_clear, interpolate_m4p, gather_weight, home_defect, node_share,
-                 new_particle, filter_weight, filter_mask, eq17=eq17, filter_masked=filter_masked)
+    found = named(remesh_scatter_m4p, remesh_scatter_m4p_tiled, remesh_gather_m4p, remesh_finalize,
+                  remesh_finalize_filtered, remesh_clear, interpolate_m4p, gather_weight, home_defect, node_share,
+                  new_particle, filter_weight, filter_mask, eq17=eq17, filter_masked=filter_masked, wide=wide)
+    if wide:  # the tiled scatter, the gather and the interpolation are written for the 4 nodes of M4' (never built)
+        found.remesh_scatter_m4p_tiled = found.remesh_gather_m4p = found.interpolate_m4p = None
+    return found

@@ -11,6 +11,9 @@ and is generated once per scalar type (float32 / float64) by :func:`smoothing_fu
                     displacement ``delta`` (in units of h), written so that small weights near the
                     knots keep full relative precision in float32;
 * ``m4p_defect0``   M4'(delta) - 1 for the home node, to full relative precision;
+* ``lambda42``, ``lambda42_offset``, ``lambda42_defect0``  the same three for Lambda_{4,2} (Cottet, Etancelin,
+                    Perret & Weynans 2014, ESAIM: M2AN 48): C2, support s < 3, interpolating, conserving the
+                    moments of order 0 to 4 (``numerics.remesh = "lambda42"``);
 * ``eta_profile``   the PSE kernel profile 1 / (s^10 + 1) (Eq. 29-30).
 
 Radial normalisation constants (so that the kernel integrates to one in d dimensions) and the PSE
@@ -31,6 +34,9 @@ QUARTIC_SUPPORT = 2.5
 
 M4P_SUPPORT = 2.0
 """Support radius of M4', in units of h."""
+
+LAMBDA42_SUPPORT = 3.0
+"""Support radius of Lambda_{4,2}, in units of h."""
 
 
 def quartic_pieces() -> list[tuple[float, float, P]]:
@@ -82,6 +88,15 @@ def m4p_numpy(s: np.ndarray) -> np.ndarray:
     """Host reference of M4' (paper Eq. 16)."""
     s = np.abs(np.asarray(s, dtype=np.float64))
     return np.where(s < 1.0, 1.0 - 2.5 * s**2 + 1.5 * s**3, np.where(s < 2.0, 0.5 * (1.0 - s) * (2.0 - s) ** 2, 0.0))
+
+
+def lambda42_numpy(s: np.ndarray) -> np.ndarray:
+    """Host reference of Lambda_{4,2} (Cottet, Etancelin, Perret & Weynans 2014): piecewise quintic, C2, support 3."""
+    x = np.abs(np.asarray(s, dtype=np.float64))
+    inner = -(x - 1.0) * (25.0 * x**4 - 38.0 * x**3 - 3.0 * x**2 + 12.0 * x + 12.0) / 12.0
+    middle = (x - 1.0) * (x - 2.0) * (25.0 * x**3 - 114.0 * x**2 + 153.0 * x - 48.0) / 24.0
+    outer = -(x - 2.0) * (x - 3.0) ** 3 * (5.0 * x - 8.0) / 24.0
+    return np.where(x < 1.0, inner, np.where(x < 2.0, middle, np.where(x < 3.0, outer, 0.0)))
 
 
 def peskin4_numpy(s: np.ndarray) -> np.ndarray:
@@ -194,12 +209,56 @@ def smoothing_funcs(dtype):
         return m4p(a) - dtype(1.0)
 
     @wp.func
+    def lambda42_pieces(x: dtype, t1: dtype, t2: dtype, t3: dtype) -> dtype:
+        """Lambda_{4,2}(x) for x >= 0 from x and its distances to the knots t_k = x - k (formed by the caller
+        without cancellation, so that a weight near a knot keeps its relative precision)."""
+        if x < dtype(1.0):
+            return -t1 * ((((dtype(25.0) * x - dtype(38.0)) * x - dtype(3.0)) * x + dtype(12.0)) * x
+                          + dtype(12.0)) / dtype(12.0)  # fmt: skip
+        elif x < dtype(2.0):
+            return t1 * t2 * (((dtype(25.0) * x - dtype(114.0)) * x + dtype(153.0)) * x - dtype(48.0)) / dtype(24.0)
+        elif x < dtype(3.0):
+            return -t2 * t3 * t3 * t3 * (dtype(5.0) * x - dtype(8.0)) / dtype(24.0)
+        return dtype(0.0)
+
+    @wp.func
+    def lambda42(s: dtype) -> dtype:
+        x = wp.abs(s)
+        return lambda42_pieces(x, x - dtype(1.0), x - dtype(2.0), x - dtype(3.0))
+
+    @wp.func
+    def lambda42_offset(o: int, delta: dtype) -> dtype:
+        """Lambda_{4,2}(|o - delta|) for a node o steps from the home node of a particle displaced by delta, the
+        distances to the knots formed from delta directly (as m4p_offset)."""
+        if o == 0:
+            return lambda42(delta)
+        sg = dtype(1.0)
+        if o < 0:
+            sg = dtype(-1.0)
+        ao = wp.abs(o)
+        if dtype(ao) - sg * delta >= dtype(0.0):  # x = ao - sg delta
+            return lambda42_pieces(dtype(ao) - sg * delta, dtype(ao - 1) - sg * delta, dtype(ao - 2) - sg * delta,
+                                   dtype(ao - 3) - sg * delta)  # fmt: skip
+        return lambda42_pieces(sg * delta - dtype(ao), sg * delta - dtype(ao + 1), sg * delta - dtype(ao + 2),
+                               sg * delta - dtype(ao + 3))  # fmt: skip
+
+    @wp.func
+    def lambda42_defect0(delta: dtype) -> dtype:
+        """Lambda_{4,2}(delta) - 1 = -(x^2 / 12)(25 x^3 - 63 x^2 + 35 x + 15) for x = |delta| < 1, exact in relative
+        terms for small delta."""
+        x = wp.abs(delta)
+        if x < dtype(1.0):
+            return -x * x * (((dtype(25.0) * x - dtype(63.0)) * x + dtype(35.0)) * x + dtype(15.0)) / dtype(12.0)
+        return lambda42(x) - dtype(1.0)
+
+    @wp.func
     def eta_profile(s: dtype) -> dtype:
         s2 = s * s
         s4 = s2 * s2
         return dtype(1.0) / (s4 * s4 * s2 + dtype(1.0))
 
-    return named(quartic, quartic_ds, m4p, peskin4, m4p_offset, m4p_defect0, eta_profile)
+    return named(quartic, quartic_ds, m4p, peskin4, m4p_offset, m4p_defect0, lambda42, lambda42_offset,
+                 lambda42_defect0, eta_profile)
 
 
 @cache
@@ -230,3 +289,17 @@ def m4p_offset_kernel(dtype):
         out[i, 1] = f.m4p_defect0(delta[i])
 
     return eval_m4p_offset
+
+
+@cache
+def lambda42_offset_kernel(dtype):
+    """A kernel that evaluates lambda42_offset and lambda42_defect0 (for the precision tests)."""
+    f = smoothing_funcs(dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def eval_lambda42_offset(o: wp.array(dtype=int), delta: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
+        i = wp.tid()
+        out[i, 0] = f.lambda42_offset(o[i], delta[i])
+        out[i, 1] = f.lambda42_defect0(delta[i])
+
+    return eval_lambda42_offset

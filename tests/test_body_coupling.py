@@ -79,6 +79,20 @@ def test_inclined_channel_second_order(channel_ghost):
     assert errors[-1] < 2e-3 and shear[-1] < 1e-4, (errors, shear)
 
 
+def test_lambda42_remeshing_takes_the_inclined_channel_to_second_order(channel_ghost):
+    """numerics.remesh = "lambda42-eq17" (Lambda_{4,2}, which conserves the third moment: no O(h^2) dispersion of
+    the shear across the lattice; Eq. 17 finalisation) on the inclined channel with the ghost coupling: velocity
+    error order >= 1.8 over h = 1/32-1/64 (measured 3.16e-3, 1.52e-3, 7.57e-4: order 2.05, against 5.39e-3, 2.79e-3,
+    1.65e-3 with M4': 1.70), each error below 0.6 of the M4' one. (The plain finalisation, "lambda42", is not for
+    this case: 4.1e-2, 3.8e-2, 1.8e-2, as plain M4' 5.7e-2, 4.4e-2, 2.4e-2; docs/method.md.)"""
+    rows = [af.run_channel(n, "ghost", remesh="lambda42-eq17") for n in CELLS]
+    hs = [r["h"] for r in rows]
+    errors = [r["error"] for r in rows]
+    assert af.observed_order(hs, errors) >= 1.8, errors
+    assert errors[-1] < 1e-3, errors
+    assert all(e < 0.6 * m["error"] for e, m in zip(errors, channel_ghost, strict=True)), (errors, channel_ghost)
+
+
 def test_aligned_channel_shows_the_inclined_ones_error_is_the_remeshing():
     """The same channel along the lattice's x axis (faces off the lattice lines; af.CHANNEL_ALIGNED): velocity error
     order >= 2.2 and below 1e-5 at h = 1/64 (measured 2.68e-5, 1.07e-5, 4.69e-6: order 2.50; wall shear 3.1e-5,

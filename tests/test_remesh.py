@@ -11,6 +11,7 @@ the mass moments are compared in perturbation form, which makes the check as str
 """
 
 import math
+from fractions import Fraction
 from functools import cache
 
 import numpy as np
@@ -181,7 +182,7 @@ def test_eq17_mass_drift_shrinks_with_h(device, dim, ns):
     assert order >= 3.5, f"Eq. 17 drift order {order:.2f}, drifts {drifts}"
 
 
-@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17"])
+@pytest.mark.parametrize("scheme", ["m4p", "m4p-eq17", "lambda42", "lambda42-eq17"])
 @pytest.mark.parametrize("dim, n", [(2, 32), (3, 16)])
 def test_float32_remesh_keeps_small_density_perturbation(device, dim, n, scheme):
     """Particles near rest with drho0 ~ 1e-4 (M ~ 0.01): float32 drho0 after remeshing within 1e-3 of float64."""
@@ -535,3 +536,231 @@ def test_m4p_dispersion_of_a_shear_across_the_lattice():
     assert math.log(rows[0]["harmonic"] / rows[1]["harmonic"]) / math.log(2.0) > 1.9, rows
     aligned = af.run_shear_wave(32, periods=(0, 1), dt_factor=0.25)
     assert aligned["predicted"] == 0.0 and abs(aligned["harmonic"]) < 1e-12, aligned
+
+
+def test_lambda42_kernel_moments_and_smoothness():
+    """Lambda_{4,2} (kernels/smoothing.py; Cottet, Etancelin, Perret & Weynans 2014): sum_j W(a - j) (j - a)^k =
+    delta_k0 for k = 0..4 at any a (the fifth moment is not zero), interpolating (W(0) = 1, W(1) = W(2) = 0),
+    support 3, continuous with a continuous first and second derivative at the knots 1, 2, 3. M4' misses the
+    third moment (the dispersion of a shear across the lattice, test below)."""
+    from warp_rsph.kernels.smoothing import lambda42_numpy, m4p_numpy
+
+    j = np.arange(-8, 9)
+    for a in (0.0, 0.13, 0.37, 0.5, -0.29, 0.9, 2.61):
+        w = lambda42_numpy(a - j)
+        moments = [np.sum(w * (j - a) ** k) for k in range(6)]
+        np.testing.assert_allclose(moments[:5], [1.0, 0.0, 0.0, 0.0, 0.0], rtol=0, atol=1e-13)
+        if a % 0.5 != 0.0:
+            assert abs(moments[5]) > 0.1, (a, moments)
+        assert abs(np.sum(m4p_numpy(a - j) * (j - a) ** 3)) > 1e-2 or a % 0.5 == 0.0
+    assert lambda42_numpy(np.array([0.0, 1.0, 2.0, 3.0, 3.5])).tolist() == [1.0, 0.0, 0.0, 0.0, 0.0]
+    e = 1e-5
+    for knot in (1.0, 2.0, 3.0):
+        left, mid, right = lambda42_numpy(np.array([knot - 2 * e, knot - e, knot])), lambda42_numpy(
+            np.array([knot])), lambda42_numpy(np.array([knot, knot + e, knot + 2 * e]))  # fmt: skip
+        assert abs(left[-1] - mid[0]) == 0.0 and abs(right[0] - mid[0]) == 0.0
+        d1_left, d1_right = (left[2] - left[1]) / e, (right[1] - right[0]) / e
+        assert abs(d1_left - d1_right) < 1e-3, knot  # C1 (one-sided differences agree to O(e))
+        d2_left = (left[2] - 2 * left[1] + left[0]) / e**2
+        d2_right = (right[2] - 2 * right[1] + right[0]) / e**2
+        assert abs(d2_left - d2_right) < 1e-2 * max(1.0, abs(d2_left)), knot  # C2
+
+
+def lambda42_exact(s):
+    """Lambda_{4,2} in the arithmetic of its argument (a Fraction: exact)."""
+    x = abs(s)
+    if x < 1:
+        return -(x - 1) * (25 * x**4 - 38 * x**3 - 3 * x**2 + 12 * x + 12) / 12
+    if x < 2:
+        return (x - 1) * (x - 2) * (25 * x**3 - 114 * x**2 + 153 * x - 48) / 24
+    if x < 3:
+        return -(x - 2) * (x - 3) ** 3 * (5 * x - 8) / 24
+    return 0 * x
+
+
+@pytest.mark.parametrize("dtype", [wp.float64, wp.float32], ids=["float64", "float32"])
+def test_lambda42_offset_and_defect_keep_relative_precision(dtype):
+    """smoothing_funcs' lambda42_offset (the weight of the node o steps from home, the knots' distances formed from
+    delta) and lambda42_defect0 (the home node's W - 1) against the float64 host formula: relative to the weight
+    itself, also for tiny weights near the knots and tiny defects near delta = 0 (float32: 1e-5; float64: 1e-12)."""
+    from warp_rsph.kernels.smoothing import lambda42_numpy, lambda42_offset_kernel
+
+    deltas = np.array([1e-6, -3e-5, 2e-3, -0.01, 0.1, -0.25, 0.49, 0.5, -0.5, 0.9])
+    o = np.repeat(np.arange(-3, 4), deltas.size)
+    delta = np.tile(deltas, 7)
+    out = wp.zeros((o.size, 2), dtype=dtype, device="cpu")
+    np_dtype = np.float32 if dtype == wp.float32 else np.float64
+    delta_t = delta.astype(np_dtype)
+    wp.launch(lambda42_offset_kernel(dtype), dim=o.size, device="cpu",
+              inputs=[wp.array(o.astype(np.int32), dtype=int, device="cpu"), wp.array(delta_t, dtype=dtype,
+                                                                                          device="cpu")],
+              outputs=[out])  # fmt: skip
+    got = out.numpy().astype(np.float64)
+    # the exact values at the very inputs (rational arithmetic: the host formula's x - k would cancel)
+    exact = [lambda42_exact(Fraction(int(oi)) - Fraction(float(di))) for oi, di in zip(o, delta_t, strict=True)]
+    exact_w = np.array([float(w) for w in exact])
+    exact_defect = np.array([float(lambda42_exact(Fraction(float(di))) - 1) for di in delta_t])
+    assert np.abs(exact_w - lambda42_numpy(o - delta_t.astype(np.float64))).max() < 1e-15
+    rtol = 1e-5 if dtype == wp.float32 else 1e-12
+    nonzero = exact_w != 0.0
+    assert nonzero.sum() > 50
+    np.testing.assert_allclose(got[nonzero, 0], exact_w[nonzero], rtol=rtol, atol=0)
+    assert np.all(got[~nonzero, 0] == 0.0)
+    np.testing.assert_allclose(got[:, 1], exact_defect, rtol=rtol, atol=0)
+    assert abs(exact_defect[0]) < 1e-11  # delta = 1e-6: 1 + defect would lose it in float32
+
+
+def all_nodes_scatter(lat, d, u, drho, eps_v, weight, eq17):
+    """The remeshing's sums from every particle to every node (host, float64, periodic distances), per unit volume
+    h^d: (numerator, denominator) of the new density perturbation, plain rho_j - rho0 = sum_p m_p W(x_p - X_j) -
+    rho0 over 1, Eq. 17 sum_p (m_p / v_p - rho0) v_p W over sum_p v_p W; and (numerator, denominator) of the new
+    velocity, u_j = sum_p m_p u_p W / sum_p m_p W (with Lambda_{4,2}'s negative lobes a denominator can come near
+    0 for random displacements, so the test compares numerators)."""
+    coords = node_coords(lat)
+    n = np.asarray(lat.cells)
+    rel = coords[None, :, :] - coords[:, None, :] - d[:, None, :] / lat.h  # (particle, node, axis) in h
+    rel = (rel + n / 2) % n - n / 2
+    w = np.prod(weight(rel), axis=2)
+    m = RHO0 + drho
+    mass = m @ w
+    mom = ((m[:, None] * u).T @ w).T
+    if not eq17:
+        return mass - RHO0, np.ones_like(mass), mom, mass
+    v = 1.0 + eps_v
+    return ((m / v - RHO0) * v) @ w, v @ w, mom, mass
+
+
+@pytest.mark.parametrize("scheme", ["m4p", "lambda42", "m4p-eq17", "lambda42-eq17"])
+@pytest.mark.parametrize("dim, n, jitter", [(2, 12, 0.5), (2, 12, 3.5), (3, 8, 0.5)], ids=["2d", "2d-far", "3d"])
+def test_scatter_against_the_all_nodes_reference(dim, n, jitter, scheme):
+    """The solver's scatter and finalisation against the host sum over all particles and nodes (periodic), with M4'
+    and with Lambda_{4,2} (6^d nodes), plain and Eq. 17: the same density and velocity to 1e-13 (3.5 h of
+    displacement moves particles off their home node's stencil); the plain ones conserve total mass and momentum
+    to rounding."""
+    from warp_rsph.kernels.smoothing import lambda42_numpy, m4p_numpy
+
+    sim = make_sim("cpu", dim, n, scheme, sums="scatter")
+    lat = sim.state.lattice
+    X = lat.node_positions()
+    rng = np.random.default_rng(3 * dim + int(jitter))
+    d = rng.uniform(-jitter * lat.h, jitter * lat.h, X.shape)
+    u = rng.normal(size=X.shape)
+    drho = rng.uniform(-0.05, 0.05, lat.count)
+    eps_v = rng.uniform(-0.05, 0.05, lat.count)
+    sim.state.set(d=d, u=u, drho0=drho, eps_v=eps_v)
+    sim.solver.remesh()
+    new = read(sim.state)
+    wide, eq17 = scheme.startswith("lambda42"), scheme.endswith("eq17")
+    num, den, mom, mass = all_nodes_scatter(lat, d, u, drho, eps_v, lambda42_numpy if wide else m4p_numpy, eq17)
+    assert np.abs(num / den - drho).max() > 1e-3  # the remesh moves something
+    np.testing.assert_allclose(new["drho0"] * den, num, rtol=0, atol=1e-13 * max(1.0, np.abs(num).max()))
+    np.testing.assert_allclose(new["u"] * mass[:, None], mom, rtol=0, atol=1e-13 * np.abs(mom).max())
+    assert sim.solver.remesh_k.wide == wide and sim.solver.remesh_k.eq17 == eq17
+    assert sim.solver.launch_counts["remesh_scatter_m4p"] == 1
+    if not eq17:
+        assert abs(new["drho0"].sum() - drho.sum()) < 1e-12 * lat.count
+        mom = ((RHO0 + new["drho0"])[:, None] * new["u"]).sum(axis=0)
+        np.testing.assert_allclose(mom, ((RHO0 + drho)[:, None] * u).sum(axis=0), rtol=0, atol=1e-12 * lat.count)
+
+
+@pytest.mark.parametrize("dim, n", [(2, 24), (3, 14)])
+def test_lambda42_reproduces_cubics_and_conserves_moments(dim, n):
+    """Lambda_{4,2} remeshing (plain) conserves the moments of mass up to the fourth per axis: for particles with
+    random displacements (none near the faces: no wrap) sum_j m_j X_j^k = sum_p m_p x_p^k for every monomial of
+    degree <= 4 in 2D (<= 3 in 3D), to 1e-12 of its terms; and particles all displaced by one delta carrying a cubic
+    give the cubic's values at the nodes. M4' (moments up to the second) fails both at degree 3."""
+    powers = [k for k in np.ndindex(*(5,) * dim) if sum(k) <= (4 if dim == 2 else 3)]
+    errors = {}
+    for scheme in ("lambda42", "m4p"):
+        sim = make_sim("cpu", dim, n, scheme, sums="scatter")
+        lat = sim.state.lattice
+        hd = lat.h**dim
+        X = lat.node_positions() - 0.5  # moments about the box's centre
+        rng = np.random.default_rng(40 + dim)
+        d = rng.uniform(-0.5 * lat.h, 0.5 * lat.h, X.shape)
+        d[~away_from_faces(lat, 4)] = 0.0
+        drho = rng.uniform(-0.05, 0.05, lat.count)
+        sim.state.set(d=d, u=np.zeros_like(X), drho0=drho, eps_v=np.zeros(lat.count))
+        sim.solver.remesh()
+        after = read(sim.state)["drho0"]
+        worst = 0.0
+        for k in powers:
+            xk, Xk = np.prod((X + d) ** k, axis=1), np.prod(X**k, axis=1)
+            before = drho * xk + RHO0 * (xk - Xk)  # perturbation form: the background rho0 sum X^k cancels
+            scale = hd * np.abs(before).sum()
+            worst = max(worst, abs(hd * (after * Xk).sum() - hd * before.sum()) / scale)
+        # one delta for all: the cubic's values at the nodes away from the faces (no wrap)
+        delta = np.array([0.31, -0.17, 0.23])[:dim] * lat.h
+        x = X + delta
+
+        def cubic(y):
+            return 0.01 * (y[:, 0] ** 3 + 0.3 * y[:, 0] ** 2 * y[:, 1] + 0.2 * y[:, 1] - 0.1)
+
+        sim.state.set(d=np.broadcast_to(delta, X.shape).copy(), u=np.zeros_like(X), drho0=cubic(x),
+                      eps_v=np.zeros(lat.count))  # fmt: skip
+        sim.solver.remesh()
+        inner = away_from_faces(lat, 4)
+        got = read(sim.state)["drho0"]
+        errors[scheme] = (worst, np.abs(got[inner] - cubic(X[inner])).max() / np.abs(cubic(X[inner])).max())
+    assert errors["lambda42"][0] < 1e-12 and errors["lambda42"][1] < 1e-12, errors
+    assert errors["m4p"][0] > 1e-6 and errors["m4p"][1] > 1e-6, errors
+
+
+def test_lambda42_takes_the_dispersion_of_a_shear_across_the_lattice_down():
+    """The shear wave of test_m4p_dispersion_of_a_shear_across_the_lattice (h = 1/32, a quarter of the stable dt)
+    with Lambda_{4,2}, which conserves the third moment too: the sin(2 K s) harmonic falls from 2.510e-3 (M4', Eq.
+    17) to 5.196e-4 (Eq. 17) and 5.096e-4 (plain), 4.8x (at h = 1/64: 6.496e-4 to 7.96e-5); what is left is the
+    O(dt) part of the later Runge-Kutta stages (docs/method.md, "Why the inclined channel stays below order 1.8").
+    The decaying mode itself is unchanged (to 3e-5)."""
+    from warp_rsph import analytic_flows as af
+
+    m4p = af.run_shear_wave(32, dt_factor=0.25)
+    for scheme in ("lambda42-eq17", "lambda42"):
+        r = af.run_shear_wave(32, dt_factor=0.25, remesh=scheme)
+        assert r["harmonic"] < m4p["harmonic"] / 4.0, (scheme, r["harmonic"], m4p["harmonic"])
+        assert abs(r["harmonic_cos"]) < 1e-12 and abs(r["mode"] / m4p["mode"] - 1.0) < 1e-3, r
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("numerics.remesh_sums", "gather", "scatter only"),
+    ("numerics.remesh_sums", "tiled", "scatter only"),
+    ("boundaries.x", "inflow-outflow", "needs boundaries.x = 'periodic'"),
+])  # fmt: skip
+@pytest.mark.parametrize("scheme", ["lambda42", "lambda42-eq17"])
+def test_lambda42_refuses_what_reaches_two_cells_only(key, value, message, scheme):
+    """The gathered and tiled sums (the 5^d block, the tile of the nodes within two cells) and the inflow/outflow
+    image layers are built for M4' remeshing's 2-cell reach: a scene asking for them with Lambda_{4,2} is a SceneError;
+    numerics.remesh_sums = "auto" takes the scatter."""
+    base = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "numerics.remesh": scheme})
+    with pytest.raises(wr.SceneError, match=message):
+        base.replace(**{key: value})
+    assert wr.Simulation(base, device="cpu").solver.remesh_sums == "scatter"
+
+
+def test_lambda42_refuses_several_ranks():
+    """A slab's halo rows are sized for M4' remeshing's reach: warp_rsph.distributed refuses Lambda_{4,2}."""
+    from warp_rsph.distributed import check_scene
+
+    scene = wr.load_scene("taylor-green").replace(**{"numerics.remesh": "lambda42-eq17"})
+    with pytest.raises(wr.SceneError, match="one rank only"):
+        check_scene(scene)
+    check_scene(scene.replace(**{"numerics.remesh": "m4p-eq17"}))
+
+
+def test_m4p_remeshing_builds_nothing_of_lambda42(generated_code):
+    """Without numerics.remesh = 'lambda42' nothing of it is compiled or launched: the M4' scatter's generated code
+    calls no Lambda_{4,2} function and walks 4 nodes per axis, Lambda_{4,2}'s 6; the remeshing launches the same
+    kernels either way (one scatter, one finalisation)."""
+    for scheme in ("m4p", "m4p-eq17", "lambda42"):
+        k = remesh_kernels(2, wp.float64, scheme)
+        code, _ = generated_code(k.remesh_scatter_m4p)
+        text = "\n".join(code)
+        assert ("lambda42" in text) == (scheme == "lambda42"), scheme
+        assert (k.remesh_gather_m4p is None) == (scheme == "lambda42")
+    counts = {}
+    for scheme in ("m4p", "lambda42"):
+        sim = make_sim("cpu", 2, 16, scheme)
+        sim.solver.remesh()
+        counts[scheme] = dict(sim.solver.launch_counts)
+        assert sim.solver.node_dvol.shape[0] == 0
+    assert counts["m4p"] == counts["lambda42"]

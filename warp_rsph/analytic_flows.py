@@ -177,7 +177,8 @@ def run_channel(cells: int, coupling: str = "direct-forcing", periods=CHANNEL_PE
             "wall_shear_exact": channel_wall_shear_exact(mu), "steps": sim.step_count}
 
 
-def run_shear_wave(cells: int, periods=CHANNEL_PERIODS, t_end: float = 0.02, dt_factor: float = 1.0) -> dict:
+def run_shear_wave(cells: int, periods=CHANNEL_PERIODS, t_end: float = 0.02, dt_factor: float = 1.0,
+                   remesh: str | None = None) -> dict:  # fmt: skip
     """The remeshing's dispersion on a shear flow across the lattice, no bodies: the decaying wave u = sin(K s) t
     (s along the normal of the slab with ``periods`` in the channel's 1 x 1/2 box, K = 2 pi |k|, t the tangent; nu =
     0.1, Mach 0.1), an exact Navier-Stokes solution. Remeshing particles displaced by delta = u dt, M4' conserves the
@@ -185,7 +186,9 @@ def run_shear_wave(cells: int, periods=CHANNEL_PERIODS, t_end: float = 0.02, dt_
     -(h^2 / 6) sum_a d_a^3 (delta_a rho u), zero for a flow along a lattice axis; for the wave a source
     (2/3) h^2 c K^3 sin(2 K s) t per unit time, c = sum_a n_a^3 t_a (6/25 at slope 1/2), whose mode decays at
     4 nu K^2. Returns the sin(2 K s) and cos(2 K s) harmonics of u . t at t_end and that prediction
-    (``dt_factor`` scales the stable time step: the prediction is its limit dt -> 0)."""
+    (``dt_factor`` scales the stable time step: the prediction is its limit dt -> 0; ``remesh``: numerics.remesh,
+    the default M4' with Eq. 17 if None; the prediction is the one for M4': "lambda42" conserves the third moment
+    too)."""
     nu = 0.1
     h = 1.0 / cells
     scene = scene_from_dict({
@@ -198,6 +201,8 @@ def run_shear_wave(cells: int, periods=CHANNEL_PERIODS, t_end: float = 0.02, dt_
     })  # fmt: skip
     if dt_factor != 1.0:
         scene = scene.replace(**{"time.dt": dt_factor * scene.time_step()})
+    if remesh is not None:
+        scene = scene.replace(**{"numerics.remesh": remesh})
     n, t, spacing, thickness = channel_geometry(periods)
     big_k = 2.0 * math.pi / spacing
     sim = Simulation(scene, device="cpu", precision="float64")

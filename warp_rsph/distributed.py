@@ -112,6 +112,9 @@ def check_scene(scene: Scene) -> None:
     if any(b.kind == "wall" and b.motion != "fixed" for b in scene.bodies):
         raise SceneError("bodies: moving walls run on one rank only (several ranks: fixed walls; cylinders and "
                          "spheres, fixed, prescribed or free)")  # fmt: skip
+    if scene.numerics.remesh.startswith("lambda42"):
+        raise SceneError(f"numerics.remesh = {scene.numerics.remesh!r} runs on one rank only (its stencil reaches 3 "
+                         f"cells; the halo rows and their exchanges are sized for the 2 cells of M4')")  # fmt: skip
     if scene.numerics.wall_reflection:
         raise SceneError("numerics.wall_reflection runs on one rank only (the mirror node may lie beyond the halo)")
     if scene.numerics.neighbour_tiles:

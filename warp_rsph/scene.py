@@ -411,9 +411,12 @@ class Numerics(_Model):
 
     kernel_width: float = Field(1.0, ge=0.5, le=3.0, description="Smoothing length eps / h; the quartic spline "
                                 "reaches 2.5 eps. [h]")
-    remesh: Literal["m4p", "m4p-eq17"] = Field("m4p-eq17", description="Remeshing onto the lattice with M4': "
-                                               "'m4p-eq17' with the paper's volume normalisation (Eq. 17, stable); "
-                                               "'m4p' conserves mass exactly but needs viscosity or the filter.")
+    remesh: Literal["m4p", "m4p-eq17", "lambda42", "lambda42-eq17"] = Field(
+        "m4p-eq17", description="Remeshing onto the lattice: 'm4p-eq17' M4' with the paper's volume normalisation "
+        "(Eq. 17, stable); 'm4p' M4' conserving mass exactly, needs viscosity or the filter; 'lambda42' and "
+        "'lambda42-eq17' the same two finalisations with the C2 kernel Lambda_{4,2} (6 nodes per axis; it conserves "
+        "the moments up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion): the "
+        "scatter sums only, not with inflow/outflow or several ranks.")
     # "auto" picks what was measured faster: the gather for 3D on CUDA (4.5% on an H100), the scatter otherwise
     # (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster); docs/performance.md
     remesh_sums: Literal["auto", "scatter", "gather", "tiled"] = Field(
@@ -725,6 +728,21 @@ class Scene(_Model):
                     raise ValueError(f"{where}: the control volume's shell (radius {r:.3g}) reaches bodies.{j}")
 
     @model_validator(mode="after")
+    def _remesh_kernel_usable(self):
+        """numerics.remesh = 'lambda42' (or 'lambda42-eq17') reaches 3 cells from a particle's node: what is built for
+        the 2 of M4' (the gathered and tiled sums, the inflow/outflow image layers) refuses it."""
+        if not self.numerics.remesh.startswith("lambda42"):
+            return self
+        if self.numerics.remesh_sums in ("gather", "tiled"):
+            raise ValueError(f"numerics.remesh = {self.numerics.remesh!r} forms its sums by the scatter only: "
+                             f"numerics.remesh_sums = {self.numerics.remesh_sums!r} walks the 5^d block (gather) or "
+                             f"the tile (tiled) of M4' (2 cells); use 'scatter' or 'auto'")  # fmt: skip
+        if self.boundaries.x == "inflow-outflow":
+            raise ValueError(f"numerics.remesh = {self.numerics.remesh!r} needs boundaries.x = 'periodic': the "
+                             f"inflow/outflow image layers are sized for the 2-cell stencil of M4'")  # fmt: skip
+        return self
+
+    @model_validator(mode="after")
     def _neighbour_tiles_usable(self):
         """numerics.neighbour_tiles: the tile holds what the 3D lattice passes read of the neighbours, and not the
         mirrored velocities of the wall reflection."""
@@ -918,15 +936,17 @@ class Scene(_Model):
         t ~ 10). See docs/stability.md.
         """
         found = []
-        if not self.effects.viscosity and self.numerics.remesh != "m4p":
+        plain = self.numerics.remesh in ("m4p", "lambda42")  # the plain finalisation (its limit measured with M4')
+        if not self.effects.viscosity and not plain:
             found.append("effects.viscosity = false: nothing damps the acoustic modes of remeshing; an inviscid "
                          "Taylor-Green vortex gains energy (5e-4 per unit time at 32^2, numerics.remesh = 'm4p-eq17') "
                          "and blew up at t ~ 10 at 16^2")  # fmt: skip
-        if self.numerics.remesh == "m4p":
+        if plain:
             nu = self.fluid.kinematic_viscosity if self.effects.viscosity else 0.0
             re_c = self.fluid.sound_speed * self.domain.h / nu if nu > 0.0 else math.inf
             if re_c > M4P_MAX_ACOUSTIC_CELL_RE:
-                found.append(f"numerics.remesh = 'm4p' at an acoustic cell Reynolds number c0 h / nu = {re_c:.4g} "
+                found.append(f"numerics.remesh = {self.numerics.remesh!r} at an acoustic cell Reynolds number c0 h "
+                             f"/ nu = {re_c:.4g} "
                              f"(above {M4P_MAX_ACOUSTIC_CELL_RE}) amplifies acoustic modes and blows up in long "
                              f"runs; use numerics.remesh = 'm4p-eq17', a finer lattice or more viscosity")  # fmt: skip
         return found

@@ -96,8 +96,9 @@ class Solver:
         self.filter_mask_args = [dtype((band or 0.0) * lat.h), dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
         sums = scene.numerics.remesh_sums
         if sums == "auto":  # the faster one as measured (docs/performance.md), where the gather applies
+            wide = scene.numerics.remesh.startswith("lambda42")  # Lambda_{4,2}: the scatter only
             sums = ("gather" if wp.get_device(self.device).is_cuda and self.dim == 3 and self.halo is None
-                    and not scene.unsafe_reasons() else "scatter")  # fmt: skip
+                    and not scene.unsafe_reasons() and not wide else "scatter")  # fmt: skip
         self.remesh_sums = sums
         self.remesh_gather = sums == "gather"
         box = TILE_BOX[self.dim]  # the tiled scatter's blocks: boxes of particles covering the lattice
