@@ -3,6 +3,7 @@ shear, their orders over three resolutions, the Galilean pair's drag difference,
 
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
         [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1] [--remesh lambda42]
+    python benchmarks/body_coupling.py --step-cost m4p-eq17 lambda42-eq17 [--cells 64]
 
 Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
 "channel-aligned" is the channel along the lattice's x axis (af.CHANNEL_ALIGNED: the inclined one's shear without
@@ -51,6 +52,59 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
             "cd_control_volume": [round(float(c), 5) for c in cv], "steps": sim.step_count}
 
 
+def step_cost(schemes, cells: int, coupling: str = "ghost", steps: int = 100, rounds: int = 5) -> None:
+    """CPU ms per step and per remeshing of the inclined channel (``cells``, ``coupling``) for each numerics.remesh in
+    ``schemes``: one Simulation each, the first steps (compilation) left out, then ``rounds`` interleaved rounds of
+    ``steps`` steps and of ``steps`` remeshings (Solver.remesh on the state), the median of the rounds."""
+    import statistics
+
+    from warp_rsph import Simulation
+
+    sims = {r: Simulation(af.channel_scene(cells, coupling, t_end=10.0, remesh=r), device="cpu", precision="float64")
+            for r in schemes}  # fmt: skip
+    for sim in sims.values():
+        sim.step(2)
+    per_step = {r: [] for r in schemes}
+    per_remesh = {r: [] for r in schemes}
+    for _ in range(rounds):
+        for r, sim in sims.items():
+            t0 = time.process_time()
+            sim.step(steps)
+            per_step[r].append(1e3 * (time.process_time() - t0) / steps)
+            t0 = time.process_time()
+            for _ in range(steps):
+                sim.solver.remesh()
+            per_remesh[r].append(1e3 * (time.process_time() - t0) / steps)
+    for r in schemes:
+        print(json.dumps({"step_cost": r, "cells": cells, "coupling": coupling, "particles": sims[r].state.count,
+                          "ms_per_step": round(statistics.median(per_step[r]), 3),
+                          "ms_per_remesh": round(statistics.median(per_remesh[r]), 3),
+                          "ms_per_step_rounds": [round(t, 3) for t in per_step[r]]}), flush=True)  # fmt: skip
+
+
+def remesh_cost_3d(schemes, cells: int = 24, calls: int = 20, rounds: int = 5) -> None:
+    """CPU ms per remeshing (Solver.remesh) of the 3D Taylor-Green scene at ``cells``^3 for each numerics.remesh in
+    ``schemes``: interleaved rounds of ``calls`` remeshings after one step, the median of the rounds."""
+    import statistics
+
+    from warp_rsph import Simulation, load_scene
+
+    sims = {r: Simulation(load_scene("taylor-green-3d").replace(**{"domain.cells": [cells] * 3, "numerics.remesh": r}),
+                          device="cpu", precision="float64") for r in schemes}  # fmt: skip
+    for sim in sims.values():
+        sim.step(1)
+    times = {r: [] for r in schemes}
+    for _ in range(rounds):
+        for r, sim in sims.items():
+            t0 = time.process_time()
+            for _ in range(calls):
+                sim.solver.remesh()
+            times[r].append(1e3 * (time.process_time() - t0) / calls)
+    for r in schemes:
+        print(json.dumps({"remesh_cost_3d": r, "cells": cells, "ms_per_remesh": round(statistics.median(times[r]), 3),
+                          "rounds": [round(t, 3) for t in times[r]]}), flush=True)  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--coupling", nargs="+", default=["ghost", "direct-forcing"])
@@ -58,8 +112,17 @@ def main() -> None:
     ap.add_argument("--extension", default=None, help="numerics.ghost_extension (ghost coupling)")
     ap.add_argument("--retraction", type=float, default=None, help="numerics.ib_retraction [h] (direct forcing)")
     ap.add_argument("--remesh", default=None, help="numerics.remesh (m4p, m4p-eq17, lambda42; both couplings)")
+    ap.add_argument("--step-cost", nargs="+", default=None, metavar="REMESH",
+                    help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
+                    "per remeshing of the 3D Taylor-Green scene at 24^3")
+    ap.add_argument("--cells", type=int, default=64, help="the lattice of --step-cost")
     args = ap.parse_args()
     wp.config.quiet = True
+    if args.step_cost:
+        for coupling in args.coupling:
+            step_cost(args.step_cost, args.cells, coupling)
+        remesh_cost_3d(args.step_cost)
+        return
     for coupling in args.coupling:
         kw = {"ghost_extension": args.extension} if (args.extension and coupling == "ghost") else {}
         if args.retraction is not None and coupling == "direct-forcing":
