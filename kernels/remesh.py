@@ -25,8 +25,9 @@ Two finalisations, chosen per scene:
 * ``lambda42`` and ``lambda42-eq17``: the two finalisations above with the kernel Lambda_{4,2} of Cottet,
   Etancelin, Perret & Weynans 2014 in place of M4': C2, support 3, 6^d nodes per particle; it conserves the moments
   up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion (M4' conserves them up to
-  the second only). The scatter only (no gather, no tiled scatter: REMESH_REACH), in the same perturbation form
-  (the home node's defect from smoothing_funcs.lambda42_defect0).
+  the second only). It reaches 3 cells from a particle's node where M4' reaches 2, for which the gather's block, the
+  tiled scatter's tile, a slab's halo and the inflow/outflow image layers are built: the scatter only (the scene
+  refuses the rest), in the same perturbation form (the home node's defect from smoothing_funcs.lambda42_defect0).
 
 New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisation zeroes the node
 buffers it has read, so the next scatter needs no separate clearing pass.
@@ -41,9 +42,6 @@ from .neighbours import lattice_funcs
 from .smoothing import smoothing_funcs
 
 REMESH_SCHEMES = ("m4p", "m4p-eq17", "lambda42", "lambda42-eq17")
-REMESH_REACH = {"m4p": 2, "m4p-eq17": 2, "lambda42": 3, "lambda42-eq17": 3}
-"""Cells from its node (beyond its displacement) to which a particle's remeshing stencil reaches, per scheme: the
-gather's block, the tiled scatter's tile, a slab's halo and the inflow/outflow image layers are built for 2."""
 TILE_BOX = {2: (16, 8, 1), 3: (8, 4, 4)}
 TILE_THREADS = 128
 """The box of particles (x, y, z) of one block of the tiled scatter (remesh_scatter_m4p_tiled): 128 threads; its
