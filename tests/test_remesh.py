@@ -764,3 +764,20 @@ def test_m4p_remeshing_builds_nothing_of_lambda42(generated_code):
         counts[scheme] = dict(sim.solver.launch_counts)
         assert sim.solver.node_dvol.shape[0] == 0
     assert counts["m4p"] == counts["lambda42"]
+
+
+def test_plain_lambda42_warns_from_its_own_acoustic_cell_reynolds_number():
+    """Plain Lambda_{4,2} amplifies acoustic modes at a lower c0 h / nu than plain M4' (16^2 Taylor-Green, Mach
+    0.05: bounded for 2e4 steps at 12.5 and 25, energy growing at 37.5, blown up at 50, 62.5 and 125; M4' is bounded
+    to 62.5, docs/stability.md): a StabilityWarning above LAMBDA42_MAX_ACOUSTIC_CELL_RE = 25, where M4' has none;
+    the Eq. 17 form (bounded at 125 and 1250) has none either."""
+    from warp_rsph.scene import LAMBDA42_MAX_ACOUSTIC_CELL_RE, M4P_MAX_ACOUSTIC_CELL_RE
+
+    assert LAMBDA42_MAX_ACOUSTIC_CELL_RE < M4P_MAX_ACOUSTIC_CELL_RE
+    scene = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "fluid.reynolds": 50.0,
+                                                     "fluid.mach": 0.05})  # fmt: skip  c0 h / nu = 62.5
+    assert scene.numerics.remesh == "m4p" and scene.stability_warnings() == []
+    (warning,) = scene.replace(**{"numerics.remesh": "lambda42"}).stability_warnings()
+    assert "c0 h / nu = 62.5 (above 25.0)" in warning and "'lambda42-eq17'" in warning
+    assert scene.replace(**{"numerics.remesh": "lambda42-eq17"}).stability_warnings() == []
+    assert scene.replace(**{"numerics.remesh": "lambda42", "fluid.reynolds": 20.0}).stability_warnings() == []

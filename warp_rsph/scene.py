@@ -47,6 +47,7 @@ MAX_CELLS_PER_AXIS = 1 << 20
 MAX_PARTICLES = (1 << 31) - 1  # kernels index particles with 32-bit ints
 MAX_MACH = 0.5  # flow Mach number (largest prescribed speed / c0) of the weakly compressible model
 M4P_MAX_ACOUSTIC_CELL_RE = 62.5  # c0 h / nu: plain M4' remeshing stayed stable up to here (docs/stability.md)
+LAMBDA42_MAX_ACOUSTIC_CELL_RE = 25.0  # the same for plain Lambda_{4,2} (numerics.remesh = "lambda42")
 
 
 class StabilityWarning(UserWarning):
@@ -932,11 +933,13 @@ class Scene(_Model):
         Plain M4' remeshing (``numerics.remesh = "m4p"``) amplifies acoustic modes unless viscosity damps them:
         2D Taylor-Green runs blew up where the acoustic cell Reynolds number c0 h / nu was 90-125 (16^2 and 32^2,
         after 1.5-12 time units) or infinite (inviscid, t ~ 1) and stayed bounded for 2e4 steps where it was at most
-        M4P_MAX_ACOUSTIC_CELL_RE = 62.5. Without viscosity the Eq. 17 variant lasts longer but blew up too (16^2,
-        t ~ 10). See docs/stability.md.
+        M4P_MAX_ACOUSTIC_CELL_RE = 62.5. Plain Lambda_{4,2} (``"lambda42"``) is bounded to 25
+        (LAMBDA42_MAX_ACOUSTIC_CELL_RE) and grew or blew up from 37.5 (16^2). Without viscosity the Eq. 17 variant
+        lasts longer but blew up too (16^2, t ~ 10). See docs/stability.md.
         """
         found = []
-        plain = self.numerics.remesh in ("m4p", "lambda42")  # the plain finalisation (its limit measured with M4')
+        limits = {"m4p": M4P_MAX_ACOUSTIC_CELL_RE, "lambda42": LAMBDA42_MAX_ACOUSTIC_CELL_RE}
+        plain = self.numerics.remesh in limits  # the plain finalisation
         if not self.effects.viscosity and not plain:
             found.append("effects.viscosity = false: nothing damps the acoustic modes of remeshing; an inviscid "
                          "Taylor-Green vortex gains energy (5e-4 per unit time at 32^2, numerics.remesh = 'm4p-eq17') "
@@ -944,11 +947,13 @@ class Scene(_Model):
         if plain:
             nu = self.fluid.kinematic_viscosity if self.effects.viscosity else 0.0
             re_c = self.fluid.sound_speed * self.domain.h / nu if nu > 0.0 else math.inf
-            if re_c > M4P_MAX_ACOUSTIC_CELL_RE:
+            limit = limits[self.numerics.remesh]
+            if re_c > limit:
                 found.append(f"numerics.remesh = {self.numerics.remesh!r} at an acoustic cell Reynolds number c0 h "
                              f"/ nu = {re_c:.4g} "
-                             f"(above {M4P_MAX_ACOUSTIC_CELL_RE}) amplifies acoustic modes and blows up in long "
-                             f"runs; use numerics.remesh = 'm4p-eq17', a finer lattice or more viscosity")  # fmt: skip
+                             f"(above {limit}) amplifies acoustic modes and blows up in long "
+                             f"runs; use numerics.remesh = '{self.numerics.remesh}-eq17', a finer lattice or more "
+                             f"viscosity")  # fmt: skip
         return found
 
     def replace(self, **overrides: Any) -> "Scene":
