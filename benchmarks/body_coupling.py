@@ -4,6 +4,7 @@ shear, their orders over three resolutions, the Galilean pair's drag difference,
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
         [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1] [--remesh lambda42]
     python benchmarks/body_coupling.py --step-cost m4p-eq17 lambda42-eq17 [--cells 64]
+    python benchmarks/body_coupling.py --cases cylinder20 --resolutions 8 12 --remesh lambda42-eq17
 
 Prints one JSON line per run and the orders; the table of docs/method.md ("Body coupling") comes from it.
 "channel-aligned" is the channel along the lattice's x axis (af.CHANNEL_ALIGNED: the inclined one's shear without
@@ -116,6 +117,8 @@ def main() -> None:
                     help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
                     "per remeshing of the 3D Taylor-Green scene at 24^3")
     ap.add_argument("--cells", type=int, default=64, help="the lattice of --step-cost")
+    ap.add_argument("--resolutions", type=int, nargs="+", default=None,
+                    help="the resolutions of every case (cells, or cells per diameter for cylinder20)")
     args = ap.parse_args()
     wp.config.quiet = True
     if args.step_cost:
@@ -131,7 +134,7 @@ def main() -> None:
             kw["remesh"] = args.remesh
         for case in args.cases:
             rows = []
-            for n in RESOLUTIONS[case]:
+            for n in args.resolutions or RESOLUTIONS[case]:
                 t0 = time.process_time()
                 if case == "cylinder20":
                     row = run_cylinder20(n, coupling, **kw)

@@ -607,8 +607,10 @@ def test_cylinder_array_drag_matches_hasimoto():
     assert np.abs(u[enclosed]).max() < 0.01 * U
 
 
-def test_open_channel_stays_uniform():
-    """Inflow/outflow with no body: after the ramp the flow is uniform U and the density stays near rho0."""
+@pytest.mark.parametrize("remesh", ["m4p-eq17", "lambda42-eq17", "lambda42"])
+def test_open_channel_stays_uniform(remesh):
+    """Inflow/outflow with no body: after the ramp the flow is uniform U and the density stays near rho0; also with
+    Lambda_{4,2} remeshing, whose 3-cell stencil takes one image layer more (6 instead of 5 here)."""
     scene = wr.scene_from_dict({
         "domain": {"dim": 2, "cells": [48, 16], "length": [6.0, 2.0]},
         "fluid": {"reynolds": 100.0, "mach": 0.1},
@@ -616,12 +618,14 @@ def test_open_channel_stays_uniform():
         "boundaries": {"x": "inflow-outflow", "ramp_time": 1.0, "sponge_length": 1.5},
         "effects": {"filter_every": 50},
         "time": {"t_end": 4.0},
+        "numerics": {"remesh": remesh},
         "output": {"diagnostics_every": 50},
     })  # fmt: skip
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     sim.run()
     lat = sim.state.lattice
     g = lat.image_layers
+    assert g == (6 if remesh.startswith("lambda42") else 5)
     u = sim.velocities().reshape(lat.cells[1], lat.cells[0], 2)[:, g:-g]
     rho = sim.densities().reshape(lat.cells[1], lat.cells[0])[:, g:-g]
     assert np.abs(u[..., 0] - 1.0).max() < 0.02 and np.abs(u[..., 1]).max() < 0.02

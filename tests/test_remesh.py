@@ -724,13 +724,13 @@ def test_lambda42_takes_the_dispersion_of_a_shear_across_the_lattice_down():
 @pytest.mark.parametrize("key, value, message", [
     ("numerics.remesh_sums", "gather", "scatter only"),
     ("numerics.remesh_sums", "tiled", "scatter only"),
-    ("boundaries.x", "inflow-outflow", "needs boundaries.x = 'periodic'"),
 ])  # fmt: skip
 @pytest.mark.parametrize("scheme", ["lambda42", "lambda42-eq17"])
 def test_lambda42_refuses_what_reaches_two_cells_only(key, value, message, scheme):
-    """The gathered and tiled sums (the 5^d block, the tile of the nodes within two cells) and the inflow/outflow
-    image layers are built for M4' remeshing's 2-cell reach: a scene asking for them with Lambda_{4,2} is a SceneError;
-    numerics.remesh_sums = "auto" takes the scatter."""
+    """The gathered and tiled sums (the 5^d block, the tile of the nodes within two cells) are built for M4'
+    remeshing's 2-cell reach: a scene asking for them with Lambda_{4,2} is a SceneError; numerics.remesh_sums =
+    "auto" takes the scatter. (The inflow/outflow image layers take one more layer: test_ib.py,
+    test_open_channel_stays_uniform.)"""
     base = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "numerics.remesh": scheme})
     with pytest.raises(wr.SceneError, match=message):
         base.replace(**{key: value})

@@ -731,16 +731,14 @@ class Scene(_Model):
     @model_validator(mode="after")
     def _remesh_kernel_usable(self):
         """numerics.remesh = 'lambda42' (or 'lambda42-eq17') reaches 3 cells from a particle's node: what is built for
-        the 2 of M4' (the gathered and tiled sums, the inflow/outflow image layers) refuses it."""
+        the 2 of M4' (the gathered and tiled sums) refuses it (the inflow/outflow image layers take one more,
+        image_layers)."""
         if not self.numerics.remesh.startswith("lambda42"):
             return self
         if self.numerics.remesh_sums in ("gather", "tiled"):
             raise ValueError(f"numerics.remesh = {self.numerics.remesh!r} forms its sums by the scatter only: "
                              f"numerics.remesh_sums = {self.numerics.remesh_sums!r} walks the 5^d block (gather) or "
                              f"the tile (tiled) of M4' (2 cells); use 'scatter' or 'auto'")  # fmt: skip
-        if self.boundaries.x == "inflow-outflow":
-            raise ValueError(f"numerics.remesh = {self.numerics.remesh!r} needs boundaries.x = 'periodic': the "
-                             f"inflow/outflow image layers are sized for the 2-cell stencil of M4'")  # fmt: skip
         return self
 
     @model_validator(mode="after")
@@ -835,10 +833,11 @@ class Scene(_Model):
 
     @property
     def image_layers(self) -> int:
-        """Image layers at each end of x for inflow/outflow (0 if periodic): the reach plus the M4' stencil."""
+        """Image layers at each end of x for inflow/outflow (0 if periodic): the reach plus the remeshing stencil's
+        (2 cells for M4', 3 for Lambda_{4,2})."""
         if self.boundaries.x == "periodic":
             return 0
-        return int(math.ceil(self.neighbour_reach)) + 2
+        return int(math.ceil(self.neighbour_reach)) + (3 if self.numerics.remesh.startswith("lambda42") else 2)
 
     @property
     def tableau(self):
