@@ -26,8 +26,9 @@ Two finalisations, chosen per scene:
   Etancelin, Perret & Weynans 2014 in place of M4': C2, support 3, 6^d nodes per particle; it conserves the moments
   up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion (M4' conserves them up to
   the second only). It reaches 3 cells from a particle's node where M4' reaches 2, for which the gather's block, the
-  tiled scatter's tile, a slab's halo and the inflow/outflow image layers are built: the scatter only (the scene
-  refuses the rest), in the same perturbation form (the home node's defect from smoothing_funcs.lambda42_defect0).
+  tiled scatter's tile and a slab's halo are built: the scatter only (the scene refuses the rest; the inflow/outflow
+  image layers take one more, Scene.image_layers), in the same perturbation form (the home node's defect from
+  smoothing_funcs.lambda42_defect0).
 
 New particles sit on their nodes (d = 0) with v = h^d (eps_v = 0). The finalisation zeroes the node
 buffers it has read, so the next scatter needs no separate clearing pass.

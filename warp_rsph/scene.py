@@ -417,7 +417,7 @@ class Numerics(_Model):
         "(Eq. 17, stable); 'm4p' M4' conserving mass exactly, needs viscosity or the filter; 'lambda42' and "
         "'lambda42-eq17' the same two finalisations with the C2 kernel Lambda_{4,2} (6 nodes per axis; it conserves "
         "the moments up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion): the "
-        "scatter sums only, not with inflow/outflow or several ranks.")
+        "scatter sums only, one rank only.")
     # "auto" picks what was measured faster: the gather for 3D on CUDA (4.5% on an H100), the scatter otherwise
     # (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster); docs/performance.md
     remesh_sums: Literal["auto", "scatter", "gather", "tiled"] = Field(
