@@ -371,18 +371,18 @@ def domain_and_long_runs(say) -> None:
     say(f"U: the repeat against the first {100 * (rs[1]['forward_velocity'] / rs[0]['forward_velocity'] - 1):+.3f}%")
 
 
-FALLING_VARIANTS = None  # the falling sphere at h = 1/8 to t = 20, one setup change per run (docs/data file name)
+# the falling sphere to t = 20, one setup change per run at h = 1/8, and the ghost coupling at h = 1/16 (docs/data)
+FALLING_VARIANTS = ("falling-sphere-h8-t20-variants-h200-2026-12-24.jsonl",
+                    "falling-sphere-h16-t20-ghost-h200-2026-12-24.jsonl")
 
 
 def falling_variants(say) -> None:
     """Each variant's U(20), its drag from the equation of motion (as for h = 1/16 above), and that drag's Cd with
     the speed relative to the fluid ahead of the sphere (which rises in the periodic box)."""
-    if FALLING_VARIANTS is None:
-        return
-    say("## falling sphere h 1/8 to t = 20: one change of the setup per run")
+    say("## falling sphere to t = 20: one change of the setup per run (h = 1/8), the ghost coupling at h = 1/16")
     d, nu, g = 1.0, 0.01, 20.0
     vol, area = np.pi * d**3 / 6.0, np.pi * d**2 / 4.0
-    for r in runs(FALLING_VARIANTS):
+    for r in [r for name in FALLING_VARIANTS for r in runs(name)]:
         t, u = np.asarray(r["history"]["time"]), np.abs(np.asarray(r["history"]["velocity"]))
         late = t >= 15.0 - 1e-9
         slope = np.polyfit(t[late], u[late], 1)[0]
@@ -399,7 +399,21 @@ def falling_variants(say) -> None:
             f"Cd {cd:.4f} with U, {cd_rel:.4f} with the relative speed (Re {re:.1f}; Schiller & Naumann {cd_sn:.4f}: "
             f"{100 * (cd_rel / cd_sn - 1):+.1f}%); drag at the end {r.get('drag_end', float('nan')):.4f}; "
             f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}"
-            + (f", {r['jobs']} runs sharing the card" if "jobs" in r else ""))
+            + (f", {r['runs_sharing_card']} runs sharing the card" if r.get("runs_sharing_card", 1) > 1 else ""))
+
+
+SPHERE_GHOST = "sphere-re100-ghost-h8-h12-h200-2026-12-24.jsonl"  # the fixed sphere with the ghost coupling
+SPHERE_BOX6 = "sphere-re100-box6-h8-h200-2026-12-24.jsonl"  # the fixed sphere in the falling sphere's 6 d box
+
+
+def sphere_ghost_and_box6(say) -> None:
+    """The fixed sphere at Re 100 with the ghost coupling (surface-stress force) at h = d/8 and d/12, and with the
+    direct forcing in a 6 d x 6 d cross-section (the falling sphere's) at d/8."""
+    say("## sphere Re 100: the ghost coupling, and the 6 d box")
+    for r in runs(SPHERE_GHOST) + runs(SPHERE_BOX6):
+        say(f"{r['case']}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'sphere_cd_re100')}), h = d/{1 / r['h_over_d']:.0f}, "
+            f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}"
+            + (f", {r['runs_sharing_card']} runs sharing the card" if r.get("runs_sharing_card", 1) > 1 else ""))
 
 
 def accuracy_cost_box30(say) -> None:
@@ -585,6 +599,7 @@ def main():
     inlet_and_body_series(print)
     domain_and_long_runs(print)
     falling_variants(print)
+    sphere_ghost_and_box6(print)
     accuracy_cost_box30(print)
     bodies = body_tables(print)
     if args.plots:

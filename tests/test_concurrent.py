@@ -1,5 +1,6 @@
-"""Several runs in one process (warp_rsph.concurrent.run_concurrently): each run's history and final state are
-those of the same scene run alone, with diagnostics at the same steps; on CUDA each on a stream of its own."""
+"""Several runs in one process (warp_rsph.concurrent.run_concurrently): each run's final state is that of the same
+scene run alone, bit for bit, and its history too (on CUDA its float64 totals to the rounding of their atomic sums),
+with diagnostics at the same steps; on CUDA each on a stream of its own."""
 
 import numpy as np
 import pytest
@@ -11,7 +12,8 @@ from warp_rsph.concurrent import run_concurrently
 
 def scenes():
     """Two small periodic runs of different lengths and record cadences; the gather makes the remeshing's sums (the
-    only atomics of this step) deterministic on CUDA too, so alone and together must agree bit for bit."""
+    only atomics of this step; the diagnostics' totals are atomic sums too) deterministic on CUDA too, so alone and
+    together must agree bit for bit in the state."""
     base = wr.load_scene("taylor-green").replace(**{"domain.cells": [16, 16], "numerics.remesh_sums": "gather"})
     return [base.replace(**{"time.t_end": 0.05, "output.diagnostics_every": 5}),
             base.replace(**{"time.t_end": 0.08, "output.diagnostics_every": 7, "fluid.reynolds": 50.0})]
@@ -24,9 +26,18 @@ def test_runs_together_give_the_runs_alone(device):
         alone.run()
         assert sim.step_count == alone.step_count == alone.steps_to() and sim.step_count > 10
         assert sim.history["step"] == alone.history["step"]  # records at the same steps
-        for key in ("kinetic_energy", "mass", "max_speed"):
-            assert np.array_equal(np.asarray(sim.history[key]), np.asarray(alone.history[key])), key
         assert np.array_equal(sim.state.u.numpy(), alone.state.u.numpy())
+        assert np.array_equal(sim.state.drho0.numpy(), alone.state.drho0.numpy())
+        for key in ("kinetic_energy", "mass", "max_speed"):
+            together_k, alone_k = np.asarray(sim.history[key]), np.asarray(alone.history[key])
+            if wp.get_device(device).is_cpu or key == "max_speed":
+                assert np.array_equal(together_k, alone_k), key
+            else:
+                # on CUDA the sums are float64 atomic additions, whose order varies between any two launches, alone
+                # or together (the first record, of the same initial state, differed by 1.8e-15 relative on an
+                # H200); the maximum is exact in any order
+                scale = np.max(np.abs(alone_k)) + (1.0 if key == "mass" else 0.0)
+                assert np.max(np.abs(together_k - alone_k)) <= 1e-13 * scale, key
     # the two runs differ (different Reynolds numbers and lengths): nothing was shared between them
     assert together[0].history["kinetic_energy"][-1] != together[1].history["kinetic_energy"][-1]
 
