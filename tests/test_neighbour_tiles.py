@@ -121,16 +121,26 @@ def test_a_run_with_neighbour_tiles_equals_one_without(device, precision):
     """Three RK2 steps of the 3D Taylor-Green vortex on 13^3 with numerics.neighbour_tiles on give the run's
     velocities and densities without it to rounding; every stage runs the tiled passes in place of the general ones
     (the first, every particle on its node, their node-stencil forms), and with the option off nothing tiled is
-    built or launched."""
+    built or launched. "auto" (the default) takes the tiles on CUDA in float32 only: elsewhere its run is the one
+    without, bit for bit on the CPU."""
     out = {}
-    for on in (False, True):
+    auto_on = device.startswith("cuda") and precision == "float32"
+    for on in (False, True, "auto"):
         scene = wr.load_scene("taylor-green-3d").replace(**{"domain.cells": [13] * 3, "numerics.neighbour_tiles": on,
                                                             "output.usd_every": None})  # fmt: skip
         sim = wr.Simulation(scene, device=device, precision=precision, graph=False)  # every launch counted
-        assert (sim.solver.sph_tiles is not None) == on
+        used = auto_on if on == "auto" else on
+        assert (sim.solver.sph_tiles is not None) == used and sim.solver.neighbour_tiles_used is used
         sim.step(3)
         out[on] = {"u": sim.state.u.numpy().astype(np.float64), "drho0": sim.state.drho0.numpy().astype(np.float64),
                    "counts": dict(sim.solver.launch_counts)}  # fmt: skip
+    assert out["auto"]["counts"] == out[auto_on]["counts"]
+    for k in ("u", "drho0"):
+        if device == "cpu":
+            np.testing.assert_array_equal(out["auto"][k], out[False][k], err_msg=k)
+        else:  # CUDA's atomics may order the sums differently from run to run
+            scale = np.abs(out[False][k]).max()
+            np.testing.assert_allclose(out["auto"][k], out[False][k], rtol=0, atol=TOL[precision] * scale, err_msg=k)
     on, off = out[True]["counts"], out[False]["counts"]
     assert on["eval_divergence_tiled"] == on["eval_momentum_rhs_tiled"] == 3
     assert on["eval_divergence_on_nodes_tiled"] == on["eval_momentum_rhs_on_nodes_tiled"] == 3
@@ -152,10 +162,87 @@ def test_a_run_with_neighbour_tiles_equals_one_without(device, precision):
      "cannot go with numerics.wall_reflection"),
 ], ids=["2d", "hashgrid", "wall-reflection"])  # fmt: skip
 def test_neighbour_tiles_refused_where_the_tile_does_not_serve(over, words):
-    """The scene refuses numerics.neighbour_tiles where the tiled passes do not apply, naming the key and why."""
+    """The scene refuses numerics.neighbour_tiles = true where the tiled passes do not apply, naming the key and why;
+    "auto" is not refused there (it takes the plain passes)."""
     with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles") as err:
         tiles_scene(cells=[16, 16, 16], **over)
     assert words in str(err.value)
+    assert tiles_scene(cells=[16, 16, 16], **{**over, "numerics.neighbour_tiles": "auto"}).numerics.neighbour_tiles \
+        == "auto"
+
+
+# (option, cuda, dim, precision, neighbours, partitioned, wall reflection, halo): the default table reaches 2 nodes,
+# kernel_width 3 reaches 7 (no 4 x 4 x 4 tile fits 48 KB)
+CUDA_3D = dict(cuda=True, dim=3, precision="float32", neighbours="lattice", partitioned=False, wall_reflection=False,
+               halo=2)  # fmt: skip
+AUTO_CASES = [
+    ({}, True),
+    ({"halo": 3}, True),  # a wider table: the 4 x 4 x 4 box
+    ({"cuda": False}, False),
+    ({"dim": 2}, False),
+    ({"precision": "float64"}, False),
+    ({"neighbours": "hashgrid"}, False),
+    ({"partitioned": True}, False),
+    ({"wall_reflection": True}, False),
+    ({"halo": 7}, False),
+    ({"cuda": False, "dim": 2, "precision": "float64"}, False),
+    ({"cuda": False, "precision": "float64", "halo": 7}, False),
+]
+
+
+@pytest.mark.parametrize("over, expected", AUTO_CASES,
+                         ids=["cuda-3d-f32", "halo3", "cpu", "2d", "f64", "hashgrid", "ranks", "wall-reflection",
+                              "layout-too-big", "cpu-2d-f64", "cpu-f64-halo7"])  # fmt: skip
+@pytest.mark.parametrize("viscosity", [True, False])
+def test_neighbour_tiles_auto_rule(over, expected, viscosity):
+    """numerics.neighbour_tiles = "auto" takes the tiles on a CUDA device, 3D, float32, lattice neighbours, one
+    rank, no viscous wall reflection, the tile within 48 KB, and the plain passes if any one of these fails; true and
+    false are taken as given (their refusals are the scene's and the solver's)."""
+    from warp_rsph.solver import neighbour_tiles_chosen
+
+    case = {**CUDA_3D, **over, "viscosity": viscosity}
+    assert neighbour_tiles_chosen("auto", **case) is expected
+    assert neighbour_tiles_chosen(True, **case) is True
+    assert neighbour_tiles_chosen(False, **case) is False
+    if over.get("halo") == 7:
+        assert neighbour_tile_layout(7, 4, viscosity) is None
+
+
+def test_neighbour_tiles_default_auto_builds_nothing_tiled_on_the_cpu(monkeypatch):
+    """The default is "auto"; on the CPU it builds no tiled kernels (sph_kernels is never asked for a tile), launches
+    none, and the run's attributes record the plain passes; a table too wide for any tile is no error with "auto"."""
+    import warp_rsph.solver as solver_module
+    from warp_rsph.outputs import run_attrs
+
+    tiles_asked = []
+    built = solver_module.sph_kernels
+
+    def recording(*args, **kwargs):
+        tiles_asked.append(kwargs.get("tile", args[5] if len(args) > 5 else None))
+        return built(*args, **kwargs)
+
+    monkeypatch.setattr(solver_module, "sph_kernels", recording)
+    scene = tiles_scene(cells=[16, 16, 16], **{"numerics.neighbour_tiles": "auto"})
+    assert wr.load_scene("taylor-green-3d").numerics.neighbour_tiles == "auto"
+    for precision in ("float32", "float64"):
+        sim = wr.Simulation(scene, device="cpu", precision=precision, graph=False)
+        assert sim.solver.neighbour_tiles_used is False and sim.solver.sph_tiles is None
+        assert not any(name.endswith("_tiled") for name in vars(sim.solver.sph))
+        assert run_attrs(sim)["neighbour_tiles"] is False
+    sim.step(1)
+    assert not any("tiled" in name for name in sim.solver.launch_counts), sim.solver.launch_counts
+    wide = wr.Simulation(scene.replace(**{"numerics.kernel_width": 3.0}), device="cpu", precision="float32")
+    assert wide.solver.sph_tiles is None
+    assert tiles_asked and all(t is None for t in tiles_asked), tiles_asked
+    on = wr.Simulation(tiles_scene(cells=[16, 16, 16]), device="cpu", precision="float32")
+    assert on.solver.neighbour_tiles_used is True and run_attrs(on)["neighbour_tiles"] is True
+    assert tiles_asked[-1] == ((8, 4, 4), 2)
+
+
+@pytest.mark.parametrize("value", ["yes", "on", "true", 1])
+def test_neighbour_tiles_takes_true_false_or_auto_only(value):
+    with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles"):
+        tiles_scene(**{"numerics.neighbour_tiles": value})
 
 
 def test_neighbour_tiles_refused_beyond_the_shared_memory():
@@ -208,6 +295,7 @@ def test_neighbour_tiles_refused_on_several_ranks():
     from warp_rsph.distributed import check_scene
 
     check_scene(tiles_scene(**{"numerics.neighbour_tiles": False}))
+    check_scene(tiles_scene(**{"numerics.neighbour_tiles": "auto"}))  # the plain passes on several ranks
     with pytest.raises(wr.SceneError, match="numerics.neighbour_tiles runs on one rank only"):
         check_scene(tiles_scene())
 

@@ -34,6 +34,12 @@ and momentum passes by blocks of particles reading a shared-memory tile of their
 the speed-up of the second over the first:
 
     warp-rsph bench --device cuda:0 --dim 3 --cells 256 --neighbours lattice --neighbour-tiles off on
+
+Without ``--neighbour-tiles`` the Taylor-Green rows run with the option off (``false``, not the scenes' default
+``"auto"``), as they run the scatter and not ``numerics.remesh_sums = "auto"``: each row times the configuration it
+names, and a ``--baseline`` checkout from before the option times the same passes. The ``--scene`` rows take the
+scene's own setting (``"auto"`` unless the scene sets it), resolved: their neighbours cell reads ``lattice tiles``
+where the step ran the tiled passes.
 """
 
 import argparse
@@ -89,7 +95,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "precision": sim.precision,
         "integrator": integrator,
         "remesh_sums": remesh_sums,
-        "neighbour_tiles": bool(neighbour_tiles),
+        "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),
         "offsets": int(sim.solver.offsets.shape[0]),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -159,6 +165,7 @@ def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10, 
         "precision": sim.precision,
         "integrator": scene.time.integrator,
         "remesh_sums": sim.solver.remesh_sums,  # "auto" resolved
+        "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),  # "auto" resolved
         "bodies": len(scene.bodies),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -173,9 +180,10 @@ def format_scene_table(rows: list[dict]) -> str:
             "| particle-updates/s |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        neighbours = r["neighbours"] + (" tiles" if r.get("neighbour_tiles") else "")
         lines.append(
             f"| {r['device']} ({r['device_name']}) | {r['scene']} | {r['dim']} | {r['lattice']} | {r['particles']:,} "
-            f"| {r['neighbours']} | {r['remesh_sums']} | {r['precision']} | {r['integrator']} "
+            f"| {neighbours} | {r['remesh_sums']} | {r['precision']} | {r['integrator']} "
             f"| {r['ms_per_step']:.3f} | {r['updates_per_s']:.3e} |"
         )
     return "\n".join(lines)
@@ -231,7 +239,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--neighbour-tiles", nargs="+", choices=["off", "on"], default=None,
                    help="3D lattice rows with numerics.neighbour_tiles off and/or on (the divergence and momentum "
                         "passes by blocks of particles reading a shared-memory tile), a row each and the speed-up "
-                        "of on over off; needs --dim 3 --neighbours lattice; not with --baseline or --kernels")
+                        "of on over off; needs --dim 3 --neighbours lattice; not with --baseline or --kernels. "
+                        "Default: off (the plain passes, not the scenes' default 'auto', so that a --baseline "
+                        "times the same passes); --scene rows take the scene's own setting")
     p.add_argument("--scene", nargs="+", action="extend", default=None, metavar="NAME",
                    help="instead of the Taylor-Green rows, time these scenes (built-in names or scene TOML files; a "
                         "row each) at their own setup: lattice, integrator, bodies, boundaries; no outputs written. "
@@ -289,7 +299,8 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     """
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
     scene = base.replace(**{"domain.cells": [cells] * dim, "numerics.precision": precision,
-                            "numerics.remesh_sums": "scatter"})  # the rows time the scatter, then the gather
+                            "numerics.remesh_sums": "scatter",  # the rows time the scatter, then the gather
+                            "numerics.neighbour_tiles": False})  # the plain passes, then (3D) the tiled ones
     sim = Simulation(scene, device=device, graph=False)
     sv, st = sim.solver, sim.state
     s = wp.types.type_size_in_bytes(sim.dtype)

@@ -117,7 +117,7 @@ def check_scene(scene: Scene) -> None:
                          f"cells; the halo rows and their exchanges are sized for the 2 cells of M4')")  # fmt: skip
     if scene.numerics.wall_reflection:
         raise SceneError("numerics.wall_reflection runs on one rank only (the mirror node may lie beyond the halo)")
-    if scene.numerics.neighbour_tiles:
+    if scene.numerics.neighbour_tiles is True:  # "auto" takes the plain passes on several ranks
         raise SceneError("numerics.neighbour_tiles runs on one rank only (a slab's lattice and its halo rows are not "
                          "served by the tiled passes)")  # fmt: skip
     if any(b.kind == "swimmer" for b in scene.bodies):

@@ -214,6 +214,7 @@ def run_attrs(sim) -> dict:
         "cells": np.asarray(lat.cells, dtype=np.int64),
         "h": lat.h,
         "remesh_sums": sim.solver.remesh_sums,  # what numerics.remesh_sums = "auto" chose on this device
+        "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),  # what numerics.neighbour_tiles = "auto" chose
     }
 
 

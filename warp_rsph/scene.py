@@ -432,13 +432,16 @@ class Numerics(_Model):
     neighbours: Literal["lattice", "hashgrid"] = Field("lattice", description="Neighbour search: 'lattice' (a fixed "
                                                        "offset table, the particles being near their nodes) or "
                                                        "'hashgrid' (wp.HashGrid; one rank only).")
-    neighbour_tiles: bool = Field(False, description="3D lattice neighbours: the divergence and momentum passes "
-                                  "(the node-stencil ones of the first RK stage too) by blocks of 8 x 4 x 4 "
-                                  "particles (4 x 4 x 4 where that would pass 48 KB), each block first copying its "
-                                  "particles' neighbours' fields into a shared-memory tile (27 KB in float32 with "
-                                  "the default table), then summing from it: the same values as without. Not with "
-                                  "numerics.wall_reflection, 2D, the hash grid or several ranks. Opt-in: not yet "
-                                  "timed on a GPU.")
+    # "auto" picks what was measured faster: the tiles for 3D float32 on CUDA (1.11x the 256^3 Taylor-Green step on
+    # an H200), the plain passes otherwise; docs/performance.md
+    neighbour_tiles: bool | Literal["auto"] = Field(
+        "auto", description="3D lattice neighbours: the divergence and momentum passes (the node-stencil ones of "
+        "the first RK stage too) by blocks of 8 x 4 x 4 particles (4 x 4 x 4 where that would pass 48 KB), each "
+        "block first copying its particles' neighbours' fields into a shared-memory tile (27 KB in float32 with the "
+        "default table), then summing from it: the same values as without. true: not with "
+        "numerics.wall_reflection, 2D, the hash grid or several ranks (refused); false: the plain passes; 'auto': "
+        "the tiles on a CUDA device in 3D, float32, lattice neighbours, one rank, without the viscous wall "
+        "reflection and where the tile fits 48 KB (measured faster there), the plain passes otherwise.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
     ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "
@@ -485,6 +488,14 @@ class Numerics(_Model):
     ghost_force_shell: tuple[float, float] = Field((1.2, 3.0), description="The control volume's shell "
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
                                                    "the centre, 1 < a < b.")
+
+    @field_validator("neighbour_tiles", mode="before")
+    @classmethod
+    def _neighbour_tiles_choice(cls, v):
+        """true, false or "auto" only (pydantic's lax mode would read "yes" or "off" as a bool)."""
+        if isinstance(v, str) and v != "auto":
+            raise ValueError(f"must be true, false or 'auto', got {v!r}")
+        return v
 
 
 class Output(_Model):
@@ -745,7 +756,7 @@ class Scene(_Model):
     def _neighbour_tiles_usable(self):
         """numerics.neighbour_tiles: the tile holds what the 3D lattice passes read of the neighbours, and not the
         mirrored velocities of the wall reflection."""
-        if not self.numerics.neighbour_tiles:
+        if self.numerics.neighbour_tiles is not True:  # "auto" takes the plain passes where the tiles do not serve
             return self
         if self.domain.dim != 3:
             raise ValueError(f"numerics.neighbour_tiles needs domain.dim = 3, got {self.domain.dim} (the tiled "

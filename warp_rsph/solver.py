@@ -38,6 +38,20 @@ def _kernel_name(kernel) -> str:
     return func.__name__ if func is not None else str(kernel)
 
 
+def neighbour_tiles_chosen(option: bool | str, *, cuda: bool, dim: int, precision: str, neighbours: str,
+                           partitioned: bool, wall_reflection: bool, halo: int, viscosity: bool) -> bool:
+    """Whether the neighbour passes run by shared-memory tiles for ``numerics.neighbour_tiles = option``: True and
+    False as given (True where the tiles do not serve is refused by the scene and by ``Solver._neighbour_tiles``);
+    "auto" where they were measured faster (docs/performance.md, "Neighbour passes by shared-memory tiles"): a CUDA
+    device, 3D, float32 (``precision``, Warp's name of the particle arrays' type), the lattice neighbours, one rank
+    (not ``partitioned``), no viscous wall reflection (``MomentumTerms.wall_reflection``) and a tile layout within
+    the shared memory for the offset table's ``halo`` (``neighbour_tile_layout``); off otherwise, silently."""
+    if option != "auto":
+        return bool(option)
+    return (cuda and dim == 3 and precision == "float32" and neighbours == "lattice" and not partitioned
+            and not wall_reflection and neighbour_tile_layout(halo, 4, viscosity) is not None)  # fmt: skip
+
+
 class Solver:
     """Advances a :class:`ParticleState` by one time step of rSPH for a :class:`Scene`."""
 
@@ -152,7 +166,13 @@ class Solver:
         # docs/performance.md); on CUDA it forms them again (not measured there yet: no extra memory traffic)
         self.reuse_sums = wp.get_device(self.device).is_cpu
         self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums)
-        self.sph_tiles = self._neighbour_tiles(scene) if scene.numerics.neighbour_tiles else None
+        # numerics.neighbour_tiles resolved ("auto": where measured faster, docs/performance.md); off: nothing tiled
+        # is built
+        self.neighbour_tiles_used = neighbour_tiles_chosen(
+            scene.numerics.neighbour_tiles, cuda=wp.get_device(self.device).is_cuda, dim=dim,
+            precision=wp.types.type_repr(dtype), neighbours=self.neighbours, partitioned=self.halo is not None,
+            wall_reflection=self.terms.wall_reflection, halo=self.offsets_margin, viscosity=self.terms.viscosity)
+        self.sph_tiles = self._neighbour_tiles(scene) if self.neighbour_tiles_used else None
         stages, accumulate = self.tableau.stages, self.tableau.needs_accumulator
         self.stage_kernels = [
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
@@ -167,8 +187,9 @@ class Solver:
         """numerics.neighbour_tiles: the tiled lattice passes (kernels/sph.py, eval_divergence_tiled,
         eval_momentum_rhs_tiled and their node-stencil forms for the first stage) for the offset table's halo, the
         box whose tile fits NEIGHBOUR_TILE_BYTES, and the blocks that cover the lattice (``tile_box``,
-        ``tile_bytes``, ``neighbour_tile_blocks``). The scene has already refused 2D, the hash grid and the wall
-        reflection."""
+        ``tile_bytes``, ``neighbour_tile_blocks``). Where ``neighbour_tiles_chosen`` chose them: for True the scene has
+        already refused 2D, the hash grid and the wall reflection, and the rest is refused here; "auto" chose them
+        only where they serve."""
         if self.halo is not None:
             raise SceneError("numerics.neighbour_tiles runs on one rank (a slab's lattice and its halo rows are "
                              "not served by the tiled passes)")  # fmt: skip
