@@ -411,7 +411,8 @@ def sphere_ghost_and_box6(say) -> None:
     direct forcing in a 6 d x 6 d cross-section (the falling sphere's) at d/8."""
     say("## sphere Re 100: the ghost coupling, and the 6 d box")
     for r in runs(SPHERE_GHOST) + runs(SPHERE_BOX6):
-        say(f"{r['case']}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'sphere_cd_re100')}), h = d/{1 / r['h_over_d']:.0f}, "
+        cd = r["cd_mean"]
+        say(f"{r['case']}: Cd {cd:.4f} ({err(cd, 'sphere_cd_re100')}), h = d/{1 / r['h_over_d']:.0f}, "
             f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}"
             + (f", {r['runs_sharing_card']} runs sharing the card" if r.get("runs_sharing_card", 1) > 1 else ""))
 
