@@ -261,6 +261,21 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         xi = x + dtype(2.0) * depth * nrm
         div_u[p] = scalar_fit(xi, lat, phi, parts.d, div_u)
 
+    @rolled_kernel
+    def ghost_remesh_carry(band: dtype, dt: dtype, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
+                           u_ops: wp.array(dtype=vec), parts: Particles):  # fmt: skip
+        """numerics.ghost_remesh, before the remeshing: an enclosed particle within ``band`` of the surface carries
+        its ghost velocity (u_ops, filled at the end of the step) and is displaced by it over the step, d = dt u_ghost
+        (not by what it moved in the stages: its velocity at the step's start is the remeshed node's, which the
+        interior forcing then drove to the body's), so that the remeshing's stencil sees the fluid's continuation
+        instead of a kink; the interior forcing of the next step drives the node back to the body's velocity."""
+        p = wp.tid()
+        if inside[p] < 0 or phi[p] <= -band:
+            return
+        ug = u_ops[p]
+        parts.d[p] = dt * ug
+        parts.u[p] = ug
+
     trad = dtype(TRACTION_RADIUS)
     mat_d = wp.types.matrix((dim, dim), dtype)
     traction_nodes = TRACTION_BLOCK**dim
@@ -324,4 +339,4 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         wp.atomic_add(sums, bid, 0, f3)
         wp.atomic_add(sums, bid, 1, wp.cross(a3, f3))
 
-    return named(ghost_velocity, ghost_divergence, ghost_traction)
+    return named(ghost_velocity, ghost_divergence, ghost_traction, ghost_remesh_carry)

@@ -93,6 +93,56 @@ def test_lambda42_remeshing_takes_the_inclined_channel_to_second_order(channel_g
     assert all(e < 0.6 * m["error"] for e, m in zip(errors, channel_ghost, strict=True)), (errors, channel_ghost)
 
 
+def test_lambda42_with_ghost_remesh_and_euler_meets_every_target():
+    """numerics.ghost_remesh (the band's ghosts enter the remeshing with their ghost velocity, displaced by it) with
+    remesh = "lambda42-eq17" and time.integrator = "euler": the 3-cell stencil sees the fluid's continuation instead
+    of a kink at the surface (and Eq. 17 no longer drifts the fluid's mass there), and the one stage is on the nodes
+    (no O(dt) error of the later stages). Channel: velocity error 2.71e-5, 3.49e-6, 8.23e-7 of the peak at
+    h = 1/32-1/64, wall shear -3.3e-5, -4.3e-6, -1.06e-6 (each face's within 1.3e-6 at 1/64; with RK2 instead
+    1.46e-3, 9.18e-4, 5.87e-4: order 1.32, the later stage's error); Couette: 2.01e-2, 7.48e-3, 3.82e-3 (order
+    2.40), torques 6.61%, 2.65%, 1.67% inner, 3.58%, 1.36%, 0.67% outer (docs/method.md)."""
+    opts = {"remesh": "lambda42-eq17", "ghost_remesh": True, "scene_set": {"time.integrator": "euler"}}
+    rows = [af.run_channel(n, "ghost", **opts) for n in CELLS]
+    hs = [r["h"] for r in rows]
+    errors = [r["error"] for r in rows]
+    exact = rows[0]["wall_shear_exact"]
+    shear = [abs(r["wall_shear"] - exact) / exact for r in rows]
+    faces = [abs(f - exact) / exact for f in rows[-1]["wall_shear_faces"]]
+    assert af.observed_order(hs, errors) >= 1.8 and errors[-1] < 2e-6, errors
+    assert af.observed_order(hs, shear) >= 1.5 and shear[-1] < 3e-6, shear
+    assert max(faces) < 3e-6, faces
+    rows = [af.run_couette(n, "ghost", **opts) for n in CELLS]
+    errors = [r["error"] for r in rows]
+    assert af.observed_order(hs, errors) >= 1.8 and errors[-1] < 5e-3, errors
+    exact = rows[0]["torque_exact"]
+    inner = [abs(-r["torque_inner"] - exact) / exact for r in rows]
+    outer = [abs(r["torque_outer"] - exact) / exact for r in rows]
+    assert af.observed_order(hs, inner) >= 1.5 and af.observed_order(hs, outer) >= 1.5, (inner, outer)
+
+
+@pytest.mark.parametrize("coupling, remesh, message", [
+    ("ghost", "m4p-eq17", "serves numerics.remesh = 'lambda42'"),
+    ("ghost", "m4p", "serves numerics.remesh = 'lambda42'"),
+    ("direct-forcing", "lambda42-eq17", "needs numerics.body_coupling = 'ghost'"),
+])  # fmt: skip
+def test_ghost_remesh_refuses_what_it_does_not_serve(coupling, remesh, message):
+    with pytest.raises(wr.SceneError, match=message):
+        af.channel_scene(32, coupling, remesh=remesh, ghost_remesh=True)
+
+
+def test_ghost_remesh_off_costs_nothing():
+    """Without numerics.ghost_remesh its kernel is not launched; with it once a step (after one more ghost fill)."""
+    off = wr.Simulation(af.channel_scene(32, "ghost", t_end=0.001, remesh="lambda42-eq17"), device="cpu")
+    on = wr.Simulation(af.channel_scene(32, "ghost", t_end=0.001, remesh="lambda42-eq17", ghost_remesh=True),
+                       device="cpu")  # fmt: skip
+    off.step()
+    on.step()
+    stages = off.solver.tableau.stages
+    counts_off, counts_on = off.solver.launch_counts, on.solver.launch_counts
+    assert "ghost_remesh_carry" not in counts_off and counts_off["ghost_velocity"] == stages
+    assert counts_on["ghost_remesh_carry"] == 1 and counts_on["ghost_velocity"] == stages + 1
+
+
 def test_aligned_channel_shows_the_inclined_ones_error_is_the_remeshing():
     """The same channel along the lattice's x axis (faces off the lattice lines; af.CHANNEL_ALIGNED): velocity error
     order >= 2.2 and below 1e-5 at h = 1/64 (measured 2.68e-5, 1.07e-5, 4.69e-6: order 2.50; wall shear 3.1e-5,

@@ -133,10 +133,13 @@ def start_from(sim: Simulation, u: np.ndarray) -> Simulation:
     return sim
 
 
-def run_couette(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
+def run_couette(cells: int, coupling: str = "direct-forcing", scene_set: dict | None = None, **kw) -> dict:
     """Run the Couette case from the exact field; returns the velocity error (L-inf over the fluid / Omega R1), the
-    torques on both cylinders (surface traction) and their exact magnitude."""
+    torques on both cylinders (surface traction) and their exact magnitude. ``scene_set``: dotted scene keys to
+    replace (as run_channel's)."""
     scene = couette_scene(cells, coupling, **kw)
+    if scene_set:
+        scene = scene.replace(**scene_set)
     sim = Simulation(scene, device="cpu", precision="float64")
     x = sim.state.lattice.node_positions()
     u0, _, fluid = couette_exact(x)
@@ -156,8 +159,8 @@ def run_couette(cells: int, coupling: str = "direct-forcing", **kw) -> dict:
 def run_channel(cells: int, coupling: str = "direct-forcing", periods=CHANNEL_PERIODS, center=CHANNEL_CENTER,
                 scene_set: dict | None = None, **kw) -> dict:  # fmt: skip
     """Run the inclined channel from the exact field; returns the velocity error (L-inf over the fluid / peak) and
-    the mean wall shear along the channel on the two faces (surface traction) against the exact one. ``scene_set``:
-    dotted scene keys to replace (e.g. {"time.integrator": "euler"})."""
+    the mean wall shear along the channel on the two faces (surface traction; ``wall_shear_faces``: each face's)
+    against the exact one. ``scene_set``: dotted scene keys to replace (e.g. {"time.integrator": "euler"})."""
     scene = channel_scene(cells, coupling, periods=periods, center=center, **kw)
     if scene_set:
         scene = scene.replace(**scene_set)
@@ -172,8 +175,12 @@ def run_channel(cells: int, coupling: str = "direct-forcing", periods=CHANNEL_PE
     traction, area = sim.solver.bodies.surface_tractions()
     n, t, spacing, thickness = channel_geometry(periods)
     shear = float((traction @ t * area).sum() / area.sum())
+    # each face's mean: the antisymmetric part of the error (the shear's dispersion, docs/method.md) cancels in the
+    # mean over both, and is what each face's shows
+    face = sim.solver.bodies.points.normal @ n > 0.0
+    faces = [float((traction[f] @ t * area[f]).sum() / area[f].sum()) for f in (face, ~face)]
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity
-    return {"cells": cells, "h": scene.domain.h, "error": err, "wall_shear": shear,
+    return {"cells": cells, "h": scene.domain.h, "error": err, "wall_shear": shear, "wall_shear_faces": faces,
             "wall_shear_exact": channel_wall_shear_exact(mu), "steps": sim.step_count}
 
 

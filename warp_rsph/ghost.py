@@ -54,6 +54,14 @@ class GhostVelocities:
                   inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args()],
                   outputs=[sv.div_u])  # fmt: skip
 
+    def remesh_carry(self, dt: float) -> None:
+        """numerics.ghost_remesh, before the remeshing: the band's ghosts carry the ghost velocity of the state at
+        the end of the step and are displaced by it over the step (kernels/ghost.py, ghost_remesh_carry)."""
+        ib, sv = self.ib, self.ib.solver
+        self.fill()
+        sv.launch(self.k.ghost_remesh_carry, dim=sv.state.count,
+                  inputs=[self.band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
+
     def surface_sums(self, sums=None) -> None:
         """The traction at the boundary points (``traction``) and its force and torque per body added to ``sums``
         (default: ``self.sums``, cleared first): rows (body, 0) force, (body, 1) torque about the centre (vec3d)."""

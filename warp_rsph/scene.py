@@ -478,6 +478,11 @@ class Numerics(_Model):
                                                          "(the fluid's quadratic fit through the wall value, "
                                                          "continued into the body) or 'odd' (2 u_wall - u(image "
                                                          "across the surface), as wall_reflection).")
+    ghost_remesh: bool = Field(False, description="Ghost coupling with numerics.remesh = 'lambda42' or "
+                               "'lambda42-eq17' only: the enclosed particles within the band enter the remeshing "
+                               "with their ghost velocity and displaced by it over the step, so that the 3-cell "
+                               "stencil sees the fluid's continuation across the surface instead of a kink "
+                               "(docs/method.md, 'Why the inclined channel stays below order 1.8').")
     ghost_force: Literal["surface", "control-volume"] = Field("surface", description="The force and Cd that the "
                                                               "ghost coupling reports: 'surface' (the surface "
                                                               "integral of the fitted stress) or 'control-volume' "
@@ -691,6 +696,14 @@ class Scene(_Model):
 
     @model_validator(mode="after")
     def _ghost_coupling_usable(self):
+        if self.numerics.ghost_remesh:
+            if self.numerics.body_coupling != "ghost":
+                raise ValueError("numerics.ghost_remesh hands the remeshing the ghost velocities: it needs "
+                                 "numerics.body_coupling = 'ghost'")  # fmt: skip
+            if not self.numerics.remesh.startswith("lambda42"):
+                raise ValueError(f"numerics.ghost_remesh serves numerics.remesh = 'lambda42' or 'lambda42-eq17', "
+                                 f"not {self.numerics.remesh!r} (with M4' it makes the inclined channel worse: "
+                                 f"docs/method.md)")  # fmt: skip
         if self.numerics.body_coupling != "ghost":
             return self
         if not self.bodies:

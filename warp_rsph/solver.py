@@ -104,6 +104,7 @@ class Solver:
         self.n = lat.n
         self.neighbours = scene.numerics.neighbours
         self.tableau = scene.tableau
+        self.ghost_remesh = scene.numerics.ghost_remesh  # the band's ghosts remesh with their ghost velocity
         self.filter_every = scene.effects.filter_every
         # the filter's mask (effects.filter_body_band): 0 within band h of a body, rising to 1 over FILTER_MASK_RAMP h
         band = scene.effects.filter_body_band
@@ -509,6 +510,8 @@ class Solver:
                 self.rk_stage_update(stage, dt)
         if halo is not None:  # the halo particles' scatter brings the owned nodes what the neighbours' particles owe
             self.exchange_halo(self.state_arrays())
+        if self.ghost_remesh:  # the band's ghosts enter the remeshing with their ghost velocity
+            self.bodies.ghost_velocities.remesh_carry(dt)
         # the clock advances to the next step's start in the scatter: the images then take clock + 0, the same
         # float64 value as (start of this step) + dt
         self.remesh(filtered=filtered, clock_dt=dt if self.open_x is not None else 0.0)
