@@ -3,6 +3,7 @@ shear, their orders over three resolutions, the Galilean pair's drag difference,
 
     python benchmarks/body_coupling.py [--coupling ghost direct-forcing]
         [--cases couette channel channel-aligned galilean cylinder20] [--retraction 0.1] [--remesh lambda42]
+        [--ghost-remesh] [--integrator euler]
     python benchmarks/body_coupling.py --step-cost m4p-eq17 lambda42-eq17 [--cells 64]
     python benchmarks/body_coupling.py --cases cylinder20 --resolutions 8 12 --remesh lambda42-eq17
 
@@ -113,6 +114,9 @@ def main() -> None:
     ap.add_argument("--extension", default=None, help="numerics.ghost_extension (ghost coupling)")
     ap.add_argument("--retraction", type=float, default=None, help="numerics.ib_retraction [h] (direct forcing)")
     ap.add_argument("--remesh", default=None, help="numerics.remesh (m4p, m4p-eq17, lambda42; both couplings)")
+    ap.add_argument("--ghost-remesh", action="store_true",
+                    help="numerics.ghost_remesh (ghost coupling, lambda42 remeshing)")
+    ap.add_argument("--integrator", default=None, help="time.integrator of the couette and channel cases")
     ap.add_argument("--step-cost", nargs="+", default=None, metavar="REMESH",
                     help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
                     "per remeshing of the 3D Taylor-Green scene at 24^3")
@@ -132,6 +136,9 @@ def main() -> None:
             kw["ib_retraction"] = args.retraction
         if args.remesh is not None:
             kw["remesh"] = args.remesh
+        if args.ghost_remesh and coupling == "ghost":
+            kw["ghost_remesh"] = True
+        steady = {"scene_set": {"time.integrator": args.integrator}} if args.integrator else {}
         for case in args.cases:
             rows = []
             for n in args.resolutions or RESOLUTIONS[case]:
@@ -139,13 +146,15 @@ def main() -> None:
                 if case == "cylinder20":
                     row = run_cylinder20(n, coupling, **kw)
                 elif case == "channel-aligned":
-                    row = af.run_channel(n, coupling, **af.CHANNEL_ALIGNED, **kw)
+                    row = af.run_channel(n, coupling, **af.CHANNEL_ALIGNED, **kw, **steady)
+                elif case == "galilean":
+                    row = af.run_galilean(n, coupling, **kw)
                 else:
-                    row = getattr(af, "run_" + case)(n, coupling, **kw)
+                    row = getattr(af, "run_" + case)(n, coupling, **kw, **steady)
                 row.pop("history", None)
                 cpu_s = time.process_time() - t0
                 row.update(case=case, coupling=coupling, cpu_s=round(cpu_s, 2),
-                           cpu_ms_per_step=round(1e3 * cpu_s / row["steps"], 3), **kw)  # fmt: skip
+                           cpu_ms_per_step=round(1e3 * cpu_s / row["steps"], 3), **kw, **steady)  # fmt: skip
                 rows.append(row)
                 print(json.dumps(row), flush=True)
             if case in ("galilean", "cylinder20"):
@@ -162,6 +171,8 @@ def main() -> None:
             else:
                 ex = rows[0]["wall_shear_exact"]
                 orders["wall_shear"] = af.observed_order(hs, [abs(r["wall_shear"] - ex) for r in rows])
+                orders["wall_shear_faces"] = af.observed_order(
+                    hs, [max(abs(f - ex) for f in r["wall_shear_faces"]) for r in rows])  # the worse face's
             print(json.dumps({"case": case, "coupling": coupling, "orders": orders}), flush=True)
 
 
