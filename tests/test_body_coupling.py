@@ -130,6 +130,16 @@ def test_ghost_remesh_refuses_what_it_does_not_serve(coupling, remesh, message):
         af.channel_scene(32, coupling, remesh=remesh, ghost_remesh=True)
 
 
+def test_ghost_remesh_warns_where_it_blew_up():
+    """numerics.ghost_remesh blew up the Galilean pair's cylinder (Re 20, Mach 0.2, d = 8 h) by t = 0.27: a scene with
+    any body but a slab gets the StabilityWarning; the inclined channel's slab does not."""
+    cylinder = af.galilean_scene(32, False, "ghost", remesh="lambda42-eq17", ghost_remesh=True)
+    assert any("ghost_remesh blew up" in w for w in cylinder.stability_warnings())
+    channel = af.channel_scene(32, "ghost", remesh="lambda42-eq17", ghost_remesh=True)
+    assert not any("ghost_remesh" in w for w in channel.stability_warnings())
+    assert not any("ghost_remesh" in w for w in af.galilean_scene(32, False, "ghost").stability_warnings())
+
+
 def test_ghost_remesh_off_costs_nothing():
     """Without numerics.ghost_remesh its kernel is not launched; with it once a step (after one more ghost fill)."""
     off = wr.Simulation(af.channel_scene(32, "ghost", t_end=0.001, remesh="lambda42-eq17"), device="cpu")

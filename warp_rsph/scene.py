@@ -977,6 +977,11 @@ class Scene(_Model):
                              f"(above {limit}) amplifies acoustic modes and blows up in long "
                              f"runs; use numerics.remesh = '{self.numerics.remesh}-eq17', a finer lattice or more "
                              f"viscosity")  # fmt: skip
+        if self.numerics.ghost_remesh and any(b.kind != "slab" for b in self.bodies):
+            found.append("numerics.ghost_remesh blew up a cylinder in a flow at Re 20, Mach 0.2, d = 8 h (the "
+                         "Galilean pair of warp_rsph.analytic_flows: the fixed cylinder at t = 0.25-0.27, the "
+                         "moving one at t = 0.41-0.48, with RK2 and with Euler); it is measured stable on the "
+                         "inclined channel (a slab) and circular Couette flow (Re 1.5) only")  # fmt: skip
         return found
 
     def replace(self, **overrides: Any) -> "Scene":
