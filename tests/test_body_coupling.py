@@ -140,6 +140,15 @@ def test_ghost_remesh_warns_where_it_blew_up():
     assert not any("ghost_remesh" in w for w in af.galilean_scene(32, False, "ghost").stability_warnings())
 
 
+def test_ghost_coupling_in_3d_warns():
+    """The 3D ghost coupling blew up the cubic array of spheres (benchmarks/sphere_array.py, d = 8 h): a 3D scene
+    with it and a body gets the StabilityWarning; the 2D one and the 3D direct forcing do not."""
+    sphere = wr.load_scene("sphere").replace(**{"numerics.body_coupling": "ghost"})
+    assert any("in 3D blew up" in w for w in sphere.stability_warnings())
+    assert not any("in 3D blew up" in w for w in wr.load_scene("sphere").stability_warnings())
+    assert not any("in 3D blew up" in w for w in af.galilean_scene(32, False, "ghost").stability_warnings())
+
+
 def test_ghost_remesh_off_costs_nothing():
     """Without numerics.ghost_remesh its kernel is not launched; with it once a step (after one more ghost fill)."""
     off = wr.Simulation(af.channel_scene(32, "ghost", t_end=0.001, remesh="lambda42-eq17"), device="cpu")

@@ -977,6 +977,11 @@ class Scene(_Model):
                              f"(above {limit}) amplifies acoustic modes and blows up in long "
                              f"runs; use numerics.remesh = '{self.numerics.remesh}-eq17', a finer lattice or more "
                              f"viscosity")  # fmt: skip
+        if self.numerics.body_coupling == "ghost" and self.domain.dim == 3 and self.bodies:
+            found.append("numerics.body_coupling = 'ghost' in 3D blew up Stokes flow through a cubic array of "
+                         "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37, and its "
+                         "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
+                         "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.ghost_remesh and any(b.kind != "slab" for b in self.bodies):
             found.append("numerics.ghost_remesh blew up a cylinder in a flow at Re 20, Mach 0.2, d = 8 h (the "
                          "Galilean pair of warp_rsph.analytic_flows: the fixed cylinder at t = 0.25-0.27, the "
