@@ -1,6 +1,8 @@
 """Stokes flow through a simple cubic array of spheres: a sphere of d = 0.4 in the unit periodic box (volume fraction
 phi = pi d^3 / 6 = 0.0335), Re = 1 on the box, Mach 0.02, driven from rest by a body force g = 20 along x on every
-particle; float64 on the CPU (docs/method.md, "The ghost coupling in 3D: a cubic array of spheres").
+particle; float64 on the CPU (docs/method.md, "The ghost coupling in 3D: a cubic array of spheres"). ``--dim 2``:
+the square array of cylinders of the same d (phi = 0.1257), where the ghost coupling's surface force is also split
+into its viscous and pressure parts.
 
 At steady state the fluid's body force g V_fluid is the drag, so the coupling's own force must tend to it (the
 direct forcing's force also holds the enclosed particles' share g V_sphere: g V_cell in all), and the drag over
@@ -29,37 +31,57 @@ def sangani_acrivos_k(phi: float) -> float:
     return 1.0 / (1.0 - 1.7601 * c + phi - 1.5593 * phi**2 + 3.9799 * c**8 - 3.0734 * c**10)
 
 
-def array_scene(cells: int, coupling: str, t_end: float) -> wr.Scene:
+def array_scene(cells: int, coupling: str, t_end: float, dim: int = 3) -> wr.Scene:
     return wr.scene_from_dict({
-        "name": "sphere-array",
-        "domain": {"dim": 3, "cells": [cells] * 3},
+        "name": "sphere-array" if dim == 3 else "cylinder-array",
+        "domain": {"dim": dim, "cells": [cells] * dim},
         "fluid": {"reynolds": 1.0, "mach": 0.02},
         "initial": {"kind": "rest"},
-        "effects": {"body_force": [BODY_FORCE, 0.0, 0.0]},
+        "effects": {"body_force": [BODY_FORCE] + [0.0] * (dim - 1)},
         "time": {"t_end": t_end},
         "numerics": {"body_coupling": coupling},
         # off the nodes by 0.13 h along each axis
-        "bodies": [{"kind": "sphere", "center": [0.5 + 0.13 / cells] * 3, "diameter": DIAMETER}],
+        "bodies": [{"kind": "sphere" if dim == 3 else "cylinder", "center": [0.5 + 0.13 / cells] * dim,
+                    "diameter": DIAMETER}],
         "output": {"diagnostics_every": 50},
     })  # fmt: skip
 
 
-def run(cells: int, coupling: str, t_end: float) -> dict:
-    scene = array_scene(cells, coupling, t_end)
+def traction_parts(sim) -> tuple[float, float]:
+    """The ghost coupling's surface force along x split into its viscous and pressure parts (warp_rsph.ghost)."""
+    from warp_rsph import ghost
+
+    scene, ib = sim.scene, sim.solver.bodies
+    grads, rhos, normal = ghost.surface_fits(ib, order=2, radius=ghost.TRACTION_RADIUS)
+    eye = np.eye(grads.shape[1])
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    sym = grads + np.transpose(grads, (0, 2, 1)) - (2.0 / 3.0) * np.trace(grads, axis1=1, axis2=2)[:, None, None] * eye
+    area = ib.points.area
+    viscous = (np.einsum("bca,ba->bc", mu * sym, normal) * area[:, None]).sum(0)[0]
+    pressure = (-scene.fluid.sound_speed**2 * rhos * normal[:, 0] * area).sum()
+    return float(viscous), float(pressure)
+
+
+def run(cells: int, coupling: str, t_end: float, dim: int = 3) -> dict:
+    scene = array_scene(cells, coupling, t_end, dim)
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     start = time.process_time()
     sim.run()
     hist = sim.history_arrays()
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity
-    phi = math.pi * DIAMETER**3 / 6.0
+    phi = math.pi * DIAMETER**3 / 6.0 if dim == 3 else math.pi * DIAMETER**2 / 4.0
     u_mean = float(sim.velocities()[:, 0].mean())
     drag = BODY_FORCE * (1.0 - phi)  # the steady drag (unit cell, rho = 1)
     momentum = np.asarray(hist["momentum"])[:, 0]
-    return {"cells": cells, "d_over_h": DIAMETER * cells, "coupling": coupling, "t": sim.time, "steps": sim.step_count,
-            "u_mean": u_mean, "force_over_g_cell": float(hist["body_force"][-1][0][0] / BODY_FORCE),
-            "momentum_change_last_record": float(momentum[-1] / momentum[-2] - 1.0),
-            "k_from_u": drag / (6.0 * math.pi * mu * 0.5 * DIAMETER * u_mean), "k_reference": sangani_acrivos_k(phi),
-            "cpu_s": time.process_time() - start}  # fmt: skip
+    out = {"cells": cells, "d_over_h": DIAMETER * cells, "coupling": coupling, "t": sim.time, "steps": sim.step_count,
+           "u_mean": u_mean, "force_over_g_cell": float(hist["body_force"][-1][0][0] / BODY_FORCE),
+           "bound": 1.0 - phi, "momentum_change_last_record": float(momentum[-1] / momentum[-2] - 1.0),
+           "k_from_u": drag / (6.0 * math.pi * mu * 0.5 * DIAMETER * u_mean) if dim == 3 else float("nan"),
+           "k_reference": sangani_acrivos_k(phi) if dim == 3 else float("nan"), "cpu_s": time.process_time() - start}
+    if coupling == "ghost" and dim == 2:
+        viscous, pressure = traction_parts(sim)
+        out["viscous_over_g_cell"], out["pressure_over_g_cell"] = viscous / BODY_FORCE, pressure / BODY_FORCE
+    return out
 
 
 def main():
@@ -67,17 +89,20 @@ def main():
     p.add_argument("--cells", type=int, nargs="+", default=[15, 20, 25])
     p.add_argument("--coupling", nargs="+", default=["ghost", "direct-forcing"])
     p.add_argument("--t-end", type=float, default=0.6)
+    p.add_argument("--dim", type=int, choices=(2, 3), default=3)
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
-    print("| coupling | cells | d / h | t | steps | U | force / (g V_cell) | momentum change over the last 50 steps | "
-          "K from U (steady) | Sangani & Acrivos | CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("| coupling | cells | d / h | t | steps | U | force / (g V_cell) | bound g V_fluid / (g V_cell) | momentum "
+          "change over the last 50 steps | K from U (steady) | Sangani & Acrivos | viscous / pressure part | CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for coupling in args.coupling:
         for cells in args.cells:
-            r = run(cells, coupling, args.t_end)
-            print(f"| {coupling} | {cells} | {r['d_over_h']:.0f} | {r['t']:.3g} | {r['steps']} | {r['u_mean']:.4f} | "
-                  f"{r['force_over_g_cell']:.4f} | {r['momentum_change_last_record']:.1e} | {r['k_from_u']:.3f} | "
-                  f"{r['k_reference']:.3f} | {r['cpu_s']:.0f} |", flush=True)
+            r = run(cells, coupling, args.t_end, args.dim)
+            parts = (f"{r['viscous_over_g_cell']:.4f} / {r['pressure_over_g_cell']:.4f}"
+                     if "viscous_over_g_cell" in r else "")  # fmt: skip
+            print(f"| {coupling} | {cells} | {r['d_over_h']:.1f} | {r['t']:.3g} | {r['steps']} | {r['u_mean']:.4f} | "
+                  f"{r['force_over_g_cell']:.4f} | {r['bound']:.4f} | {r['momentum_change_last_record']:.1e} | "
+                  f"{r['k_from_u']:.3f} | {r['k_reference']:.3f} | {parts} | {r['cpu_s']:.0f} |", flush=True)
 
 
 if __name__ == "__main__":
