@@ -49,17 +49,10 @@ def array_scene(cells: int, coupling: str, t_end: float, dim: int = 3) -> wr.Sce
 
 def traction_parts(sim) -> tuple[float, float]:
     """The ghost coupling's surface force along x split into its viscous and pressure parts (warp_rsph.ghost)."""
-    from warp_rsph import ghost
+    from warp_rsph.ghost import surface_traction_parts
 
-    scene, ib = sim.scene, sim.solver.bodies
-    grads, rhos, normal = ghost.surface_fits(ib, order=2, radius=ghost.TRACTION_RADIUS)
-    eye = np.eye(grads.shape[1])
-    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
-    sym = grads + np.transpose(grads, (0, 2, 1)) - (2.0 / 3.0) * np.trace(grads, axis1=1, axis2=2)[:, None, None] * eye
-    area = ib.points.area
-    viscous = (np.einsum("bca,ba->bc", mu * sym, normal) * area[:, None]).sum(0)[0]
-    pressure = (-scene.fluid.sound_speed**2 * rhos * normal[:, 0] * area).sum()
-    return float(viscous), float(pressure)
+    viscous, pressure, area = surface_traction_parts(sim.solver.bodies)
+    return float((viscous[:, 0] * area).sum()), float((pressure[:, 0] * area).sum())
 
 
 def run(cells: int, coupling: str, t_end: float, dim: int = 3) -> dict:

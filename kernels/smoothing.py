@@ -278,28 +278,18 @@ def profile_kernel(dtype):
 
 
 @cache
-def m4p_offset_kernel(dtype):
-    """A kernel that evaluates m4p_offset and m4p_defect0 (for the precision tests)."""
+def offset_kernel(dtype, kernel: str = "m4p"):
+    """A kernel that evaluates ``kernel``'s offset weight and home-node defect (``m4p_offset`` and ``m4p_defect0``,
+    or ``lambda42_offset`` and ``lambda42_defect0``) for the precision tests."""
+    if kernel not in ("m4p", "lambda42"):
+        raise ValueError(f"kernel must be 'm4p' or 'lambda42', got {kernel!r}")
     f = smoothing_funcs(dtype)
+    weight, defect = (f.m4p_offset, f.m4p_defect0) if kernel == "m4p" else (f.lambda42_offset, f.lambda42_defect0)
 
     @wp.kernel(module="unique", enable_backward=False)
-    def eval_m4p_offset(o: wp.array(dtype=int), delta: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
+    def eval_offset(o: wp.array(dtype=int), delta: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
         i = wp.tid()
-        out[i, 0] = f.m4p_offset(o[i], delta[i])
-        out[i, 1] = f.m4p_defect0(delta[i])
+        out[i, 0] = weight(o[i], delta[i])
+        out[i, 1] = defect(delta[i])
 
-    return eval_m4p_offset
-
-
-@cache
-def lambda42_offset_kernel(dtype):
-    """A kernel that evaluates lambda42_offset and lambda42_defect0 (for the precision tests)."""
-    f = smoothing_funcs(dtype)
-
-    @wp.kernel(module="unique", enable_backward=False)
-    def eval_lambda42_offset(o: wp.array(dtype=int), delta: wp.array(dtype=dtype), out: wp.array2d(dtype=dtype)):
-        i = wp.tid()
-        out[i, 0] = f.lambda42_offset(o[i], delta[i])
-        out[i, 1] = f.lambda42_defect0(delta[i])
-
-    return eval_lambda42_offset
+    return eval_offset

@@ -583,7 +583,7 @@ def test_lambda42_offset_and_defect_keep_relative_precision(dtype):
     """smoothing_funcs' lambda42_offset (the weight of the node o steps from home, the knots' distances formed from
     delta) and lambda42_defect0 (the home node's W - 1) against the float64 host formula: relative to the weight
     itself, also for tiny weights near the knots and tiny defects near delta = 0 (float32: 1e-5; float64: 1e-12)."""
-    from warp_rsph.kernels.smoothing import lambda42_numpy, lambda42_offset_kernel
+    from warp_rsph.kernels.smoothing import lambda42_numpy, offset_kernel
 
     deltas = np.array([1e-6, -3e-5, 2e-3, -0.01, 0.1, -0.25, 0.49, 0.5, -0.5, 0.9])
     o = np.repeat(np.arange(-3, 4), deltas.size)
@@ -591,7 +591,7 @@ def test_lambda42_offset_and_defect_keep_relative_precision(dtype):
     out = wp.zeros((o.size, 2), dtype=dtype, device="cpu")
     np_dtype = np.float32 if dtype == wp.float32 else np.float64
     delta_t = delta.astype(np_dtype)
-    wp.launch(lambda42_offset_kernel(dtype), dim=o.size, device="cpu",
+    wp.launch(offset_kernel(dtype, "lambda42"), dim=o.size, device="cpu",
               inputs=[wp.array(o.astype(np.int32), dtype=int, device="cpu"), wp.array(delta_t, dtype=dtype,
                                                                                           device="cpu")],
               outputs=[out])  # fmt: skip

@@ -1,6 +1,6 @@
 """Smoothing and interpolation kernels (kernels/smoothing.py): moments, references and precision.
 
-Every check evaluates the profiles through Warp (``profile_kernel``, ``m4p_offset_kernel``) and
+Every check evaluates the profiles through Warp (``profile_kernel``, ``offset_kernel``) and
 integrates or sums them on the host; the expected values are derived here independently of the
 module (exact rational integration of the paper's Eq. 14, the M4' moment conditions, Eq. 29-30).
 """
@@ -13,7 +13,7 @@ import pytest
 import warp as wp
 from warp_rsph.kernels.smoothing import (
     m4p_numpy,
-    m4p_offset_kernel,
+    offset_kernel,
     profile_kernel,
     pse_norm,
     quartic_numpy,
@@ -37,7 +37,7 @@ def eval_m4p_offset(o, delta, device, dtype=wp.float64) -> np.ndarray:
     o = np.ascontiguousarray(np.ravel(o), dtype=np.int32)
     delta = np.ascontiguousarray(np.ravel(delta), dtype=NP[dtype])
     out = wp.zeros((len(o), 2), dtype=dtype, device=device)
-    wp.launch(m4p_offset_kernel(dtype), dim=len(o),
+    wp.launch(offset_kernel(dtype), dim=len(o),
               inputs=[wp.array(o, dtype=int, device=device), wp.array(delta, dtype=dtype, device=device)],
               outputs=[out], device=device)  # fmt: skip
     return out.numpy().astype(np.float64)

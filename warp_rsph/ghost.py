@@ -129,10 +129,11 @@ def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tupl
     return grads, rhos, normal
 
 
-def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
-    """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
-    host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0); n points into the fluid;
-    grad u and rho from ``surface_fits`` (TRACTION_RADIUS h: second order in the gradient)."""
+def surface_traction_parts(ib, *, order: int = 2,
+                           radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    """(viscous traction mu (grad u + grad u^T - 2/3 div u I) . n, pressure traction -p n, each (count, dim), surface
+    element (count,)) of the fluid on the body at every boundary point, host: p = c0^2 (rho - rho0); n points into
+    the fluid; grad u and rho from ``surface_fits`` (TRACTION_RADIUS h: second order in the gradient)."""
     scene = ib.solver.scene
     grads, rhos, normal = surface_fits(ib, order=order, radius=radius)
     dim = grads.shape[1]
@@ -140,8 +141,16 @@ def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) ->
     c0_sq = scene.fluid.sound_speed**2
     eye = np.eye(dim)
     sym = grads + np.transpose(grads, (0, 2, 1)) - (2.0 / 3.0) * np.trace(grads, axis1=1, axis2=2)[:, None, None] * eye
-    sigma = mu * sym - c0_sq * rhos[:, None, None] * eye
-    return np.einsum("bca,ba->bc", sigma, normal), ib.points.area.copy()
+    viscous = np.einsum("bca,ba->bc", mu * sym, normal)
+    pressure = -c0_sq * rhos[:, None] * normal
+    return viscous, pressure, ib.points.area.copy()
+
+
+def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
+    """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
+    host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I) (``surface_traction_parts``)."""
+    viscous, pressure, area = surface_traction_parts(ib, order=order, radius=radius)
+    return viscous + pressure, area
 
 
 WALL_VORTICITY_FIT = {"order": 3, "radius": 3.5}
