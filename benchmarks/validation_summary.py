@@ -417,6 +417,47 @@ def sphere_ghost_and_box6(say) -> None:
             + (f", {r['runs_sharing_card']} runs sharing the card" if r.get("runs_sharing_card", 1) > 1 else ""))
 
 
+DEPTH_INLET16 = ("cylinder-re20-depth1-retraction0.1-box30-inlet16-h200-2026-12-24.jsonl",
+                 "cylinder-re100-depth1-retraction0.1-box30-inlet16-h200-2026-12-24.jsonl")
+DEPTH_INLET32 = "cylinder-re20-re100-depth1-retraction0.1-box30-inlet32-h200-2026-12-24.jsonl"
+SPHERE_DEPTH = "sphere-re100-interior-depth-h8-h12-h200-2026-12-24.jsonl"
+SPHERE_RETRACTION_CV = "sphere-re100-retraction0.05-ghost-cv-h8-h12-h200-2026-12-24.jsonl"
+
+
+def interior_depth_series(say) -> None:
+    """The direct forcing with its interior forcing beyond 1 h and its points 0.1 h inside (numerics.ib_interior_depth
+    = 1, numerics.ib_retraction = 0.1): the cylinder at Re 20 / 100 over three resolutions with the 16 d and the 32 d
+    inlet, the sphere at Re 100; the sphere with the retraction alone and the ghost coupling's control volume."""
+    say("## cylinder, direct forcing, interior forcing beyond 1 h, points 0.1 h inside (30 d box)")
+    rows = [r for f in DEPTH_INLET16 for r in runs(f)] + runs(DEPTH_INLET32)
+    by = {r["case"]: r for r in rows}
+    for inlet in (16, 32):
+        for re in (20, 100):
+            names = [f"cylinder-re{re}-depth1-retraction0.1-box30-inlet{inlet}-h{h}" for h in ("0.078", "0.052", "0.039")]
+            rs = [by[n] for n in names if n in by]
+            for r in rs:
+                extra = (f", St {st_from(r, 50.0):.4f}, C_L amplitude {r['cl_amplitude']:.4f}, Cd std {r['cd_std']:.4f}"
+                         if re == 100 else f", Cd std {r['cd_std']:.5f}")
+                say(f"Re {re} inlet {inlet} d h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} "
+                    f"({err(r['cd_mean'], 'cd_re20') if re == 20 else 'band 1.31-1.35'}){extra}; {r['particles']:,} "
+                    f"particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}, {r['runs_sharing_card']} runs "
+                    "sharing the card")
+            if len(rs) == 3:
+                hs = [r["h_over_d"] for r in rs]
+                say_series(say, f"Re {re} inlet {inlet} d Cd", [r["cd_mean"] for r in rs], hs)
+                if re == 100:
+                    say_series(say, f"Re {re} inlet {inlet} d St", [st_from(r, 50.0) for r in rs], hs)
+                    say_series(say, f"Re {re} inlet {inlet} d C_L amplitude", [r["cl_amplitude"] for r in rs], hs)
+    say("## sphere Re 100 (t = 14-20): the interior depth, the retraction, the ghost control volume")
+    for r in runs(SPHERE_DEPTH) + runs(SPHERE_RETRACTION_CV):
+        if "blow_up" in r:
+            say(f"{r['case']}: {r['blow_up']}")
+            continue
+        say(f"{r['case']}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'sphere_cd_re100')}), h = d/"
+            f"{1 / r['h_over_d']:.0f}, {r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, "
+            f"{card(r)}, {r['runs_sharing_card']} runs sharing the card")
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -601,6 +642,7 @@ def main():
     domain_and_long_runs(print)
     falling_variants(print)
     sphere_ghost_and_box6(print)
+    interior_depth_series(print)
     accuracy_cost_box30(print)
     bodies = body_tables(print)
     if args.plots:
