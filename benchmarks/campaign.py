@@ -25,7 +25,8 @@ case's wall seconds are then measured beside the others, and its log line says h
 slows many times over (seen on an H200: a 2D cylinder run of 425,664 particles stepped at 13.2 ms per step beside
 two 3D sphere runs, 2.45 ms beside 2D runs and one sphere). Cases start in the file's order, each once its slots are
 free. ``--budget-s`` bounds the whole call: a case whose estimate does not fit in what is left is not started (nor
-any case once less than ``GRACE_S`` is left), and a running case is stopped when the budget is spent: it gets
+any case once less than ``GRACE_S`` is left; a case in legs starts whatever its estimate, since what its leg reaches
+is kept), and a running case is stopped when the budget is spent: it gets
 SIGTERM, then SIGKILL if it is still running ``GRACE_S`` (45 s) later, so a call may end up to ``GRACE_S`` after its
 budget (give ``--budget-s`` that much below any hard limit around the call). The examples run in legs stop at
 SIGTERM within 100 steps and write their checkpoint and a summary of the run so far (exit 143): a legged case
@@ -272,7 +273,7 @@ def run(cases: list[Case], out: Path, device: str, budget_s: float | None, say=p
             if STOP.is_set():
                 return "skipped: the campaign was stopped"
             left = None if budget_s is None else budget_s - (time.perf_counter() - t0)
-            if left is not None and (case.gpu_s > left or left < grace_s):
+            if left is not None and not _fits(case, left, grace_s):
                 with _APPEND:
                     say(f"-- {case.name}: estimated {case.gpu_s:g} s, {left:.0f} s of the budget left"
                         + (f" (less than the {grace_s:g} s grace of a stop)" if left < grace_s else "")
@@ -285,6 +286,14 @@ def run(cases: list[Case], out: Path, device: str, budget_s: float | None, say=p
 
     with ThreadPoolExecutor(max_workers=jobs) as pool:
         return dict(zip((c.name for c in cases), pool.map(one, range(len(cases)), cases), strict=True))
+
+
+def _fits(case: Case, left: float, grace_s: float) -> bool:
+    """Whether ``case`` is started with ``left`` seconds of the budget: none with less than the grace of a stop (it
+    would be stopped before it has stepped); a case in legs whatever its estimate (a stopped leg writes its
+    checkpoint within the grace, and the next call resumes from it); any other only when its estimate fits (a
+    stopped run of it is lost)."""
+    return left >= grace_s and (case.resume is not None or case.gpu_s <= left)
 
 
 class _Slots:

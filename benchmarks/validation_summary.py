@@ -433,7 +433,8 @@ def interior_depth_series(say) -> None:
     by = {r["case"]: r for r in rows}
     for inlet in (16, 32):
         for re in (20, 100):
-            names = [f"cylinder-re{re}-depth1-retraction0.1-box30-inlet{inlet}-h{h}" for h in ("0.078", "0.052", "0.039")]
+            stem = f"cylinder-re{re}-depth1-retraction0.1-box30-inlet{inlet}-h"
+            names = [stem + h for h in ("0.078", "0.052", "0.039")]
             rs = [by[n] for n in names if n in by]
             for r in rs:
                 extra = (f", St {st_from(r, 50.0):.4f}, C_L amplitude {r['cl_amplitude']:.4f}, Cd std {r['cd_std']:.4f}"

@@ -321,3 +321,35 @@ output = "{name}.log"
                                               'output = "x.log"\nslots = 0\n')
     with pytest.raises(campaign.CampaignError, match="slots"):
         campaign.load_cases(bad)
+
+
+def test_a_case_in_legs_starts_whatever_its_estimate_and_keeps_what_it_reaches(tmp_path, monkeypatch):
+    """With a budget far below a case's estimate, a case in legs still starts (its stopped leg keeps a checkpoint to
+    resume from), where a case of one run with the same estimate is not started (a stopped run of it is lost)."""
+    (tmp_path / "fake_leg.py").write_text(FAKE_LEG)
+    fake = f"python {tmp_path / 'fake_leg.py'} {{output}} {{checkpoint}}"
+    cases = _write_cases(tmp_path / "cases.toml", f"""
+[cases.long-legs]
+what = "a long case in legs"
+command = "{fake} trap long-legs-first"
+resume = "{fake} trap long-legs-resumed"
+gpu_s = 1000
+legs = 3
+output = "long-legs.jsonl"
+
+[cases.long-run]
+what = "a long case of one run"
+command = "python -c \\"open('{{output}}', 'w').write('x')\\""
+gpu_s = 1000
+output = "long-run.txt"
+""")
+    monkeypatch.setattr(campaign, "GRACE_S", 2.0)
+    out = tmp_path / "out"
+    said = []
+    outcome = campaign.run(campaign.select(campaign.load_cases(cases), ["long-*"]), out, "cpu", 5.0,
+                           say=lambda text, **_: said.append(text))  # fmt: skip
+    assert outcome == {"long-legs": "not recorded", "long-run": "skipped: does not fit"}
+    assert any("long-run: estimated 1000 s" in line and "not started" in line for line in said)
+    reached = float((out / ".partial" / "long-legs.h5").read_text())
+    assert 0.0 < reached < 2000.0  # it stepped, was stopped by the budget and kept its checkpoint
+    assert not (out / "long-run.txt").exists()
