@@ -30,11 +30,14 @@ from warp_rsph.analytic_flows import ARRAY_D, ARRAY_G, ARRAY_SHELL, sangani_acri
 DIAMETER, BODY_FORCE = ARRAY_D, ARRAY_G
 
 
-def array_scene(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0) -> wr.Scene:
+def array_scene(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0,
+                interior_depth: float = 0.0) -> wr.Scene:
     """The array of warp_rsph.analytic_flows (sphere_array_scene, cylinder_array_scene), with diagnostics every 50
-    steps."""
+    steps; the direct forcing's numerics.ib_retraction and numerics.ib_interior_depth [h] if nonzero."""
     make = af.sphere_array_scene if dim == 3 else af.cylinder_array_scene
     numerics = {"ib_retraction": retraction} if retraction else {}
+    if interior_depth:
+        numerics["ib_interior_depth"] = interior_depth
     return make(cells, coupling, t_end=t_end, **numerics).replace(**{"output.diagnostics_every": 50})
 
 
@@ -46,8 +49,9 @@ def traction_parts(sim) -> tuple[float, float]:
     return float((viscous[:, 0] * area).sum()), float((pressure[:, 0] * area).sum())
 
 
-def run(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0) -> dict:
-    scene = array_scene(cells, coupling, t_end, dim, retraction)
+def run(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0,
+        interior_depth: float = 0.0) -> dict:
+    scene = array_scene(cells, coupling, t_end, dim, retraction, interior_depth)
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     start = time.process_time()
     sim.run()
@@ -59,6 +63,7 @@ def run(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float
     u_exact = af.array_reference_u(dim, scene.fluid)
     momentum = np.asarray(hist["momentum"])[:, 0]
     out = {"cells": cells, "d_over_h": DIAMETER * cells, "coupling": coupling, "retraction": retraction,
+           "interior_depth": interior_depth,
            "t": sim.time, "steps": sim.step_count, "u_mean": u_mean, "u_exact": u_exact,
            "force_over_g_cell": float(hist["body_force"][-1][0][0] / BODY_FORCE),
            "bound": 1.0 - phi, "momentum_change_last_record": float(momentum[-1] / momentum[-2] - 1.0),
@@ -83,19 +88,24 @@ def main():
     p.add_argument("--dim", type=int, choices=(2, 3), default=3)
     p.add_argument("--retraction", type=float, nargs="+", default=[0.0],
                    help="direct forcing: numerics.ib_retraction values [h], a row each")
+    p.add_argument("--interior-depth", type=float, default=0.0,
+                   help="direct forcing: numerics.ib_interior_depth [h] (every direct-forcing row)")
     args = p.parse_args()
     wp.config.log_level = wp.LOG_WARNING
-    print("| coupling | retraction [h] | cells | d / h | t | steps | U | U exact | U error | force / (g V_cell) | "
+    print("| coupling | retraction [h] | interior depth [h] | cells | d / h | t | steps | U | U exact | U error | "
+          "force / (g V_cell) | "
           "bound g V_fluid / (g V_cell) | control volume, steady part | momentum change over the last 50 steps | "
           "K from U | Sangani & Acrivos | viscous / pressure part | CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for coupling in args.coupling:
         for retraction in args.retraction if coupling == "direct-forcing" else [0.0]:
             for cells in args.cells:
-                r = run(cells, coupling, args.t_end, args.dim, retraction)
+                depth = args.interior_depth if coupling == "direct-forcing" else 0.0
+                r = run(cells, coupling, args.t_end, args.dim, retraction, depth)
                 parts = (f"{r['viscous_over_g_cell']:.4f} / {r['pressure_over_g_cell']:.4f}"
                          if "viscous_over_g_cell" in r else "")  # fmt: skip
-                print(f"| {coupling} | {retraction:g} | {cells} | {r['d_over_h']:.1f} | {r['t']:.3g} | {r['steps']} | "
+                print(f"| {coupling} | {retraction:g} | {depth:g} | {cells} | {r['d_over_h']:.1f} | {r['t']:.3g} | "
+                      f"{r['steps']} | "
                       f"{r['u_mean']:.4f} | {r['u_exact']:.4f} | {r['u_mean'] / r['u_exact'] - 1.0:+.2%} | "
                       f"{r['force_over_g_cell']:.4f} | {r['bound']:.4f} | {r['cv_over_g_cell']:.4f} | "
                       f"{r['momentum_change_last_record']:.1e} | {r['k_from_u']:.3f} | {r['k_reference']:.3f} | "
