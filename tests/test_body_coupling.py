@@ -10,6 +10,7 @@ import pytest
 
 import warp_rsph as wr
 from warp_rsph import analytic_flows as af
+from warp_rsph.bodies import BAND_REACH
 
 CELLS = (32, 48, 64)
 
@@ -456,8 +457,9 @@ def test_control_volume_force_in_3d_matches_the_fluids_momentum_balance():
 def test_interior_depth_takes_the_time_step_out_of_the_direct_forcing():
     """The square array at d = 8 h: with the default interior forcing the direct forcing's mean velocity moves by
     more than 1 point between the default dt and dt / 4 (measured -3.89%, -5.66%); with numerics.ib_interior_depth
-    = 1 (the interior forcing only beyond 1 h inside the surface) by under 0.3 (measured -4.56%, -4.72%). Only the
-    enclosed particles deeper than 1 h are listed for it (28 of 49)."""
+    = 1 (the interior forcing only beyond 1 h inside the surface, and where the surface forcing does not reach) by
+    under 0.3 (measured -4.68%, -4.95%). Only the enclosed particles deeper than 1 h (28 of 49) and those within it
+    reached by less than BAND_REACH (11) are listed for it."""
     errors = {}
     for depth in (0.0, 1.0):
         for factor in (1.0, 0.25):
@@ -470,8 +472,32 @@ def test_interior_depth_takes_the_time_step_out_of_the_direct_forcing():
     ib = sim.solver.bodies
     phi = ib.phi.numpy()
     listed = ib.interior_index.numpy()
-    assert np.array_equal(listed, np.flatnonzero((ib.inside.numpy() >= 0) & (phi < -1.0 / 20))), listed
+    deep = (phi < -1.0 / 20) | (ib.surface_reach() < BAND_REACH)  # and those the surface forcing does not reach
+    assert np.array_equal(listed, np.flatnonzero((ib.inside.numpy() >= 0) & deep)), listed
     assert 0 < len(listed) < int((ib.inside.numpy() >= 0).sum())
+
+
+def test_interior_depth_forces_the_particles_the_surface_forcing_does_not_reach():
+    """The sphere at h = d/8 with numerics.ib_interior_depth = 1: the 30 particles 1 h inside its surface (3 h from
+    the centre, on their nodes) get a spread per unit slip of -0.13..-0.01 from the surface forcing (M4' is 0 at
+    1 h, negative beyond); left free, they ran away (the sphere scene at 120 x 80 x 80 went non-finite at t = 3.2,
+    its fastest particle one of them). They are listed for the interior forcing with the particles deeper than
+    1 h; every enclosed particle left to the surface forcing is reached by at least BAND_REACH."""
+    scene = wr.load_scene("sphere").replace(**{
+        "domain.cells": [32, 24, 24], "domain.length": [4.0, 3.0, 3.0], "bodies.0.center": [2.0, 1.5, 1.5],
+        "boundaries.sponge_length": 1.0, "numerics.ib_interior_depth": 1.0})  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    ib, h = sim.solver.bodies, scene.domain.h
+    phi, enclosed = ib.phi.numpy() / h, ib.inside.numpy() >= 0
+    reach = ib.surface_reach()
+    listed = np.zeros(sim.state.count, dtype=bool)
+    listed[ib.interior_index.numpy()] = True
+    edge = np.abs(phi + 1.0) < 1e-9
+    assert edge.sum() == 30 and reach[edge].max() < 0.15 and reach[edge].min() < 0.0, reach[edge]
+    assert listed[edge].all()
+    assert np.array_equal(listed & ~enclosed, np.zeros_like(listed)) and listed[enclosed & (phi < -1.0)].all()
+    free = enclosed & ~listed
+    assert free.sum() == 80 and reach[free].min() >= BAND_REACH and phi[free].min() > -1.0, (free.sum(), reach[free])
 
 
 @pytest.mark.parametrize("numerics, body, message", [

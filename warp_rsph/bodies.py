@@ -540,8 +540,8 @@ class ImmersedBodies:
         phi = self.phi.numpy().astype(np.float64)
         band = float(QUARTIC_SUPPORT * self.scene.eps)
         enclosed = inside >= 0
-        if self.interior_depth > 0.0:  # numerics.ib_interior_depth: the band within it is the surface forcing's
-            enclosed &= phi < -self.interior_depth
+        if self.interior_depth > 0.0:  # numerics.ib_interior_depth: the band within it is the surface forcing's,
+            enclosed &= (phi < -self.interior_depth) | (self.surface_reach() < BAND_REACH)  # where it reaches
         interior = np.flatnonzero(enclosed) if self.interior_forcing else np.zeros(0, dtype=np.int64)
         ghosts = np.flatnonzero((phi < 0.0) & (phi > -1.01 * band)) if self.ghost else np.zeros(0, dtype=np.int64)
         store = np.concatenate([interior, ghosts]).astype(np.int32)
@@ -551,6 +551,16 @@ class ImmersedBodies:
             self.interior_index = self.index_store[:n]
         if ghosts.size > 0:
             self.ghost_index = self.index_store[n:]
+
+    def surface_reach(self) -> np.ndarray:
+        """Per particle, the surface forcing's spread per unit slip, sum_b W_bp dV_b / h^d (host; particles on their
+        nodes): about 1 at a flat surface's points, 0 beyond the delta's support, and near 0 or negative (M4''s
+        lobes) about 1 h beyond the points, where a particle that the interior forcing leaves alone is free."""
+        h = self.solver.state.lattice.h
+        idx, w = _spread_weights(self.xb.numpy().astype(np.float64), h, self.solver.state.lattice.cells,
+                                 IB_DELTA_NUMPY[self.delta])  # fmt: skip
+        weights = w * self.dvb.numpy().astype(np.float64)[:, None] / h**self.dim
+        return np.bincount(idx.ravel(), weights=weights.ravel(), minlength=self.solver.state.count)
 
     def carried_arrays(self) -> dict:
         """Device arrays that carry state from one step to the next, by name: the step's force (``force_acc``)
@@ -711,14 +721,20 @@ def host_row_sums(sim) -> np.ndarray:
     return apply(dvb / vol) / vol
 
 
+# numerics.ib_interior_depth leaves an enclosed particle to the surface forcing only where the forcing reaches it
+# (ImmersedBodies.surface_reach) at least this much: about 1 h beyond the points the reach is near 0 or negative, and
+# free particles there ran away (h = d/8, Re 100: 3D sphere at depth 1, reach -0.13..0.11, non-finite at t = 3.2; 2D
+# cylinder, reach -0.02..0.10, at t = 10); with every free one reached by >= 0.78 the same runs stayed bounded
+BAND_REACH = 0.5
+
 # above 2 every forcing pass amplifies the slip; the margin covers the points' motion after the check (the 3D
 # swimmer at h = L/88: 2.45 at t = 0, 2.10 at t = 0.39 T; at L/64 1.77-1.83, and it ran)
 FORCING_GAIN_LIMIT = 1.9
 
 
-def _forcing_operator(xb: np.ndarray, h: float, cells, delta):
-    """(v -> W W^T v h^d, V_b) on the host: W_bp the IB weights of the 4^d nodes around each lattice-relative point
-    (particles on their nodes, periodic lattice) and V_b = sum_p h^d W_bp."""
+def _spread_weights(xb: np.ndarray, h: float, cells, delta):
+    """(node index, W_bp) of the 4^d nodes around each lattice-relative point, (points, 4^d) each, on the host
+    (particles on their nodes, periodic lattice)."""
     dim = xb.shape[1]
     cells = np.asarray(cells[:dim])
     offs = np.stack(np.meshgrid(*[np.arange(4)] * dim, indexing="ij"), axis=-1).reshape(-1, dim)
@@ -726,6 +742,14 @@ def _forcing_operator(xb: np.ndarray, h: float, cells, delta):
     w = np.prod(delta((xb[:, None, :] - nodes * h) / h), axis=-1)
     wrapped = np.mod(nodes, cells)
     idx = wrapped[..., 0] + cells[0] * (wrapped[..., 1] + (cells[1] * wrapped[..., 2] if dim == 3 else 0))
+    return idx, w
+
+
+def _forcing_operator(xb: np.ndarray, h: float, cells, delta):
+    """(v -> W W^T v h^d, V_b) on the host: W_bp the IB weights of the 4^d nodes around each lattice-relative point
+    (particles on their nodes, periodic lattice) and V_b = sum_p h^d W_bp."""
+    dim = xb.shape[1]
+    idx, w = _spread_weights(xb, h, cells, delta)
     uniq, inv = np.unique(idx.ravel(), return_inverse=True)
     inv = inv.reshape(idx.shape)
 

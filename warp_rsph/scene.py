@@ -462,10 +462,13 @@ class Numerics(_Model):
     ib_interior: bool = Field(True, description="Also force the particles enclosed by a body (phi < 0) to the body's "
                               "velocity.")
     ib_interior_depth: float = Field(0.0, ge=0.0, le=4.0, description="Direct forcing on fixed bodies: the interior "
-                                     "forcing acts only on the enclosed particles more than this far inside the "
-                                     "surface (phi < -depth), leaving the band within it to the surface forcing; "
-                                     "0: every enclosed particle, the paper's. At 1 the square array's steady drag "
-                                     "no longer moved with the time step (docs/method.md, 'Limits of the direct "
+                                     "forcing leaves to the surface forcing the enclosed particles within this "
+                                     "depth of the surface (phi >= -depth) that the surface forcing reaches, its "
+                                     "spread per unit slip at least 0.5 (about 1 at the points; near 0 or negative "
+                                     "about 1 h beyond them, where such free particles ran away: the sphere at "
+                                     "h = d/8 and depth 1 went non-finite at t = 3.2); it forces the others. 0: "
+                                     "every enclosed particle, the paper's. At 1 the square array's steady drag no "
+                                     "longer moved with the time step (docs/method.md, 'Limits of the direct "
                                      "forcing'). [h]")
     swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0, description="Added mass in a free swimmer's body "
                                       "equations; 0: plain explicit coupling, unstable for a thin neutrally buoyant "
