@@ -724,7 +724,8 @@ def host_row_sums(sim) -> np.ndarray:
 # numerics.ib_interior_depth leaves an enclosed particle to the surface forcing only where the forcing reaches it
 # (ImmersedBodies.surface_reach) at least this much: about 1 h beyond the points the reach is near 0 or negative, and
 # free particles there ran away (h = d/8, Re 100: 3D sphere at depth 1, reach -0.13..0.11, non-finite at t = 3.2; 2D
-# cylinder, reach -0.02..0.10, at t = 10); with every free one reached by >= 0.78 the same runs stayed bounded
+# cylinder, reach -0.02..0.10, at t = 10); with these forced (the free ones reached by >= 0.54 on the sphere, 0.78 on
+# the cylinder) both stayed bounded (docs/method.md, "The band now holds only the particles ...")
 BAND_REACH = 0.5
 
 # above 2 every forcing pass amplifies the slip; the margin covers the points' motion after the check (the 3D
