@@ -456,7 +456,8 @@ def interior_depth_series(say) -> None:
             continue
         say(f"{r['case']}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'sphere_cd_re100')}), h = d/"
             f"{1 / r['h_over_d']:.0f}, {r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, "
-            f"{card(r)}, {r['runs_sharing_card']} runs sharing the card")
+            f"{card(r)}" + (f", {r['runs_sharing_card']} runs sharing the card" if r["runs_sharing_card"] > 1
+                            else ", alone on the card"))
 
 
 def accuracy_cost_box30(say) -> None:
