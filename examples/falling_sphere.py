@@ -97,6 +97,7 @@ def summarise(sim: wr.Simulation) -> dict:
         "fluid_velocity_mean": flow["mean"],
         "relative_velocity_end": float(v[-1] - flow["ahead"]),
         "drag_end": float(-force[-1]),
+        "drag_last_quarter": float(-force[t >= 0.75 * t[-1]].mean()),  # a moving body's drag jitters step to step
         "wall_s": sim.wall_time,
         "device": f"{sim.device.alias} ({sim.device.name})",
         "precision": sim.precision,

@@ -198,7 +198,9 @@ def pass_structs(dim: int, dtype):
         body_w, body_x: each body's velocity, angular velocity and centre (lattice-relative); interior_force: the
         RK-weighted interior forcing per body; moving bodies also: interior_dp, the RK-weighted rate of change of
         the enclosed momentum, and stage_sum (free bodies: interior force, torque, rate of change of the enclosed
-        momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline."""
+        momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline;
+        moving rigid bodies with numerics.ib_interior_depth: free_band, 1 for an enclosed particle left to the surface
+        forcing."""
 
         inside: wp.array(dtype=int)
         body_u: wp.array(dtype=vec)
@@ -209,6 +211,7 @@ def pass_structs(dim: int, dtype):
         stage_sum: wp.array2d(dtype=wp.vec3d)
         mid_x: wp.array(dtype=vec)
         mid_u: wp.array(dtype=vec)
+        free_band: wp.array(dtype=int)
 
     @wp.struct
     class BodyShapes:

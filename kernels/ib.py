@@ -161,8 +161,46 @@ def ib_normalise_kernels(dim: int, dtype, delta: str = "m4p"):
 
 
 @cache
+def ib_band_kernels(dim: int, dtype, delta: str = "m4p"):
+    """numerics.ib_interior_depth for moving rigid bodies, once per step after the level set: the surface forcing's
+    reach, sum_b W_bp dV_b / h^d (particles on their nodes; the host's ImmersedBodies.surface_reach for fixed
+    bodies), and the enclosed particles that the interior forcing leaves to the surface forcing, those within the
+    depth (phi >= -depth) that the surface forcing reaches by at least ``band_reach``."""
+    args = pass_structs(dim, dtype)
+    Lattice, vec = args.Lattice, args.vec
+    sf = ib_stencil_funcs(dim, dtype, delta)
+
+    @rolled_kernel
+    def ib_surface_reach(lat: Lattice, xb: wp.array(dtype=vec), dvb: wp.array(dtype=dtype),
+                         reach: wp.array(dtype=dtype)):  # fmt: skip
+        """reach_p += W_bp dV_b / h^d over the 4^d nodes about point b."""
+        b = wp.tid()
+        x = xb[b]
+        s = dvb[b] / wp.pow(lat.h, dtype(dim))
+        base = sf.stencil_base(x, lat.inv_h)
+        for row in range(sf.rows):
+            for i in range(5):
+                cq, q = sf.stencil_node(base, row, i, lat.n)
+                w = sf.weight(x, cq, vec(), lat.h, lat.inv_h)
+                if w != dtype(0.0):
+                    wp.atomic_add(reach, q, w * s)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def mark_free_band(inside: wp.array(dtype=int), phi: wp.array(dtype=dtype), reach: wp.array(dtype=dtype),
+                       depth: dtype, band_reach: dtype, free_band: wp.array(dtype=int)):  # fmt: skip
+        """free_band_p = 1 for an enclosed particle with phi >= -depth and reach >= band_reach, else 0."""
+        p = wp.tid()
+        free = 0
+        if inside[p] >= 0 and phi[p] >= -depth and reach[p] >= band_reach:
+            free = 1
+        free_band[p] = free
+
+    return ib_surface_reach, mark_free_band
+
+
+@cache
 def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving: bool = False,
-               couple: bool = False, swimmer: bool = False, delta: str = "m4p"):  # fmt: skip
+               couple: bool = False, swimmer: bool = False, band: bool = False, delta: str = "m4p"):  # fmt: skip
     """ib_interpolate / ib_spread / ib_interior for one place in the RK scheme (cached), and the two passes over the
     boundary points with the stencil's nodes spread over threads, ib_interpolate_lanes / ib_spread_lanes (the
     module's docstring; ``nodes``: 5^d, the pairs per point of ib_spread_lanes).
@@ -175,7 +213,12 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
     warp_rsph/swimmer_motion.py): the enclosed particles are driven to the velocity of the nearest midline segment
     moving rigidly, and the stage also sums the enclosed mass (slot 4 of ``stage_sum``). ``delta``: the
     one-dimensional factor of the interpolation/spreading weight, "m4p" (M4', the paper's, with negative lobes
-    at 1 < |s| < 2) or "peskin4" (Peskin's positive four-point delta; numerics.ib_kernel)."""
+    at 1 < |s| < 2) or "peskin4" (Peskin's positive four-point delta; numerics.ib_kernel). ``band`` (moving rigid
+    bodies with numerics.ib_interior_depth): the enclosed particles marked in ``free_band`` are left to the surface
+    forcing, and the second call of a stage adds their momentum rate, rho0 v du/dt after the surface forcing, to the
+    enclosed momentum's."""
+    if band and (swimmer or not moving):
+        raise ValueError("ib_kernels: band serves moving rigid bodies")
     if swimmer:
         moving = couple = True
     args = pass_structs(dim, dtype)
@@ -318,6 +361,15 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         return ub
 
     @wp.func
+    def free_band_rate(bid: int, dp: vec, r: vec, co: StageForcing, bodies: Enclosed):
+        """A free band particle's rate of momentum into the enclosed momentum's sums (as interior_one's dp)."""
+        wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
+        if wp.static(couple):
+            dp3 = rf.to3d(dp)
+            wp.atomic_add(bodies.stage_sum, bid, 2, dp3)
+            wp.atomic_add(bodies.stage_sum, bid, 3, wp.cross(rf.to3d(r), dp3))
+
+    @wp.func
     def interior_one(p: int, lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
                      work: StageWork):  # fmt: skip
         """ib_interior's work for particle p."""
@@ -337,8 +389,6 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                 ub = ub + vec(-w[2] * r[1], w[2] * r[0])
             else:
                 ub = ub + wp.cross(bodies.body_w[bid], r)
-        f = (ub - (un + co.c * work.dudt[p])) / co.c
-        work.dudt[p] = work.dudt[p] + f
         vol = dtype(0.0)
         if wp.static(swimmer):  # the swimmer's particle volume as h h (1 + eps_v) [h]
             vol = lat.h * lat.h * (dtype(1.0) + parts.eps_v[p])
@@ -346,6 +396,13 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                 vol = vol * lat.h
         else:
             vol = wp.pow(lat.h, dtype(dim)) * (dtype(1.0) + parts.eps_v[p])
+        if wp.static(band):
+            if bodies.free_band[p] != 0:
+                if first_call == 0:  # the surface forcing is spread: the particle's whole rate of momentum
+                    free_band_rate(bid, (co.rho0 * vol) * work.dudt[p], r, co, bodies)
+                return
+        f = (ub - (un + co.c * work.dudt[p])) / co.c
+        work.dudt[p] = work.dudt[p] + f
         wp.atomic_add(bodies.interior_force, bid, (-co.rho0 * co.b_weight * vol) * f)
         if wp.static(moving):
             dp = vec()

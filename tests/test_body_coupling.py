@@ -500,10 +500,43 @@ def test_interior_depth_forces_the_particles_the_surface_forcing_does_not_reach(
     assert free.sum() == 80 and reach[free].min() >= BAND_REACH and phi[free].min() > -1.0, (free.sum(), reach[free])
 
 
+def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
+    """A free cylinder (density 2, d = 8 h) falling under gravity with numerics.ib_interior_depth = 1 and the points
+    0.1 h inside: the enclosed particles it leaves to the surface forcing move with the fluid, so their rate of
+    momentum is part of the body's force. The body's and the outside fluid's momentum together stay within 0.1% of
+    the body's (measured 6.8e-5, 2.6e-4 at t = 0.05, 0.1; 21.6%, 21.5% with the band's rate left out). The band is
+    marked at every step by the rule the fixed bodies' lists use (set_index_lists)."""
+    from warp_rsph.rigid import body_mass_inertia
+
+    scene = wr.scene_from_dict({
+        "domain": {"dim": 2, "cells": [32, 32]},
+        "fluid": {"reynolds": 20.0, "mach": 0.1, "length": 0.25},
+        "initial": {"kind": "rest"},
+        "effects": {"gravity": [0.0, -2.0]},
+        "numerics": {"ib_interior_depth": 1.0, "ib_retraction": 0.1},
+        "bodies": [{"kind": "cylinder", "center": [0.5123, 0.4829], "diameter": 0.25, "motion": "free",
+                    "density": 2.0}],
+        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
+    })  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    ib = sim.solver.bodies
+    mass = body_mass_inertia(scene.bodies[0], 2, 1.0)[0]
+    h = scene.domain.h
+    for t in (0.05, 0.1):
+        sim.run(t_end=t)
+        body = mass * ib.motion.state_numpy()["u"][0][:2]
+        phi = ib.phi.numpy()
+        fluid = (sim.densities()[:, None] * sim.velocities() * h * h)[phi > 0].sum(axis=0)
+        assert body[1] < -0.01 * mass  # it falls
+        assert abs(fluid[1] + body[1]) < 1e-3 * abs(body[1]), (fluid, body)
+        band = (ib.inside.numpy() >= 0) & (phi >= -h) & (ib.surface_reach() >= BAND_REACH)
+        assert band.sum() >= 10 and np.array_equal(ib.free_band.numpy() == 1, band), band.sum()
+
+
 @pytest.mark.parametrize("numerics, body, message", [
     ({"body_coupling": "ghost"}, {}, "needs numerics.body_coupling"),
     ({"ib_interior": False}, {}, "needs numerics.body_coupling"),
-    ({}, {"motion": "prescribed", "velocity": [1.0, 0.0]}, "serves fixed bodies"),
+    ({}, {"kind": "swimmer", "length": 0.4, "period": 1.0, "motion": "free"}, "serves rigid bodies"),
 ])  # fmt: skip
 def test_interior_depth_refuses_what_it_does_not_serve(numerics, body, message):
     with pytest.raises(wr.SceneError, match=message):

@@ -19,6 +19,7 @@ from .kernels.ib import (
     FUSED_THREADS,
     LANES,
     body_force_kernel,
+    ib_band_kernels,
     ib_kernels,
     ib_normalise_kernels,
 )
@@ -249,7 +250,12 @@ class ImmersedBodies:
                       and scene.numerics.body_coupling != "ghost" and scene.numerics.ib_interior
                       and self.points.count <= FUSED_POINTS
                       and self.points.count * 5**self.dim <= FUSED_PAIRS)  # fmt: skip
+        # numerics.ib_interior_depth on moving rigid bodies: the band is marked at every step (mark_free_band)
+        self.moving_band = (self.moving and self.swimmer_table is None and scene.numerics.ib_interior_depth > 0.0
+                            and scene.numerics.body_coupling != "ghost")  # fmt: skip
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
+        if self.moving_band:
+            moving_flags["band"] = True
         self.stage_kernels = [
             ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),
                        accumulate=tab.needs_accumulator, swimmer=self.swimmer_table is not None, delta=self.delta,
@@ -300,8 +306,13 @@ class ImmersedBodies:
         self.ghost = scene.effects.ghost_density and any(b.kind != "wall" for b in scene.bodies)
         self.ghost_band = dtype(QUARTIC_SUPPORT * scene.eps)
         # fixed bodies: ib_interior and ghost_density launched over the particles they can touch (set_index_lists);
-        # numerics.ib_interior_depth works through the interior list alone (fixed bodies only: the scene checks)
+        # numerics.ib_interior_depth works through the interior list for them, through free_band for moving ones
         self.interior_depth = float(scene.numerics.ib_interior_depth * scene.domain.h)
+        self.reach = self.free_band = None
+        if self.moving_band:
+            self.reach = wp.zeros(s.count, dtype=dtype, device=device)
+            self.free_band = wp.zeros(s.count, dtype=int, device=device)
+            self.band_k = ib_band_kernels(self.dim, dtype, self.delta)
         self.index_lists = True
         self.no_index = wp.empty(0, dtype=int, device=device)
         self.index_store = None  # int32: the enclosed particles, then the ghost band (ascending); None: full launches
@@ -456,6 +467,8 @@ class ImmersedBodies:
         if self.motion is not None:
             for name, array in self.motion.enclosed_arrays().items():
                 setattr(enc, name, array)
+        if self.free_band is not None:
+            enc.free_band = self.free_band
         return enc
 
     def interpolate(self, k, forcing, *, first_pass: bool) -> None:
@@ -479,7 +492,7 @@ class ImmersedBodies:
 
     def _interior(self, k, c: float, stage: int, dt: float, first_call: bool = True) -> None:
         sv, tab = self.solver, self.solver.tableau
-        if self.index_store is None and self.interior_depth > 0.0:
+        if self.index_store is None and self.interior_depth > 0.0 and not self.moving_band:
             raise RuntimeError("numerics.ib_interior_depth acts through the fixed bodies' interior list, which is off")
         count = sv.state.count if self.index_store is None else self.interior_index.shape[0]
         if count == 0:
@@ -515,6 +528,8 @@ class ImmersedBodies:
             self.halo.fill_halo(self.inside, -1)
         if geometry and self.index_store is None and self.index_lists and self.motion is None:
             self.set_index_lists(True)  # once: a fixed body's level set is the same every time it is made
+        if geometry and self.moving_band:
+            self.mark_free_band()
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])
@@ -523,6 +538,19 @@ class ImmersedBodies:
                 sv.launch(self.ls.ghost_density, dim=count,
                           inputs=[sv.lattice_args(), self.ghost_band, sv.lattice_offsets, self.phi, self.ghost_index],
                           outputs=[sv.state.drho0])  # fmt: skip
+
+    def mark_free_band(self) -> None:
+        """numerics.ib_interior_depth on moving rigid bodies: the enclosed particles that the interior forcing
+        leaves to the surface forcing, from the current level set and points (kernels/ib.py, ib_band_kernels; the
+        rule of set_index_lists for fixed bodies)."""
+        sv = self.solver
+        reach_spread, mark = self.band_k
+        self.reach.zero_()
+        sv.launch(reach_spread, dim=self.points.count, inputs=[sv.lattice_args(), self.xb, self.dvb],
+                  outputs=[self.reach])  # fmt: skip
+        sv.launch(mark, dim=sv.state.count,
+                  inputs=[self.inside, self.phi, self.reach, self.dtype(self.interior_depth), self.dtype(BAND_REACH)],
+                  outputs=[self.free_band])  # fmt: skip
 
     def set_index_lists(self, listed: bool) -> None:
         """Fixed bodies (``listed``): ib_interior and ghost_density launch over the particles they can touch, not

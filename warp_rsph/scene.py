@@ -461,12 +461,13 @@ class Numerics(_Model):
                                "than about 2 h and makes Peskin's delta correct the slip in one pass. One rank only.")
     ib_interior: bool = Field(True, description="Also force the particles enclosed by a body (phi < 0) to the body's "
                               "velocity.")
-    ib_interior_depth: float = Field(0.0, ge=0.0, le=4.0, description="Direct forcing on fixed bodies: the interior "
+    ib_interior_depth: float = Field(0.0, ge=0.0, le=4.0, description="Direct forcing on rigid bodies: the interior "
                                      "forcing leaves to the surface forcing the enclosed particles within this "
                                      "depth of the surface (phi >= -depth) that the surface forcing reaches, its "
                                      "spread per unit slip at least 0.5 (about 1 at the points; near 0 or negative "
                                      "about 1 h beyond them, where such free particles ran away: the sphere at "
-                                     "h = d/8 and depth 1 went non-finite at t = 3.2); it forces the others. 0: "
+                                     "h = d/8 and depth 1 went non-finite at t = 3.2); it forces the others; a moving "
+                                     "body's force takes the left particles' rate of momentum. 0: "
                                      "every enclosed particle, the paper's. At 1 the square array's steady drag no "
                                      "longer moved with the time step (docs/method.md, 'Limits of the direct "
                                      "forcing'). [h]")
@@ -698,10 +699,9 @@ class Scene(_Model):
             raise ValueError("numerics.ib_interior_depth limits the direct forcing's interior forcing: it needs "
                              "numerics.body_coupling = 'direct-forcing' and numerics.ib_interior = true")  # fmt: skip
         for i, b in enumerate(self.bodies):
-            if b.motion != "fixed" or b.kind == "swimmer":
-                raise ValueError(f"bodies.{i} ({b.kind}, motion {b.motion!r}): numerics.ib_interior_depth serves "
-                                 f"fixed bodies (a moving body's force takes the rate of its enclosed momentum, "
-                                 f"which the unforced band would leave out)")  # fmt: skip
+            if b.kind == "swimmer":
+                raise ValueError(f"bodies.{i} (swimmer): numerics.ib_interior_depth serves rigid bodies (the "
+                                 f"swimmer's enclosed particles follow its deforming midline)")  # fmt: skip
         return self
 
     @model_validator(mode="after")
