@@ -533,6 +533,22 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
         assert band.sum() >= 10 and np.array_equal(ib.free_band.numpy() == 1, band), band.sum()
 
 
+def test_interior_depth_on_a_moving_body_costs_two_launches_per_step():
+    """The moving cylinder of the Galilean pair: with numerics.ib_interior_depth each step adds the band's two
+    launches (the reach, the marking) and nothing else; without it neither is launched."""
+    counts = {}
+    for depth in (0.0, 1.0):
+        sim = wr.Simulation(af.galilean_scene(32, True, ib_interior_depth=depth), device="cpu", precision="float64")
+        sim.step()  # the first step's set-up launches
+        before = sim.solver.launch_counts.copy()
+        for _ in range(3):
+            sim.step()
+        counts[depth] = sim.solver.launch_counts - before
+    extra = counts[1.0] - counts[0.0]
+    assert dict(extra) == {"ib_surface_reach": 3, "mark_free_band": 3}, extra
+    assert not counts[0.0] - counts[1.0]
+
+
 @pytest.mark.parametrize("numerics, body, message", [
     ({"body_coupling": "ghost"}, {}, "needs numerics.body_coupling"),
     ({"ib_interior": False}, {}, "needs numerics.body_coupling"),
