@@ -200,7 +200,8 @@ def pass_structs(dim: int, dtype):
         the enclosed momentum, and stage_sum (free bodies: interior force, torque, rate of change of the enclosed
         momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline;
         moving rigid bodies with numerics.ib_interior_depth: free_band, 1 for an enclosed particle left to the surface
-        forcing."""
+        forcing; with numerics.ib_enclosed_rate = "body": prev_inside (inside at the last step) and prev_u (an
+        enclosed particle's velocity at the end of the last step, before the remeshing)."""
 
         inside: wp.array(dtype=int)
         body_u: wp.array(dtype=vec)
@@ -212,6 +213,8 @@ def pass_structs(dim: int, dtype):
         mid_x: wp.array(dtype=vec)
         mid_u: wp.array(dtype=vec)
         free_band: wp.array(dtype=int)
+        prev_inside: wp.array(dtype=int)
+        prev_u: wp.array(dtype=vec)
 
     @wp.struct
     class BodyShapes:

@@ -200,7 +200,8 @@ def ib_band_kernels(dim: int, dtype, delta: str = "m4p"):
 
 @cache
 def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving: bool = False,
-               couple: bool = False, swimmer: bool = False, band: bool = False, delta: str = "m4p"):  # fmt: skip
+               couple: bool = False, swimmer: bool = False, band: bool = False, body_rate: bool = False,
+               delta: str = "m4p"):  # fmt: skip
     """ib_interpolate / ib_spread / ib_interior for one place in the RK scheme (cached), and the two passes over the
     boundary points with the stencil's nodes spread over threads, ib_interpolate_lanes / ib_spread_lanes (the
     module's docstring; ``nodes``: 5^d, the pairs per point of ib_spread_lanes).
@@ -216,14 +217,19 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
     at 1 < |s| < 2) or "peskin4" (Peskin's positive four-point delta; numerics.ib_kernel). ``band`` (moving rigid
     bodies with numerics.ib_interior_depth): the enclosed particles marked in ``free_band`` are left to the surface
     forcing, and the second call of a stage adds their momentum rate, rho0 v du/dt after the surface forcing, to the
-    enclosed momentum's."""
-    if band and (swimmer or not moving):
-        raise ValueError("ib_kernels: band serves moving rigid bodies")
+    enclosed momentum's. ``body_rate`` (moving rigid bodies, numerics.ib_enclosed_rate = "body"): a particle that
+    was enclosed by the same body at the last step (``prev_inside``) also counts the remeshing's change of its
+    velocity, rho0 v (u_n - u_prev) / dt (``prev_u``: its velocity at the end of the last step, which the last
+    stage's second call keeps), so that its rates over the step add up to its change from where the last step left
+    it, not from where the remeshing put it."""
+    if (band or body_rate) and (swimmer or not moving):
+        raise ValueError("ib_kernels: band and body_rate serve moving rigid bodies")
     if swimmer:
         moving = couple = True
     args = pass_structs(dim, dtype)
     Lattice, Particles, StageWork, vec = args.Lattice, args.Particles, args.StageWork, args.vec
     BoundaryPoints, StageForcing, Enclosed = args.BoundaryPoints, args.StageForcing, args.Enclosed
+    vec3 = wp.types.vector(3, dtype)
     lf = lattice_funcs(dim, dtype)
     rf = rigid_funcs(dim, dtype)
     sf = ib_stencil_funcs(dim, dtype, delta)
@@ -361,6 +367,29 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         return ub
 
     @wp.func
+    def remesh_rate(p: int, bid: int, vol: dtype, co: StageForcing, bodies: Enclosed, parts: Particles,
+                    work: StageWork) -> vec:  # fmt: skip
+        """numerics.ib_enclosed_rate = "body": rho0 v (u_n - u_prev) / dt for a particle the same body enclosed at
+        the last step (u_n: its velocity at the step's start), else 0."""
+        out = vec()
+        if bodies.prev_inside[p] == bid:
+            un = parts.u[p]
+            if wp.static(not first):
+                un = work.u0[p]
+            out = (co.rho0 * vol / co.dt) * (un - bodies.prev_u[p])
+        return out
+
+    @wp.func
+    def rigid_velocity(u: vec, w: vec3, r: vec) -> vec:
+        """u + w x r (2D: w along z)."""
+        out = u
+        if wp.static(dim == 2):
+            out = u + vec(-w[2] * r[1], w[2] * r[0])
+        else:
+            out = u + wp.cross(w, r)
+        return out
+
+    @wp.func
     def free_band_rate(bid: int, dp: vec, r: vec, co: StageForcing, bodies: Enclosed):
         """A free band particle's rate of momentum into the enclosed momentum's sums (as interior_one's dp)."""
         wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
@@ -384,11 +413,8 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             r = lf.min_image(x - bodies.body_x[bid], lat.box)
             if wp.static(swimmer):
                 ub = swimmer_velocity(x, bodies, lat.box)
-            elif wp.static(dim == 2):
-                w = bodies.body_w[bid]
-                ub = ub + vec(-w[2] * r[1], w[2] * r[0])
             else:
-                ub = ub + wp.cross(bodies.body_w[bid], r)
+                ub = rigid_velocity(ub, bodies.body_w[bid], r)
         vol = dtype(0.0)
         if wp.static(swimmer):  # the swimmer's particle volume as h h (1 + eps_v) [h]
             vol = lat.h * lat.h * (dtype(1.0) + parts.eps_v[p])
@@ -399,7 +425,12 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         if wp.static(band):
             if bodies.free_band[p] != 0:
                 if first_call == 0:  # the surface forcing is spread: the particle's whole rate of momentum
-                    free_band_rate(bid, (co.rho0 * vol) * work.dudt[p], r, co, bodies)
+                    dp = (co.rho0 * vol) * work.dudt[p]
+                    if wp.static(body_rate):
+                        dp = dp + remesh_rate(p, bid, vol, co, bodies, parts, work)
+                        if wp.static(last):
+                            bodies.prev_u[p] = un + co.c * work.dudt[p]
+                    free_band_rate(bid, dp, r, co, bodies)
                 return
         f = (ub - (un + co.c * work.dudt[p])) / co.c
         work.dudt[p] = work.dudt[p] + f
@@ -408,7 +439,11 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             dp = vec()
             if first_call == 1:
                 dp = (co.rho0 * vol / co.c) * (ub - un)
+                if wp.static(body_rate):
+                    dp = dp + remesh_rate(p, bid, vol, co, bodies, parts, work)
                 wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
+            elif wp.static(body_rate and last):
+                bodies.prev_u[p] = ub  # where this step leaves it
             if wp.static(couple):
                 fp = rf.to3d((-co.rho0 * vol) * f)
                 r3 = rf.to3d(r)
@@ -512,7 +547,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             interior_one(index[t], lat, co, 0, bodies, parts, work)
 
     return named(ib_interpolate, ib_spread, ib_interpolate_lanes, ib_spread_lanes, ib_interior, ib_stage_fused,
-                 nodes=nodes)
+                 nodes=nodes, body_rate=body_rate)
 
 
 @cache

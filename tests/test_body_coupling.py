@@ -268,31 +268,41 @@ def test_galilean_pair_control_volume_forces_agree():
     assert abs(r["moving"] - surface["moving"]) < 0.02 * surface["moving"], (r["moving"], surface["moving"])
 
 
-def test_free_cylinder_momentum_budget():
-    """A free cylinder (density 2, d = 8 h) falling under gravity with the ghost coupling: its body equations take the
-    surface stress at every stage; the fluid's and the body's momentum together stay within 3% of the body's (the
-    fluid balances the net weight, so the total is conserved; measured 1.2%, 0.6% at t = 0.05, 0.1)."""
-    from warp_rsph.rigid import body_mass_inertia
-
-    scene = wr.scene_from_dict({
+def falling_cylinder_scene(**numerics) -> wr.Scene:
+    """A free cylinder (density 2, d = 8 h) falling from rest under gravity in the unit periodic box."""
+    return wr.scene_from_dict({
         "domain": {"dim": 2, "cells": [32, 32]},
         "fluid": {"reynolds": 20.0, "mach": 0.1, "length": 0.25},
         "initial": {"kind": "rest"},
         "effects": {"gravity": [0.0, -2.0]},
-        "numerics": {"body_coupling": "ghost"},
+        "numerics": numerics,
         "bodies": [{"kind": "cylinder", "center": [0.5123, 0.4829], "diameter": 0.25, "motion": "free",
                     "density": 2.0}],
         "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
     })  # fmt: skip
-    sim = wr.Simulation(scene, device="cpu", precision="float64")
-    mass = body_mass_inertia(scene.bodies[0], 2, 1.0)[0]
-    h = scene.domain.h
+
+
+def momentum_budget(sim, t_end: float) -> tuple[float, float]:
+    """Run the falling cylinder to ``t_end``: its velocity along y and |body + outside fluid momentum| / |body's|
+    (the fluid balances the net weight, so the total is conserved)."""
+    from warp_rsph.rigid import body_mass_inertia
+
+    sim.run(t_end=t_end)
+    ib, h = sim.solver.bodies, sim.scene.domain.h
+    mass = body_mass_inertia(sim.scene.bodies[0], 2, 1.0)[0]
+    body = mass * ib.motion.state_numpy()["u"][0][1]
+    fluid = (sim.densities() * sim.velocities()[:, 1] * h * h)[ib.phi.numpy() > 0].sum()
+    return body / mass, abs(fluid + body) / abs(body)
+
+
+def test_free_cylinder_momentum_budget():
+    """A free cylinder (density 2, d = 8 h) falling under gravity with the ghost coupling: its body equations take the
+    surface stress at every stage; the fluid's and the body's momentum together stay within 3% of the body's (the
+    fluid balances the net weight, so the total is conserved; measured 1.2%, 0.6% at t = 0.05, 0.1)."""
+    sim = wr.Simulation(falling_cylinder_scene(body_coupling="ghost"), device="cpu", precision="float64")
     for t in (0.05, 0.1):
-        sim.run(t_end=t)
-        body = mass * sim.solver.bodies.motion.state_numpy()["u"][0][:2]
-        fluid = (sim.densities()[:, None] * sim.velocities() * h * h)[sim.solver.bodies.phi.numpy() > 0].sum(axis=0)
-        assert body[1] < -0.01 * mass  # it falls
-        assert abs(fluid[1] + body[1]) < 0.03 * abs(body[1]), (fluid, body)
+        u, imbalance = momentum_budget(sim, t)
+        assert u < -0.01 and imbalance < 0.03, (u, imbalance)  # it falls
 
 
 def test_control_volume_force_balances_the_shells_momentum():
@@ -504,33 +514,42 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
     """A free cylinder (density 2, d = 8 h) falling under gravity with numerics.ib_interior_depth = 1 and the points
     0.1 h inside: the enclosed particles it leaves to the surface forcing move with the fluid, so their rate of
     momentum is part of the body's force. The body's and the outside fluid's momentum together stay within 0.1% of
-    the body's (measured 6.8e-5, 2.6e-4 at t = 0.05, 0.1; 21.6%, 21.5% with the band's rate left out). The band is
-    marked at every step by the rule the fixed bodies' lists use (set_index_lists)."""
-    from warp_rsph.rigid import body_mass_inertia
-
-    scene = wr.scene_from_dict({
-        "domain": {"dim": 2, "cells": [32, 32]},
-        "fluid": {"reynolds": 20.0, "mach": 0.1, "length": 0.25},
-        "initial": {"kind": "rest"},
-        "effects": {"gravity": [0.0, -2.0]},
-        "numerics": {"ib_interior_depth": 1.0, "ib_retraction": 0.1},
-        "bodies": [{"kind": "cylinder", "center": [0.5123, 0.4829], "diameter": 0.25, "motion": "free",
-                    "density": 2.0}],
-        "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None},
-    })  # fmt: skip
-    sim = wr.Simulation(scene, device="cpu", precision="float64")
-    ib = sim.solver.bodies
-    mass = body_mass_inertia(scene.bodies[0], 2, 1.0)[0]
-    h = scene.domain.h
+    the body's (measured 2.0e-5, 4.6e-5 at t = 0.05, 0.1; 6.8e-5, 2.6e-4 with numerics.ib_enclosed_rate = "fluid";
+    21.6%, 21.5% with the band's rate left out). The band is marked at every step by the rule the fixed bodies'
+    lists use (set_index_lists)."""
+    sim = wr.Simulation(falling_cylinder_scene(ib_interior_depth=1.0, ib_retraction=0.1), device="cpu",
+                        precision="float64")  # fmt: skip
+    ib, h = sim.solver.bodies, sim.scene.domain.h
     for t in (0.05, 0.1):
-        sim.run(t_end=t)
-        body = mass * ib.motion.state_numpy()["u"][0][:2]
+        u, imbalance = momentum_budget(sim, t)
+        assert u < -0.01 and imbalance < 1e-3, (u, imbalance)
         phi = ib.phi.numpy()
-        fluid = (sim.densities()[:, None] * sim.velocities() * h * h)[phi > 0].sum(axis=0)
-        assert body[1] < -0.01 * mass  # it falls
-        assert abs(fluid[1] + body[1]) < 1e-3 * abs(body[1]), (fluid, body)
         band = (ib.inside.numpy() >= 0) & (phi >= -h) & (ib.surface_reach() >= BAND_REACH)
         assert band.sum() >= 10 and np.array_equal(ib.free_band.numpy() == 1, band), band.sum()
+
+
+def test_galilean_pair_direct_forcing_agrees_with_the_body_rate():
+    """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" (the
+    default) the moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with
+    the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that rate counts the remeshing's change of the enclosed
+    particles' velocity, the momentum the remeshing moves across the surface, as the body's. The moving drag's
+    largest spike is no larger than with the paper's rate (measured 0.0039 against 0.0050; at d = 8 h 0.0156
+    against 0.0120)."""
+    body = af.run_galilean(48, windows=((0.5, 1.0),))
+    fluid = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="fluid")
+    assert body["fixed"] == fluid["fixed"]  # a fixed body has no enclosed rate
+    assert body["difference"] < 0.01 and fluid["difference"] > 0.015, (body["change"], fluid["change"])
+    assert body["moving_spike"] <= fluid["moving_spike"], (body["moving_spike"], fluid["moving_spike"])
+
+
+def test_direct_forcing_free_cylinder_momentum_budget():
+    """The free cylinder of test_interior_depth_on_a_free_body_keeps_the_momentum_budget with the plain direct
+    forcing and numerics.ib_enclosed_rate = "body": body and outside fluid together within 1e-4 of the body's
+    momentum (measured 1.75e-5, 2.9e-5 at t = 0.05, 0.1; the paper's rate 5.0e-5, 1.6e-4)."""
+    sim = wr.Simulation(falling_cylinder_scene(), device="cpu", precision="float64")
+    for t in (0.05, 0.1):
+        u, imbalance = momentum_budget(sim, t)
+        assert u < -0.01 and imbalance < 1e-4, (u, imbalance)
 
 
 def test_interior_depth_on_a_moving_body_costs_two_launches_per_step():

@@ -256,6 +256,8 @@ class ImmersedBodies:
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         if self.moving_band:
             moving_flags["band"] = True
+        if _body_rate(scene):
+            moving_flags["body_rate"] = True
         self.stage_kernels = [
             ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),
                        accumulate=tab.needs_accumulator, swimmer=self.swimmer_table is not None, delta=self.delta,
@@ -523,6 +525,8 @@ class ImmersedBodies:
         particles stay what they are), then the ghost density."""
         sv = self.solver
         if geometry:
+            if isinstance(self.motion, BodyMotion):
+                self.motion.keep_enclosure()
             self.levelset()
         if self.halo is not None:  # an enclosed particle is forced (and its force counted) by its owner only
             self.halo.fill_halo(self.inside, -1)
@@ -593,7 +597,10 @@ class ImmersedBodies:
     def carried_arrays(self) -> dict:
         """Device arrays that carry state from one step to the next, by name: the step's force (``force_acc``)
         and, for moving bodies, the motion's (``motion.*``; the swimmer's ``swimmer.*``)."""
-        return {"force_acc": self.force_acc, **carried({self.motion_name: self.motion})}
+        arrays = {"force_acc": self.force_acc, **carried({self.motion_name: self.motion})}
+        if self.free_band is not None:  # marked after the last level set
+            arrays["free_band"] = self.free_band
+        return arrays
 
     # --- diagnostics ----------------------------------------------------------------------------------------
     def forces(self, time: float | None = None) -> np.ndarray:
@@ -747,6 +754,15 @@ def host_row_sums(sim) -> np.ndarray:
     xb, dvb = ib.xb.numpy().astype(np.float64), ib.dvb.numpy().astype(np.float64)
     apply, vol = _forcing_operator(xb, lat.h, lat.cells, IB_DELTA_NUMPY[ib.delta])
     return apply(dvb / vol) / vol
+
+
+def _body_rate(scene: Scene) -> bool:
+    """numerics.ib_enclosed_rate = "body" acts: moving rigid bodies under the direct forcing with its interior
+    forcing."""
+    n = scene.numerics
+    return (any(b.motion != "fixed" for b in scene.bodies) and all(b.kind != "swimmer" for b in scene.bodies)
+            and n.ib_enclosed_rate == "body" and n.body_coupling != "ghost" and n.ib_interior
+            and any(b.kind != "wall" for b in scene.bodies))  # fmt: skip
 
 
 # numerics.ib_interior_depth leaves an enclosed particle to the surface forcing only where the forcing reaches it

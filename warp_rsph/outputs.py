@@ -548,6 +548,8 @@ def gather_rule(name: str) -> str:
         return "sum"
     if name in ("solver/open_x.clock", "solver/bodies.motion.state"):
         return "same"
+    if name in ("solver/bodies.free_band", "solver/bodies.motion.prev_inside", "solver/bodies.motion.prev_u"):
+        return "owned"  # per particle, not placed from the body state: they hold the last step's
     if name.startswith("solver/bodies.motion."):
         return "placed"
     raise RuntimeError(f"the gather over ranks has no rule for the carried array {name!r}")

@@ -252,6 +252,12 @@ class BodyMotion:
                                 device=device)  # fmt: skip
         self.body_w = wp.zeros(len(specs), dtype=wp.types.vector(3, dtype), device=device)
         self.interior_dp = wp.zeros(len(specs), dtype=sv.state.vec, device=device)
+        # numerics.ib_enclosed_rate = "body": which body enclosed each particle at the last step (-1 at the start:
+        # the first step counts no remeshing change) and its velocity at the end of that step
+        self.body_rate = ib.stage_kernels[0].body_rate
+        if self.body_rate:
+            self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
+            self.prev_u = wp.zeros(sv.state.count, dtype=sv.state.vec, device=device)
         self.origin = wp.vec3d(*_pad3(lat.origin[:dim]))
         self.box = wp.vec3d(*_pad3(lat.lengths, 1.0))
         self.place_kernel = place_points_kernel(dim, dtype)
@@ -279,7 +285,15 @@ class BodyMotion:
     # --- arguments of the moving IB kernels -------------------------------------------------------------
     def enclosed_arrays(self) -> dict:
         """The moving bodies' fields of the interior forcing's Enclosed struct (kernels/ib.py)."""
-        return {"body_w": self.body_w, "interior_dp": self.interior_dp, "stage_sum": self.rigid.stage_sum}
+        arrays = {"body_w": self.body_w, "interior_dp": self.interior_dp, "stage_sum": self.rigid.stage_sum}
+        if self.body_rate:
+            arrays.update(prev_inside=self.prev_inside, prev_u=self.prev_u)
+        return arrays
+
+    def keep_enclosure(self) -> None:
+        """numerics.ib_enclosed_rate = "body": before a new level set, which body encloses each particle now."""
+        if self.body_rate:
+            wp.copy(self.prev_inside, self.ib.inside)
 
     # --- per stage ---------------------------------------------------------------------------------------
     def after_stage(self, stage: int, dt: float) -> None:
@@ -299,6 +313,8 @@ class BodyMotion:
         arrays = {"state": self.rigid.state, "xb": ib.xb, "ub": ib.ub, "center": ib.center, "pos": ib.pos,
                   "body_u": ib.body_u, "body_w": self.body_w, "interior_dp": self.interior_dp, "phi": ib.phi,
                   "inside": ib.inside}  # fmt: skip
+        if self.body_rate:
+            arrays.update(prev_inside=self.prev_inside, prev_u=self.prev_u)
         if self.halo is not None:  # several ranks: the global placement and this rank's ownership
             arrays.update(xb_global=self.xb_global, center_global=self.center_global, dvb=ib.dvb)
         return arrays
