@@ -532,9 +532,9 @@ def test_galilean_pair_direct_forcing_agrees_with_the_body_rate():
     """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" (the
     default) the moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with
     the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that rate counts the remeshing's change of the enclosed
-    particles' velocity, the momentum the remeshing moves across the surface, as the body's. The moving drag's
-    largest spike is no larger than with the paper's rate (measured 0.0039 against 0.0050; at d = 8 h 0.0156
-    against 0.0120)."""
+    particles' velocity, the momentum the remeshing moves across the surface, as the body's. At d = 12 h the moving
+    drag's largest spike is no larger than with the paper's rate (measured 0.0039 against 0.0050; at d = 8 h it is
+    larger, 0.0156 against 0.0120)."""
     body = af.run_galilean(48, windows=((0.5, 1.0),))
     fluid = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="fluid")
     assert body["fixed"] == fluid["fixed"]  # a fixed body has no enclosed rate
