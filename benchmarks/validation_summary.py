@@ -373,16 +373,26 @@ def domain_and_long_runs(say) -> None:
 
 # the falling sphere to t = 20, one setup change per run at h = 1/8, and the ghost coupling at h = 1/16 (docs/data)
 FALLING_VARIANTS = ("falling-sphere-h8-t20-variants-h200-2026-12-24.jsonl",
-                    "falling-sphere-h16-t20-ghost-h200-2026-12-24.jsonl")
+                    "falling-sphere-h16-t20-ghost-h200-2026-12-24.jsonl",
+                    "falling-sphere-h8-h12-h16-t20-body-rate-depth0.5-h200-2026-12-24.jsonl")
 
 
 def falling_variants(say) -> None:
     """Each variant's U(20), its drag from the equation of motion (as for h = 1/16 above), and that drag's Cd with
     the speed relative to the fluid ahead of the sphere (which rises in the periodic box)."""
-    say("## falling sphere to t = 20: one change of the setup per run (h = 1/8), the ghost coupling at h = 1/16")
+    say("## falling sphere to t = 20: one change of the setup per run (h = 1/8), the ghost coupling at h = 1/16, "
+        "the body rate and the interior depth 0.5 with the retraction 0.1 at h = 1/8, 1/12, 1/16")
     d, nu, g = 1.0, 0.01, 20.0
     vol, area = np.pi * d**3 / 6.0, np.pi * d**2 / 4.0
     for r in [r for name in FALLING_VARIANTS for r in runs(name)]:
+        if r["case"].endswith("-towed"):  # a prescribed speed: the drag is measured, not the equation of motion's
+            u, drag = abs(r["velocity_end"]), r["drag_last_quarter"]
+            re = u * d / nu
+            cd, cd_sn = drag / (0.5 * u**2 * area), 24.0 / re * (1.0 + 0.15 * re**0.687)
+            say(f"{r['case']}: towed at U {u:.4f}; drag over t = 15-20 {drag:.4f}: Cd {cd:.4f} (Re {re:.1f}; "
+                f"Schiller & Naumann {cd_sn:.4f}: {100 * (cd / cd_sn - 1):+.1f}%); fluid ahead "
+                f"{-r['fluid_velocity_ahead']:+.4f}; {r['wall_s']:.1f} s, {card(r)}")
+            continue
         t, u = np.asarray(r["history"]["time"]), np.abs(np.asarray(r["history"]["velocity"]))
         late = t >= 15.0 - 1e-9
         slope = np.polyfit(t[late], u[late], 1)[0]
