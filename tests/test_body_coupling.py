@@ -514,11 +514,11 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
     """A free cylinder (density 2, d = 8 h) falling under gravity with numerics.ib_interior_depth = 1 and the points
     0.1 h inside: the enclosed particles it leaves to the surface forcing move with the fluid, so their rate of
     momentum is part of the body's force. The body's and the outside fluid's momentum together stay within 0.1% of
-    the body's (measured 2.0e-5, 4.6e-5 at t = 0.05, 0.1; 6.8e-5, 2.6e-4 with numerics.ib_enclosed_rate = "fluid";
-    21.6%, 21.5% with the band's rate left out). The band is marked at every step by the rule the fixed bodies'
-    lists use (set_index_lists)."""
-    sim = wr.Simulation(falling_cylinder_scene(ib_interior_depth=1.0, ib_retraction=0.1), device="cpu",
-                        precision="float64")  # fmt: skip
+    the body's (measured with numerics.ib_enclosed_rate = "body" 2.0e-5, 4.6e-5 at t = 0.05, 0.1; 6.8e-5, 2.6e-4 with
+    the default "fluid"; 21.6%, 21.5% with the band's rate left out). The band is marked at every step by the rule
+    the fixed bodies' lists use (set_index_lists)."""
+    sim = wr.Simulation(falling_cylinder_scene(ib_interior_depth=1.0, ib_retraction=0.1, ib_enclosed_rate="body"),
+                        device="cpu", precision="float64")  # fmt: skip
     ib, h = sim.solver.bodies, sim.scene.domain.h
     for t in (0.05, 0.1):
         u, imbalance = momentum_budget(sim, t)
@@ -529,14 +529,14 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
 
 
 def test_galilean_pair_direct_forcing_agrees_with_the_body_rate():
-    """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" (the
-    default) the moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with
+    """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" the
+    moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with
     the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that rate counts the remeshing's change of the enclosed
     particles' velocity, the momentum the remeshing moves across the surface, as the body's. At d = 12 h the moving
     drag's largest spike is no larger than with the paper's rate (measured 0.0039 against 0.0050; at d = 8 h it is
     larger, 0.0156 against 0.0120)."""
-    body = af.run_galilean(48, windows=((0.5, 1.0),))
-    fluid = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="fluid")
+    body = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="body")
+    fluid = af.run_galilean(48, windows=((0.5, 1.0),))  # the paper's rate, the default
     assert body["fixed"] == fluid["fixed"]  # a fixed body has no enclosed rate
     assert body["difference"] < 0.01 and fluid["difference"] > 0.015, (body["change"], fluid["change"])
     assert body["moving_spike"] <= fluid["moving_spike"], (body["moving_spike"], fluid["moving_spike"])
@@ -546,7 +546,7 @@ def test_direct_forcing_free_cylinder_momentum_budget():
     """The free cylinder of test_interior_depth_on_a_free_body_keeps_the_momentum_budget with the plain direct
     forcing and numerics.ib_enclosed_rate = "body": body and outside fluid together within 1e-4 of the body's
     momentum (measured 1.75e-5, 2.9e-5 at t = 0.05, 0.1; the paper's rate 5.0e-5, 1.6e-4)."""
-    sim = wr.Simulation(falling_cylinder_scene(), device="cpu", precision="float64")
+    sim = wr.Simulation(falling_cylinder_scene(ib_enclosed_rate="body"), device="cpu", precision="float64")
     for t in (0.05, 0.1):
         u, imbalance = momentum_budget(sim, t)
         assert u < -0.01 and imbalance < 1e-4, (u, imbalance)
