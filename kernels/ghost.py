@@ -21,6 +21,7 @@ import warp as wp
 from .arguments import named, pass_structs, rolled_kernel
 from .levelset import levelset_kernels
 from .neighbours import lattice_funcs
+from .rigid import rigid_funcs
 from .smoothing import QUARTIC_SUPPORT
 
 IMAGE_RADIUS = 2.0  # [h] the fit's reach around the image point
@@ -40,6 +41,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
     quadratic = extension == "quadratic"
     lf = lattice_funcs(dim, dtype)
     ls = levelset_kernels(dim, dtype)
+    rf = rigid_funcs(dim, dtype)
     args = pass_structs(dim, dtype)
     Lattice, Particles, BodyShapes = args.Lattice, args.Particles, args.BodyShapes
     vec = lf.vec
@@ -155,15 +157,6 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         return out
 
     @wp.func
-    def rigid_velocity(u: vec, w: vec3, r: vec) -> vec:
-        out = u
-        if wp.static(dim == 2):
-            out = out + vec(-w[2] * r[1], w[2] * r[0])
-        else:
-            out = out + wp.cross(w, r)
-        return out
-
-    @wp.func
     def basis(r: vec) -> vec_b:
         b = vec_b()
         b[0] = dtype(1.0)
@@ -235,7 +228,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         depth = wp.max(-dist, dtype(0.0))
         xb = x + depth * nrm
         xi = xb + depth * nrm
-        uw = rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
+        uw = rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
         if wp.static(quadratic):
             u_ops[p] = quadratic_continuation(x, xb, uw, lat, phi, d, u)
         else:

@@ -229,7 +229,6 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
     args = pass_structs(dim, dtype)
     Lattice, Particles, StageWork, vec = args.Lattice, args.Particles, args.StageWork, args.vec
     BoundaryPoints, StageForcing, Enclosed = args.BoundaryPoints, args.StageForcing, args.Enclosed
-    vec3 = wp.types.vector(3, dtype)
     lf = lattice_funcs(dim, dtype)
     rf = rigid_funcs(dim, dtype)
     sf = ib_stencil_funcs(dim, dtype, delta)
@@ -380,16 +379,6 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         return out
 
     @wp.func
-    def rigid_velocity(u: vec, w: vec3, r: vec) -> vec:
-        """u + w x r (2D: w along z)."""
-        out = u
-        if wp.static(dim == 2):
-            out = u + vec(-w[2] * r[1], w[2] * r[0])
-        else:
-            out = u + wp.cross(w, r)
-        return out
-
-    @wp.func
     def free_band_rate(bid: int, dp: vec, r: vec, co: StageForcing, bodies: Enclosed):
         """A free band particle's rate of momentum into the enclosed momentum's sums (as interior_one's dp)."""
         wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
@@ -414,7 +403,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             if wp.static(swimmer):
                 ub = swimmer_velocity(x, bodies, lat.box)
             else:
-                ub = rigid_velocity(ub, bodies.body_w[bid], r)
+                ub = rf.rigid_velocity(ub, bodies.body_w[bid], r)
         vol = dtype(0.0)
         if wp.static(swimmer):  # the swimmer's particle volume as h h (1 + eps_v) [h]
             vol = lat.h * lat.h * (dtype(1.0) + parts.eps_v[p])

@@ -53,8 +53,9 @@ def rotation_exp(theta: wp.vec3d) -> wp.quatd:
 @cache
 def rigid_funcs(dim: int, dtype):
     """Conversions between the fluid's vectors (dim, dtype) and the bodies' float64 3-vectors, the periodic fold of
-    a body position, and the stage's force and torque on a body from the forcing."""
+    a body position, the stage's force and torque on a body from the forcing, and a rigid motion's velocity."""
     vec = wp.types.vector(dim, dtype)
+    vec3 = wp.types.vector(3, dtype)
     StageForces = pass_structs(dim, dtype).StageForces
 
     @wp.func
@@ -97,7 +98,17 @@ def rigid_funcs(dim: int, dtype):
         for k in range(forces.stage_sum.shape[1]):
             forces.stage_sum[i, k] = zero
 
-    return named(to3d, from3d, wrapped, stage_force, clear_stage_sum, vec=vec)
+    @wp.func
+    def rigid_velocity(u: vec, w: vec3, r: vec) -> vec:
+        """u + w x r at the offset r from the centre (2D: w along z)."""
+        out = u
+        if wp.static(dim == 2):
+            out = u + vec(-w[2] * r[1], w[2] * r[0])
+        else:
+            out = u + wp.cross(w, r)
+        return out
+
+    return named(to3d, from3d, wrapped, stage_force, clear_stage_sum, rigid_velocity, vec=vec)
 
 
 @cache
