@@ -201,7 +201,8 @@ def pass_structs(dim: int, dtype):
         momentum and of its moment, [the swimmer:] enclosed mass); the swimmer: mid_x, mid_u, its midline;
         moving rigid bodies with numerics.ib_interior_depth: free_band, 1 for an enclosed particle left to the surface
         forcing; with numerics.ib_enclosed_rate = "body": prev_inside (inside at the last step) and prev_u (an
-        enclosed particle's velocity at the end of the last step, before the remeshing)."""
+        enclosed particle's velocity at the end of the last step, before the remeshing); with "volume": prev_inside
+        and volume_sums (bodies, 9), the per-body sums and state of that rate (kernels/ib.py, VOLUME_SLOTS)."""
 
         inside: wp.array(dtype=int)
         body_u: wp.array(dtype=vec)
@@ -215,6 +216,7 @@ def pass_structs(dim: int, dtype):
         free_band: wp.array(dtype=int)
         prev_inside: wp.array(dtype=int)
         prev_u: wp.array(dtype=vec)
+        volume_sums: wp.array2d(dtype=wp.vec3d)
 
     @wp.struct
     class BodyShapes:

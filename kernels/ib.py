@@ -198,10 +198,90 @@ def ib_band_kernels(dim: int, dtype, delta: str = "m4p"):
     return ib_surface_reach, mark_free_band
 
 
+# numerics.ib_enclosed_rate = "volume": the slots of BodyMotion.volume_sums (bodies, 9) vec3d, per body
+VS_MASS = wp.constant(0)  # (sum of rho0 v over the enclosed particles, the body's volume V_b, 0)
+VS_MOMENTUM = wp.constant(1)  # sum of rho0 v u over them after remeshing
+VS_RAW = wp.constant(2)  # the step's RK-weighted rate sum_p rho0 v du_p/dt (unscaled)
+VS_CAPTURE = wp.constant(3)  # its part from the particles enclosed since the last step
+VS_START = wp.constant(4)  # P at the step's start, rho0 V_b times the enclosed mean velocity
+VS_END = wp.constant(5)  # P at the end of the last step
+VS_CAPTURE_MEAN = wp.constant(6)  # the captures' rate averaged over half a lattice spacing of the body's motion
+VS_SCALE = wp.constant(7)  # (rho0 V_b / mass, 1 - a, a): a, this step's weight in the captures' average
+VS_JUMP = wp.constant(8)  # the rate that each stage adds: (P_start - P_end) / dt - the averaged captures
+VOLUME_SLOTS = 9
+
+
+@cache
+def volume_rate_kernels(dim: int, dtype):
+    """numerics.ib_enclosed_rate = "volume", once per step after the level set: the enclosed particles' mass and
+    momentum per body (``enclosed_sums``), then each body's rate terms of the step (``volume_rate_update``).
+
+    The enclosed momentum is P = rho0 V_b u_S, V_b the body's exact volume and u_S the mass-weighted mean
+    velocity of the particles it encloses: a particle that enters or leaves the set at the body's velocity does
+    not change P (a sharp count would jump by rho0 v u_b), and P(0) = 0 for fluid at rest. Within a step the set
+    is fixed, so each stage's rate is rho0 V_b / M times the particles' rates; between steps P jumps by
+    P_start - P_end (the remeshing and the set's change), added as a rate over the step. The captured particles'
+    own rates (a particle driven from the fluid's velocity to the body's in the step it is enclosed) are counted
+    at once and re-added averaged over the time the body's surface moves half a lattice spacing, tau = h /
+    (2 (|u_b| + |w| R)): the same impulse, without the spike of each capture."""
+    args = pass_structs(dim, dtype)
+    Particles, vec, vec3 = args.Particles, args.vec, wp.types.vector(3, dtype)
+    rf = rigid_funcs(dim, dtype)
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def enclosed_sums(inside: wp.array(dtype=int), parts: Particles, mass0: wp.float64,
+                      sums: wp.array2d(dtype=wp.vec3d)):  # fmt: skip
+        """sums[b, VS_MASS].x += rho0 v_p, sums[b, VS_MOMENTUM] += rho0 v_p u_p for each particle p of body b."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0:
+            return
+        m = mass0 * (wp.float64(1.0) + wp.float64(parts.eps_v[p]))
+        wp.atomic_add(sums, bid, VS_MASS, wp.vec3d(m, wp.float64(0.0), wp.float64(0.0)))
+        wp.atomic_add(sums, bid, VS_MOMENTUM, m * rf.to3d(parts.u[p]))
+
+    @wp.kernel(module="unique", enable_backward=False)
+    def volume_rate_update(sums: wp.array2d(dtype=wp.vec3d), body_u: wp.array(dtype=vec),
+                           body_w: wp.array(dtype=vec3), radius: wp.array(dtype=dtype), rho0: wp.float64,
+                           dt: wp.float64, h: wp.float64, fresh: int):  # fmt: skip
+        """Body b: the last step's P_end and averaged captures, this step's P_start, scale and jump; the sums of
+        the next step cleared. ``fresh`` (a state just made or set): no last step to close, P_end = P_start."""
+        b = wp.tid()
+        zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
+        mass = sums[b, VS_MASS][0]
+        vb = sums[b, VS_MASS][1]
+        scale = wp.float64(0.0)
+        p_start = zero
+        if mass > wp.float64(0.0):
+            scale = rho0 * vb / mass
+            p_start = scale * sums[b, VS_MOMENTUM]
+        p_end = p_start
+        c_mean = zero
+        if fresh == 0:  # a last step to close: its P_end and the average with its captures (weight a_prev)
+            p_end = sums[b, VS_START] + (sums[b, VS_SCALE][0] * dt) * sums[b, VS_RAW]
+            a_prev = sums[b, VS_SCALE][2]
+            c_mean = (wp.float64(1.0) - a_prev) * sums[b, VS_CAPTURE_MEAN] + a_prev * sums[b, VS_CAPTURE]
+        w = body_w[b]
+        speed = wp.length(rf.to3d(body_u[b])) + wp.length(wp.vec3d(wp.float64(w[0]), wp.float64(w[1]),
+                                                                  wp.float64(w[2]))) * wp.float64(radius[b])
+        a = wp.min(wp.float64(1.0), wp.float64(2.0) * dt * speed / h)  # this step's weight in the average
+        sums[b, VS_MASS] = wp.vec3d(wp.float64(0.0), vb, wp.float64(0.0))
+        sums[b, VS_MOMENTUM] = zero
+        sums[b, VS_RAW] = zero
+        sums[b, VS_CAPTURE] = zero
+        sums[b, VS_START] = p_start
+        sums[b, VS_END] = p_end
+        sums[b, VS_CAPTURE_MEAN] = c_mean
+        sums[b, VS_SCALE] = wp.vec3d(scale, wp.float64(1.0) - a, a)
+        sums[b, VS_JUMP] = (p_start - p_end) / dt - (wp.float64(1.0) - a) * c_mean
+
+    return enclosed_sums, volume_rate_update
+
+
 @cache
 def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, moving: bool = False,
                couple: bool = False, swimmer: bool = False, band: bool = False, body_rate: bool = False,
-               delta: str = "m4p"):  # fmt: skip
+               volume_rate: bool = False, delta: str = "m4p"):  # fmt: skip
     """ib_interpolate / ib_spread / ib_interior for one place in the RK scheme (cached), and the two passes over the
     boundary points with the stencil's nodes spread over threads, ib_interpolate_lanes / ib_spread_lanes (the
     module's docstring; ``nodes``: 5^d, the pairs per point of ib_spread_lanes).
@@ -221,9 +301,13 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
     was enclosed by the same body at the last step (``prev_inside``) also counts the remeshing's change of its
     velocity, rho0 v (u_n - u_prev) / dt (``prev_u``: its velocity at the end of the last step, which the last
     stage's second call keeps), so that its rates over the step add up to its change from where the last step left
-    it, not from where the remeshing put it."""
-    if (band or body_rate) and (swimmer or not moving):
-        raise ValueError("ib_kernels: band and body_rate serve moving rigid bodies")
+    it, not from where the remeshing put it. ``volume_rate`` (moving rigid bodies, numerics.ib_enclosed_rate =
+    "volume"): every enclosed particle's rate is scaled by rho0 V_b / M and a captured one's counted once more
+    (``volume_dp``), and thread 0 of the first call adds each body's step term (volume_rate_kernels)."""
+    if (band or body_rate or volume_rate) and (swimmer or not moving):
+        raise ValueError("ib_kernels: band, body_rate and volume_rate serve moving rigid bodies")
+    if body_rate and volume_rate:
+        raise ValueError("ib_kernels: one enclosed rate, body_rate or volume_rate")
     if swimmer:
         moving = couple = True
     args = pass_structs(dim, dtype)
@@ -379,6 +463,19 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         return out
 
     @wp.func
+    def volume_dp(p: int, bid: int, dp: vec, co: StageForcing, bodies: Enclosed) -> vec:
+        """numerics.ib_enclosed_rate = "volume": a particle's rate dp into the body's sums (unscaled, and as a
+        capture if the body did not enclose it at the last step); returns what the stage counts, rho0 V_b / M dp,
+        plus dp again for a capture (volume_rate_kernels)."""
+        dp3 = rf.to3d(dp)
+        wp.atomic_add(bodies.volume_sums, bid, VS_RAW, wp.float64(co.b_weight) * dp3)
+        out = dtype(bodies.volume_sums[bid, VS_SCALE][0]) * dp
+        if bodies.prev_inside[p] != bid:
+            wp.atomic_add(bodies.volume_sums, bid, VS_CAPTURE, wp.float64(co.b_weight) * dp3)
+            out = out + dtype(bodies.volume_sums[bid, VS_SCALE][1]) * dp  # (1 - a): the rest is in the average
+        return out
+
+    @wp.func
     def free_band_rate(bid: int, dp: vec, r: vec, co: StageForcing, bodies: Enclosed):
         """A free band particle's rate of momentum into the enclosed momentum's sums (as interior_one's dp)."""
         wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
@@ -419,6 +516,8 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                         dp = dp + remesh_rate(p, bid, vol, co, bodies, parts, work)
                         if wp.static(last):
                             bodies.prev_u[p] = un + co.c * work.dudt[p]
+                    if wp.static(volume_rate):
+                        dp = volume_dp(p, bid, dp, co, bodies)
                     free_band_rate(bid, dp, r, co, bodies)
                 return
         f = (ub - (un + co.c * work.dudt[p])) / co.c
@@ -430,6 +529,8 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                 dp = (co.rho0 * vol / co.c) * (ub - un)
                 if wp.static(body_rate):
                     dp = dp + remesh_rate(p, bid, vol, co, bodies, parts, work)
+                if wp.static(volume_rate):
+                    dp = volume_dp(p, bid, dp, co, bodies)
                 wp.atomic_add(bodies.interior_dp, bid, co.b_weight * dp)
             elif wp.static(body_rate and last):
                 bodies.prev_u[p] = ub  # where this step leaves it
@@ -445,6 +546,15 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
                     dp3 = rf.to3d(dp)
                     wp.atomic_add(bodies.stage_sum, bid, 2, dp3)
                     wp.atomic_add(bodies.stage_sum, bid, 3, wp.cross(r3, dp3))
+
+    @wp.func
+    def volume_jump(co: StageForcing, bodies: Enclosed):
+        """numerics.ib_enclosed_rate = "volume": each body's step term (VS_JUMP) into its enclosed rate."""
+        for b in range(bodies.volume_sums.shape[0]):
+            jump = bodies.volume_sums[b, VS_JUMP]
+            wp.atomic_add(bodies.interior_dp, b, co.b_weight * rf.from3d(jump))
+            if wp.static(couple):
+                wp.atomic_add(bodies.stage_sum, b, 2, jump)
 
     @rolled_kernel
     def ib_interior(lat: Lattice, co: StageForcing, first_call: int, bodies: Enclosed, parts: Particles,
@@ -463,6 +573,9 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
         if index.shape[0] > 0:
             p = index[p]
         interior_one(p, lat, co, first_call, bodies, parts, work)
+        if wp.static(volume_rate):  # moving bodies launch over every particle: thread 0 exists
+            if first_call == 1 and wp.tid() == 0:
+                volume_jump(co, bodies)
 
     @wp.func
     def pair_weight(t: int, lat: Lattice, pts: BoundaryPoints, parts: Particles):
@@ -536,7 +649,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             interior_one(index[t], lat, co, 0, bodies, parts, work)
 
     return named(ib_interpolate, ib_spread, ib_interpolate_lanes, ib_spread_lanes, ib_interior, ib_stage_fused,
-                 nodes=nodes, body_rate=body_rate)
+                 nodes=nodes, body_rate=body_rate, volume_rate=volume_rate)
 
 
 @cache

@@ -10,6 +10,7 @@ from warp_rsph.outputs import gather_rule
 
 RIGID = {"state", "xb", "ub", "center", "pos", "body_u", "body_w", "interior_dp", "phi", "inside"}
 BODY_RATE = {"prev_inside", "prev_u"}  # numerics.ib_enclosed_rate = "body"
+VOLUME_RATE = {"prev_inside", "volume_sums"}  # numerics.ib_enclosed_rate = "volume"
 SWIMMER = {"state", "base", "acc", "xb", "ub", "center", "body_u", "mid_x", "mid_u", "interior_dp", "phi", "inside"}
 
 
@@ -52,6 +53,9 @@ KINDS = {
                                    numerics={"ib_interior_depth": 1.0, "ib_enclosed_rate": "body"},
                                    **cylinder(motion="free", density=1.5)),  # fmt: skip
                   {"bodies.force_acc", "bodies.free_band"} | {f"bodies.motion.{k}" for k in RIGID | BODY_RATE}),
+    "free-volume": (lambda: scene_2d(effects={"gravity": [0.0, -1.0]}, numerics={"ib_enclosed_rate": "volume"},
+                                     **cylinder(motion="free", density=1.5)),  # fmt: skip
+                    {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID | VOLUME_RATE}),
     "swimmer-2d": (lambda: swimmer("swimmer-2d"), {"bodies.force_acc"} | {f"bodies.swimmer.{k}" for k in SWIMMER}),
     "swimmer-3d": (lambda: swimmer("swimmer-3d"), {"bodies.force_acc"} | {f"bodies.swimmer.{k}" for k in SWIMMER}),
 }

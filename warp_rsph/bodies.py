@@ -256,8 +256,9 @@ class ImmersedBodies:
         moving_flags = {"moving": True, "couple": any(b.motion == "free" for b in scene.bodies)} if self.moving else {}
         if self.moving_band:
             moving_flags["band"] = True
-        if _body_rate(scene):
-            moving_flags["body_rate"] = True
+        rate = _enclosed_rate(scene)
+        if rate is not None:
+            moving_flags[rate + "_rate"] = True
         self.stage_kernels = [
             ib_kernels(self.dim, self.dtype, first=(st == 0), last=(st == tab.stages - 1),
                        accumulate=tab.needs_accumulator, swimmer=self.swimmer_table is not None, delta=self.delta,
@@ -520,9 +521,10 @@ class ImmersedBodies:
             self.radius, self.axis, self.pos, self.normal  # fmt: skip
         return shapes
 
-    def reset_levelset(self, *, geometry: bool = True) -> None:
+    def reset_levelset(self, *, geometry: bool = True, dt: float | None = None) -> None:
         """The level set (``geometry``; the step leaves it out for bodies that do not move: their phi and enclosed
-        particles stay what they are), then the ghost density."""
+        particles stay what they are), then the ghost density. ``dt``: the step that follows (None: a fresh state;
+        numerics.ib_enclosed_rate = "volume")."""
         sv = self.solver
         if geometry:
             if isinstance(self.motion, BodyMotion):
@@ -534,6 +536,8 @@ class ImmersedBodies:
             self.set_index_lists(True)  # once: a fixed body's level set is the same every time it is made
         if geometry and self.moving_band:
             self.mark_free_band()
+        if geometry and isinstance(self.motion, BodyMotion):
+            self.motion.after_levelset(dt)
         if self.ghost:
             if self.halo is not None:  # ghosts near a slab face average the halo particles' remeshed density
                 sv.exchange_halo([sv.state.drho0])
@@ -756,13 +760,13 @@ def host_row_sums(sim) -> np.ndarray:
     return apply(dvb / vol) / vol
 
 
-def _body_rate(scene: Scene) -> bool:
-    """numerics.ib_enclosed_rate = "body" acts: moving rigid bodies under the direct forcing with its interior
-    forcing."""
+def _enclosed_rate(scene: Scene) -> str | None:
+    """numerics.ib_enclosed_rate where it acts ("body" or "volume"; None for the paper's "fluid" or where it does
+    not act): moving rigid bodies under the direct forcing with its interior forcing."""
     n = scene.numerics
-    return (any(b.motion != "fixed" for b in scene.bodies) and all(b.kind != "swimmer" for b in scene.bodies)
-            and n.ib_enclosed_rate == "body" and n.body_coupling != "ghost" and n.ib_interior
-            and any(b.kind != "wall" for b in scene.bodies))  # fmt: skip
+    acts = (any(b.motion != "fixed" for b in scene.bodies) and all(b.kind != "swimmer" for b in scene.bodies)
+            and n.body_coupling != "ghost" and n.ib_interior and any(b.kind != "wall" for b in scene.bodies))  # fmt: skip
+    return n.ib_enclosed_rate if acts and n.ib_enclosed_rate != "fluid" else None
 
 
 # numerics.ib_interior_depth leaves an enclosed particle to the surface forcing only where the forcing reaches it

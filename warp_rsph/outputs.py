@@ -546,8 +546,8 @@ def gather_rule(name: str) -> str:
         return "points"
     if name == "solver/bodies.motion.interior_dp":
         return "sum"
-    if name in ("solver/open_x.clock", "solver/bodies.motion.state"):
-        return "same"
+    if name in ("solver/open_x.clock", "solver/bodies.motion.state", "solver/bodies.motion.volume_sums"):
+        return "same"  # volume_sums: numerics.ib_enclosed_rate = "volume" runs on one rank
     if name in ("solver/bodies.free_band", "solver/bodies.motion.prev_inside", "solver/bodies.motion.prev_u"):
         return "owned"  # per particle, not placed from the body state: they hold the last step's
     if name.startswith("solver/bodies.motion."):

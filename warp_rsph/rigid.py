@@ -51,6 +51,7 @@ from .kernels.rigid import (
     place_points_kernel,
     rigid_stage_kernel,  # fmt: skip
 )
+from .kernels.ib import VOLUME_SLOTS, volume_rate_kernels
 from .scene import Body, Scene
 
 MOTIONS = {"fixed": MOTION_FIXED, "prescribed": MOTION_PRESCRIBED, "free": MOTION_FREE}
@@ -258,6 +259,20 @@ class BodyMotion:
         if self.body_rate:
             self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
             self.prev_u = wp.zeros(sv.state.count, dtype=sv.state.vec, device=device)
+        # numerics.ib_enclosed_rate = "volume": which body enclosed each particle at the last step, and per body the
+        # sums and state of the rate (kernels/ib.py, volume_rate_kernels; slot VS_MASS.y holds the body's volume)
+        self.volume_rate = ib.stage_kernels[0].volume_rate
+        if self.volume_rate:
+            if halo is not None:
+                raise ValueError("numerics.ib_enclosed_rate = 'volume' runs on one rank")
+            if any(b.kind == "wall" for b in scene.bodies):
+                raise ValueError("numerics.ib_enclosed_rate = 'volume' needs bodies with a volume (cylinders, "
+                                 "spheres); this scene has a wall")
+            self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
+            sums = np.zeros((len(specs), VOLUME_SLOTS, 3))
+            sums[:, 0, 1] = [body_volume(b, dim) for b in scene.bodies]
+            self.volume_sums = wp.array(sums, dtype=wp.vec3d, device=device)
+            self.volume_kernels = volume_rate_kernels(dim, dtype)
         self.origin = wp.vec3d(*_pad3(lat.origin[:dim]))
         self.box = wp.vec3d(*_pad3(lat.lengths, 1.0))
         self.place_kernel = place_points_kernel(dim, dtype)
@@ -288,12 +303,34 @@ class BodyMotion:
         arrays = {"body_w": self.body_w, "interior_dp": self.interior_dp, "stage_sum": self.rigid.stage_sum}
         if self.body_rate:
             arrays.update(prev_inside=self.prev_inside, prev_u=self.prev_u)
+        if self.volume_rate:
+            arrays.update(prev_inside=self.prev_inside, volume_sums=self.volume_sums)
         return arrays
 
     def keep_enclosure(self) -> None:
-        """numerics.ib_enclosed_rate = "body": before a new level set, which body encloses each particle now."""
-        if self.body_rate:
+        """numerics.ib_enclosed_rate = "body" or "volume": before a new level set, which body encloses each particle
+        now."""
+        if self.body_rate or self.volume_rate:
             wp.copy(self.prev_inside, self.ib.inside)
+
+    def after_levelset(self, dt: float | None) -> None:
+        """numerics.ib_enclosed_rate = "volume": the enclosed sums of the new level set and each body's rate terms
+        of the step of ``dt`` (two launches). ``dt`` None: a fresh state (Solver.prepare), whose level set also
+        becomes the last step's enclosure, so that the first step captures nothing and closes no last step."""
+        if not self.volume_rate:
+            return
+        ib, sv = self.ib, self.ib.solver
+        fresh = dt is None
+        if fresh:
+            wp.copy(self.prev_inside, ib.inside)
+        enclosed_sums, update = self.volume_kernels
+        lat = sv.state.lattice
+        sv.launch(enclosed_sums, dim=sv.state.count,
+                  inputs=[ib.inside, sv.particle_args(), float(self.scene.fluid.density * lat.h**self.dim)],
+                  outputs=[self.volume_sums])  # fmt: skip
+        sv.launch(update, dim=self.rigid.count,
+                  inputs=[self.volume_sums, ib.body_u, self.body_w, ib.radius, float(self.scene.fluid.density),
+                          1.0 if fresh else float(dt), float(lat.h), 1 if fresh else 0])  # fmt: skip
 
     # --- per stage ---------------------------------------------------------------------------------------
     def after_stage(self, stage: int, dt: float) -> None:
@@ -315,6 +352,8 @@ class BodyMotion:
                   "inside": ib.inside}  # fmt: skip
         if self.body_rate:
             arrays.update(prev_inside=self.prev_inside, prev_u=self.prev_u)
+        if self.volume_rate:
+            arrays.update(prev_inside=self.prev_inside, volume_sums=self.volume_sums)
         if self.halo is not None:  # several ranks: the global placement and this rank's ownership
             arrays.update(xb_global=self.xb_global, center_global=self.center_global, dvb=ib.dvb)
         return arrays

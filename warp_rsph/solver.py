@@ -518,7 +518,7 @@ class Solver:
         if self.open_x is not None:
             self.open_x.apply(0.0)
         if self.bodies is not None:  # fixed bodies: the level set of prepare() holds (the lattice does not move)
-            self.bodies.reset_levelset(geometry=self.bodies.motion is not None)
+            self.bodies.reset_levelset(geometry=self.bodies.motion is not None, dt=dt)
         if self.ghost_remesh:  # the enclosed nodes the ghost density does not reach: the carry scattered mass there
             self.bodies.ghost_velocities.remesh_density()
 
