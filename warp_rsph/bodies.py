@@ -764,8 +764,9 @@ def _enclosed_rate(scene: Scene) -> str | None:
     """numerics.ib_enclosed_rate where it acts ("body" or "volume"; None for the paper's "fluid" or where it does
     not act): moving rigid bodies under the direct forcing with its interior forcing."""
     n = scene.numerics
-    acts = (any(b.motion != "fixed" for b in scene.bodies) and all(b.kind != "swimmer" for b in scene.bodies)
-            and n.body_coupling != "ghost" and n.ib_interior and any(b.kind != "wall" for b in scene.bodies))  # fmt: skip
+    bodies = scene.bodies
+    acts = (any(b.motion != "fixed" for b in bodies) and all(b.kind != "swimmer" for b in bodies)
+            and n.body_coupling != "ghost" and n.ib_interior and any(b.kind != "wall" for b in bodies))  # fmt: skip
     return n.ib_enclosed_rate if acts and n.ib_enclosed_rate != "fluid" else None
 
 

@@ -42,6 +42,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.arguments import RigidBodyArrays, Slab, StageStep, pass_structs
+from .kernels.ib import VOLUME_SLOTS, volume_rate_kernels
 from .kernels.rigid import (
     MOTION_FIXED,
     MOTION_FREE,
@@ -51,7 +52,6 @@ from .kernels.rigid import (
     place_points_kernel,
     rigid_stage_kernel,  # fmt: skip
 )
-from .kernels.ib import VOLUME_SLOTS, volume_rate_kernels
 from .scene import Body, Scene
 
 MOTIONS = {"fixed": MOTION_FIXED, "prescribed": MOTION_PRESCRIBED, "free": MOTION_FREE}

@@ -459,20 +459,20 @@ class Numerics(_Model):
     ib_normalise: bool = Field(False, description="Scale each boundary point's surface element by 1 / (its row sum of "
                                "interpolation o spreading): keeps the forcing passes convergent on bodies thinner "
                                "than about 2 h and makes Peskin's delta correct the slip in one pass. One rank only.")
-    ib_enclosed_rate: Literal["fluid", "body", "volume"] = Field("fluid", description="Direct forcing on moving rigid bodies: "
-                                                      "the rate of the enclosed momentum in the body's force. 'fluid' "
-                                                      "(the paper's Sec. 3.3): every enclosed particle from its own "
-                                                      "velocity after remeshing, which leaves the remeshing's "
-                                                      "exchange across the surface out of the force; 'body': a "
-                                                      "particle enclosed at the last step too also counts the "
-                                                      "remeshing's change of its velocity (the Galilean pair's moving "
-                                                      "drag 0.48% / 0.46% above the fixed one at d = 8 / 12 h, "
-                                                      "against 2.7% / 2.1%); 'volume': the enclosed momentum as "
-                                                      "rho0 V_b times the enclosed particles' mean velocity, so that "
-                                                      "particles entering or leaving at the body's velocity change "
-                                                      "nothing, each capture's rate averaged over the time the "
-                                                      "surface moves h / 2 (-0.17% at d = 8 h; its rate integrates "
-                                                      "to the enclosed momentum exactly; one rank; docs/method.md).")
+    ib_enclosed_rate: Literal["fluid", "body", "volume"] = Field(
+        "fluid",
+        description=(
+            "Direct forcing on moving rigid bodies: the rate of the enclosed momentum in the body's force. "
+            "'fluid' (the paper's Sec. 3.3): every enclosed particle from its own velocity after remeshing, which"
+            " leaves the remeshing's exchange across the surface out of the force; 'body': a particle enclosed at"
+            " the last step too also counts the remeshing's change of its velocity (the Galilean pair's moving "
+            "drag 0.48% / 0.46% above the fixed one at d = 8 / 12 h, against 2.7% / 2.1%); 'volume': the enclosed"
+            " momentum as rho0 V_b times the enclosed particles' mean velocity, so that particles entering or "
+            "leaving at the body's velocity change nothing, each capture's rate averaged over the time the "
+            "surface moves h / 2 (-0.17% at d = 8 h; its rate integrates to the enclosed momentum exactly; one "
+            "rank; docs/method.md)."
+        ),
+    )
     ib_interior: bool = Field(True, description="Also force the particles enclosed by a body (phi < 0) to the body's "
                               "velocity.")
     ib_interior_depth: float = Field(0.0, ge=0.0, le=4.0, description="Direct forcing on rigid bodies: the interior "
