@@ -263,17 +263,18 @@ def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t
 
 
 def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 0.25),), scene_set: dict | None = None,
-                 **kw) -> dict:  # fmt: skip
+                 device: str = "cpu", **kw) -> dict:  # fmt: skip
     """Drag (the force along -x) history of both; returns for each window (t0, t1) the mean drags, their relative
     difference (``change``: (moving - fixed) / fixed; ``difference``: its size), the largest step-to-step jump of
     each drag in it and its largest spike |D_k - (D_k-1 + D_k+1) / 2| (for the moving body: with the particles it
     uncovers); keys suffixed by the window's index (none for the first). The drag is the coupling's force at
-    every step (``forces(time)``). ``scene_set``: dotted scene keys to replace (e.g. {"time.integrator": "euler"})."""
+    every step (``forces(time)``). ``scene_set``: dotted scene keys to replace (e.g. {"time.integrator": "euler"});
+    ``device``: where both run (float64)."""
     t_end = max(w[1] for w in windows)
     hist = {}
     for moving in (True, False):
         scene = galilean_scene(cells, moving, coupling, t_end=t_end, **kw)
-        sim = Simulation(scene.replace(**scene_set) if scene_set else scene, device="cpu", precision="float64")
+        sim = Simulation(scene.replace(**scene_set) if scene_set else scene, device=device, precision="float64")
         drag = []
         while sim.time < t_end - 1e-12:
             sim.step()
