@@ -528,18 +528,96 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
         assert band.sum() >= 10 and np.array_equal(ib.free_band.numpy() == 1, band), band.sum()
 
 
-def test_galilean_pair_direct_forcing_agrees_with_the_body_rate():
+def test_galilean_pair_direct_forcing_agrees_with_the_body_and_volume_rates():
     """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" the
-    moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with
-    the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that rate counts the remeshing's change of the enclosed
-    particles' velocity, the momentum the remeshing moves across the surface, as the body's. At d = 12 h the moving
-    drag's largest spike is no larger than with the paper's rate (measured 0.0039 against 0.0050; at d = 8 h it is
-    larger, 0.0156 against 0.0120)."""
+    moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with "volume"
+    too (measured +0.06%; -0.17% at d = 8 h), with the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that
+    rate counts the remeshing's change of the enclosed particles' velocity, the momentum the remeshing moves across
+    the surface, as the body's. At d = 12 h the moving drag's largest spike is no larger than with the paper's rate
+    for both (measured 0.0039 and 0.0039 against 0.0050; at d = 8 h they are larger, 0.0156 and 0.0139 against
+    0.0120)."""
     body = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="body")
+    volume = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="volume")
     fluid = af.run_galilean(48, windows=((0.5, 1.0),))  # the paper's rate, the default
-    assert body["fixed"] == fluid["fixed"]  # a fixed body has no enclosed rate
+    assert body["fixed"] == fluid["fixed"] == volume["fixed"]  # a fixed body has no enclosed rate
     assert body["difference"] < 0.01 and fluid["difference"] > 0.015, (body["change"], fluid["change"])
-    assert body["moving_spike"] <= fluid["moving_spike"], (body["moving_spike"], fluid["moving_spike"])
+    assert volume["difference"] < 0.005, volume["change"]
+    for rate in (body, volume):
+        assert rate["moving_spike"] <= fluid["moving_spike"], (rate["moving_spike"], fluid["moving_spike"])
+
+
+def test_volume_rate_counts_the_momentum_the_body_carries():
+    """The translating-body hard case (warp_rsph/hardcases.py: d = 8 h started impulsively at U_b = 3 in fluid at
+    rest, to t = 0.15): the enclosed-momentum part of the force, its impulse sum (F - forcing) dt, is the momentum
+    of the fluid the body carries, rho0 V_b U_b, to 0.2% with numerics.ib_enclosed_rate = "volume" (measured
+    0.08%; V_b the cylinder's exact area). The sharp count of the paper's rate misses it by more than 10% (measured
+    -14.6%: 46 enclosed particles for V_b / h^2 = 50.3, and the remeshing's exchange left out)."""
+    import math
+
+    errors = {}
+    for rate in ("volume", "fluid"):
+        sim = wr.Simulation(wr.scene_from_dict({
+            "domain": {"dim": 2, "cells": [32, 32]}, "fluid": {"reynolds": 100.0, "mach": 0.1},
+            "initial": {"kind": "rest"}, "time": {"t_end": 0.15},
+            "numerics": {"remesh": "m4p", "ib_enclosed_rate": rate},
+            "bodies": [{"kind": "cylinder", "center": [0.3, 0.5], "diameter": 0.25, "velocity": [3.0, 0.0],
+                        "motion": "prescribed"}],
+            "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None}}),
+            device="cpu", precision="float64")  # fmt: skip
+        ib, enclosed = sim.solver.bodies, 0.0
+        while sim.time < 0.15 - 1e-12:
+            sim.step()
+            enclosed += float(ib.motion.interior_dp.numpy()[0, 0]) * sim.dt
+        carried = math.pi * 0.125**2 * 3.0
+        errors[rate] = enclosed / carried - 1.0
+    assert abs(errors["volume"]) < 2e-3 and abs(errors["fluid"]) > 0.1, errors
+
+
+def test_volume_rate_free_cylinder_momentum_budget():
+    """The free cylinder of test_direct_forcing_free_cylinder_momentum_budget with numerics.ib_enclosed_rate =
+    "volume": the body, all the fluid and less the enclosed momentum as the rate counts it, rho0 V_b times the
+    enclosed particles' mean velocity, stay within 1e-4 of the body's momentum (measured 4.1e-6, 9.8e-6 at t = 0.05,
+    0.1; rho0 weights). The sharp budget of the other test (body and the fluid outside the enclosed particles) is
+    off by the enclosed set's volume defect, (V_b - v |S|) u / (m_b U), measured 1.7%."""
+    import math
+
+    sim = wr.Simulation(falling_cylinder_scene(ib_enclosed_rate="volume"), device="cpu", precision="float64")
+    ib, h = sim.solver.bodies, sim.scene.domain.h
+    mass = 2.0 * math.pi * 0.125**2
+    for t in (0.05, 0.1):
+        sim.run(t_end=t)
+        body = mass * ib.motion.state_numpy()["u"][0][1]
+        m = h * h * (1.0 + sim.state.eps_v.numpy())
+        u = sim.velocities()[:, 1]
+        inside = ib.inside.numpy() >= 0
+        mean = (m[inside] * u[inside]).sum() / m[inside].sum()
+        budget = abs(body + (m * u).sum() - math.pi * 0.125**2 * mean) / abs(body)
+        sharp = abs(body + (m * u)[~inside].sum()) / abs(body)
+        assert body < 0.0 and budget < 1e-4 and sharp > 1e-2, (body, budget, sharp)
+
+
+def test_volume_rate_costs_two_launches_per_step():
+    """numerics.ib_enclosed_rate = "volume" on the moving cylinder of the Galilean pair adds two launches per step
+    (the enclosed sums, the per-body update) and nothing else."""
+    counts = {}
+    for rate in ("fluid", "volume"):
+        sim = wr.Simulation(af.galilean_scene(32, True, ib_enclosed_rate=rate), device="cpu", precision="float64")
+        sim.step()
+        before = sim.solver.launch_counts.copy()
+        for _ in range(3):
+            sim.step()
+        counts[rate] = sim.solver.launch_counts - before
+    extra = counts["volume"] - counts["fluid"]
+    assert dict(extra) == {"enclosed_sums": 3, "volume_rate_update": 3}, extra
+    assert not counts["fluid"] - counts["volume"]
+
+
+def test_volume_rate_refuses_walls():
+    with pytest.raises(wr.SceneError, match="a wall has none"):
+        wr.scene_from_dict({"numerics": {"ib_enclosed_rate": "volume"},
+                            "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2,
+                                        "motion": "prescribed", "velocity": [1.0, 0.0]},
+                                       {"kind": "wall", "axis": 1, "position": 0.0}]})  # fmt: skip
 
 
 def test_direct_forcing_free_cylinder_momentum_budget():

@@ -318,13 +318,18 @@ def viscous_limit_probe(*, factor: float, reynolds: float = 0.01, cells: int = 1
 
 # --- bodies ---------------------------------------------------------------------------------------------------------
 def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: float = 3.0, mach: float = 0.1,
-                     reynolds: float = 100.0, t_end: float = 0.15, motion: str | None = None, device=None,
-                     precision=None) -> CaseResult:  # fmt: skip
+                     reynolds: float = 100.0, t_end: float = 0.15, motion: str | None = None,
+                     enclosed_rate: str | None = None, device=None, precision=None) -> CaseResult:  # fmt: skip
     """A cylinder translating at a large prescribed velocity U_b e_x through a periodic box of fluid at rest
     (``motion = "prescribed"``: its boundary points and level set move with it), started impulsively. The reference
     velocity is U = 1, so the flow Mach number is U_b Mach (0.3 by default). ``motion = "fixed"`` (the default
     where the solver has no moving bodies) keeps the body in place with U_b as its surface velocity: then only the
-    checks that hold for it are made.
+    checks that hold for it are made. ``enclosed_rate``: numerics.ib_enclosed_rate (None: the scene's default).
+
+    The momentum check's 1% holds the flow's momentum error and the enclosed rate's together: the flow gains 3.4%
+    more momentum than the forcing puts in at the defaults (the start's water hammer and the SPH momentum error on
+    moving particles), and the paper's rate counts 14.6% less enclosed momentum than rho0 V_b U_b; the two cancel
+    (docs/method.md, "The enclosed momentum's rate on moving bodies").
 
     Checks: the enclosed fluid (farther than 2 h inside the surface) moves with the body, |u - U_b| <= 1e-6 U_b (the
     interior forcing sets it every stage); the fluid's momentum is the impulse of the force on the body plus the
@@ -346,6 +351,8 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
             "fluid": {"reynolds": reynolds, "mach": mach}, "initial": {"kind": "rest"}, "bodies": [body],
             "time": {"t_end": t_end}, "numerics": {"remesh": "m4p"},
             "output": {"diagnostics_every": 1}}  # fmt: skip
+    if enclosed_rate is not None:
+        data["numerics"]["ib_enclosed_rate"] = enclosed_rate
     sim = _new(data, device=device, precision=precision)
     h = sim.scene.domain.h
     x = sim.state.lattice.node_positions()

@@ -719,6 +719,17 @@ class Scene(_Model):
         return self
 
     @model_validator(mode="after")
+    def _volume_rate_usable(self):
+        if self.numerics.ib_enclosed_rate != "volume":
+            return self
+        if any(b.motion != "fixed" and b.kind != "swimmer" for b in self.bodies):
+            for i, b in enumerate(self.bodies):
+                if b.kind == "wall":
+                    raise ValueError(f"bodies.{i} (wall): numerics.ib_enclosed_rate = 'volume' takes each moving "
+                                     f"body's volume, and a wall has none (use 'fluid' or 'body' with walls)")  # fmt: skip
+        return self
+
+    @model_validator(mode="after")
     def _retraction_usable(self):
         if self.numerics.ib_retraction == 0.0:
             return self
