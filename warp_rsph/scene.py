@@ -725,8 +725,9 @@ class Scene(_Model):
         if any(b.motion != "fixed" and b.kind != "swimmer" for b in self.bodies):
             for i, b in enumerate(self.bodies):
                 if b.kind == "wall":
-                    raise ValueError(f"bodies.{i} (wall): numerics.ib_enclosed_rate = 'volume' takes each moving "
-                                     f"body's volume, and a wall has none (use 'fluid' or 'body' with walls)")  # fmt: skip
+                    raise ValueError(f"bodies.{i} (wall): numerics.ib_enclosed_rate = 'volume' takes each "
+                                     f"moving body's volume, and a wall has none (use 'fluid' or 'body' with "
+                                     f"walls)")  # fmt: skip
         return self
 
     @model_validator(mode="after")
