@@ -202,7 +202,8 @@ def pass_structs(dim: int, dtype):
         moving rigid bodies with numerics.ib_interior_depth: free_band, 1 for an enclosed particle left to the surface
         forcing; with numerics.ib_enclosed_rate = "body": prev_inside (inside at the last step) and prev_u (an
         enclosed particle's velocity at the end of the last step, before the remeshing); with "volume": prev_inside
-        and volume_sums (bodies, 9), the per-body sums and state of that rate (kernels/ib.py, VOLUME_SLOTS)."""
+        and volume_sums (bodies, VOLUME_SLOTS), the per-body sums and state of that rate (kernels/ib.py), with
+        volume_jump_here 1 on the one rank that adds the bodies' step terms (rank 0; the sums over ranks follow)."""
 
         inside: wp.array(dtype=int)
         body_u: wp.array(dtype=vec)
@@ -217,6 +218,7 @@ def pass_structs(dim: int, dtype):
         prev_inside: wp.array(dtype=int)
         prev_u: wp.array(dtype=vec)
         volume_sums: wp.array2d(dtype=wp.vec3d)
+        volume_jump_here: int
 
     @wp.struct
     class BodyShapes:

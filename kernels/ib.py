@@ -199,7 +199,7 @@ def ib_band_kernels(dim: int, dtype, delta: str = "m4p"):
 
 
 # numerics.ib_enclosed_rate = "volume": the slots of BodyMotion.volume_sums (bodies, 9) vec3d, per body
-VS_MASS = wp.constant(0)  # (sum of rho0 v over the enclosed particles, the body's volume V_b, 0)
+VS_MASS = wp.constant(0)  # (sum of rho0 v over the enclosed particles, 0, 0)
 VS_MOMENTUM = wp.constant(1)  # sum of rho0 v u over them after remeshing
 VS_RAW = wp.constant(2)  # the step's RK-weighted rate sum_p rho0 v du_p/dt (unscaled)
 VS_CAPTURE = wp.constant(3)  # its part from the particles enclosed since the last step
@@ -208,7 +208,9 @@ VS_END = wp.constant(5)  # P at the end of the last step
 VS_CAPTURE_MEAN = wp.constant(6)  # the captures' rate averaged over half a lattice spacing of the body's motion
 VS_SCALE = wp.constant(7)  # (rho0 V_b / mass, 1 - a, a): a, this step's weight in the captures' average
 VS_JUMP = wp.constant(8)  # the rate that each stage adds: (P_start - P_end) / dt - the averaged captures
-VOLUME_SLOTS = 9
+VS_VOLUME = wp.constant(9)  # (the body's volume V_b, 0, 0); 0 for a wall: the paper's rate (scale 1, no step term)
+VOLUME_SLOTS = 10
+VOLUME_SUMMED = 4  # slots 0-3 are sums over the particles (over the ranks too, before each update)
 
 
 @cache
@@ -249,7 +251,7 @@ def volume_rate_kernels(dim: int, dtype):
         b = wp.tid()
         zero = wp.vec3d(wp.float64(0.0), wp.float64(0.0), wp.float64(0.0))
         mass = sums[b, VS_MASS][0]
-        vb = sums[b, VS_MASS][1]
+        vb = sums[b, VS_VOLUME][0]
         scale = wp.float64(0.0)
         p_start = zero
         if mass > wp.float64(0.0):
@@ -265,7 +267,13 @@ def volume_rate_kernels(dim: int, dtype):
         speed = wp.length(rf.to3d(body_u[b])) + wp.length(wp.vec3d(wp.float64(w[0]), wp.float64(w[1]),
                                                                   wp.float64(w[2]))) * wp.float64(radius[b])
         a = wp.min(wp.float64(1.0), wp.float64(2.0) * dt * speed / h)  # this step's weight in the average
-        sums[b, VS_MASS] = wp.vec3d(wp.float64(0.0), vb, wp.float64(0.0))
+        if vb == wp.float64(0.0):  # a wall: the paper's rate, each particle's own, nothing added
+            scale = wp.float64(1.0)
+            p_start = zero
+            p_end = zero
+            c_mean = zero
+            a = wp.float64(1.0)
+        sums[b, VS_MASS] = zero
         sums[b, VS_MOMENTUM] = zero
         sums[b, VS_RAW] = zero
         sums[b, VS_CAPTURE] = zero
@@ -574,7 +582,7 @@ def ib_kernels(dim: int, dtype, *, first: bool, last: bool, accumulate: bool, mo
             p = index[p]
         interior_one(p, lat, co, first_call, bodies, parts, work)
         if wp.static(volume_rate):  # moving bodies launch over every particle: thread 0 exists
-            if first_call == 1 and wp.tid() == 0:
+            if first_call == 1 and wp.tid() == 0 and bodies.volume_jump_here == 1:
                 volume_jump(co, bodies)
 
     @wp.func

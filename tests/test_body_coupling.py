@@ -515,7 +515,7 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
     0.1 h inside: the enclosed particles it leaves to the surface forcing move with the fluid, so their rate of
     momentum is part of the body's force. The body's and the outside fluid's momentum together stay within 0.1% of
     the body's (measured with numerics.ib_enclosed_rate = "body" 2.0e-5, 4.6e-5 at t = 0.05, 0.1; 6.8e-5, 2.6e-4 with
-    the default "fluid"; 21.6%, 21.5% with the band's rate left out). The band is marked at every step by the rule
+    the paper's "fluid"; 21.6%, 21.5% with the band's rate left out). The band is marked at every step by the rule
     the fixed bodies' lists use (set_index_lists)."""
     sim = wr.Simulation(falling_cylinder_scene(ib_interior_depth=1.0, ib_retraction=0.1, ib_enclosed_rate="body"),
                         device="cpu", precision="float64")  # fmt: skip
@@ -529,16 +529,16 @@ def test_interior_depth_on_a_free_body_keeps_the_momentum_budget():
 
 
 def test_galilean_pair_direct_forcing_agrees_with_the_body_and_volume_rates():
-    """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" the
-    moving cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with "volume"
-    too (measured +0.06%; -0.17% at d = 8 h), with the paper's rate ("fluid") 2.14% above it (2.73% at 8 h): that
-    rate counts the remeshing's change of the enclosed particles' velocity, the momentum the remeshing moves across
-    the surface, as the body's. At d = 12 h the moving drag's largest spike is no larger than with the paper's rate
-    for both (measured 0.0039 and 0.0039 against 0.0050; at d = 8 h they are larger, 0.0156 and 0.0139 against
-    0.0120)."""
+    """The direct forcing's Galilean pair at d = 12 h over t = 0.5-1: with numerics.ib_enclosed_rate = "body" the moving
+    cylinder's drag is within 1% of the fixed one's (measured +0.46%; +0.48% at d = 8 h), with "volume" (the
+    default) within 0.5% (measured +0.06%; -0.17% at d = 8 h), with the paper's rate ("fluid") 2.14% above it (2.73%
+    at 8 h): that rate counts the remeshing's change of the enclosed particles' velocity, the momentum the remeshing
+    moves across the surface, as the body's. At d = 12 h the moving drag's largest spike is no larger than with the
+    paper's rate for both (measured 0.0039 and 0.0039 against 0.0050; at d = 8 h they are larger, 0.0156 and 0.0139
+    against 0.0120)."""
     body = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="body")
-    volume = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="volume")
-    fluid = af.run_galilean(48, windows=((0.5, 1.0),))  # the paper's rate, the default
+    volume = af.run_galilean(48, windows=((0.5, 1.0),))  # the default
+    fluid = af.run_galilean(48, windows=((0.5, 1.0),), ib_enclosed_rate="fluid")  # the paper's rate
     assert body["fixed"] == fluid["fixed"] == volume["fixed"]  # a fixed body has no enclosed rate
     assert body["difference"] < 0.01 and fluid["difference"] > 0.015, (body["change"], fluid["change"])
     assert volume["difference"] < 0.005, volume["change"]
@@ -550,7 +550,7 @@ def test_volume_rate_counts_the_momentum_the_body_carries():
     """The translating-body hard case (warp_rsph/hardcases.py: d = 8 h started impulsively at U_b = 3 in fluid at
     rest, to t = 0.15): the enclosed-momentum part of the force, its impulse sum (F - forcing) dt, is the momentum
     of the fluid the body carries, rho0 V_b U_b, to 0.2% with numerics.ib_enclosed_rate = "volume" (measured
-    0.08%; V_b the cylinder's exact area). The sharp count of the paper's rate misses it by more than 10% (measured
+    -0.08%; V_b the cylinder's exact area). The sharp count of the paper's rate misses it by more than 10% (measured
     -14.6%: 46 enclosed particles for V_b / h^2 = 50.3, and the remeshing's exchange left out)."""
     import math
 
@@ -612,12 +612,25 @@ def test_volume_rate_costs_two_launches_per_step():
     assert not counts["fluid"] - counts["volume"]
 
 
-def test_volume_rate_refuses_walls():
-    with pytest.raises(wr.SceneError, match="a wall has none"):
-        wr.scene_from_dict({"numerics": {"ib_enclosed_rate": "volume"},
-                            "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2,
-                                        "motion": "prescribed", "velocity": [1.0, 0.0]},
-                                       {"kind": "wall", "axis": 1, "position": 0.0}]})  # fmt: skip
+def test_volume_rate_keeps_the_papers_rate_for_walls():
+    """A wall has no volume: under numerics.ib_enclosed_rate = "volume" (the default) a moving wall's force is the
+    paper's-rate one to the last bit, while the moving cylinder beside it gets the volume rate (prescribed bodies:
+    the flow is the same in both runs)."""
+    forces = {}
+    for rate in ("fluid", "volume"):
+        scene = wr.scene_from_dict({
+            "domain": {"dim": 2, "cells": [32, 32]}, "fluid": {"reynolds": 20.0, "mach": 0.1},
+            "numerics": {"ib_enclosed_rate": rate},
+            "bodies": [{"kind": "cylinder", "center": [0.5123, 0.6], "diameter": 0.25, "motion": "prescribed",
+                        "velocity": [1.0, 0.0]},
+                       {"kind": "wall", "axis": 1, "position": 0.1, "motion": "prescribed", "velocity": [0.5, 0.0]}],
+            "output": {"diagnostics_every": 1000000, "fields_every": None, "guard_every": None}})  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        sim.step(4)
+        forces[rate] = sim.solver.bodies.forces()
+    np.testing.assert_array_equal(forces["volume"][1], forces["fluid"][1])
+    assert not np.array_equal(forces["volume"][0], forces["fluid"][0])
+
 
 
 def test_direct_forcing_free_cylinder_momentum_budget():

@@ -10,7 +10,7 @@ from warp_rsph.outputs import gather_rule
 
 RIGID = {"state", "xb", "ub", "center", "pos", "body_u", "body_w", "interior_dp", "phi", "inside"}
 BODY_RATE = {"prev_inside", "prev_u"}  # numerics.ib_enclosed_rate = "body"
-VOLUME_RATE = {"prev_inside", "volume_sums"}  # numerics.ib_enclosed_rate = "volume"
+VOLUME_RATE = {"prev_inside", "volume_sums"}  # numerics.ib_enclosed_rate = "volume", the default
 SWIMMER = {"state", "base", "acc", "xb", "ub", "center", "body_u", "mid_x", "mid_u", "interior_dp", "phi", "inside"}
 
 
@@ -46,16 +46,16 @@ KINDS = {
                                         boundaries={"x": "inflow-outflow", "ramp_time": 0.05}), {"open_x.clock"}),
     "fixed": (lambda: scene_2d(**cylinder()), {"bodies.force_acc"}),
     "prescribed": (lambda: scene_2d(**cylinder(motion="prescribed", velocity=[0.3, 0.0], angular_velocity=[2.0])),
-                   {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID}),
+                   {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID | VOLUME_RATE}),
     "free": (lambda: scene_2d(effects={"gravity": [0.0, -1.0]}, **cylinder(motion="free", density=1.5)),
-             {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID}),
+             {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID | VOLUME_RATE}),
+    "free-paper-rate": (lambda: scene_2d(effects={"gravity": [0.0, -1.0]}, numerics={"ib_enclosed_rate": "fluid"},
+                                         **cylinder(motion="free", density=1.5)),  # fmt: skip
+                        {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID}),
     "free-band": (lambda: scene_2d(effects={"gravity": [0.0, -1.0]},
                                    numerics={"ib_interior_depth": 1.0, "ib_enclosed_rate": "body"},
                                    **cylinder(motion="free", density=1.5)),  # fmt: skip
                   {"bodies.force_acc", "bodies.free_band"} | {f"bodies.motion.{k}" for k in RIGID | BODY_RATE}),
-    "free-volume": (lambda: scene_2d(effects={"gravity": [0.0, -1.0]}, numerics={"ib_enclosed_rate": "volume"},
-                                     **cylinder(motion="free", density=1.5)),  # fmt: skip
-                    {"bodies.force_acc"} | {f"bodies.motion.{k}" for k in RIGID | VOLUME_RATE}),
     "swimmer-2d": (lambda: swimmer("swimmer-2d"), {"bodies.force_acc"} | {f"bodies.swimmer.{k}" for k in SWIMMER}),
     "swimmer-3d": (lambda: swimmer("swimmer-3d"), {"bodies.force_acc"} | {f"bodies.swimmer.{k}" for k in SWIMMER}),
 }

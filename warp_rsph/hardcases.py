@@ -326,15 +326,16 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
     where the solver has no moving bodies) keeps the body in place with U_b as its surface velocity: then only the
     checks that hold for it are made. ``enclosed_rate``: numerics.ib_enclosed_rate (None: the scene's default).
 
-    The momentum check's 1% holds the flow's momentum error and the enclosed rate's together: the flow gains 3.4%
-    more momentum than the forcing puts in at the defaults (the start's water hammer and the SPH momentum error on
-    moving particles), and the paper's rate counts 14.6% less enclosed momentum than rho0 V_b U_b; the two cancel
-    (docs/method.md, "The enclosed momentum's rate on moving bodies").
-
     Checks: the enclosed fluid (farther than 2 h inside the surface) moves with the body, |u - U_b| <= 1e-6 U_b (the
-    interior forcing sets it every stage); the fluid's momentum is the impulse of the force on the body plus the
-    enclosed fluid carried along, P(t) - P(0) = -sum F dt + rho0 V_b U_b (prescribed motion), within 1% of P (the
-    corrected SPH gradients do not conserve momentum exactly on moving particles); the density stays within
+    interior forcing sets it every stage); with prescribed motion, two momentum balances, each of one error: the
+    force's enclosed-momentum part, sum (F - forcing) dt, is the momentum of the fluid the body carries along,
+    rho0 V_b U_b, within 0.5% (numerics.ib_enclosed_rate = "volume", the default: measured -0.08%; the paper's
+    "fluid" -14.6%, "body" -4.2%), and the fluid's momentum gain is the forcing's impulse, P(t) - P(0) = -sum
+    forcing dt, within 5% of P (measured 3.4%, the same for every rate: the start's density pulse reaches 0.37 rho0
+    and the forcing counts rho0 v f where P weighs the momentum by the density, 1.9% with rho0 weights; the
+    corrected SPH gradients do not conserve momentum exactly on moving particles). The former single check of
+    both, P(t) - P(0) = -sum F dt + rho0 V_b U_b within 1%, held with the paper's rate only because its -14.6%
+    cancels the 3.4% (docs/method.md, "The enclosed momentum's rate on moving bodies"). The density stays within
     rho0 (1 +- 2 U_b / c0) (water-hammer pulse of the start, doubled on reflection); no fluid moves faster than
     2 U_b (potential flow reaches U_b, the boundary layer adds at most the body's velocity jump); the force is
     finite at every step.
@@ -358,6 +359,7 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
     x = sim.state.lattice.node_positions()
     moving = motion != "fixed"
     track = {"slip": 0.0, "drho": 0.0, "enclosed_momentum": 0.0}
+    motion_state = sim.solver.bodies.motion if moving else None
 
     def watch(s):
         c = np.array([c0_x + (body_speed * s.time if moving else 0.0), 0.5])
@@ -368,6 +370,8 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
         slip = np.linalg.norm(u[enclosed] - [body_speed, 0.0], axis=1)
         track["slip"] = max(track["slip"], float(np.max(slip, initial=0.0)))
         track["drho"] = max(track["drho"], float(np.max(np.abs(s.densities() - 1.0))))
+        if motion_state is not None and s.step_count > 0:  # the step's enclosed-momentum rate (part of F)
+            track["enclosed_momentum"] += float(motion_state.interior_dp.numpy()[0, 0]) * s.dt
 
     _run(sim, res, watch)
     hist = sim.history_arrays()
@@ -383,11 +387,15 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
         impulse = np.cumsum(forces, axis=0)[-1] * sim.dt  # each record holds the force of its step
         gained = hist["momentum"][-1, :2] - hist["momentum"][0, :2]
         carried = sim.scene.fluid.density * math.pi * (0.5 * diameter) ** 2 * body_speed
-        imbalance = float(np.abs(gained[0] + impulse[0] - carried))
-        res.numbers.update(momentum_gained=float(gained[0]), impulse=float(-impulse[0]), carried=carried)
+        enclosed = track["enclosed_momentum"]
+        forcing = float(-impulse[0]) + enclosed  # -sum forcing dt, the momentum the forcing put into the fluid
+        res.numbers.update(momentum_gained=float(gained[0]), impulse=float(-impulse[0]), carried=carried,
+                           enclosed_counted=enclosed, forcing_impulse=forcing)  # fmt: skip
         res.checks += [
-            Check("momentum imbalance / P", imbalance / max(abs(gained[0]), 1e-300), 0.01,
-                  why="SPH momentum error on moving particles"),
+            Check("enclosed momentum counted / rho0 V_b U_b - 1", abs(enclosed / carried - 1.0), 5e-3,
+                  why="the volume rate integrates to the carried momentum"),
+            Check("(P gained - forcing impulse) / P", abs(gained[0] - forcing) / max(abs(gained[0]), 1e-300), 0.05,
+                  why="the start's density pulse, the SPH momentum error on moving particles"),
             Check("max |rho - rho0| / rho0", track["drho"], 2.0 * body_speed / c0, why="water hammer U_b / c0, x 2"),
             Check("max speed / U_b", res.numbers["max_speed"] / body_speed, 2.0, why="potential flow U_b + jump U_b"),
         ]  # fmt: skip

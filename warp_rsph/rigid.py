@@ -42,7 +42,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.arguments import RigidBodyArrays, Slab, StageStep, pass_structs
-from .kernels.ib import VOLUME_SLOTS, volume_rate_kernels
+from .kernels.ib import VOLUME_SLOTS, VOLUME_SUMMED, volume_rate_kernels
 from .kernels.rigid import (
     MOTION_FIXED,
     MOTION_FREE,
@@ -260,17 +260,12 @@ class BodyMotion:
             self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
             self.prev_u = wp.zeros(sv.state.count, dtype=sv.state.vec, device=device)
         # numerics.ib_enclosed_rate = "volume": which body enclosed each particle at the last step, and per body the
-        # sums and state of the rate (kernels/ib.py, volume_rate_kernels; slot VS_MASS.y holds the body's volume)
+        # sums and state of the rate (kernels/ib.py, volume_rate_kernels; the last slot holds the body's volume)
         self.volume_rate = ib.stage_kernels[0].volume_rate
         if self.volume_rate:
-            if halo is not None:
-                raise ValueError("numerics.ib_enclosed_rate = 'volume' runs on one rank")
-            if any(b.kind == "wall" for b in scene.bodies):
-                raise ValueError("numerics.ib_enclosed_rate = 'volume' needs bodies with a volume (cylinders, "
-                                 "spheres); this scene has a wall")
             self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
             sums = np.zeros((len(specs), VOLUME_SLOTS, 3))
-            sums[:, 0, 1] = [body_volume(b, dim) for b in scene.bodies]
+            sums[:, VOLUME_SLOTS - 1, 0] = [0.0 if b.kind == "wall" else body_volume(b, dim) for b in scene.bodies]
             self.volume_sums = wp.array(sums, dtype=wp.vec3d, device=device)
             self.volume_kernels = volume_rate_kernels(dim, dtype)
         self.origin = wp.vec3d(*_pad3(lat.origin[:dim]))
@@ -304,7 +299,8 @@ class BodyMotion:
         if self.body_rate:
             arrays.update(prev_inside=self.prev_inside, prev_u=self.prev_u)
         if self.volume_rate:
-            arrays.update(prev_inside=self.prev_inside, volume_sums=self.volume_sums)
+            arrays.update(prev_inside=self.prev_inside, volume_sums=self.volume_sums,
+                          volume_jump_here=1 if self.halo is None or self.halo.rank == 0 else 0)
         return arrays
 
     def keep_enclosure(self) -> None:
@@ -328,6 +324,10 @@ class BodyMotion:
         sv.launch(enclosed_sums, dim=sv.state.count,
                   inputs=[ib.inside, sv.particle_args(), float(self.scene.fluid.density * lat.h**self.dim)],
                   outputs=[self.volume_sums])  # fmt: skip
+        if self.halo is not None:  # each rank summed its own particles: the bodies' sums over all ranks
+            sums = self.volume_sums.numpy()
+            sums[:, :VOLUME_SUMMED] = self.halo.sum_in_rank_order(np.ascontiguousarray(sums[:, :VOLUME_SUMMED]))
+            self.volume_sums.assign(sums)
         sv.launch(update, dim=self.rigid.count,
                   inputs=[self.volume_sums, ib.body_u, self.body_w, ib.radius, float(self.scene.fluid.density),
                           1.0 if fresh else float(dt), float(lat.h), 1 if fresh else 0])  # fmt: skip

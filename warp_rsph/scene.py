@@ -460,17 +460,17 @@ class Numerics(_Model):
                                "interpolation o spreading): keeps the forcing passes convergent on bodies thinner "
                                "than about 2 h and makes Peskin's delta correct the slip in one pass. One rank only.")
     ib_enclosed_rate: Literal["fluid", "body", "volume"] = Field(
-        "fluid",
+        "volume",
         description=(
             "Direct forcing on moving rigid bodies: the rate of the enclosed momentum in the body's force. "
-            "'fluid' (the paper's Sec. 3.3): every enclosed particle from its own velocity after remeshing, which"
-            " leaves the remeshing's exchange across the surface out of the force; 'body': a particle enclosed at"
-            " the last step too also counts the remeshing's change of its velocity (the Galilean pair's moving "
-            "drag 0.48% / 0.46% above the fixed one at d = 8 / 12 h, against 2.7% / 2.1%); 'volume': the enclosed"
-            " momentum as rho0 V_b times the enclosed particles' mean velocity, so that particles entering or "
-            "leaving at the body's velocity change nothing, each capture's rate averaged over the time the "
-            "surface moves h / 2 (-0.17% at d = 8 h; its rate integrates to the enclosed momentum exactly; one "
-            "rank; docs/method.md)."
+            "'volume' (the default): the enclosed momentum as rho0 V_b times the enclosed particles' mean "
+            "velocity, so that particles entering or leaving at the body's velocity change nothing, each "
+            "capture's rate averaged over the time the surface moves h / 2 (the Galilean pair's moving drag "
+            "-0.17% / +0.06% from the fixed one at d = 8 / 12 h, +1.5% / +0.6% for the sphere at d = 6 / 9 h; its"
+            " rate integrates to the enclosed momentum; walls keep the paper's rate); 'fluid' (the paper's Sec. "
+            "3.3): every enclosed particle from its own velocity after remeshing, which leaves the remeshing's "
+            "exchange across the surface out of the force (+2.7% / +2.1%); 'body': a particle enclosed at the "
+            "last step too also counts the remeshing's change of its velocity (+0.48% / +0.46%); docs/method.md."
         ),
     )
     ib_interior: bool = Field(True, description="Also force the particles enclosed by a body (phi < 0) to the body's "
@@ -716,18 +716,6 @@ class Scene(_Model):
             if b.kind == "swimmer":
                 raise ValueError(f"bodies.{i} (swimmer): numerics.ib_interior_depth serves rigid bodies (the "
                                  f"swimmer's enclosed particles follow its deforming midline)")  # fmt: skip
-        return self
-
-    @model_validator(mode="after")
-    def _volume_rate_usable(self):
-        if self.numerics.ib_enclosed_rate != "volume":
-            return self
-        if any(b.motion != "fixed" and b.kind != "swimmer" for b in self.bodies):
-            for i, b in enumerate(self.bodies):
-                if b.kind == "wall":
-                    raise ValueError(f"bodies.{i} (wall): numerics.ib_enclosed_rate = 'volume' takes each "
-                                     f"moving body's volume, and a wall has none (use 'fluid' or 'body' with "
-                                     f"walls)")  # fmt: skip
         return self
 
     @model_validator(mode="after")
