@@ -317,6 +317,23 @@ def viscous_limit_probe(*, factor: float, reynolds: float = 0.01, cells: int = 1
 
 
 # --- bodies ---------------------------------------------------------------------------------------------------------
+def _momentum_checks(res: CaseResult, sim: Simulation, hist: dict, forces: np.ndarray, carried: float,
+                     enclosed: float) -> list:  # fmt: skip
+    """translating_body's two momentum balances: the enclosed momentum its force counted (``enclosed``, sum of the
+    enclosed-momentum rate dt) against the carried rho0 V_b U_b, and the flow's gain against the forcing's impulse."""
+    impulse = np.cumsum(forces, axis=0)[-1] * sim.dt  # each record holds the force of its step
+    gained = hist["momentum"][-1, :2] - hist["momentum"][0, :2]
+    forcing = float(-impulse[0]) + enclosed  # -sum forcing dt, the momentum the forcing put into the fluid
+    res.numbers.update(momentum_gained=float(gained[0]), impulse=float(-impulse[0]), carried=carried,
+                       enclosed_counted=enclosed, forcing_impulse=forcing)  # fmt: skip
+    return [
+        Check("enclosed momentum counted / rho0 V_b U_b - 1", abs(enclosed / carried - 1.0), 5e-3,
+              why="the volume rate integrates to the carried momentum"),
+        Check("(P gained - forcing impulse) / P", abs(gained[0] - forcing) / max(abs(gained[0]), 1e-300), 0.05,
+              why="the start's density pulse, the SPH momentum error on moving particles"),
+    ]
+
+
 def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: float = 3.0, mach: float = 0.1,
                      reynolds: float = 100.0, t_end: float = 0.15, motion: str | None = None,
                      enclosed_rate: str | None = None, device=None, precision=None) -> CaseResult:  # fmt: skip
@@ -384,18 +401,9 @@ def translating_body(*, cells: int = 32, diameter: float = 0.25, body_speed: flo
         Check("force finite at every step", float(np.all(np.isfinite(forces))), 1.0, ">=", why="no blow-up"),
     ]
     if moving:
-        impulse = np.cumsum(forces, axis=0)[-1] * sim.dt  # each record holds the force of its step
-        gained = hist["momentum"][-1, :2] - hist["momentum"][0, :2]
         carried = sim.scene.fluid.density * math.pi * (0.5 * diameter) ** 2 * body_speed
-        enclosed = track["enclosed_momentum"]
-        forcing = float(-impulse[0]) + enclosed  # -sum forcing dt, the momentum the forcing put into the fluid
-        res.numbers.update(momentum_gained=float(gained[0]), impulse=float(-impulse[0]), carried=carried,
-                           enclosed_counted=enclosed, forcing_impulse=forcing)  # fmt: skip
+        res.checks += _momentum_checks(res, sim, hist, forces, carried, track["enclosed_momentum"])
         res.checks += [
-            Check("enclosed momentum counted / rho0 V_b U_b - 1", abs(enclosed / carried - 1.0), 5e-3,
-                  why="the volume rate integrates to the carried momentum"),
-            Check("(P gained - forcing impulse) / P", abs(gained[0] - forcing) / max(abs(gained[0]), 1e-300), 0.05,
-                  why="the start's density pulse, the SPH momentum error on moving particles"),
             Check("max |rho - rho0| / rho0", track["drho"], 2.0 * body_speed / c0, why="water hammer U_b / c0, x 2"),
             Check("max speed / U_b", res.numbers["max_speed"] / body_speed, 2.0, why="potential flow U_b + jump U_b"),
         ]  # fmt: skip
