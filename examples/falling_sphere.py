@@ -109,6 +109,11 @@ def fluid_around_body(sim: wr.Simulation, down: np.ndarray) -> dict:
     """The fluid's falling-direction velocity at the end: its mean over the box outside the sphere, and its mean
     ahead of the sphere (within one diameter of the axis of the fall, 2 to 4 diameters ahead of the centre).
 
+    The mean outside is the box's momentum less the sphere's exact volume at its enclosed particles' mean velocity,
+    over the box's volume less the sphere's: the fluid outside as the body's force counts it with the default
+    numerics.ib_enclosed_rate = "volume" (docs/method.md). It was the plain mean over the particles outside the
+    sphere before; the two differ by the enclosed particles' volume defect (by 6.5% of the balance at d = 6 h).
+
     In the periodic box the fluid carries the opposite of the sphere's weight less buoyancy, spread uniformly, while
     the drag puts the same momentum into the wake: the fluid the sphere has not yet reached rises, so the sphere's
     speed relative to it is the falling speed less this (negative) ahead velocity."""
@@ -122,9 +127,13 @@ def fluid_around_body(sim: wr.Simulation, down: np.ndarray) -> dict:
     u = sim.state.velocities() @ down
     along = r @ down
     lateral = np.linalg.norm(r - np.outer(along, down), axis=1)
-    outside = np.linalg.norm(r, axis=1) > 0.5 * d
+    inside = np.linalg.norm(r, axis=1) <= 0.5 * d
     ahead = (along > 2.0 * d) & (along < 4.0 * d) & (lateral < d)
-    return {"ahead": float(u[ahead].mean()) if ahead.any() else float("nan"), "mean": float(u[outside].mean())}
+    vol = sim.state.volumes()
+    v_body = np.pi * d**3 / 6.0
+    mean_inside = float((vol[inside] * u[inside]).sum() / vol[inside].sum())
+    mean = ((vol * u).sum() - v_body * mean_inside) / (float(np.prod(box)) - v_body)
+    return {"ahead": float(u[ahead].mean()) if ahead.any() else float("nan"), "mean": float(mean)}
 
 
 if __name__ == "__main__":
