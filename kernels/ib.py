@@ -198,7 +198,7 @@ def ib_band_kernels(dim: int, dtype, delta: str = "m4p"):
     return ib_surface_reach, mark_free_band
 
 
-# numerics.ib_enclosed_rate = "volume": the slots of BodyMotion.volume_sums (bodies, 9) vec3d, per body
+# numerics.ib_enclosed_rate = "volume": the slots of BodyMotion.volume_sums (bodies, VOLUME_SLOTS) vec3d
 VS_MASS = wp.constant(0)  # (sum of rho0 v over the enclosed particles, 0, 0)
 VS_MOMENTUM = wp.constant(1)  # sum of rho0 v u over them after remeshing
 VS_RAW = wp.constant(2)  # the step's RK-weighted rate sum_p rho0 v du_p/dt (unscaled)

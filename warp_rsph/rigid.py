@@ -42,7 +42,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.arguments import RigidBodyArrays, Slab, StageStep, pass_structs
-from .kernels.ib import VOLUME_SLOTS, VOLUME_SUMMED, volume_rate_kernels
+from .kernels.ib import VOLUME_SLOTS, VOLUME_SUMMED, VS_VOLUME, volume_rate_kernels
 from .kernels.rigid import (
     MOTION_FIXED,
     MOTION_FREE,
@@ -253,19 +253,18 @@ class BodyMotion:
                                 device=device)  # fmt: skip
         self.body_w = wp.zeros(len(specs), dtype=wp.types.vector(3, dtype), device=device)
         self.interior_dp = wp.zeros(len(specs), dtype=sv.state.vec, device=device)
-        # numerics.ib_enclosed_rate = "body": which body enclosed each particle at the last step (-1 at the start:
-        # the first step counts no remeshing change) and its velocity at the end of that step
+        # numerics.ib_enclosed_rate = "body" or "volume": which body enclosed each particle at the last step (-1 at
+        # the start); "body": its velocity at the end of that step; "volume": per body the sums and state of the
+        # rate (kernels/ib.py, volume_rate_kernels; slot VS_VOLUME holds the body's volume)
         self.body_rate = ib.stage_kernels[0].body_rate
-        if self.body_rate:
-            self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
-            self.prev_u = wp.zeros(sv.state.count, dtype=sv.state.vec, device=device)
-        # numerics.ib_enclosed_rate = "volume": which body enclosed each particle at the last step, and per body the
-        # sums and state of the rate (kernels/ib.py, volume_rate_kernels; the last slot holds the body's volume)
         self.volume_rate = ib.stage_kernels[0].volume_rate
-        if self.volume_rate:
+        if self.body_rate or self.volume_rate:
             self.prev_inside = wp.full(sv.state.count, -1, dtype=int, device=device)
+        if self.body_rate:
+            self.prev_u = wp.zeros(sv.state.count, dtype=sv.state.vec, device=device)
+        if self.volume_rate:
             sums = np.zeros((len(specs), VOLUME_SLOTS, 3))
-            sums[:, VOLUME_SLOTS - 1, 0] = [0.0 if b.kind == "wall" else body_volume(b, dim) for b in scene.bodies]
+            sums[:, int(VS_VOLUME), 0] = [0.0 if b.kind == "wall" else body_volume(b, dim) for b in scene.bodies]
             self.volume_sums = wp.array(sums, dtype=wp.vec3d, device=device)
             self.volume_kernels = volume_rate_kernels(dim, dtype)
         self.origin = wp.vec3d(*_pad3(lat.origin[:dim]))
