@@ -87,3 +87,20 @@ def test_frames_hidden_by_a_superblock_short_of_the_written_end_are_read_and_kep
     with h5py.File(probe, "r") as f:  # the rebuilt file: any HDF5 reader lists it
         assert sorted(f["fields"]) == [f"step_{s:08d}" for s in steps[:i]]
         assert np.array_equal(f["fields"][f"step_{steps[i - 1]:08d}"]["velocity"][()], np.full((4, 2), steps[i - 1]))
+
+
+def test_frames_are_listed_one_by_one_where_iterating_the_group_fails(tmp_path, monkeypatch):
+    path = tmp_path / "fields.h5"
+    frames_file(path, [10, 20, 30])
+    real_iter = h5py.Group.__iter__
+
+    def torn(self):  # what HDF5 said of a frames group a kill -9 left torn mid-write
+        if self.name == "/fields":
+            raise RuntimeError("Link iteration failed (free block size is zero?)")
+        return real_iter(self)
+
+    monkeypatch.setattr(h5py.Group, "__iter__", torn)
+    assert [f["step"] for f in frame_index(path)] == [10, 20, 30]
+    FieldsWriter(path, truncate_after=20)  # the restart's truncation lists the frames the same way
+    monkeypatch.setattr(h5py.Group, "__iter__", real_iter)
+    assert [f["step"] for f in frame_index(path)] == [10, 20]

@@ -211,7 +211,7 @@ class FieldsWriter:
                                 kept += 1
                         except (OSError, KeyError, RuntimeError):
                             continue
-            except OSError:
+            except (OSError, RuntimeError):  # not even the torn file's listing: the new file starts empty
                 pass
         write_atomic(self.path, buf.getvalue(), "the field frames file")
         warnings.warn(f"{self.path} could not be opened ({str(err).splitlines()[0][:120]}): kept aside as "
@@ -337,7 +337,7 @@ def readable_frames(f) -> dict:
     frames = f.get("fields")
     if frames is None:
         return out
-    for name in list(frames):
+    for name in _frame_names(frames):
         try:
             g = frames.get(name)
             if g is not None and "step" in g.attrs:
@@ -345,6 +345,28 @@ def readable_frames(f) -> dict:
         except (KeyError, OSError, RuntimeError):
             continue
     return out
+
+
+def _frame_names(frames) -> list[str]:
+    """The names in the frames group; where a kill tore the group's link storage so that iterating it fails
+    ("Link iteration failed"), the names that can still be read one by one by their index (a torn entry is left out,
+    the others kept)."""
+    try:
+        return list(frames)
+    except (KeyError, OSError, RuntimeError):
+        pass
+    try:
+        count = frames.id.get_num_objs()
+    except (KeyError, OSError, RuntimeError):
+        return []
+    names = []
+    for i in range(count):
+        try:
+            name = frames.id.get_objname_by_idx(i)
+        except (KeyError, OSError, RuntimeError, ValueError):
+            continue
+        names.append(name.decode() if isinstance(name, bytes) else str(name))
+    return names
 
 
 def _eoa_repaired(path: str | os.PathLike) -> io.BytesIO | None:
@@ -376,18 +398,19 @@ def _eoa_repaired(path: str | os.PathLike) -> io.BytesIO | None:
 def open_fields(path: str | os.PathLike):
     """``fields.h5`` open for reading as a run left it: where HDF5 cannot list its frames because the superblock's
     end of allocation falls short of what a killed run wrote (:func:`_eoa_repaired`), an in-memory copy with the
-    end set to the file's size is read instead (the frames written before the kill are all there)."""
+    end set to the file's size is read instead (the frames written before the kill are all there); where the listing
+    fails otherwise, the file is read as it is and :func:`readable_frames` lists the frames one by one."""
     import h5py
 
     f = h5py.File(path, "r")
     try:
         list(f.get("fields", {}))  # what a killed write breaks: the listing of the frames
     except (RuntimeError, OSError):
-        f.close()
         image = _eoa_repaired(path)
-        if image is None:
-            raise
-        f = h5py.File(image, "r")
+        if image is not None:
+            f.close()
+            f = h5py.File(image, "r")
+        # else a torn listing: readable_frames reads the names one by one
     try:
         yield f
     finally:
