@@ -27,6 +27,7 @@ passes per RK stage).
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import warp as wp
 
@@ -104,9 +105,19 @@ def neighbour_tile_layout(halo: int, scalar_bytes: int, viscosity: bool):
     return None
 
 
+NEIGHBOUR_LANES = 32
+"""Threads per particle of the lane passes (eval_divergence_lanes, eval_momentum_rhs_lanes and their node-stencil
+forms; numerics.neighbour_lanes): one warp, whose lanes share the particle's offsets (the 20 of the default 2D
+table in one round, the 80 of 3D in three) and reduce their partial sums by register shuffles alone (Warp's
+tile_sum takes that path when the block is one warp)."""
+# numerics.neighbour_lanes = "auto" takes the lanes up to this many particles: the lanes fill the card where a thread
+# per particle would not; the threshold is to be set by measurement on a GPU (docs/performance.md)
+NEIGHBOUR_LANES_MAX_PARTICLES = 1_000_000
+
+
 @cache
 def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = MomentumTerms(), reuse_sums: bool = False,
-                tile: tuple | None = None):
+                tile: tuple | None = None, lanes: bool = False):
     """Build eval_divergence, eval_momentum_rhs, eval_operators and list_neighbours for one configuration.
 
     ``neighbours`` is "lattice" (offset table) or "hashgrid" (periodic wp.HashGrid). Every kernel takes the
@@ -115,7 +126,9 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
     them instead of forming them again (the same values: the same sums over the same pairs), for one more array of
     dim^2 + 1 numbers per particle. ``tile`` = (box, halo): also the tiled lattice passes eval_divergence_tiled and
     eval_momentum_rhs_tiled (3D; a block per box of particles, its neighbours' fields in a shared tile of the box
-    and ``halo`` nodes around it; numerics.neighbour_tiles).
+    and ``halo`` nodes around it; numerics.neighbour_tiles). ``lanes``: also the lane passes eval_divergence_lanes,
+    eval_momentum_rhs_lanes and their node-stencil forms (lattice neighbours; a block of NEIGHBOUR_LANES threads per
+    particle sharing its offsets; numerics.neighbour_lanes).
     """
     if neighbours not in ("lattice", "hashgrid"):
         raise ValueError(f"neighbours must be 'lattice' or 'hashgrid', got {neighbours!r}")
@@ -131,10 +144,32 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
     support = dtype(QUARTIC_SUPPORT)
     two_d = dtype(2 * dim)
 
-    def neighbour_sum(Args, Sums, pair):
+    def neighbour_sum(Args, Sums, pair, lanes: bool = False):
         """The loop over the neighbours q of particle p (the offset table, or the hash grid within ``radius``):
         sums = pair(sums, lat, parts, args, cp, o, q, r) for each, r = x_p - x_q, cp = p's node, o = q's node
-        offset from it (zero on the hash grid). One loop, rolled (max_unroll = 1), for every pass."""
+        offset from it (zero on the hash grid). One loop, rolled (max_unroll = 1), for every pass. ``lanes``: the
+        loop of one lane of a block instead (the lane passes; the offset table only): the offsets k = first,
+        first + stride, ... in the table's order, each pair formed as the thread loop forms it."""
+        if lanes:
+
+            @wp.func
+            def lane_loop(lat: Lattice, parts: Particles, args: Args, p: int, first: int, stride: int,
+                          sums: Sums) -> Sums:  # fmt: skip
+                cp = lf.lattice_coords(p, lat.n)
+                dp = parts.d[p]
+                away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and lat.linear.shape[0] > 0
+                for k in range(first, lat.offsets.shape[0], stride):
+                    o = lat.offsets[k]
+                    q = int(0)
+                    if away:
+                        q = p + lat.linear[k]
+                    else:
+                        q = lf.neighbour_index(cp, o, lat.n)
+                    r = dp - parts.d[q] - lf.offset_vector(o, lat.h)
+                    sums = pair(sums, lat, parts, args, cp, o, q, r)
+                return sums
+
+            return lane_loop
 
         @wp.func
         def loop(lat: Lattice, parts: Particles, args: Args, p: int, radius: dtype, sums: Sums) -> Sums:
@@ -195,6 +230,15 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
 
     divergence_sum = neighbour_sum(StageWork, DivergenceSums, div_pair)
 
+    @wp.func
+    def divergence_store(lat: Lattice, parts: Particles, work: StageWork, p: int, sums: DivergenceSums):
+        """div u of particle p from its sums B and S (and, reused, its B and rho - rho0)."""
+        grad_u = sums.S * wp.inverse(sums.B) * lat.inv_eps
+        work.div_u[p] = wp.trace(grad_u)
+        if wp.static(reuse_sums):
+            work.B[p] = sums.B
+            work.rho_pert[p] = pf.density_pert(parts.drho0[p], parts.eps_v[p], work.rho0)
+
     @rolled_kernel
     def eval_divergence(lat: Lattice, parts: Particles, work: StageWork):
         """div_u[p] = trace(<grad u>_p)  [1/time]."""
@@ -202,11 +246,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         sums = DivergenceSums()
         sums.up = parts.u[p]
         sums = divergence_sum(lat, parts, work, p, support / lat.inv_eps, sums)
-        grad_u = sums.S * wp.inverse(sums.B) * lat.inv_eps
-        work.div_u[p] = wp.trace(grad_u)
-        if wp.static(reuse_sums):
-            work.B[p] = sums.B
-            work.rho_pert[p] = pf.density_pert(parts.drho0[p], parts.eps_v[p], work.rho0)
+        divergence_store(lat, parts, work, p, sums)
 
     # --- eval_momentum_rhs --------------------------------------------------------------------------------------
     @wp.func
@@ -344,6 +384,25 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         b_inv_t[0] = wp.inverse(wp.transpose(B)) * inv_eps
         lap_scale[0] = two_d * inv_eps * inv_eps / m2
 
+    @wp.func
+    def node_div_term(S: mat, parts: Particles, st: NodeStencil, k: int, q: int, up: vec) -> mat:
+        """The pair's part of the node-stencil divergence sum."""
+        return S + wp.outer(parts.u[q] - up, st.g[k])
+
+    @wp.func
+    def node_mom_terms(g_rho: vec, lap: vec, g_div: vec, lat: Lattice, parts: Particles, mom: Momentum,
+                       st: NodeStencil, cp: wp.vec3i, o: wp.vec3i, k: int, q: int, up: vec, rp: dtype, divp: dtype):
+        """The pair's parts of the node-stencil momentum sums."""
+        g = st.g[k]
+        g_rho = g_rho + (parts.drho0[q] - rp) * g
+        if wp.static(terms.viscosity):
+            uq = parts.u[q]
+            if wp.static(terms.wall_reflection):
+                uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
+            lap = lap + st.eta[k] * (uq - up)
+            g_div = g_div + (mom.div_u[q] - divp) * g
+        return g_rho, lap, g_div
+
     @rolled_kernel
     def eval_divergence_on_nodes(lat: Lattice, parts: Particles, work: StageWork, st: NodeStencil):
         """eval_divergence for particles on their nodes with volume h^d (the first stage after remeshing): the pair
@@ -360,7 +419,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                 q = p + st.linear[k]
             else:
                 q = lf.neighbour_index(cp, st.offsets[k], lat.n)
-            S = S + wp.outer(parts.u[q] - up, st.g[k])
+            S = node_div_term(S, parts, st, k, q, up)
         work.div_u[p] = wp.trace(S * st.b_inv * lat.inv_eps)
 
     @rolled_kernel
@@ -383,14 +442,7 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
                 q = p + st.linear[k]
             else:
                 q = lf.neighbour_index(cp, o, lat.n)
-            g = st.g[k]
-            g_rho = g_rho + (parts.drho0[q] - rp) * g
-            if wp.static(terms.viscosity):
-                uq = parts.u[q]
-                if wp.static(terms.wall_reflection):
-                    uq = reflected_velocity(cp, o, lat.n, mom.walls, mom.wall_u, parts.u, uq)
-                lap = lap + st.eta[k] * (uq - up)
-                g_div = g_div + (mom.div_u[q] - divp) * g
+            g_rho, lap, g_div = node_mom_terms(g_rho, lap, g_div, lat, parts, mom, st, cp, o, k, q, up, rp, divp)
         lap_u = vec()
         if wp.static(terms.viscosity):
             lap_u = lap * st.lap_scale
@@ -470,7 +522,175 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
             raise ValueError("the tiled passes are for 3D lattice neighbours without wall reflection")
         kernels += tiled_passes(lf, pf, args, dtype, terms, reuse_sums, tile, correction_pair, pse_pair, momentum_rhs,
                                 DivergenceSums, MomentumSums)  # fmt: skip
+    if lanes:
+        if use_hash:
+            raise ValueError("the lane passes walk the offset table: lattice neighbours only")
+        kernels += lane_passes(lf, args, dim, dtype, terms, reuse_sums, named(
+            DivergenceSums, MomentumSums, divergence_store, momentum_rhs, node_div_term, node_mom_terms,
+            divergence_sum=neighbour_sum(StageWork, DivergenceSums, div_pair, lanes=True),
+            momentum_sum=neighbour_sum(Momentum, MomentumSums, mom_pair, lanes=True)))  # fmt: skip
     return named(*kernels)
+
+
+def lane_passes(lf, args, dim: int, dtype, terms: MomentumTerms, reuse_sums: bool, fn) -> list:
+    """eval_divergence_lanes and eval_momentum_rhs_lanes, and their node-stencil forms eval_divergence_on_nodes_lanes
+    and eval_momentum_rhs_on_nodes_lanes for the first stage (sph_kernels' ``lanes``; lattice neighbours).
+
+    A block of NEIGHBOUR_LANES threads per particle (wp.launch_tiled, dim = the particles): lane l sums the pairs
+    of the offsets l, l + block_dim, ... with the thread passes' pair terms (``fn``: sph_kernels' sums structs, pair
+    and store functions and the lane loops), the summed values are packed into one vector, one tile sum adds the
+    block's, and lane 0 unpacks the totals and finishes the particle as the thread pass does. The same values as
+    the thread passes to rounding (the order of the additions differs); with one thread per block (the CPU without
+    warp.config.enable_cpu_blocks) the one lane walks the table in the thread pass's order, and the result is the
+    same to the last bit."""
+    Lattice, Particles, StageWork, Momentum, NodeStencil = (args.Lattice, args.Particles, args.StageWork,
+                                                            args.Momentum, args.NodeStencil)  # fmt: skip
+    DivergenceSums, MomentumSums = fn.DivergenceSums, fn.MomentumSums
+    divergence_sum, momentum_sum, divergence_store = fn.divergence_sum, fn.momentum_sum, fn.divergence_store
+    momentum_rhs, node_div_term, node_mom_terms = fn.momentum_rhs, fn.node_div_term, fn.node_mom_terms
+    pf = pair_funcs(dim, dtype)
+    vec = lf.vec
+    mat = wp.types.matrix((dim, dim), dtype)
+    viscosity = terms.viscosity
+    two_d = dtype(2 * dim)
+    dd = dim * dim
+    nb = 0 if reuse_sums else dd  # the momentum sums' B: none where the divergence pass's is read
+    DivPart = wp.types.vector(2 * dd, dtype)  # B, S
+    MomPart = wp.types.vector(nb + (3 * dim + 1 if viscosity else dim), dtype)  # [B], g_rho, [lap, g_div, m2]
+    NodeDivPart = wp.types.vector(dd, dtype)  # S
+    NodeMomPart = wp.types.vector(3 * dim if viscosity else dim, dtype)  # g_rho, [lap, g_div]
+
+    @wp.func
+    def mat_into(v: Any, at: int, m: mat):
+        """v with matrix m in v[at], v[at + 1], ... (row by row; the loops unrolled: constant indices)."""
+        for i in range(wp.static(dim)):
+            for j in range(wp.static(dim)):
+                v[at + i * dim + j] = m[i, j]
+        return v
+
+    @wp.func
+    def mat_from(v: Any, at: int) -> mat:
+        m = mat()
+        for i in range(wp.static(dim)):
+            for j in range(wp.static(dim)):
+                m[i, j] = v[at + i * dim + j]
+        return m
+
+    @wp.func
+    def vec_into(v: Any, at: int, x: vec):
+        for i in range(wp.static(dim)):
+            v[at + i] = x[i]
+        return v
+
+    @wp.func
+    def vec_from(v: Any, at: int) -> vec:
+        x = vec()
+        for i in range(wp.static(dim)):
+            x[i] = v[at + i]
+        return x
+
+    @wp.func
+    def stencil_neighbour(lat: Lattice, st: NodeStencil, p: int, cp: wp.vec3i, away: bool, k: int) -> int:
+        """Particle p's neighbour at the node stencil's offset k, as the thread passes find it."""
+        q = int(0)
+        if away:
+            q = p + st.linear[k]
+        else:
+            q = lf.neighbour_index(cp, st.offsets[k], lat.n)
+        return q
+
+    # --- eval_divergence_lanes, eval_divergence_on_nodes_lanes --------------------------------------------------
+    @rolled_kernel
+    def eval_divergence_lanes(lat: Lattice, parts: Particles, work: StageWork):
+        """eval_divergence with particle p's offsets spread over the lanes of its block; one tile sum of B and S."""
+        p, lane = wp.tid()
+        sums = DivergenceSums()
+        sums.up = parts.u[p]
+        sums = divergence_sum(lat, parts, work, p, lane, wp.block_dim(), sums)
+        part = mat_into(mat_into(DivPart(), 0, sums.B), dd, sums.S)
+        total = wp.tile_sum(wp.tile(part, preserve_type=True))[0]  # every lane takes part (a block-wide step)
+        if lane == 0:
+            sums.B = mat_from(total, 0)
+            sums.S = mat_from(total, dd)
+            divergence_store(lat, parts, work, p, sums)
+
+    @rolled_kernel
+    def eval_divergence_on_nodes_lanes(lat: Lattice, parts: Particles, work: StageWork, st: NodeStencil):
+        """eval_divergence_on_nodes with particle p's stencil offsets spread over the lanes of its block."""
+        p, lane = wp.tid()
+        cp = lf.lattice_coords(p, lat.n)
+        up = parts.u[p]
+        S = mat()
+        away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and st.linear.shape[0] > 0
+        for k in range(lane, st.offsets.shape[0], wp.block_dim()):
+            S = node_div_term(S, parts, st, k, stencil_neighbour(lat, st, p, cp, away, k), up)
+        total = wp.tile_sum(wp.tile(mat_into(NodeDivPart(), 0, S), preserve_type=True))[0]  # every lane takes part
+        if lane == 0:
+            work.div_u[p] = wp.trace(mat_from(total, 0) * st.b_inv * lat.inv_eps)
+
+    # --- eval_momentum_rhs_lanes, eval_momentum_rhs_on_nodes_lanes ----------------------------------------------
+    @rolled_kernel
+    def eval_momentum_rhs_lanes(lat: Lattice, parts: Particles, mom: Momentum):
+        """eval_momentum_rhs with particle p's offsets spread over the lanes of its block; one tile sum of [B],
+        sum w (rho_q - rho_p) g and (viscosity) the PSE sum, its moment and sum w (div_q - div_p) g."""
+        p, lane = wp.tid()
+        inv_eps = lat.inv_eps
+        sums = MomentumSums()
+        sums.up = parts.u[p]
+        sums.rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+        sums.divp = mom.div_u[p]
+        sums = momentum_sum(lat, parts, mom, p, lane, wp.block_dim(), sums)
+        part = MomPart()
+        if wp.static(not reuse_sums):
+            part = mat_into(part, 0, sums.B)
+        part = vec_into(part, nb, sums.g_rho)
+        if wp.static(viscosity):
+            part = vec_into(vec_into(part, nb + dim, sums.lap), nb + 2 * dim, sums.g_div)
+            part[nb + 3 * dim] = sums.m2
+        total = wp.tile_sum(wp.tile(part, preserve_type=True))[0]  # every lane takes part (a block-wide step)
+        if lane == 0:
+            B = mat()
+            if wp.static(reuse_sums):  # the divergence pass's, as the thread pass reads it
+                B = mom.B[p]
+            else:
+                B = mat_from(total, 0)
+            b_inv_t = wp.inverse(wp.transpose(B)) * inv_eps
+            lap_u = vec()
+            g_div = vec()
+            if wp.static(viscosity):
+                lap_u = vec_from(total, nb + dim) * (two_d * inv_eps * inv_eps / total[nb + 3 * dim])
+                g_div = vec_from(total, nb + 2 * dim)
+            mom.dudt[p] = momentum_rhs(lat, parts, mom, p, sums.up, sums.rp, b_inv_t, vec_from(total, nb), lap_u,
+                                       g_div)  # fmt: skip
+
+    @rolled_kernel
+    def eval_momentum_rhs_on_nodes_lanes(lat: Lattice, parts: Particles, mom: Momentum, st: NodeStencil):
+        """eval_momentum_rhs_on_nodes with particle p's stencil offsets spread over the lanes of its block."""
+        p, lane = wp.tid()
+        cp = lf.lattice_coords(p, lat.n)
+        up = parts.u[p]
+        rp = pf.density_pert(parts.drho0[p], parts.eps_v[p], mom.rho0)
+        divp = mom.div_u[p]
+        g_rho = vec()
+        lap = vec()
+        g_div = vec()
+        away = lf.away_from_faces(cp, lat.n, lat.linear_margin) and st.linear.shape[0] > 0
+        for k in range(lane, st.offsets.shape[0], wp.block_dim()):
+            g_rho, lap, g_div = node_mom_terms(g_rho, lap, g_div, lat, parts, mom, st, cp, st.offsets[k], k,
+                                               stencil_neighbour(lat, st, p, cp, away, k), up, rp, divp)  # fmt: skip
+        part = vec_into(NodeMomPart(), 0, g_rho)
+        if wp.static(viscosity):
+            part = vec_into(vec_into(part, dim, lap), 2 * dim, g_div)
+        total = wp.tile_sum(wp.tile(part, preserve_type=True))[0]  # every lane takes part (a block-wide step)
+        if lane == 0:
+            lap_u = vec()
+            if wp.static(viscosity):
+                lap_u = vec_from(total, dim) * st.lap_scale
+                g_div = vec_from(total, 2 * dim)
+            mom.dudt[p] = momentum_rhs(lat, parts, mom, p, up, rp, st.b_inv_t, vec_from(total, 0), lap_u, g_div)
+
+    return [eval_divergence_lanes, eval_momentum_rhs_lanes, eval_divergence_on_nodes_lanes,
+            eval_momentum_rhs_on_nodes_lanes]
 
 
 def tiled_passes(lf, pf, args, dtype, terms: MomentumTerms, reuse_sums: bool, tile: tuple, correction_pair, pse_pair,

@@ -250,3 +250,42 @@ def test_ib_passes_refused_without_scene_or_with_baseline(tmp_path, monkeypatch,
     code = main(["bench", "--device", "cpu", *argv])
     err = capsys.readouterr().err
     assert code == 2 and "Traceback" not in err and err.startswith(line)
+
+
+def test_neighbour_lanes_time_each_scene_off_and_on(tmp_path, monkeypatch, capsys):
+    """--scene ... --neighbour-lanes off on: a row per setting of numerics.neighbour_lanes (the second's neighbours
+    'lattice lanes'), each a Simulation of the scene with that setting (seen by a wrapper), and the speed-up of on
+    over off; a scene that refuses the lanes (the hash grid) is one line before anything runs."""
+    import warp_rsph.bench as bench
+
+    (tmp_path / "small.toml").write_text(SMALL)
+    (tmp_path / "hashgrid.toml").write_text(SMALL + '\n[numerics]\nneighbours = "hashgrid"\n')
+    monkeypatch.chdir(tmp_path)
+    made = []
+    real = bench.Simulation
+
+    def spy(scene, **kw):
+        made.append(scene.numerics.neighbour_lanes)
+        return real(scene, **kw)
+
+    monkeypatch.setattr(bench, "Simulation", spy)
+    code = main(["bench", "--device", "cpu", "--scene", "small.toml", "--repeats", "1", "--steps", "1",
+                 "--neighbour-lanes", "off", "on"])  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert made == [False, True]
+    rows = [[c.strip() for c in ln.strip().strip("|").split("|")] for ln in out.splitlines() if ln.startswith("| cpu")]
+    assert [(r[1], r[5]) for r in rows] == [("small-cylinder", "lattice"), ("small-cylinder", "lattice lanes")]
+    ms = [float(r[9]) for r in rows]
+    table = out.split("neighbour lanes, against the first given:")[1]
+    line = next(ln for ln in table.splitlines() if ln.startswith("| small-cylinder |"))
+    cells = [c.strip() for c in line.strip().strip("|").split("|")]
+    assert cells[:4] == ["small-cylinder", "64x32", "float64", "rk4"]
+    assert [float(c) for c in cells[4:6]] == ms
+    assert float(cells[6].rstrip("x")) == pytest.approx(ms[0] / ms[1], abs=0.01)
+    made.clear()
+    code = main(["bench", "--device", "cpu", "--scene", "hashgrid.toml", "--neighbour-lanes", "off", "on"])
+    err = capsys.readouterr().err
+    assert code == 2 and "Traceback" not in err and made == []
+    assert err.startswith("warp-rsph: error: --scene hashgrid.toml --neighbour-lanes on: ") and \
+        "numerics.neighbour_lanes needs numerics.neighbours = 'lattice'" in err

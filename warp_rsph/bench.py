@@ -40,6 +40,16 @@ Without ``--neighbour-tiles`` the Taylor-Green rows run with the option off (``f
 names, and a ``--baseline`` checkout from before the option times the same passes. The ``--scene`` rows take the
 scene's own setting (``"auto"`` unless the scene sets it), resolved: their neighbours cell reads ``lattice tiles``
 where the step ran the tiled passes.
+
+``--neighbour-lanes off on`` times the rows with ``numerics.neighbour_lanes`` off and on (the divergence and momentum
+passes by a block of 32 threads per particle sharing its neighbour offsets), a row each and the speed-up of the
+second over the first: the Taylor-Green rows (lattice neighbours), and with ``--scene`` each scene (its own step with
+the option false, then true):
+
+    warp-rsph bench --device cuda:0 --scene cylinder --neighbour-lanes off on
+
+Without it the Taylor-Green rows run with the lanes off (as with the tiles), and the ``--scene`` rows take the
+scene's own setting, resolved: their neighbours cell reads ``lattice lanes`` where the step ran the lane passes.
 """
 
 import argparse
@@ -60,8 +70,8 @@ from .simulation import Simulation
 
 
 def taylor_green_scene(*, dim: int, cells: int, neighbours: str = "lattice", precision: str | None = None,
-                       integrator: str = "rk2", remesh_sums: str = "scatter",
-                       neighbour_tiles: bool = False) -> Scene:  # fmt: skip
+                       integrator: str = "rk2", remesh_sums: str = "scatter", neighbour_tiles: bool = False,
+                       neighbour_lanes: bool = False) -> Scene:  # fmt: skip
     """The ``cells^dim`` periodic Taylor-Green scene that the bench's rows time (benchmarks/roofline.py profiles
     the same one)."""
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
@@ -72,17 +82,19 @@ def taylor_green_scene(*, dim: int, cells: int, neighbours: str = "lattice", pre
         "numerics.precision": precision,
         "numerics.remesh_sums": remesh_sums,
         "numerics.neighbour_tiles": neighbour_tiles,
+        "numerics.neighbour_lanes": neighbour_lanes,
     })  # fmt: skip
 
 
 def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice", precision: str | None = None,
               integrator: str = "rk2", repeats: int = 5, steps: int = 10,
-              remesh_sums: str = "scatter", neighbour_tiles: bool = False) -> dict:  # fmt: skip
-    """Median seconds per step of a ``cells^dim`` periodic Taylor-Green scene (``neighbour_tiles``: with
-    numerics.neighbour_tiles on)."""
+              remesh_sums: str = "scatter", neighbour_tiles: bool = False,
+              neighbour_lanes: bool = False) -> dict:  # fmt: skip
+    """Median seconds per step of a ``cells^dim`` periodic Taylor-Green scene (``neighbour_tiles``,
+    ``neighbour_lanes``: with numerics.neighbour_tiles, numerics.neighbour_lanes on)."""
     scene = taylor_green_scene(dim=dim, cells=cells, neighbours=neighbours, precision=precision,
-                               integrator=integrator, remesh_sums=remesh_sums,
-                               neighbour_tiles=neighbour_tiles)  # fmt: skip
+                               integrator=integrator, remesh_sums=remesh_sums, neighbour_tiles=neighbour_tiles,
+                               neighbour_lanes=neighbour_lanes)  # fmt: skip
     sim = Simulation(scene, device=device)
     samples = step_samples(sim, repeats=repeats, steps=steps)
     t = statistics.median(samples)
@@ -96,6 +108,7 @@ def time_step(*, dim: int, cells: int, device: str, neighbours: str = "lattice",
         "integrator": integrator,
         "remesh_sums": remesh_sums,
         "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),
+        "neighbour_lanes": bool(sim.solver.neighbour_lanes_used),
         "offsets": int(sim.solver.offsets.shape[0]),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -166,6 +179,7 @@ def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10, 
         "integrator": scene.time.integrator,
         "remesh_sums": sim.solver.remesh_sums,  # "auto" resolved
         "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),  # "auto" resolved
+        "neighbour_lanes": bool(sim.solver.neighbour_lanes_used),  # "auto" resolved
         "bodies": len(scene.bodies),
         "ms_per_step": 1e3 * t,
         "updates_per_s": count / t,
@@ -175,15 +189,20 @@ def time_scene(scene: Scene, *, device: str, repeats: int = 5, steps: int = 10, 
     }
 
 
+def neighbours_cell(row: dict) -> str:
+    """A row's neighbours cell: the search, and ``tiles`` or ``lanes`` where the step ran those passes."""
+    return row["neighbours"] + (" tiles" if row.get("neighbour_tiles") else "") + (
+        " lanes" if row.get("neighbour_lanes") else "")
+
+
 def format_scene_table(rows: list[dict]) -> str:
     head = ("| device | scene | dim | lattice | particles | neighbours | remesh sums | precision | RK | ms/step "
             "| particle-updates/s |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        neighbours = r["neighbours"] + (" tiles" if r.get("neighbour_tiles") else "")
         lines.append(
             f"| {r['device']} ({r['device_name']}) | {r['scene']} | {r['dim']} | {r['lattice']} | {r['particles']:,} "
-            f"| {neighbours} | {r['remesh_sums']} | {r['precision']} | {r['integrator']} "
+            f"| {neighbours_cell(r)} | {r['remesh_sums']} | {r['precision']} | {r['integrator']} "
             f"| {r['ms_per_step']:.3f} | {r['updates_per_s']:.3e} |"
         )
     return "\n".join(lines)
@@ -196,11 +215,10 @@ def format_table(rows: list[dict]) -> str:
     lines = [head, sep]
     for r in rows:
         lattice = "x".join([str(r["cells"])] * r["dim"])
-        neighbours = r["neighbours"] + (" tiles" if r.get("neighbour_tiles") else "")
         lines.append(
-            f"| {r['device']} ({r['device_name']}) | {r['dim']} | {lattice} | {r['particles']:,} | {neighbours} "
-            f"| {r.get('remesh_sums', 'scatter')} | {r['precision']} | {r['integrator']} | {r['ms_per_step']:.3f} "
-            f"| {r['updates_per_s']:.3e} |"
+            f"| {r['device']} ({r['device_name']}) | {r['dim']} | {lattice} | {r['particles']:,} "
+            f"| {neighbours_cell(r)} | {r.get('remesh_sums', 'scatter')} | {r['precision']} | {r['integrator']} "
+            f"| {r['ms_per_step']:.3f} | {r['updates_per_s']:.3e} |"
         )
     return "\n".join(lines)
 
@@ -242,6 +260,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "of on over off; needs --dim 3 --neighbours lattice; not with --baseline or --kernels. "
                         "Default: off (the plain passes, not the scenes' default 'auto', so that a --baseline "
                         "times the same passes); --scene rows take the scene's own setting")
+    p.add_argument("--neighbour-lanes", nargs="+", choices=["off", "on"], default=None,
+                   help="rows with numerics.neighbour_lanes off and/or on (the divergence and momentum passes by a "
+                        "block of 32 threads per particle sharing its neighbour offsets), a row each and the "
+                        "speed-up of on over off: the Taylor-Green rows (on needs --neighbours lattice) and, with "
+                        "--scene, each scene; not with --baseline, --kernels or --neighbour-tiles. Default: off for "
+                        "the Taylor-Green rows, the scene's own setting for --scene rows")
     p.add_argument("--scene", nargs="+", action="extend", default=None, metavar="NAME",
                    help="instead of the Taylor-Green rows, time these scenes (built-in names or scene TOML files; a "
                         "row each) at their own setup: lattice, integrator, bodies, boundaries; no outputs written. "
@@ -300,7 +324,8 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
     base = load_scene("taylor-green" if dim == 2 else "taylor-green-3d")
     scene = base.replace(**{"domain.cells": [cells] * dim, "numerics.precision": precision,
                             "numerics.remesh_sums": "scatter",  # the rows time the scatter, then the gather
-                            "numerics.neighbour_tiles": False})  # the plain passes, then (3D) the tiled ones
+                            # a thread per particle, then the lanes and (3D) the tiles
+                            "numerics.neighbour_tiles": False, "numerics.neighbour_lanes": False})
     sim = Simulation(scene, device=device, graph=False)
     sv, st = sim.solver, sim.state
     s = wp.types.type_size_in_bytes(sim.dtype)
@@ -315,6 +340,10 @@ def kernel_table(*, dim: int, cells: int, device: str, precision: str | None, re
 
     row("eval_divergence (lattice)", sv.eval_divergence, n * s * (2 * dim + 2))
     row("eval_momentum_rhs (lattice)", sv.eval_momentum_rhs, n * s * (3 * dim + 3))
+    # numerics.neighbour_lanes: the same passes by a block of lanes per particle
+    lanes = Simulation(scene.replace(**{"numerics.neighbour_lanes": True}), device=device, graph=False).solver
+    row("eval_divergence (lattice lanes)", lanes.eval_divergence, n * s * (2 * dim + 2))
+    row("eval_momentum_rhs (lattice lanes)", lanes.eval_momentum_rhs, n * s * (3 * dim + 3))
     if dim == 3:  # numerics.neighbour_tiles: the same passes by blocks reading a shared tile
         tiled = Simulation(scene.replace(**{"numerics.neighbour_tiles": True}), device=device, graph=False).solver
         row("eval_divergence (lattice tiles)", tiled.eval_divergence, n * s * (2 * dim + 2))
@@ -528,7 +557,11 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
     if passes and getattr(args, "baseline", None):
         raise BenchError("--ib-passes compares two versions of this code in one process: it cannot go with "
                          "--baseline (run the two commands one after the other)")  # fmt: skip
+    lanes = lanes_choices(args)
     scenes = [bench_scene(n, precision=args.precision) for n in args.scene]  # bad names: one line, before anything
+    if lanes:  # each scene with numerics.neighbour_lanes off, then on (a refusal: one line, before anything)
+        scenes = [lanes_scene(scene, name, lane) for scene, name in zip(scenes, args.scene, strict=True)
+                  for lane in lanes]  # fmt: skip
     base = baseline_scene_rows(args, device) if getattr(args, "baseline", None) else None
     args.baseline_failed = bool(getattr(args, "baseline", None)) and base is None
     rows = []
@@ -550,7 +583,18 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
     if passes and len(set(passes)) >= 2:
         print("ib passes, against the first given:")
         print(format_ib_passes_comparison(rows, list(dict.fromkeys(passes))))
+    if len(lanes) >= 2:
+        print("neighbour lanes, against the first given:")
+        print(format_neighbour_lanes_scene_comparison(rows, lanes))
     return rows
+
+
+def lanes_scene(scene: Scene, source: str, lane: str) -> Scene:
+    """``scene`` with numerics.neighbour_lanes off or on (``lane``); a scene that refuses it: a BenchError."""
+    try:
+        return scene.replace(**{"numerics.neighbour_lanes": lane == "on"})
+    except SceneError as err:
+        raise BenchError(f"--scene {source} --neighbour-lanes {lane}: {err}") from None
 
 
 def format_ib_passes_comparison(rows: list[dict], choices: list[str] | None = None) -> str:
@@ -570,20 +614,54 @@ def format_ib_passes_comparison(rows: list[dict], choices: list[str] | None = No
     return "\n".join(lines)
 
 
-def format_neighbour_tiles_comparison(rows: list[dict], choices: list[str]) -> str:
-    """Per lattice, remeshing and precision: ms per step with numerics.neighbour_tiles as in ``choices`` ("off",
-    "on", in order) and the speed-up of the second over the first."""
-    lines = ["| dim | lattice | remesh sums | precision | RK | " + " | ".join(f"tiles {c} ms/step" for c in choices)
+def format_neighbour_tiles_comparison(rows: list[dict], choices: list[str], option: str = "tiles") -> str:
+    """Per lattice, remeshing and precision: ms per step with numerics.neighbour_tiles (``option`` "lanes":
+    numerics.neighbour_lanes) as in ``choices`` ("off", "on", in order) and the speed-up of the second over the
+    first."""
+    lines = ["| dim | lattice | remesh sums | precision | RK | " + " | ".join(f"{option} {c} ms/step" for c in choices)
              + " | speed-up |", "|---|---|---|---|---|" + "---|" * (len(choices) + 1)]  # fmt: skip
     by = {}
     for r in rows:
         key = (r["dim"], "x".join([str(r["cells"])] * r["dim"]), r["remesh_sums"], r["precision"], r["integrator"])
-        by.setdefault(key, {})["on" if r.get("neighbour_tiles") else "off"] = r["ms_per_step"]
+        by.setdefault(key, {})["on" if r.get(f"neighbour_{option}") else "off"] = r["ms_per_step"]
     for (dim, lattice, sums, precision, rk), got in by.items():
         ms = [got[c] for c in choices]
         lines.append(f"| {dim} | {lattice} | {sums} | {precision} | {rk} | " + " | ".join(f"{m:.3f}" for m in ms)
                      + f" | {ms[0] / ms[1]:.2f}x |")  # fmt: skip
     return "\n".join(lines)
+
+
+def format_neighbour_lanes_scene_comparison(rows: list[dict], choices: list[str]) -> str:
+    """Per scene (and boundary-point passes), lattice and precision: ms per step with numerics.neighbour_lanes as in
+    ``choices`` ("off", "on", in order) and the speed-up of the second over the first."""
+    lines = ["| scene | lattice | precision | RK | " + " | ".join(f"lanes {c} ms/step" for c in choices)
+             + " | speed-up |", "|---|---|---|---|" + "---|" * (len(choices) + 1)]  # fmt: skip
+    by = {}
+    for r in rows:
+        key = (r["scene"], r["lattice"], r["precision"], r["integrator"])
+        by.setdefault(key, {})["on" if r.get("neighbour_lanes") else "off"] = r["ms_per_step"]
+    for (scene, lattice, precision, rk), got in by.items():
+        ms = [got[c] for c in choices]
+        lines.append(f"| {scene} | {lattice} | {precision} | {rk} | " + " | ".join(f"{m:.3f}" for m in ms)
+                     + f" | {ms[0] / ms[1]:.2f}x |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def lanes_choices(args: argparse.Namespace) -> list[str]:
+    """``--neighbour-lanes`` as given (each once, in order; empty: not given), refused where it does not apply."""
+    lanes = list(dict.fromkeys(getattr(args, "neighbour_lanes", None) or []))
+    if not lanes:
+        return lanes
+    if getattr(args, "baseline", None) or getattr(args, "kernels", False):
+        raise BenchError("--neighbour-lanes compares the two passes in one process: it cannot go with --baseline "
+                         "or --kernels (--kernels times the lane passes anyway)")  # fmt: skip
+    if getattr(args, "neighbour_tiles", None):
+        raise BenchError("--neighbour-lanes cannot go with --neighbour-tiles (each replaces the thread passes; time "
+                         "one against the thread passes at a time)")  # fmt: skip
+    if "on" in lanes and not getattr(args, "scene", None) and list(args.neighbours) != ["lattice"]:
+        raise BenchError("--neighbour-lanes on needs --neighbours lattice (the lanes share the offset table's "
+                         "entries)")  # fmt: skip
+    return lanes
 
 
 def main(args: argparse.Namespace) -> list[dict]:
@@ -592,6 +670,7 @@ def main(args: argparse.Namespace) -> list[dict]:
         raise BenchError("--ib-passes times body scenes: give it with --scene NAME ...")
     if getattr(args, "scene", None):
         return scene_main(args, device)
+    lanes = lanes_choices(args)
     tiles = list(dict.fromkeys(getattr(args, "neighbour_tiles", None) or []))
     if tiles:
         if getattr(args, "baseline", None) or getattr(args, "kernels", False):
@@ -625,18 +704,23 @@ def main(args: argparse.Namespace) -> list[dict]:
                 cells = [64, 128] if dim == 2 else [16, 32]
         for n in cells:
             for nb in args.neighbours:
-                for sums, tile in itertools.product(getattr(args, "remesh_sums", ["scatter"]), tiles or ["off"]):
+                for sums, tile, lane in itertools.product(getattr(args, "remesh_sums", ["scatter"]), tiles or ["off"],
+                                                          lanes or ["off"]):  # fmt: skip
                     row = time_step(dim=dim, cells=n, device=str(device), neighbours=nb, precision=args.precision,
-                                    integrator=str(args.integrator), repeats=args.repeats,
-                                    steps=args.steps, remesh_sums=str(sums), neighbour_tiles=tile == "on")  # fmt: skip
+                                    integrator=str(args.integrator), repeats=args.repeats, steps=args.steps,
+                                    remesh_sums=str(sums), neighbour_tiles=tile == "on",
+                                    neighbour_lanes=lane == "on")  # fmt: skip
                     rows.append(row)
-                    label = f"{nb}{' tiles' if tile == 'on' else ''}"
+                    label = neighbours_cell(row)
                     print(f"  {dim}D {n}^{dim} {label:8s} {sums:7s} {row['ms_per_step']:9.3f} ms/step  "
                           f"{row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
     print(format_table(rows))
     if len(tiles) >= 2:
         print("neighbour tiles, against the first given:")
         print(format_neighbour_tiles_comparison(rows, tiles))
+    if len(lanes) >= 2:
+        print("neighbour lanes, against the first given:")
+        print(format_neighbour_tiles_comparison(rows, lanes, option="lanes"))
     if base is not None:
         print("before / after:")
         print(format_comparison(base, rows))

@@ -215,6 +215,7 @@ def run_attrs(sim) -> dict:
         "h": lat.h,
         "remesh_sums": sim.solver.remesh_sums,  # what numerics.remesh_sums = "auto" chose on this device
         "neighbour_tiles": bool(sim.solver.neighbour_tiles_used),  # what numerics.neighbour_tiles = "auto" chose
+        "neighbour_lanes": bool(sim.solver.neighbour_lanes_used),  # what numerics.neighbour_lanes = "auto" chose
     }
 
 

@@ -33,6 +33,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from .kernels.integrate import INTEGRATORS
 from .kernels.smoothing import QUARTIC_SUPPORT
+from .kernels.sph import NEIGHBOUR_LANES_MAX_PARTICLES
 
 
 class SceneError(ValueError):
@@ -442,6 +443,16 @@ class Numerics(_Model):
         "numerics.wall_reflection, 2D, the hash grid or several ranks (refused); false: the plain passes; 'auto': "
         "the tiles on a CUDA device in 3D, float32, lattice neighbours, one rank, without the viscous wall "
         "reflection and where the tile fits 48 KB (measured faster there), the plain passes otherwise.")
+    # "auto" takes the lanes for small runs on CUDA (up to kernels/sph.py NEIGHBOUR_LANES_MAX_PARTICLES), where a
+    # thread per particle leaves most of the card idle; docs/performance.md
+    neighbour_lanes: bool | Literal["auto"] = Field(
+        "auto", description="Lattice neighbours: the divergence and momentum passes (the node-stencil ones of the "
+        "first RK stage too) by a block of 32 threads per particle, the lanes sharing its neighbour offsets and "
+        "adding their partial sums by one block reduction: the same values as without to rounding, and 32 times "
+        "the threads, which fills the card on small runs. true: not with the hash grid or numerics.neighbour_tiles "
+        "= true (refused); false: a thread per particle; 'auto': the lanes on a CUDA device with lattice neighbours, "
+        f"where the tiles are not taken and for at most {NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per "
+        "particle otherwise.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
     ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "
@@ -518,7 +529,7 @@ class Numerics(_Model):
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
                                                    "the centre, 1 < a < b.")
 
-    @field_validator("neighbour_tiles", mode="before")
+    @field_validator("neighbour_tiles", "neighbour_lanes", mode="before")
     @classmethod
     def _neighbour_tiles_choice(cls, v):
         """true, false or "auto" only (pydantic's lax mode would read "yes" or "off" as a bool)."""
@@ -817,6 +828,20 @@ class Scene(_Model):
         if self.numerics.wall_reflection and self.effects.viscosity:
             raise ValueError("numerics.neighbour_tiles cannot go with numerics.wall_reflection: the reflected "
                              "velocity is read at the mirror node across the wall, which the tile does not hold")
+        return self
+
+    @model_validator(mode="after")
+    def _neighbour_lanes_usable(self):
+        """numerics.neighbour_lanes: the lanes share the offset table's entries, and replace the thread passes as the
+        tiles do (one of the two)."""
+        if self.numerics.neighbour_lanes is not True:  # "auto" takes a thread per particle where the lanes do not serve
+            return self
+        if self.numerics.neighbours != "lattice":
+            raise ValueError("numerics.neighbour_lanes needs numerics.neighbours = 'lattice' (the lanes share the "
+                             "offset table's entries; the hash grid has none)")  # fmt: skip
+        if self.numerics.neighbour_tiles is True:
+            raise ValueError("numerics.neighbour_lanes and numerics.neighbour_tiles cannot both be true: each "
+                             "replaces the thread passes; choose one")  # fmt: skip
         return self
 
     @model_validator(mode="after")

@@ -26,7 +26,14 @@ from .kernels.integrate import rk_stage_kernel
 from .kernels.neighbours import PeriodicHashGrid, lattice_offsets
 from .kernels.remesh import FILTER_MASK_RAMP, TILE_BOX, TILE_THREADS, remesh_kernels
 from .kernels.smoothing import QUARTIC_SUPPORT
-from .kernels.sph import NEIGHBOUR_TILE_BYTES, MomentumTerms, neighbour_tile_layout, sph_kernels
+from .kernels.sph import (
+    NEIGHBOUR_LANES,
+    NEIGHBOUR_LANES_MAX_PARTICLES,
+    NEIGHBOUR_TILE_BYTES,
+    MomentumTerms,
+    neighbour_tile_layout,
+    sph_kernels,
+)
 from .rigid import fluid_counterweight
 from .scene import Scene, SceneError
 from .state import ParticleState, carried
@@ -50,6 +57,18 @@ def neighbour_tiles_chosen(option: bool | str, *, cuda: bool, dim: int, precisio
         return bool(option)
     return (cuda and dim == 3 and precision == "float32" and neighbours == "lattice" and not partitioned
             and not wall_reflection and neighbour_tile_layout(halo, 4, viscosity) is not None)  # fmt: skip
+
+
+def neighbour_lanes_chosen(option: bool | str, *, cuda: bool, neighbours: str, tiles: bool, count: int) -> bool:
+    """Whether the neighbour passes run by warp lanes (a block of NEIGHBOUR_LANES threads per particle) for
+    ``numerics.neighbour_lanes = option``: True and False as given (True with the hash grid or the tiles is refused
+    by the scene); "auto": a CUDA device, the lattice neighbours, the tiles not chosen (``tiles``: what
+    ``neighbour_tiles_chosen`` chose) and at most NEIGHBOUR_LANES_MAX_PARTICLES particles (``count``), where a
+    thread per particle leaves the card mostly idle (docs/performance.md, "Neighbour passes by warp lanes"); a
+    thread per particle otherwise, silently."""
+    if option != "auto":
+        return bool(option)
+    return cuda and neighbours == "lattice" and not tiles and count <= NEIGHBOUR_LANES_MAX_PARTICLES
 
 
 class Solver:
@@ -167,13 +186,20 @@ class Solver:
         # docs/performance.md); on CUDA it forms them again (not measured there yet: no extra memory traffic)
         self.reuse_sums = wp.get_device(self.device).is_cpu
         self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums)
-        # numerics.neighbour_tiles resolved ("auto": where measured faster, docs/performance.md); off: nothing tiled
-        # is built
+        # numerics.neighbour_tiles resolved ("auto": where measured faster, docs/performance.md; not where the lanes
+        # are asked for); off: nothing tiled is built
+        cuda, tiles = wp.get_device(self.device).is_cuda, scene.numerics.neighbour_tiles
         self.neighbour_tiles_used = neighbour_tiles_chosen(
-            scene.numerics.neighbour_tiles, cuda=wp.get_device(self.device).is_cuda, dim=dim,
+            False if scene.numerics.neighbour_lanes is True and tiles == "auto" else tiles, cuda=cuda, dim=dim,
             precision=wp.types.type_repr(dtype), neighbours=self.neighbours, partitioned=self.halo is not None,
             wall_reflection=self.terms.wall_reflection, halo=self.offsets_margin, viscosity=self.terms.viscosity)
         self.sph_tiles = self._neighbour_tiles(scene) if self.neighbour_tiles_used else None
+        # numerics.neighbour_lanes resolved ("auto": small runs on CUDA); off: nothing lane-related is built
+        self.neighbour_lanes_used = neighbour_lanes_chosen(scene.numerics.neighbour_lanes, cuda=cuda,
+                                                           neighbours=self.neighbours, tiles=self.neighbour_tiles_used,
+                                                           count=self.state.count)  # fmt: skip
+        self.sph_lanes = (sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums, lanes=True)
+                          if self.neighbour_lanes_used else None)  # fmt: skip
         stages, accumulate = self.tableau.stages, self.tableau.needs_accumulator
         self.stage_kernels = [
             rk_stage_kernel(dim, dtype, first=(s == 0), last=(s == stages - 1), accumulate=accumulate)
@@ -389,12 +415,17 @@ class Solver:
 
     def _neighbour_pass(self, name: str, args: list, on_nodes: bool) -> None:
         """Launch the pass ``name`` (its ``_on_nodes`` form with the node stencil), by shared-memory tiles with
-        numerics.neighbour_tiles (``_tiled``: a block per box of particles), else a thread per particle."""
+        numerics.neighbour_tiles (``_tiled``: a block per box of particles), by warp lanes with
+        numerics.neighbour_lanes (``_lanes``: a block of NEIGHBOUR_LANES threads per particle), else a thread per
+        particle."""
         if on_nodes:
             name, args = name + "_on_nodes", [*args, self.node_stencil()]
         if self.sph_tiles is not None:
             self.launch(getattr(self.sph_tiles, name + "_tiled"), dim=self.neighbour_tile_blocks,
                         block_dim=self.neighbour_tile_threads, inputs=args)  # fmt: skip
+        elif self.sph_lanes is not None:
+            self.launch(getattr(self.sph_lanes, name + "_lanes"), dim=self.state.count, block_dim=NEIGHBOUR_LANES,
+                        inputs=args)  # fmt: skip
         else:
             self.launch(getattr(self.sph, name), dim=self.state.count, inputs=args)
 
