@@ -205,7 +205,8 @@ def test_bench_kernels_smoke():
     assert "copy bandwidth" in res.stdout
     rows = [ln for ln in res.stdout.splitlines() if ln.startswith("| ") and not ln.startswith("| kernel")]
     names = [r.split("|")[1].strip() for r in rows]
-    for expected in ("eval_divergence (lattice)", "eval_momentum_rhs (lattice)", "remesh (scatter + finalize)",
-                     "hash_grid_build", "reset_levelset + ghost_density"):  # fmt: skip
+    for expected in ("eval_divergence (lattice)", "eval_momentum_rhs (lattice)", "eval_divergence (lattice lanes)",
+                     "eval_momentum_rhs (lattice lanes)", "remesh (scatter + finalize)", "hash_grid_build",
+                     "reset_levelset + ghost_density"):  # fmt: skip
         assert expected in names, names
     assert all(float(r.split("|")[4]) > 0 for r in rows)

@@ -207,6 +207,19 @@ def test_neighbour_lanes_auto_rule(over, expected):
     assert neighbour_lanes_chosen(False, **case) is False
 
 
+def test_neighbour_tiles_auto_gives_way_to_lanes_asked_for():
+    """Where "auto" would take the tiles (CUDA, 3D, float32, lattice neighbours, one rank), numerics.neighbour_lanes
+    = true takes the lanes instead: the tiles' "auto" resolves off, and the lanes' choice then holds."""
+    from warp_rsph.solver import neighbour_lanes_chosen, neighbour_tiles_chosen
+
+    case = dict(cuda=True, dim=3, precision="float32", neighbours="lattice", partitioned=False, wall_reflection=False,
+                halo=2, viscosity=True)  # fmt: skip
+    assert neighbour_tiles_chosen("auto", **case) is True
+    assert neighbour_tiles_chosen("auto", **case, lanes=True) is False
+    assert neighbour_tiles_chosen(True, **case, lanes=True) is True  # the scene refuses both true
+    assert neighbour_lanes_chosen(True, cuda=True, neighbours="lattice", tiles=False, count=75_648) is True
+
+
 def test_neighbour_lanes_default_auto_builds_nothing_on_the_cpu(monkeypatch):
     """The default is "auto"; on the CPU it builds no lane kernels (sph_kernels is never asked for them), launches
     none, and the run's attributes record the thread passes; true builds and records them."""

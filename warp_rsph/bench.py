@@ -574,8 +574,10 @@ def scene_main(args: argparse.Namespace, device) -> list[dict]:
                 row["scene"] += f" [ib {choice}]"
                 row["ib_passes"] = choice
             rows.append(row)
-            print(f"  {row['scene']} {row['dim']}D {row['lattice']} {row['integrator']} {row['ms_per_step']:9.3f} "
-                  f"ms/step  {row['updates_per_s']:.3e} particle-updates/s", flush=True)  # fmt: skip
+            searched = f" {neighbours_cell(row)}" if lanes else ""
+            print(f"  {row['scene']} {row['dim']}D {row['lattice']}{searched} {row['integrator']} "
+                  f"{row['ms_per_step']:9.3f} ms/step  {row['updates_per_s']:.3e} particle-updates/s",
+                  flush=True)  # fmt: skip
     print(format_scene_table(rows))
     if base is not None:
         print("before / after:")

@@ -450,9 +450,9 @@ class Numerics(_Model):
         "first RK stage too) by a block of 32 threads per particle, the lanes sharing its neighbour offsets and "
         "adding their partial sums by one block reduction: the same values as without to rounding, and 32 times "
         "the threads, which fills the card on small runs. true: not with the hash grid or numerics.neighbour_tiles "
-        "= true (refused); false: a thread per particle; 'auto': the lanes on a CUDA device with lattice neighbours, "
-        f"where the tiles are not taken and for at most {NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per "
-        "particle otherwise.")
+        "= true (refused; the tiles' 'auto' gives way to it); false: a thread per particle; 'auto': the lanes on a "
+        f"CUDA device with lattice neighbours, where the tiles are not taken and for at most "
+        f"{NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per particle otherwise.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
     ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "

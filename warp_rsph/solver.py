@@ -46,16 +46,19 @@ def _kernel_name(kernel) -> str:
 
 
 def neighbour_tiles_chosen(option: bool | str, *, cuda: bool, dim: int, precision: str, neighbours: str,
-                           partitioned: bool, wall_reflection: bool, halo: int, viscosity: bool) -> bool:
+                           partitioned: bool, wall_reflection: bool, halo: int, viscosity: bool,
+                           lanes: bool = False) -> bool:  # fmt: skip
     """Whether the neighbour passes run by shared-memory tiles for ``numerics.neighbour_tiles = option``: True and
     False as given (True where the tiles do not serve is refused by the scene and by ``Solver._neighbour_tiles``);
     "auto" where they were measured faster (docs/performance.md, "Neighbour passes by shared-memory tiles"): a CUDA
     device, 3D, float32 (``precision``, Warp's name of the particle arrays' type), the lattice neighbours, one rank
     (not ``partitioned``), no viscous wall reflection (``MomentumTerms.wall_reflection``) and a tile layout within
-    the shared memory for the offset table's ``halo`` (``neighbour_tile_layout``); off otherwise, silently."""
+    the shared memory for the offset table's ``halo`` (``neighbour_tile_layout``), unless ``lanes``
+    (``numerics.neighbour_lanes = true``: the lane passes replace the thread passes instead); off otherwise,
+    silently."""
     if option != "auto":
         return bool(option)
-    return (cuda and dim == 3 and precision == "float32" and neighbours == "lattice" and not partitioned
+    return (not lanes and cuda and dim == 3 and precision == "float32" and neighbours == "lattice" and not partitioned
             and not wall_reflection and neighbour_tile_layout(halo, 4, viscosity) is not None)  # fmt: skip
 
 
@@ -188,11 +191,11 @@ class Solver:
         self.sph = sph_kernels(dim, dtype, self.neighbours, self.terms, self.reuse_sums)
         # numerics.neighbour_tiles resolved ("auto": where measured faster, docs/performance.md; not where the lanes
         # are asked for); off: nothing tiled is built
-        cuda, tiles = wp.get_device(self.device).is_cuda, scene.numerics.neighbour_tiles
+        cuda = wp.get_device(self.device).is_cuda
         self.neighbour_tiles_used = neighbour_tiles_chosen(
-            False if scene.numerics.neighbour_lanes is True and tiles == "auto" else tiles, cuda=cuda, dim=dim,
-            precision=wp.types.type_repr(dtype), neighbours=self.neighbours, partitioned=self.halo is not None,
-            wall_reflection=self.terms.wall_reflection, halo=self.offsets_margin, viscosity=self.terms.viscosity)
+            scene.numerics.neighbour_tiles, cuda=cuda, dim=dim, precision=wp.types.type_repr(dtype),
+            neighbours=self.neighbours, partitioned=self.halo is not None, wall_reflection=self.terms.wall_reflection,
+            halo=self.offsets_margin, viscosity=self.terms.viscosity, lanes=scene.numerics.neighbour_lanes is True)
         self.sph_tiles = self._neighbour_tiles(scene) if self.neighbour_tiles_used else None
         # numerics.neighbour_lanes resolved ("auto": small runs on CUDA); off: nothing lane-related is built
         self.neighbour_lanes_used = neighbour_lanes_chosen(scene.numerics.neighbour_lanes, cuda=cuda,
