@@ -451,7 +451,7 @@ class Numerics(_Model):
         "adding their partial sums by one block reduction: the same values as without to rounding, and 32 times "
         "the threads, which fills the card on small runs. true: not with the hash grid or numerics.neighbour_tiles "
         "= true (refused; the tiles' 'auto' gives way to it); false: a thread per particle; 'auto': the lanes on a "
-        f"CUDA device with lattice neighbours, where the tiles are not taken and for at most "
+        "CUDA device with lattice neighbours, where the tiles are not taken and for at most "
         f"{NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per particle otherwise.")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
