@@ -221,8 +221,9 @@ def test_neighbour_tiles_auto_gives_way_to_lanes_asked_for():
 
 
 def test_neighbour_lanes_default_auto_builds_nothing_on_the_cpu(monkeypatch):
-    """The default is "auto"; on the CPU it builds no lane kernels (sph_kernels is never asked for them), launches
-    none, and the run's attributes record the thread passes; true builds and records them."""
+    """The default is false (not yet timed on a GPU); "auto" on the CPU builds no lane kernels (sph_kernels is
+    never asked for them), launches none, and the run's attributes record the thread passes; true builds and records
+    them."""
     import warp_rsph.solver as solver_module
     from warp_rsph.outputs import run_attrs
 
@@ -234,7 +235,7 @@ def test_neighbour_lanes_default_auto_builds_nothing_on_the_cpu(monkeypatch):
         return built(*args, **kwargs)
 
     monkeypatch.setattr(solver_module, "sph_kernels", recording)
-    assert wr.load_scene("cylinder").numerics.neighbour_lanes == "auto"
+    assert wr.load_scene("cylinder").numerics.neighbour_lanes is False
     scene = lanes_scene(2, **{"numerics.neighbour_lanes": "auto"})
     sim = wr.Simulation(scene, device="cpu", graph=False)
     assert sim.solver.neighbour_lanes_used is False and sim.solver.sph_lanes is None
