@@ -26,7 +26,7 @@ def run(per_d: int, coupling: str, reynolds: float, t: float) -> dict:
         "fluid.reynolds": reynolds, "boundaries.perturbation": 0.0, "boundaries.sponge_length": 2.0,
         "bodies.0.center": [3.0 + 0.31 / per_d, 2.0 + 0.17 / per_d, 2.0 + 0.07 / per_d], "time.t_end": t + 1.0,
         "time.dt": None, "numerics.body_coupling": coupling, "output.diagnostics_every": 20,
-        "output.fields_every": None})  # fmt: skip
+        "output.fields_every": None, "numerics.ib_interior_depth": 0.0, "numerics.ib_retraction": 0.0})  # fmt: skip
     sim = Simulation(scene, device="cpu", precision="float64")
     sim.step(sim.steps_to(t))
     q = 0.5 * scene.fluid.density * scene.fluid.velocity**2 * np.pi * 0.25

@@ -188,7 +188,8 @@ def test_ghost_remesh_gives_no_stability_warning():
 def test_ghost_coupling_in_3d_warns():
     """The 3D ghost coupling blew up the cubic array of spheres (benchmarks/sphere_array.py, d = 8 h): a 3D scene
     with it and a body gets the StabilityWarning; the 2D one and the 3D direct forcing do not."""
-    sphere = wr.load_scene("sphere").replace(**{"numerics.body_coupling": "ghost"})
+    sphere = wr.load_scene("sphere").replace(**{"numerics.body_coupling": "ghost", "numerics.ib_interior_depth": 0.0,
+                                                "numerics.ib_retraction": 0.0})  # fmt: skip
     assert any("in 3D blew up" in w for w in sphere.stability_warnings())
     assert not any("in 3D blew up" in w for w in wr.load_scene("sphere").stability_warnings())
     assert not any("in 3D blew up" in w for w in af.galilean_scene(32, False, "ghost").stability_warnings())

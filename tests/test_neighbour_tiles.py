@@ -310,6 +310,7 @@ def test_a_sphere_in_an_open_channel_with_neighbour_tiles_equals_one_without(cou
         "domain.cells": [36, 24, 24], "domain.length": [6.0, 4.0, 4.0], "boundaries.sponge_length": 1.5,
         "boundaries.ramp_time": 0.0, "bodies.0.center": [2.0, 2.0, 2.0], "numerics.body_coupling": coupling,
         "output.usd_every": None, "output.fields_every": None,
+        **({"numerics.ib_interior_depth": 0.0, "numerics.ib_retraction": 0.0} if coupling == "ghost" else {}),
     })  # fmt: skip
     out = {}
     for on in (False, True):

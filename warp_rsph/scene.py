@@ -723,7 +723,8 @@ class Scene(_Model):
             return self
         if self.numerics.body_coupling == "ghost" or not self.numerics.ib_interior:
             raise ValueError("numerics.ib_interior_depth limits the direct forcing's interior forcing: it needs "
-                             "numerics.body_coupling = 'direct-forcing' and numerics.ib_interior = true")  # fmt: skip
+                             "numerics.body_coupling = 'direct-forcing' and numerics.ib_interior = true (the sphere "
+                             "scenes set it to 0.5: add numerics.ib_interior_depth = 0)")  # fmt: skip
         for i, b in enumerate(self.bodies):
             if b.kind == "swimmer":
                 raise ValueError(f"bodies.{i} (swimmer): numerics.ib_interior_depth serves rigid bodies (the "
@@ -736,7 +737,8 @@ class Scene(_Model):
             return self
         if self.numerics.body_coupling == "ghost":
             raise ValueError("numerics.ib_retraction moves the direct forcing's points: the ghost coupling has none "
-                             "(set it to 0 or numerics.body_coupling = 'direct-forcing')")  # fmt: skip
+                             "(set it to 0, as the sphere scenes' 0.1, or numerics.body_coupling = "
+                             "'direct-forcing')")  # fmt: skip
         for i, b in enumerate(self.bodies):
             if b.kind == "swimmer":
                 raise ValueError(f"bodies.{i} (swimmer): numerics.ib_retraction serves rigid bodies (the swimmer's "
