@@ -8,7 +8,9 @@ launch of its step and diagnostics go to that stream) and runs them together fro
 each run in turn takes its diagnostics record (waiting for its own stream only: the others keep the GPU busy) and
 enqueues its steps up to the next record without waiting (``Simulation.step(wait=False)``). Measured on an H100,
 eight cylinder runs this way took 8.2x one run's time: they did not overlap (docs/performance.md, "Several runs at
-once on one GPU"); separate processes with CUDA MPS did (2.36x).
+once on one GPU"; the likely cause, read in Warp's code: each record's ``.numpy()`` reads copy on the CUDA default
+stream, which waits for every run's enqueued steps); separate processes with CUDA MPS did overlap (2.36x for eight
+on an H200).
 
 Every run executes the same kernels with the same arguments in the same order as alone, so a run's results are the
 same as alone (bit for bit where its kernels are deterministic; with the atomic scatter or the IB's spreading the
