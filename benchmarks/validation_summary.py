@@ -471,6 +471,37 @@ def interior_depth_series(say) -> None:
                             else ", alone on the card"))
 
 
+INLET64 = ("cylinder-re20-depth1-retraction0.1-box30-inlet64-h0.052-h100-2026-12-24.jsonl",
+           "cylinder-re20-depth1-retraction0.1-box30-inlet64-h0.078-h0.039-h100-2026-12-24.jsonl")
+T130 = "cylinder-re100-depth1-retraction0.1-box30-inlet16-inlet32-t130-h100-2026-12-24.jsonl"
+FALLING_DEFAULTS = "falling-sphere-h8-t20-defaults-h100-2026-12-24.jsonl"
+
+
+def inlet64_and_long_depth_runs(say) -> None:
+    """The Re 20 cylinder with the 64 d inlet over three resolutions, the Re 100 depth-1 runs to t = 130 (their drag
+    drift, window by window) and the falling sphere with the volume rate alone."""
+    say("## cylinder Re 20, interior forcing beyond 1 h, points 0.1 h inside, 30 d box, 64 d inlet (t = 30-40)")
+    rs = sorted((r for f in INLET64 for r in runs(f)), key=lambda r: -r["h_over_d"])
+    for r in rs:
+        say(f"h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'cd_re20')}); {r['particles']:,} "
+            f"particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}, {r['card_shared_with']} sharing")
+    say_series(say, "Cd", [r["cd_mean"] for r in rs], [r["h_over_d"] for r in rs])
+    say("## cylinder Re 100, interior forcing beyond 1 h, to t = 130: Cd, largest C_L, St by window")
+    windows = ((50, 80), (50, 60), (60, 70), (70, 80), (80, 90), (90, 100), (100, 110), (110, 120), (120, 130),
+               (90, 130))  # fmt: skip
+    for r in runs(T130):
+        say(f"{r['case']} ({r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}):")
+        for (t0, t1), (cd, cl, st) in zip(windows, window_means(r, windows), strict=True):
+            say(f"  t = {t0}-{t1}: Cd {cd:.4f}, largest C_L {cl:.4f}, St {st:.4f}")
+        h = r["history"]
+        t, cd = np.asarray(h["time"]), np.asarray(h["cd"])
+        sel = (t >= 50.0) & (t <= 130.0)
+        say(f"  Cd slope over t = 50-130: {np.polyfit(t[sel], cd[sel], 1)[0]:+.5f} per time unit")
+    for r in runs(FALLING_DEFAULTS):
+        say(f"{r['case']}: U(20) {r['velocity_end']:.4f}, {r['particles']:,} particles, {r['steps']:,} steps, "
+            f"{r['wall_s']:.1f} s, {card(r)}, {r['card_shared_with']} sharing")
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -656,6 +687,7 @@ def main():
     falling_variants(print)
     sphere_ghost_and_box6(print)
     interior_depth_series(print)
+    inlet64_and_long_depth_runs(print)
     accuracy_cost_box30(print)
     bodies = body_tables(print)
     if args.plots:
