@@ -105,3 +105,22 @@ def test_override_indexes_the_bodies_list():
     for bad in ("bodies.1.center", "bodies.x.center", "bodies.0", "bodies.0.colour", "domain.cells.0"):
         with pytest.raises(wr.SceneError, match="unknown scene key"):
             scene.replace(**{bad: 1.0})
+
+
+@pytest.mark.parametrize("name", ["sphere", "falling-sphere", "cylinder"])
+def test_paper_coupling_is_one_option(name):
+    """numerics.paper_coupling = true gives the scene with the paper's body coupling: the sphere scenes' interior depth
+    and retraction back to 0 and the paper's enclosed-momentum rate, the same numerics as setting the three keys."""
+    paper = wr.load_scene(name).replace(**{"numerics.paper_coupling": True}).numerics
+    keys = wr.load_scene(name).replace(**{"numerics.ib_interior_depth": 0.0, "numerics.ib_retraction": 0.0,
+                                          "numerics.ib_enclosed_rate": "fluid"}).numerics  # fmt: skip
+    assert (paper.ib_interior_depth, paper.ib_retraction, paper.ib_enclosed_rate) == (0.0, 0.0, "fluid")
+    assert paper.model_dump() == {**keys.model_dump(), "paper_coupling": True}
+
+
+def test_sphere_scenes_take_the_interior_depth_and_the_retraction():
+    for name in ("sphere", "falling-sphere"):
+        n = wr.load_scene(name).numerics
+        assert (n.ib_interior_depth, n.ib_retraction, n.paper_coupling) == (0.5, 0.1, False)
+    with pytest.raises(wr.SceneError, match="paper_coupling is the paper's direct forcing"):
+        wr.load_scene("sphere").replace(**{"numerics.paper_coupling": True, "numerics.body_coupling": "ghost"})

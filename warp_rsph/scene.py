@@ -530,6 +530,24 @@ class Numerics(_Model):
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
                                                    "the centre, 1 < a < b.")
 
+    paper_coupling: bool = Field(False, description="true: the paper's body coupling, for reproducing its results: "
+                                 "the direct forcing with its points on the surface and the interior forcing of "
+                                 "every enclosed particle, and a moving body's enclosed momentum from its particles' "
+                                 "rates (sets numerics.ib_interior_depth = 0, numerics.ib_retraction = 0 and "
+                                 "numerics.ib_enclosed_rate = 'fluid' over whatever the scene gives them; refused "
+                                 "with the ghost coupling).")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _paper_coupling(cls, data):
+        """numerics.paper_coupling = true overrides the keys that the body scenes set away from the paper's."""
+        if isinstance(data, dict) and data.get("paper_coupling") is True:
+            if data.get("body_coupling", "direct-forcing") != "direct-forcing":
+                raise ValueError("numerics.paper_coupling is the paper's direct forcing: it cannot go with "
+                                 f"numerics.body_coupling = {data['body_coupling']!r}")  # fmt: skip
+            data = {**data, "ib_interior_depth": 0.0, "ib_retraction": 0.0, "ib_enclosed_rate": "fluid"}
+        return data
+
     @field_validator("neighbour_tiles", "neighbour_lanes", mode="before")
     @classmethod
     def _neighbour_tiles_choice(cls, v):
