@@ -110,9 +110,10 @@ NEIGHBOUR_LANES = 32
 forms; numerics.neighbour_lanes): one warp, whose lanes share the particle's offsets (the 20 of the default 2D
 table in one round, the 80 of 3D in three) and reduce their partial sums by register shuffles alone (Warp's
 tile_sum takes that path when the block is one warp)."""
-# numerics.neighbour_lanes = "auto" takes the lanes up to this many particles: the lanes fill the card where a thread
-# per particle would not; the threshold is to be set by measurement on a GPU (docs/performance.md)
-NEIGHBOUR_LANES_MAX_PARTICLES = 1_000_000
+# numerics.neighbour_lanes = "auto" takes the lanes up to this many particles: none, since they were measured slower
+# than a thread per particle at every size timed (0.46x on the cylinder scene, 0.19-0.34x on 2D lattices of 65,536 to
+# 1,048,576 particles; docs/performance.md, "Neighbour passes by warp lanes")
+NEIGHBOUR_LANES_MAX_PARTICLES = 0
 
 
 @cache

@@ -157,8 +157,9 @@ def test_a_cylinder_step_with_lanes_equals_one_without(device, coupling):
     assert on["eval_divergence_lanes"] == on["eval_momentum_rhs_lanes"] == 2 * 3
     assert on["eval_divergence_on_nodes_lanes"] == on["eval_momentum_rhs_on_nodes_lanes"] == 2
     assert not any(name.startswith("eval_") and not name.endswith("_lanes") for name in on), on
-    assert not any("lanes" in name for name in off), off
-    assert {name.removesuffix("_lanes"): n for name, n in on.items()} == off
+    # the IB's own boundary-point passes are lane passes on CUDA either way (ib_interpolate_lanes, ib_spread_lanes)
+    assert not any(name.startswith("eval_") and name.endswith("_lanes") for name in off), off
+    assert {(name.removesuffix("_lanes") if name.startswith("eval_") else name): n for name, n in on.items()} == off
     for k in ("u", "drho0"):
         scale = np.abs(out[False][k]).max()
         assert scale > 1e-3, k
@@ -184,8 +185,8 @@ def test_a_wall_reflected_step_with_lanes_equals_one_without():
 # (option, cuda, neighbours, tiles, count)
 CUDA_SMALL = dict(cuda=True, neighbours="lattice", tiles=False, count=75_648)
 AUTO_CASES = [
-    ({}, True),
-    ({"count": NEIGHBOUR_LANES_MAX_PARTICLES}, True),
+    ({}, 75_648 <= NEIGHBOUR_LANES_MAX_PARTICLES),  # the cylinder's size: none since the lanes measured slower
+    ({"count": max(NEIGHBOUR_LANES_MAX_PARTICLES, 1)}, NEIGHBOUR_LANES_MAX_PARTICLES >= 1),
     ({"count": NEIGHBOUR_LANES_MAX_PARTICLES + 1}, False),
     ({"cuda": False}, False),
     ({"neighbours": "hashgrid"}, False),

@@ -443,17 +443,17 @@ class Numerics(_Model):
         "numerics.wall_reflection, 2D, the hash grid or several ranks (refused); false: the plain passes; 'auto': "
         "the tiles on a CUDA device in 3D, float32, lattice neighbours, one rank, without the viscous wall "
         "reflection and where the tile fits 48 KB (measured faster there), the plain passes otherwise.")
-    # off by default: the lanes are not timed on a GPU yet (docs/performance.md); "auto" takes them for small runs
-    # on CUDA (up to kernels/sph.py NEIGHBOUR_LANES_MAX_PARTICLES), where a thread per particle leaves the card idle
+    # off by default, and "auto" takes them nowhere (kernels/sph.py NEIGHBOUR_LANES_MAX_PARTICLES = 0): measured
+    # slower than a thread per particle at every size timed (docs/performance.md, "Neighbour passes by warp lanes")
     neighbour_lanes: bool | Literal["auto"] = Field(
         False, description="Lattice neighbours: the divergence and momentum passes (the node-stencil ones of the "
         "first RK stage too) by a block of 32 threads per particle, the lanes sharing its neighbour offsets and "
         "adding their partial sums by one block reduction: the same values as without to rounding, and 32 times "
-        "the threads, which fills the card on small runs. true: not with the hash grid or numerics.neighbour_tiles "
+        "the threads (measured slower: see the default). true: not with the hash grid or numerics.neighbour_tiles "
         "= true (refused; the tiles' 'auto' gives way to it); false: a thread per particle; 'auto': the lanes on a "
         "CUDA device with lattice neighbours, where the tiles are not taken and for at most "
-        f"{NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per particle otherwise. Default false: not yet "
-        "timed on a GPU.")
+        f"{NEIGHBOUR_LANES_MAX_PARTICLES:,} particles, a thread per particle otherwise. Default false: measured "
+        "slower (0.46x on the cylinder scene).")
     max_displacement: float = Field(0.1, gt=0.0, le=0.5, description="Largest particle displacement per step; sizes "
                                     "the lattice offset table. [h]")
     ib_iterations: int = Field(2, ge=1, le=10, description="Direct-forcing passes per Runge-Kutta stage (multi-direct "
