@@ -114,4 +114,24 @@ def levelset_kernels(dim: int, dtype):
         if den > dtype(0.0):
             drho0[p] = num / den
 
-    return named(reset_levelset, ghost_density, body_geometry, shape_geometry)
+    @rolled_kernel
+    def deep_density_sums(index: wp.array(dtype=int), inside: wp.array(dtype=int), drho0: wp.array(dtype=dtype),
+                          sums: wp.array(dtype=wp.vec2d)):  # fmt: skip
+        """One thread: per body, (sum of drho0, count) over the listed particles deeper than the ghost band, in the
+        list's order (the same sums on every device)."""
+        for b in range(sums.shape[0]):
+            sums[b] = wp.vec2d(0.0, 0.0)
+        for i in range(index.shape[0]):
+            p = index[i]
+            b = inside[p]
+            sums[b] = sums[b] + wp.vec2d(wp.float64(drho0[p]), wp.float64(1.0))
+
+    @rolled_kernel
+    def deep_density_set(index: wp.array(dtype=int), inside: wp.array(dtype=int), sums: wp.array(dtype=wp.vec2d),
+                         drho0: wp.array(dtype=dtype)):  # fmt: skip
+        """drho0 of each listed particle deeper than the ghost band = its body's mean over them (the sum kept)."""
+        p = index[wp.tid()]
+        s = sums[inside[p]]
+        drho0[p] = dtype(s[0] / s[1])
+
+    return named(reset_levelset, ghost_density, body_geometry, shape_geometry, deep_density_sums, deep_density_set)

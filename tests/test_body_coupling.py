@@ -488,6 +488,37 @@ def test_interior_depth_takes_the_time_step_out_of_the_direct_forcing():
     assert 0 < len(listed) < int((ib.inside.numpy() >= 0).sum())
 
 
+def test_deep_density_holds_the_deep_interior_at_one_density():
+    """numerics.ib_deep_density with numerics.ib_interior_depth on a fixed body: the band left to the surface
+    forcing moves, and its remeshing carries mass into the held particles behind it. The enclosed particles deeper
+    than the ghost band take their body's mean density perturbation after each remeshing (two launches a step, none
+    without the option), so the remeshed mass gathered there spreads over them: they end every step at one value,
+    with their sum (their mass) what it was before."""
+    out = {}
+    for on in (False, True):
+        sim = wr.Simulation(af.cylinder_array_scene(24, ib_interior_depth=1.0, ib_deep_density=on, t_end=0.05),
+                            device="cpu", precision="float64")  # fmt: skip
+        ib = sim.solver.bodies
+        sim.step(40)
+        out[on] = (sim, dict(sim.solver.launch_counts))
+    sim, counts = out[True]
+    ib, drho0 = sim.solver.bodies, sim.state.drho0.numpy()
+    deep = ib.deep_index.numpy()
+    phi, inside = ib.phi.numpy(), ib.inside.numpy()
+    assert np.array_equal(deep, np.flatnonzero((inside >= 0) & (phi <= -float(ib.ghost_band)))) and deep.size > 0
+    assert np.ptp(drho0[deep]) == 0.0 and abs(drho0[deep][0]) > 0.0, drho0[deep]
+    assert counts["deep_density_sums"] == counts["deep_density_set"] == 41  # the fresh state's reset and 40 steps
+    assert out[False][0].solver.bodies.deep_index is None and "deep_density_sums" not in out[False][1]
+    assert {k: n for k, n in counts.items() if not k.startswith("deep_")} == out[False][1]
+    spread = drho0.copy()  # a spread of densities over the deep set: the reset keeps their sum, to rounding
+    spread[deep] = np.random.default_rng(3).normal(0.0, 1e-2, deep.size)
+    sim.state.drho0.assign(spread)
+    ib.deep_density()
+    after = sim.state.drho0.numpy()
+    assert np.ptp(after[deep]) == 0.0 and abs(after[deep].sum() - spread[deep].sum()) < 1e-15 * deep.size
+    np.testing.assert_array_equal(np.delete(after, deep), np.delete(spread, deep))
+
+
 def test_interior_depth_forces_the_particles_the_surface_forcing_does_not_reach():
     """The sphere at h = d/8 with numerics.ib_interior_depth = 1: the 30 particles 1 h inside its surface (3 h from
     the centre, on their nodes) get a spread per unit slip of -0.13..-0.01 from the surface forcing (M4' is 0 at

@@ -124,3 +124,13 @@ def test_sphere_scenes_take_the_interior_depth_and_the_retraction():
         assert (n.ib_interior_depth, n.ib_retraction, n.paper_coupling) == (0.5, 0.1, False)
     with pytest.raises(wr.SceneError, match="paper_coupling is the paper's direct forcing"):
         wr.load_scene("sphere").replace(**{"numerics.paper_coupling": True, "numerics.body_coupling": "ghost"})
+
+
+@pytest.mark.parametrize("over, words", [
+    ({}, "numerics.ib_deep_density serves numerics.ib_interior_depth"),
+    ({"numerics.ib_interior_depth": 1.0, "bodies.0.motion": "prescribed", "bodies.0.velocity": [0.1, 0.0]},
+     "numerics.ib_deep_density serves fixed bodies"),
+])
+def test_deep_density_refused_where_it_does_not_serve(over, words):
+    with pytest.raises(wr.SceneError, match=words):
+        wr.load_scene("cylinder").replace(**{"numerics.ib_deep_density": True, **over})

@@ -317,6 +317,9 @@ class ImmersedBodies:
             self.free_band = wp.zeros(s.count, dtype=int, device=device)
             self.band_k = ib_band_kernels(self.dim, dtype, self.delta)
         self.index_lists = True
+        self.deep_index = None  # set_index_lists: fixed bodies with numerics.ib_interior_depth (deep_density)
+        self.deep_sums = wp.zeros(len(scene.bodies), dtype=wp.vec2d, device=device) if (
+            scene.numerics.ib_deep_density) else None  # fmt: skip
         self.no_index = wp.empty(0, dtype=int, device=device)
         self.index_store = None  # int32: the enclosed particles, then the ghost band (ascending); None: full launches
         self.interior_index = self.ghost_index = self.no_index
@@ -546,6 +549,23 @@ class ImmersedBodies:
                 sv.launch(self.ls.ghost_density, dim=count,
                           inputs=[sv.lattice_args(), self.ghost_band, sv.lattice_offsets, self.phi, self.ghost_index],
                           outputs=[sv.state.drho0])  # fmt: skip
+        if self.deep_index is not None:
+            self.deep_density()
+
+    def deep_density(self) -> None:
+        """numerics.ib_deep_density (fixed bodies with numerics.ib_interior_depth): the enclosed particles deeper
+        than the ghost band take their body's mean density perturbation (its sum, so the mass, kept). The band that
+        the depth leaves to the surface forcing moves, and its remeshing carries mass into the held particles behind
+        it, which nothing pushes back: without this their density grew without bound (the cylinder at d = 8 h,
+        Re 100: the enclosed maximum from 1.016 to 1.23 rho0 over t = 10-80; docs/method.md). Several ranks: each
+        rank's sums over its own particles, added over the ranks on the host, then set."""
+        sv = self.solver
+        sv.launch(self.ls.deep_density_sums, dim=1, inputs=[self.deep_index, self.inside, sv.state.drho0],
+                  outputs=[self.deep_sums])  # fmt: skip
+        if self.halo is not None:
+            self.deep_sums.assign(self.halo.allreduce(self.deep_sums.numpy()))
+        sv.launch(self.ls.deep_density_set, dim=self.deep_index.shape[0],
+                  inputs=[self.deep_index, self.inside, self.deep_sums], outputs=[sv.state.drho0])  # fmt: skip
 
     def mark_free_band(self) -> None:
         """numerics.ib_interior_depth on moving rigid bodies: the enclosed particles that the interior forcing
@@ -580,6 +600,9 @@ class ImmersedBodies:
             enclosed &= (phi < -self.interior_depth) | (self.surface_reach() < BAND_REACH)  # where it reaches
         interior = np.flatnonzero(enclosed) if self.interior_forcing else np.zeros(0, dtype=np.int64)
         ghosts = np.flatnonzero((phi < 0.0) & (phi > -1.01 * band)) if self.ghost else np.zeros(0, dtype=np.int64)
+        if self.deep_sums is not None:  # numerics.ib_interior_depth: the enclosed particles beyond the ghost band
+            deep = np.flatnonzero((inside >= 0) & (phi <= -band))
+            self.deep_index = wp.array(deep.astype(np.int32), dtype=int, device=self.device) if deep.size else None
         store = np.concatenate([interior, ghosts]).astype(np.int32)
         self.index_store = wp.array(store, dtype=int, device=self.device)
         n = interior.size

@@ -497,6 +497,13 @@ class Numerics(_Model):
                                      "every enclosed particle, the paper's. At 1 the square array's steady drag no "
                                      "longer moved with the time step (docs/method.md, 'Limits of the direct "
                                      "forcing'). [h]")
+    ib_deep_density: bool = Field(False, description="With numerics.ib_interior_depth on fixed bodies: after each "
+                                  "remeshing the enclosed particles deeper than the ghost band take their body's "
+                                  "mean density perturbation (their mass kept). The band left to the surface "
+                                  "forcing moves, and its remeshing piles mass into the held particles behind it; "
+                                  "on the CPU this bounded their density (the cylinder at d = 8 h, Re 100: 1.026 "
+                                  "rho0 at t = 50 against 1.126 without) and halved its drag's drift; not yet run "
+                                  "on a GPU (docs/method.md).")
     swimmer_added_mass: float = Field(2.0, ge=0.0, le=100.0, description="Added mass in a free swimmer's body "
                                       "equations; 0: plain explicit coupling, unstable for a thin neutrally buoyant "
                                       "body. [rho_f S h, S its surface]")
@@ -747,6 +754,19 @@ class Scene(_Model):
             if b.kind == "swimmer":
                 raise ValueError(f"bodies.{i} (swimmer): numerics.ib_interior_depth serves rigid bodies (the "
                                  f"swimmer's enclosed particles follow its deforming midline)")  # fmt: skip
+        return self
+
+    @model_validator(mode="after")
+    def _deep_density_usable(self):
+        if not self.numerics.ib_deep_density:
+            return self
+        if self.numerics.ib_interior_depth == 0.0:
+            raise ValueError("numerics.ib_deep_density serves numerics.ib_interior_depth (the band it leaves to the "
+                             "surface forcing is what piles mass behind it): set a depth, or switch it off")
+        for i, b in enumerate(self.bodies):
+            if b.motion != "fixed":
+                raise ValueError(f"bodies.{i}: numerics.ib_deep_density serves fixed bodies (a moving body's enclosed "
+                                 f"particles change every step)")  # fmt: skip
         return self
 
     @model_validator(mode="after")
