@@ -3,10 +3,10 @@ density (CPU).
 
 The built-in cylinder scene in a 16 d x 8 d box (centre 5 d from the inlet, off the nodes, sponge 3 d), Mach 0.1,
 h = d / per_d, the interior forcing beyond ``--depth`` h and the points ``--retraction`` h inside. Every
-``--every`` steps a JSON line: t, Cd, Cl, the enclosed particles' smallest and largest density over rho0 and their
-mass, and the mean density perturbation of the enclosed particles deeper than the ghost band. With
-``--deep-density`` the scene sets numerics.ib_deep_density. At the end, the least-squares slope of Cd over
-``--slope-from``-t_end.
+``--every`` steps a JSON line: t, Cd, Cl, the enclosed particles' smallest and largest density over rho0, the level
+set of the densest (over h), their mass, and the mean density perturbation of the enclosed particles deeper than the
+ghost band. With ``--deep-density`` the scene sets numerics.ib_deep_density. At the end, the least-squares slope of
+Cd over ``--slope-from``-t_end.
 
     python benchmarks/deep_density.py --per-d 8 --t-end 90                  # the drag drifts, the density grows
     python benchmarks/deep_density.py --per-d 8 --t-end 90 --deep-density   # the same with the deep interior held
@@ -51,9 +51,11 @@ def main():
         h = sim.history
         rho = sim.densities()
         mass = rho * sim.state.volumes()
+        densest = np.flatnonzero(inside)[np.argmax(rho[inside])]
         row = {"t": sim.time, "cd": float(h["drag_coefficient"][-1][0]), "cl": float(h["lift_coefficient"][-1][0]),
                "rho_enclosed_min": float(rho[inside].min() / scene.fluid.density),
                "rho_enclosed_max": float(rho[inside].max() / scene.fluid.density),
+               "phi_of_densest_over_h": float(ib.phi.numpy()[densest] / scene.domain.h),
                "mass_enclosed": float(mass[inside].sum()),
                "drho_deep_mean": float(sim.state.drho0.numpy()[deep].mean()) if deep.any() else None}  # fmt: skip
         rows.append(row)
