@@ -152,6 +152,9 @@ def sph_kernels(dim: int, dtype, neighbours: str, terms: MomentumTerms = Momentu
         loop of one lane of a block instead (the lane passes; the offset table only): the offsets k = first,
         first + stride, ... in the table's order, each pair formed as the thread loop forms it."""
         if lanes:
+            # the offset walk is written out again rather than shared with the thread loop below: routing the thread
+            # passes through a shared function changed their sm_90 register counts, and the thread passes are the
+            # measured faster ones (docs/performance.md, "Neighbour passes by warp lanes")
 
             @wp.func
             def lane_loop(lat: Lattice, parts: Particles, args: Args, p: int, first: int, stride: int,
