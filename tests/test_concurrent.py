@@ -87,3 +87,32 @@ def test_a_run_that_blows_up_stops_alone_or_stops_all():
         run_concurrently(scenes(), device="cpu", precision="float64", callback=inject)
     with pytest.raises(wr.SceneError, match="errors"):
         run_concurrently(scenes(), device="cpu", errors="ignore")
+
+
+@wp.kernel
+def _spin_then_flag(iterations: int, x: wp.array(dtype=float), flag: wp.array(dtype=int)):
+    v = x[0]
+    for _ in range(iterations):  # a long dependent chain on one thread: the stream stays busy for a while
+        v = v * 0.9999999 + 1.0e-7
+    x[0] = v
+    flag[0] = 1
+
+
+@pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA streams")
+def test_host_copy_waits_for_its_own_stream_only():
+    """A diagnostics read of one run (warp_rsph.state.host_copy, on the run's stream) must not wait for a busy kernel
+    on another run's stream; ``wp.array.numpy()``, on the CUDA default stream, does."""
+    from warp_rsph.state import host_copy
+
+    busy, mine = wp.Stream("cuda:0"), wp.Stream("cuda:0")
+    with wp.ScopedDevice("cuda:0"):
+        x, flag = wp.zeros(1, dtype=float), wp.zeros(1, dtype=int)
+        value = wp.array(np.arange(5, dtype=np.float32))
+        wp.synchronize_device()
+        wp.launch(_spin_then_flag, dim=1, inputs=[50_000_000, x, flag], stream=busy)
+        with wp.ScopedStream(mine, sync_enter=False):
+            got = host_copy(value)
+            flag_seen = host_copy(flag)[0]  # a racy read of the other stream's flag, on this stream
+        assert np.array_equal(got, np.arange(5, dtype=np.float32))
+        assert flag_seen == 0, "host_copy waited for the busy stream"
+        assert flag.numpy()[0] == 1  # the default stream's read waits for every stream: the kernel has ended

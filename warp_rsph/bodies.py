@@ -27,7 +27,7 @@ from .kernels.levelset import BODY_BALL, BODY_BALL_INSIDE, BODY_SLAB, BODY_WALL,
 from .kernels.smoothing import IB_DELTA_NUMPY, QUARTIC_SUPPORT
 from .rigid import BodyMotion
 from .scene import Body, Scene, SceneError, StabilityWarning
-from .state import carried
+from .state import carried, host_copy
 from .swimmer import SwimmerShape, SwimmerTable
 from .swimmer_motion import SwimmerMotion
 
@@ -563,7 +563,7 @@ class ImmersedBodies:
         sv.launch(self.ls.deep_density_sums, dim=1, inputs=[self.deep_index, self.inside, sv.state.drho0],
                   outputs=[self.deep_sums])  # fmt: skip
         if self.halo is not None:
-            self.deep_sums.assign(self.halo.allreduce(self.deep_sums.numpy()))
+            self.deep_sums.assign(self.halo.allreduce(host_copy(self.deep_sums)))
         sv.launch(self.ls.deep_density_set, dim=self.deep_index.shape[0],
                   inputs=[self.deep_index, self.inside, self.deep_sums], outputs=[sv.state.drho0])  # fmt: skip
 
@@ -639,15 +639,15 @@ class ImmersedBodies:
             if self.cv_shells is not None:
                 return self.control_volume_balance(time)
             self.ghost_velocities.surface_sums()
-            return self.ghost_velocities.sums.numpy()[:, 0, : self.dim].copy()
+            return host_copy(self.ghost_velocities.sums)[:, 0, : self.dim].copy()
         self.forces_buf.zero_()
         wp.launch(self.force_kernel, dim=self.points.count, inputs=[self.body_id, self.force_acc],
                   outputs=[self.forces_buf], device=self.device)  # fmt: skip
-        forces = self.forces_buf.numpy()
+        forces = host_copy(self.forces_buf)
         if self.interior_forcing:
-            forces = forces + self.interior_force.numpy().astype(np.float64)
+            forces = forces + host_copy(self.interior_force).astype(np.float64)
             if self.motion is not None:  # plus the rate of change of the momentum enclosed by a moving body
-                forces = forces + self.motion.interior_dp.numpy().astype(np.float64)
+                forces = forces + host_copy(self.motion.interior_dp).astype(np.float64)
         if self.halo is not None:  # each rank summed its own boundary points and enclosed particles
             forces = self.halo.allreduce(forces)
         return forces
@@ -661,7 +661,7 @@ class ImmersedBodies:
         device; otherwise the host fit of warp_rsph/ghost.py)."""
         if self.ghost_velocities is not None:
             self.ghost_velocities.surface_sums()
-            return self.ghost_velocities.traction.numpy().astype(np.float64), self.points.area.copy()
+            return host_copy(self.ghost_velocities.traction).astype(np.float64), self.points.area.copy()
         return surface_tractions(self)
 
     def wall_vorticity(self) -> np.ndarray:
@@ -674,7 +674,7 @@ class ImmersedBodies:
         (bodies, 3) in 3D (the ghost coupling's own, on the device; otherwise the host fit of warp_rsph/ghost.py)."""
         if self.ghost_velocities is not None:
             self.ghost_velocities.surface_sums()
-            t = self.ghost_velocities.sums.numpy()[:, 1, :]
+            t = host_copy(self.ghost_velocities.sums)[:, 1, :]
             return t[:, 2].copy() if self.dim == 2 else t.copy()
         return surface_forces_torques(self)[1]
 

@@ -6,11 +6,11 @@ time, without the CUDA MPS daemon that separate processes need. :func:`run_concu
 :class:`~warp_rsph.simulation.Simulation` on a stream of its own (so its arrays, its captured graph and every
 launch of its step and diagnostics go to that stream) and runs them together from one host thread, round robin:
 each run in turn takes its diagnostics record (waiting for its own stream only: the others keep the GPU busy) and
-enqueues its steps up to the next record without waiting (``Simulation.step(wait=False)``). Measured on an H100,
-eight cylinder runs this way took 8.2x one run's time: they did not overlap (docs/performance.md, "Several runs at
-once on one GPU"; the likely cause, read in Warp's code: each record's ``.numpy()`` reads copy on the CUDA default
-stream, which waits for every run's enqueued steps); separate processes with CUDA MPS did overlap (2.36x for eight
-on an H200).
+enqueues its steps up to the next record without waiting (``Simulation.step(wait=False)``). A record's reads of
+the device (totals, body forces, the guard's checks) go through :func:`~warp_rsph.state.host_copy`, which copies on
+the run's own stream and waits for it alone: ``wp.array.numpy()`` copies on the CUDA default stream, which waits for
+every run's enqueued steps, and eight cylinder runs read that way took 8.2x one run's time on an H100, no overlap
+(docs/performance.md, "Several runs at once on one GPU").
 
 Every run executes the same kernels with the same arguments in the same order as alone, so a run's results are the
 same as alone (bit for bit where its kernels are deterministic; with the atomic scatter or the IB's spreading the

@@ -9,6 +9,7 @@ p - p_inf = c0^2 (rho - rho0), and the vorticity from the corrected SPH velocity
 import numpy as np
 
 from .bodies import interpolate_at
+from .state import host_copy
 
 
 def vorticity(sim) -> np.ndarray:
@@ -17,7 +18,7 @@ def vorticity(sim) -> np.ndarray:
     2D: omega_z = dv/dx - du/dy, shape (N,); 3D: curl u, shape (N, 3). One ``eval_operators`` launch per
     velocity component (``Solver.apply_operators``).
     """
-    u = sim.state.u.numpy()
+    u = host_copy(sim.state.u)
     dim = u.shape[1]
     grads = [sim.solver.apply_operators(u[:, c], u)[0].astype(np.float64) for c in range(dim)]  # grads[c][:, a]
     if dim == 2:
@@ -42,7 +43,7 @@ def surface_fields(sim, *, offset: float = 0.0) -> dict[str, np.ndarray]:
     state = sim.state
     x_rel = pts.x - np.asarray(state.lattice.origin[: state.lattice.dim])
     if bodies.motion is not None:  # moving bodies: the points where they are now (normals: as at the start)
-        x_rel = bodies.xb.numpy().astype(np.float64)
+        x_rel = host_copy(bodies.xb).astype(np.float64)
     if offset:
         x_rel = x_rel + offset * np.asarray(pts.normal, dtype=np.float64)
     fl = sim.scene.fluid

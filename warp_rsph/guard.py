@@ -32,6 +32,8 @@ import math
 import numpy as np
 import warp as wp
 
+from .state import host_copy
+
 
 class BlowUpError(RuntimeError):
     """A run that blew up: where and when, and the last good state (restored into the simulation).
@@ -69,7 +71,7 @@ class BlowUpError(RuntimeError):
 
 def nonfinite_entries(a) -> np.ndarray:
     """Indices of the entries of a Warp array holding a non-finite float (a struct array: in any float field)."""
-    v = a.numpy()
+    v = host_copy(a)
     if v.dtype.names:  # a struct array (a body state): its float fields side by side
         fields = [np.asarray(v[f], dtype=np.float64).reshape(len(v), -1) for f in v.dtype.names
                   if np.issubdtype(v[f].dtype, np.floating)]  # fmt: skip
@@ -105,10 +107,10 @@ def locate_blow_up(sim, last_good: tuple[np.ndarray, np.ndarray] | None = None) 
     of the growth.
     """
     s = sim.state
-    d = s.d.numpy().astype(np.float64)
-    u = s.u.numpy().astype(np.float64)
+    d = host_copy(s.d).astype(np.float64)
+    u = host_copy(s.u).astype(np.float64)
     fields = {"displacement": ~np.isfinite(d).all(axis=1), "velocity": ~np.isfinite(u).all(axis=1),
-              "density": ~np.isfinite(s.drho0.numpy()), "volume": ~np.isfinite(s.eps_v.numpy())}  # fmt: skip
+              "density": ~np.isfinite(host_copy(s.drho0)), "volume": ~np.isfinite(host_copy(s.eps_v))}  # fmt: skip
     bad = np.zeros(s.count, dtype=bool)
     for mask in fields.values():
         bad |= mask

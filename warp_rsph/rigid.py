@@ -53,6 +53,7 @@ from .kernels.rigid import (
     rigid_stage_kernel,  # fmt: skip
 )
 from .scene import Body, Scene
+from .state import host_copy
 
 MOTIONS = {"fixed": MOTION_FIXED, "prescribed": MOTION_PRESCRIBED, "free": MOTION_FREE}
 
@@ -191,7 +192,7 @@ class RigidBodies:
 
     def numpy(self) -> dict[str, np.ndarray]:
         """Host copy of the state: x, u, w, ang (bodies, 3) and q (bodies, 4: x y z w)."""
-        s = self.state.numpy()
+        s = host_copy(self.state)
         return {k: np.array(s[k], dtype=np.float64, copy=True) for k in ("x", "u", "w", "ang", "q")}
 
 
@@ -324,7 +325,7 @@ class BodyMotion:
                   inputs=[ib.inside, sv.particle_args(), float(self.scene.fluid.density * lat.h**self.dim)],
                   outputs=[self.volume_sums])  # fmt: skip
         if self.halo is not None:  # each rank summed its own particles: the bodies' sums over all ranks
-            sums = self.volume_sums.numpy()
+            sums = host_copy(self.volume_sums)
             sums[:, :VOLUME_SUMMED] = self.halo.sum_in_rank_order(np.ascontiguousarray(sums[:, :VOLUME_SUMMED]))
             self.volume_sums.assign(sums)
         sv.launch(update, dim=self.rigid.count,

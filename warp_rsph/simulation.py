@@ -23,7 +23,7 @@ from .kernels.diagnostics import TOTALS_SIZE, totals_kernel
 from .scene import Scene, SceneError, StabilityWarning, UnsafeSceneWarning
 from .scripts import init_warp
 from .solver import Solver
-from .state import Lattice, ParticleState
+from .state import Lattice, ParticleState, host_copy
 
 _DTYPES = {"float32": wp.float32, "float64": wp.float64}
 
@@ -343,7 +343,7 @@ class Simulation:
         parts.d, parts.u, parts.drho0, parts.eps_v = arrays
         wp.launch(self._totals_kernel, dim=count, inputs=[self.solver.rho0, parts], outputs=[self._totals],
                   device=self.device)  # fmt: skip
-        t = self._totals.numpy()
+        t = host_copy(self._totals)
         if part is not None:
             t = part.allreduce_totals(t)
             count = part.global_lattice.count

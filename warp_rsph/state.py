@@ -27,6 +27,23 @@ def carried(parts: dict) -> dict[str, wp.array]:
     return found
 
 
+def host_copy(a: wp.array) -> np.ndarray:
+    """A host (NumPy) copy of ``a`` that waits for the device's current stream only.
+
+    ``wp.array.numpy()`` copies a CUDA array on the CUDA default stream, which waits for the work of every
+    blocking stream of the device; several simulations on streams of their own (``warp_rsph.concurrent``) would
+    then wait for each other at every diagnostics record. Here the copy goes on the current stream (the run's own
+    inside its ``wp.ScopedStream``) and only that stream is waited for. On the CPU: ``a.numpy()``.
+    """
+    if not a.device.is_cuda:
+        return a.numpy()
+    host = wp.empty(a.shape, dtype=a.dtype, device="cpu")
+    stream = a.device.stream
+    wp.copy(host, a, stream=stream)
+    wp.synchronize_stream(stream)
+    return host.numpy()
+
+
 @dataclass(frozen=True)
 class Lattice:
     """The periodic lattice: ``cells`` nodes per axis with spacing ``h`` [length], origin at 0."""
