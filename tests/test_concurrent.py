@@ -99,7 +99,7 @@ def _spin_then_flag(iterations: int, x: wp.array(dtype=float), flag: wp.array(dt
 
 
 @pytest.mark.skipif(not wp.is_cuda_available(), reason="CUDA streams")
-def test_host_copy_waits_for_its_own_stream_only():
+def test_on_cuda_host_copy_waits_for_its_own_stream_only():
     """A diagnostics read of one run (warp_rsph.state.host_copy, on the run's stream) must not wait for a busy kernel
     on another run's stream; ``wp.array.numpy()``, on the CUDA default stream, does."""
     from warp_rsph.state import host_copy
