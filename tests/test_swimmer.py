@@ -12,6 +12,7 @@ from warp_rsph.swimmer import (
     BodyFrame,
     MassQuadrature,
     SwimmerShape,
+    SwimmerTable,
     outline,
     outline_parameters,
     polygon_signed_distance,
@@ -171,3 +172,46 @@ def test_swimmer_scenes_load():
     assert three.domain.lengths == (3.0, 2.0, 2.0) and three.fluid.kinematic_viscosity == pytest.approx(1.4e-4)
     assert two.bodies[0].kind == "swimmer" and two.bodies[0].density == two.fluid.density
     assert two.effects.moving_frame and three.effects.moving_frame
+
+
+def test_retracted_outline_lies_the_retraction_inside():
+    """numerics.ib_retraction on the 2D swimmer (retract_points): every boundary point of the table moves r into the
+    body, on the body's own outline at each sample time: its signed distance to the unretracted outline polygon is
+    -r to 0.1% for most points and to 5% wherever the body is thicker than 2 r (the nose, of radius a few h, where a
+    vertex's normal is the mean of its two segments'), and no point leaves the body; without it the table is
+    unchanged bit for bit."""
+    h, r = 1.0 / 64.0, 0.25 / 64.0
+    plain = SwimmerTable(SHAPE, 2, h)
+    same = SwimmerTable(SHAPE, 2, h, retraction=0.0)
+    assert np.array_equal(plain.x, same.x) and np.array_equal(plain.area, same.area)
+    moved = SwimmerTable(SHAPE, 2, h, retraction=r)
+    n = plain.point_count
+    assert moved.point_count == n
+    thick = SHAPE.half_width(plain.s[:n]) > 2.0 * r
+    for k in (0, 37, 90):  # sample times over the period: the points follow the deforming body
+        d = polygon_signed_distance(moved.x[k, :n, :2], plain.x[k, :n, :2])
+        assert np.all(d < 0.0)
+        np.testing.assert_allclose(d[thick], -r, rtol=0.05)
+        assert np.mean(np.abs(d[thick] / -r - 1.0) < 1e-3) > 0.9
+    assert thick.sum() > 0.9 * n
+    # the forcing's surface elements: the retracted outline's, shorter than the surface's by about 2 pi r
+    assert 0.0 < plain.area.sum() - moved.area.sum() < 2.0 * math.pi * r * 1.5
+
+
+def test_retracted_surface_moves_each_point_within_its_section():
+    """The 3D swimmer's points with the retraction: each moves r along its elliptic section's inward normal (exactly r
+    where the section's half axes exceed r), stays inside the section, keeps its station s; the surface elements
+    shrink with the section's perimeter."""
+    h, r = 1.0 / 24.0, 0.1 / 24.0
+    plain, moved = SwimmerTable(SHAPE, 3, h), SwimmerTable(SHAPE, 3, h, retraction=r)
+    n = plain.point_count
+    s0, e0, z0 = plain.s[:n], plain.eta[:n], plain.zeta[:n]
+    e1, z1 = moved.eta[:n], moved.zeta[:n]
+    assert np.array_equal(moved.s[:n], s0)
+    w, hh = SHAPE.half_width(s0), SHAPE.half_height(s0)
+    ok = (w > 2.0 * r) & (hh > 2.0 * r)
+    assert ok.sum() > 0.8 * n
+    np.testing.assert_allclose(np.hypot(e1 - e0, z1 - z0)[ok], r, rtol=1e-12)
+    inside = (e1[ok] / w[ok]) ** 2 + (z1[ok] / hh[ok]) ** 2
+    assert np.all(inside < 1.0)
+    assert np.all(moved.area <= plain.area) and moved.area.sum() < plain.area.sum()

@@ -84,6 +84,24 @@ def test_swimmer_2d_swims_forward_and_conserves_mass(swim2d):
     assert np.ptp(tip[:, 1]) > 0.02  # the tail beats
 
 
+def test_swimmer_2d_with_retracted_points(swim2d):
+    """numerics.ib_retraction = 0.25 on the 2D swimmer (its points r h inside, swimmer.retract_points): at t = 0.2 T
+    and h = 1/64 finite, mass conserved as without it, thrust forward, and faster than the surface points' run
+    (measured -0.150 against -0.137: the forcing no longer holds the fluid h / 4 outside the body)."""
+    plain, _ = swim2d
+    sim = wr.Simulation(small("swimmer-2d", **{"time.t_end": 0.2, "numerics.ib_retraction": 0.25}), device="cpu",
+                        precision="float64")  # fmt: skip
+    sim.run()
+    h = sim.history_arrays()
+    assert h["nonfinite"].max() == 0
+    m = h["mass"]
+    assert abs(m[-1] - m[0]) / m[0] < 1e-3, (m[0], m[-1])
+    assert h["swimmer_force"][h["time"] <= 0.1, 0].mean() < 0.0
+    u, u_plain = h["swimmer_velocity"][-1, 0], plain.history_arrays()["swimmer_velocity"][-1, 0]
+    assert u < u_plain < -0.05, (u, u_plain)
+    assert sim.solver.bodies.swimmer_table.retraction == pytest.approx(0.25 * sim.scene.domain.h)
+
+
 def test_moving_frame_matches_the_fixed_domain():
     """The moving frame changes the frame, not the physics: at t = 20 steps of h = 1/32 the lab velocity of the
     swimmer with and without the moving frame agree to 4% (measured 3.0%), and the gap shrinks with h (0.6% at
@@ -123,6 +141,21 @@ def test_swimmer_3d_short_run():
     ref = host_row_sums(sim)
     np.testing.assert_allclose(ib.row_sum.numpy(), ref, rtol=1e-10)
     assert ref.max() > 1.3, ref.max()
+
+
+def test_swimmer_3d_with_retracted_points():
+    """numerics.ib_retraction = 0.25 on the 3D swimmer (h = 1/24, t = 0.1 T): finite, mass conserved, forward, still
+    symmetric about the swimming plane (each point moves within its section, swimmer.retract_points)."""
+    sim = wr.Simulation(small("swimmer-3d", **{"time.t_end": 0.1, "numerics.ib_retraction": 0.25}), device="cpu",
+                        precision="float64")  # fmt: skip
+    sim.run()
+    h = sim.history_arrays()
+    assert h["nonfinite"].max() == 0
+    m = h["mass"]
+    assert abs(m[-1] - m[0]) / m[0] < 1e-3
+    assert h["swimmer_velocity"][-1, 0] < -0.02, h["swimmer_velocity"][-1]
+    f = h["swimmer_force"]
+    assert np.abs(f[:, 2]).max() < 0.05 * np.abs(f[:, :2]).max() + 1e-12
 
 
 def test_swimmer_state_is_carried(tmp_path):

@@ -61,12 +61,14 @@ class BoundaryPoints:
         r = scene.numerics.ib_retraction * scene.domain.h
         if r == 0.0:
             return self.x, self.area
-        scale = np.ones(self.count)
+        scale, shift = np.ones(self.count), np.full(self.count, r)
         for i, b in enumerate(scene.bodies):
             if b.kind in ("cylinder", "sphere"):
                 radius = 0.5 * b.diameter
                 scale[self.body == i] = ((radius + r if b.inside else radius - r) / radius) ** (scene.domain.dim - 1)
-        return self.x - r * self.normal, self.area * scale
+            elif b.kind == "swimmer":  # its table holds the retracted points already (swimmer.retract_points)
+                shift[self.body == i] = 0.0
+        return self.x - shift[:, None] * self.normal, self.area * scale
 
 
 def cylinder_points(center, diameter: float, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -368,7 +370,8 @@ class ImmersedBodies:
         """Boundary points of a swimmer at t = 0 (scene coordinates) from its deformation table."""
         b = scene.bodies[0]
         dim = scene.domain.dim
-        table = SwimmerTable(SwimmerShape(length=b.length, period=b.period), dim, scene.domain.h)
+        table = SwimmerTable(SwimmerShape(length=b.length, period=b.period), dim, scene.domain.h,
+                             retraction=scene.numerics.ib_retraction * scene.domain.h)
         self.swimmer_table = table
         n = table.point_count
         x = np.asarray(b.center, dtype=np.float64) + table.x[0, :n, :dim]

@@ -466,8 +466,9 @@ class Numerics(_Model):
     ib_retraction: float = Field(0.0, ge=0.0, le=1.0, description="Direct forcing: the boundary points act this "
                                  "far inside their body's surface, along its normal (Breugem 2012, 0.3 h for a "
                                  "three-point delta); 0: on the surface, the paper's. Diagnostics (surface pressure, "
-                                 "vorticity, tractions) stay on the surface. Not with the ghost coupling or a "
-                                 "swimmer. [h]")
+                                 "vorticity, tractions) stay on the surface; a swimmer's points move within its "
+                                 "material sections (warp_rsph/swimmer.py, retract_points). Not with the ghost "
+                                 "coupling. [h]")
     ib_normalise: bool = Field(False, description="Scale each boundary point's surface element by 1 / (its row sum of "
                                "interpolation o spreading): keeps the forcing passes convergent on bodies thinner "
                                "than about 2 h and makes Peskin's delta correct the slip in one pass. One rank only.")
@@ -777,10 +778,6 @@ class Scene(_Model):
             raise ValueError("numerics.ib_retraction moves the direct forcing's points: the ghost coupling has none "
                              "(set it to 0, as the sphere scenes' 0.1, or numerics.body_coupling = "
                              "'direct-forcing')")  # fmt: skip
-        for i, b in enumerate(self.bodies):
-            if b.kind == "swimmer":
-                raise ValueError(f"bodies.{i} (swimmer): numerics.ib_retraction serves rigid bodies (the swimmer's "
-                                 f"points follow its deforming midline)")  # fmt: skip
         return self
 
     @model_validator(mode="after")

@@ -344,6 +344,37 @@ def surface_parameters(shape: SwimmerShape, h: float) -> tuple[np.ndarray, np.nd
     return tuple(np.concatenate(o) for o in out)
 
 
+def retract_points(s: np.ndarray, eta: np.ndarray, zeta: np.ndarray, area: np.ndarray, shape: SwimmerShape,
+                   dim: int, r: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The boundary points' material coordinates moved ``r`` into the body (numerics.ib_retraction h; Breugem 2012),
+    on the straight body (the material frame). 2D: along the outline polygon's inward normal (the nose and the tail
+    tip move along s); a point that would cross the midline stops on it. 3D: within its section, along the
+    ellipse's inward normal, each side stopping on the midline, the area element scaled with the section's perimeter
+    (Ramanujan's) at the half axes less r. The level set stays the body's own: only the forcing moves inside."""
+    if r == 0.0:
+        return s, eta, zeta, area
+    if dim == 2:
+        p = np.stack([s, eta], axis=1)
+        tan = np.roll(p, -1, axis=0) - np.roll(p, 1, axis=0)  # counter-clockwise: the outward normal is (t_y, -t_x)
+        tan /= np.linalg.norm(tan, axis=1)[:, None]
+        moved = p - r * np.stack([tan[:, 1], -tan[:, 0]], axis=1)
+        new_eta = np.where(np.sign(moved[:, 1]) == np.sign(eta), moved[:, 1], 0.0)
+        return np.clip(moved[:, 0], 0.0, shape.length), new_eta, zeta, area
+    w, hh = np.maximum(shape.half_width(s), 1e-12), np.maximum(shape.half_height(s), 1e-12)
+    nrm = np.stack([eta / w**2, zeta / hh**2], axis=1)
+    norm = np.linalg.norm(nrm, axis=1)
+    nrm = np.divide(nrm, norm[:, None], out=np.zeros_like(nrm), where=norm[:, None] > 0.0)
+    new_eta, new_zeta = eta - r * nrm[:, 0], zeta - r * nrm[:, 1]
+    new_eta = np.where(np.sign(new_eta) == np.sign(eta), new_eta, 0.0)
+    new_zeta = np.where(np.sign(new_zeta) == np.sign(zeta), new_zeta, 0.0)
+
+    def perimeter(a, b):
+        return math.pi * (3.0 * (a + b) - np.sqrt(np.maximum((3.0 * a + b) * (a + 3.0 * b), 0.0)))
+
+    ratio = perimeter(np.maximum(w - r, 0.0), np.maximum(hh - r, 0.0)) / perimeter(w, hh)
+    return s, new_eta, new_zeta, area * ratio
+
+
 class SwimmerTable:
     """The swimmer's deformation in its body frame sampled over one period, for the device (kernels/swimmer.py).
 
@@ -357,22 +388,27 @@ class SwimmerTable:
     symmetry), so phi(T) = phi(0) = 0 (checked here to 1e-9).
     """
 
-    def __init__(self, shape: SwimmerShape, dim: int, h: float, samples: int = 128, mid_count: int | None = None):
+    def __init__(self, shape: SwimmerShape, dim: int, h: float, samples: int = 128, mid_count: int | None = None, *,
+                 retraction: float = 0.0):
         self.shape, self.dim, self.h, self.samples = shape, dim, h, samples
+        self.retraction = retraction  # [length]: the boundary points this far inside (retract_points)
         quad = MassQuadrature(shape, dim)
         self.frame = BodyFrame(shape, quad)
         L, T = shape.length, shape.period
         if dim == 2:
             s, eta = outline_parameters(shape, h)
-            zeta = np.zeros(len(s))
-            ol = outline(self.frame, h, 0.0, 0.0, params=(s, eta))
-            area, normal = ol.area, ol.normal
+            normal = outline(self.frame, h, 0.0, 0.0, params=(s, eta)).normal  # the surface's, before retraction
+            s, eta, zeta, _ = retract_points(s, eta, np.zeros(len(s)), np.zeros(len(s)), shape, dim, retraction)
+            x0, _ = self.frame.points(s, eta, 0.0, 0.0)  # the retracted outline's elements: half the adjacent lengths
+            seg = np.linalg.norm(np.roll(x0, -1, axis=0) - x0, axis=1)
+            area = 0.5 * (seg + np.roll(seg, 1))
         else:
             s, eta, zeta, area = surface_parameters(shape, h)
             w, hh = np.maximum(shape.half_width(s), 1e-12), np.maximum(shape.half_height(s), 1e-12)
             nrm = np.stack([np.zeros(len(s)), eta / w**2, zeta / hh**2], axis=-1)  # the section's normal (t = 0)
             nrm[np.linalg.norm(nrm, axis=1) == 0.0, 0] = -1.0
             normal = nrm / np.linalg.norm(nrm, axis=1)[:, None]
+            s, eta, zeta, area = retract_points(s, eta, zeta, area, shape, dim, retraction)
         self.point_count = len(s)
         self.mid_count = mid_count or max(16, int(math.ceil(L / h)) + 1)
         mid_s = np.linspace(0.0, L, self.mid_count)
