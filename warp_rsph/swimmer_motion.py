@@ -37,6 +37,7 @@ import warp as wp
 from .kernels.arguments import StageStep, SwimmerBody, pass_structs
 from .kernels.swimmer import SwimmerState, swimmer_geometry_kernels, swimmer_stage_kernel
 from .scene import Scene
+from .state import host_copy
 from .swimmer import SwimmerShape, SwimmerTable
 
 
@@ -153,7 +154,7 @@ class SwimmerMotion:
     def swimmer_numpy(self) -> dict:
         """The swimmer in the lab frame: position of the centre (the domain's travel added), velocity, yaw, yaw
         rate, the last step's fluid force and torque, and the tail tip's position (host Hermite of the table)."""
-        s = self.state.numpy()[0]
+        s = host_copy(self.state)[0]
         x = np.array(s["x"], dtype=np.float64)
         u = np.array(s["u"], dtype=np.float64)
         x[0] += float(s["frame_x"])
@@ -169,6 +170,6 @@ class SwimmerMotion:
 
     def state_numpy(self) -> dict[str, np.ndarray]:
         """As RigidBodies.numpy() (bodies, 3): centre and velocity in the domain, angular velocity and angle."""
-        s = self.state.numpy()[0]
+        s = host_copy(self.state)[0]
         return {"x": np.asarray(s["x"], dtype=np.float64)[None], "u": np.asarray(s["u"], dtype=np.float64)[None],
                 "w": np.array([[0.0, 0.0, float(s["omega"])]]), "ang": np.array([[0.0, 0.0, float(s["theta"])]])}
