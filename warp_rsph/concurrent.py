@@ -9,8 +9,8 @@ each run in turn takes its diagnostics record (waiting for its own stream only: 
 enqueues its steps up to the next record without waiting (``Simulation.step(wait=False)``). A record's reads of
 the device (totals, body forces, the guard's checks) go through :func:`~warp_rsph.state.host_copy`, which copies on
 the run's own stream and waits for it alone: ``wp.array.numpy()`` copies on the CUDA default stream, which waits for
-every run's enqueued steps, and eight cylinder runs read that way took 8.2x one run's time on an H100, no overlap
-(docs/performance.md, "Several runs at once on one GPU").
+every run's enqueued steps, and eight cylinder runs read that way took 8.29x one run's time on an H200, no
+overlap; with these reads 3.23x on the same card (docs/performance.md, "Several runs at once on one GPU").
 
 Every run executes the same kernels with the same arguments in the same order as alone, so a run's results are the
 same as alone (bit for bit where its kernels are deterministic; with the atomic scatter or the IB's spreading the
