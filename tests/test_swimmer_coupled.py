@@ -29,6 +29,18 @@ def small(name: str, **extra):
     return wr.load_scene(name).replace(**{**(SMALL_2D if name.endswith("2d") else SMALL_3D), **extra})
 
 
+def run_history(scene):
+    """Run the scene (CPU, float64) and return its history after checking it stayed finite and kept its mass to
+    1e-3."""
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    sim.run()
+    h = sim.history_arrays()
+    assert h["nonfinite"].max() == 0
+    m = h["mass"]
+    assert abs(m[-1] - m[0]) / m[0] < 1e-3, (m[0], m[-1])
+    return sim, h
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_table_interpolates_the_body_frame(dim):
     """The device's Hermite table reproduces BodyFrame.points between samples; the frame angle is T-periodic;
@@ -89,13 +101,7 @@ def test_swimmer_2d_with_retracted_points(swim2d):
     and h = 1/64 finite, mass conserved as without it, thrust forward, and faster than the surface points' run
     (measured -0.150 against -0.137: the forcing no longer holds the fluid h / 4 outside the body)."""
     plain, _ = swim2d
-    sim = wr.Simulation(small("swimmer-2d", **{"time.t_end": 0.2, "numerics.ib_retraction": 0.25}), device="cpu",
-                        precision="float64")  # fmt: skip
-    sim.run()
-    h = sim.history_arrays()
-    assert h["nonfinite"].max() == 0
-    m = h["mass"]
-    assert abs(m[-1] - m[0]) / m[0] < 1e-3, (m[0], m[-1])
+    sim, h = run_history(small("swimmer-2d", **{"time.t_end": 0.2, "numerics.ib_retraction": 0.25}))
     assert h["swimmer_force"][h["time"] <= 0.1, 0].mean() < 0.0
     u, u_plain = h["swimmer_velocity"][-1, 0], plain.history_arrays()["swimmer_velocity"][-1, 0]
     assert u < u_plain < -0.05, (u, u_plain)
@@ -124,12 +130,7 @@ def test_moving_frame_matches_the_fixed_domain():
 
 def test_swimmer_3d_short_run():
     """3D, h = 1/24 (5,184 particles), t = 0.1 T: finite, mass conserved, forward motion, no vertical force."""
-    sim = wr.Simulation(small("swimmer-3d", **{"time.t_end": 0.1}), device="cpu", precision="float64")
-    sim.run()
-    h = sim.history_arrays()
-    assert h["nonfinite"].max() == 0
-    m = h["mass"]
-    assert abs(m[-1] - m[0]) / m[0] < 1e-3
+    sim, h = run_history(small("swimmer-3d", **{"time.t_end": 0.1}))
     u = h["swimmer_velocity"]
     assert u[-1, 0] < -0.02, u[-1]  # measured -0.06
     f = h["swimmer_force"]
@@ -146,13 +147,7 @@ def test_swimmer_3d_short_run():
 def test_swimmer_3d_with_retracted_points():
     """numerics.ib_retraction = 0.25 on the 3D swimmer (h = 1/24, t = 0.1 T): finite, mass conserved, forward, still
     symmetric about the swimming plane (each point moves within its section, swimmer.retract_points)."""
-    sim = wr.Simulation(small("swimmer-3d", **{"time.t_end": 0.1, "numerics.ib_retraction": 0.25}), device="cpu",
-                        precision="float64")  # fmt: skip
-    sim.run()
-    h = sim.history_arrays()
-    assert h["nonfinite"].max() == 0
-    m = h["mass"]
-    assert abs(m[-1] - m[0]) / m[0] < 1e-3
+    _, h = run_history(small("swimmer-3d", **{"time.t_end": 0.1, "numerics.ib_retraction": 0.25}))
     assert h["swimmer_velocity"][-1, 0] < -0.02, h["swimmer_velocity"][-1]
     f = h["swimmer_force"]
     assert np.abs(f[:, 2]).max() < 0.05 * np.abs(f[:, :2]).max() + 1e-12

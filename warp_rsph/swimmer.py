@@ -321,6 +321,11 @@ def polygon_signed_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndar
     return np.where(inside, -1.0, 1.0) * np.sqrt(d2)
 
 
+def ellipse_perimeter(a, b):
+    """Ramanujan's perimeter of the ellipse of half axes a, b (numbers or arrays)."""
+    return math.pi * (3.0 * (a + b) - np.sqrt(np.maximum((3.0 * a + b) * (a + 3.0 * b), 0.0)))
+
+
 def surface_parameters(shape: SwimmerShape, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Material coordinates (s, eta, zeta) and area elements of boundary points spaced about h on the 3D body of
     elliptic sections: stations s_i (spaced about h along the straight outline, ``outline_parameters``), and on each
@@ -334,7 +339,7 @@ def surface_parameters(shape: SwimmerShape, h: float) -> tuple[np.ndarray, np.nd
     w, hh = shape.half_width(st), shape.half_height(st)
     out = [], [], [], []
     for si, dsi, wi, hi in zip(st, ds, w, hh, strict=True):
-        per = math.pi * (3.0 * (wi + hi) - math.sqrt(max((3.0 * wi + hi) * (wi + 3.0 * hi), 0.0)))
+        per = float(ellipse_perimeter(wi, hi))
         n = max(1, int(round(per / h)))
         th = 2.0 * math.pi * (np.arange(n) + 0.5) / n
         out[0].append(np.full(n, si))
@@ -367,11 +372,7 @@ def retract_points(s: np.ndarray, eta: np.ndarray, zeta: np.ndarray, area: np.nd
     new_eta, new_zeta = eta - r * nrm[:, 0], zeta - r * nrm[:, 1]
     new_eta = np.where(np.sign(new_eta) == np.sign(eta), new_eta, 0.0)
     new_zeta = np.where(np.sign(new_zeta) == np.sign(zeta), new_zeta, 0.0)
-
-    def perimeter(a, b):
-        return math.pi * (3.0 * (a + b) - np.sqrt(np.maximum((3.0 * a + b) * (a + 3.0 * b), 0.0)))
-
-    ratio = perimeter(np.maximum(w - r, 0.0), np.maximum(hh - r, 0.0)) / perimeter(w, hh)
+    ratio = ellipse_perimeter(np.maximum(w - r, 0.0), np.maximum(hh - r, 0.0)) / ellipse_perimeter(w, hh)
     return s, new_eta, new_zeta, area * ratio
 
 
