@@ -400,7 +400,9 @@ class SwimmerTable:
             s, eta = outline_parameters(shape, h)
             normal = outline(self.frame, h, 0.0, 0.0, params=(s, eta)).normal  # the surface's, before retraction
             s, eta, zeta, _ = retract_points(s, eta, np.zeros(len(s)), np.zeros(len(s)), shape, dim, retraction)
-            x0, _ = self.frame.points(s, eta, 0.0, 0.0)  # the retracted outline's elements: half the adjacent lengths
+            # the retracted outline's elements, half the adjacent lengths as in outline(), whose normals are
+            # undefined where retracted points meet on the midline
+            x0, _ = self.frame.points(s, eta, 0.0, 0.0)
             seg = np.linalg.norm(np.roll(x0, -1, axis=0) - x0, axis=1)
             area = 0.5 * (seg + np.roll(seg, 1))
         else:
