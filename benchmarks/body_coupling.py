@@ -34,6 +34,7 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
     import numpy as np
 
     from warp_rsph import Simulation, load_scene
+    from warp_rsph.diagnostics import surface_fields, surface_rms
 
     scene = load_scene("cylinder").replace(**{
         "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": 20.0,
@@ -51,8 +52,14 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
     q = 0.5 * scene.fluid.density * scene.fluid.velocity**2 * scene.bodies[0].diameter
     r = 0.5 * scene.bodies[0].diameter
     cv = sim.solver.bodies.control_volume_forces([(0, a * r, b * r) for a, b in CV_SHELLS])[:, 0] / q
+    # the wall vorticity at t = 20, RMS over the boundary points, as examples/flow_past_body.py reports it: the cubic
+    # fit at the wall, the value interpolated at the points and d/4 into the fluid
+    wall = {"wall_vorticity_fit_rms": surface_rms(sim.solver.bodies.wall_vorticity()),
+            "wall_vorticity_rms": surface_rms(surface_fields(sim)["vorticity"]),
+            "vorticity_rms_0.25d": surface_rms(surface_fields(sim, offset=0.5 * r)["vorticity"])}
     return {"cells": per_d, "h": 1.0 / per_d, "cd": float(cd[late].mean()), "cd_swing": float(np.ptp(cd[late])),
-            "cd_control_volume": [round(float(c), 5) for c in cv], "steps": sim.step_count}
+            "cd_control_volume": [round(float(c), 5) for c in cv], "steps": sim.step_count,
+            **{k: round(v, 5) for k, v in wall.items()}}
 
 
 def step_cost(schemes, cells: int, coupling: str = "ghost", steps: int = 100, rounds: int = 5) -> None:
@@ -167,6 +174,13 @@ def main() -> None:
                            cpu_ms_per_step=round(1e3 * cpu_s / row["steps"], 3), **kw, **steady)  # fmt: skip
                 rows.append(row)
                 print(json.dumps(row), flush=True)
+            if case == "cylinder20" and len(rows) == 3:
+                from validation_summary import observed_order  # Richardson over three spacings of any ratios
+
+                hs = [r["h"] for r in rows]
+                orders = {k: observed_order([r[k] for r in rows], hs)
+                          for k in ("cd", "wall_vorticity_fit_rms", "wall_vorticity_rms", "vorticity_rms_0.25d")}
+                print(json.dumps({"case": case, "coupling": coupling, "orders": orders, **kw}), flush=True)
             if case in ("galilean", "cylinder20"):
                 continue
             hs = [r["h"] for r in rows]
