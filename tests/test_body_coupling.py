@@ -49,6 +49,19 @@ def test_couette_torques_converge(couette_ghost):
     assert mismatch[-1] < mismatch[0] and mismatch[-1] < 0.012, mismatch
 
 
+def test_couette_wall_vorticity_converges(couette_ghost):
+    """The wall vorticity of the surface fit (warp_rsph.ghost.wall_vorticity) on the simulated Couette flow, against
+    its exact 2 A: RMS errors over the inner cylinder 11.9%, 7.2%, 3.1% at h = 1/48, 1/64, 1/96 (order 1.9; 19.4% at
+    1/32, where R1 = 4.8 h), over the outer one 0.77%, 0.31%, 0.11% (order 2.8). The direct forcing's fit does not
+    converge (inner 115%, 112%, 110%, outer 33%, 28%, 31%; docs/method.md, "The wall vorticity")."""
+    rows = couette_ghost[1:] + [af.run_couette(96, "ghost")]
+    hs = [r["h"] for r in rows]
+    inner, outer = ([r["wall_vorticity_error"][b] for r in rows] for b in (0, 1))
+    assert af.observed_order(hs, inner) >= 1.8, inner
+    assert af.observed_order(hs, outer) >= 2.0, outer
+    assert inner[-1] < 0.04 and outer[-1] < 0.002, (inner, outer)
+
+
 def test_couette_control_volume_torques(couette_ghost):
     """The torques from the momentum balance of a smooth control volume (warp_rsph.ghost.control_volume_forces: the
     inner half of the gap for the inner cylinder, the outer half for the outer one, disjoint) against the exact

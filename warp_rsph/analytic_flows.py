@@ -68,6 +68,12 @@ def couette_exact(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u, r, (r > r1) & (r < r2)
 
 
+def couette_vorticity_exact() -> float:
+    """The vorticity of the Couette field, 2 A, the same everywhere in the gap (on both walls too)."""
+    omega = 1.0 / COUETTE_R1
+    return -2.0 * omega * COUETTE_R1**2 / (COUETTE_R2**2 - COUETTE_R1**2)
+
+
 def couette_torque_exact(mu: float) -> float:
     omega = 1.0 / COUETTE_R1
     r1, r2 = COUETTE_R1, COUETTE_R2
@@ -156,9 +162,14 @@ def run_couette(cells: int, coupling: str = "direct-forcing", scene_set: dict | 
     torques = sim.solver.bodies.surface_torques()
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity
     cv = sim.solver.bodies.control_volume_torques(COUETTE_SHELLS)
+    # the wall vorticity of the surface fit (warp_rsph.ghost.wall_vorticity) against 2 A: RMS over each cylinder's
+    # points, relative
+    wall, body, exact_w = sim.solver.bodies.wall_vorticity(), sim.solver.bodies.points.body, couette_vorticity_exact()
+    wall_err = [float(np.sqrt(np.mean((wall[body == b] - exact_w) ** 2)) / abs(exact_w)) for b in (0, 1)]
     return {"cells": cells, "h": scene.domain.h, "error": err, "torque_inner": float(torques[0]),
             "torque_outer": float(torques[1]), "torque_exact": couette_torque_exact(mu), "cv_inner": float(cv[0]),
-            "cv_outer": float(cv[1]), "cv_gap": float(cv[2]), "steps": sim.step_count}
+            "cv_outer": float(cv[1]), "cv_gap": float(cv[2]), "wall_vorticity_error": wall_err,
+            "steps": sim.step_count}
 
 
 def run_channel(cells: int, coupling: str = "direct-forcing", periods=CHANNEL_PERIODS, center=CHANNEL_CENTER,
