@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from warp_rsph.diagnostics import richardson_extrapolate, richardson_order, strouhal
+from warp_rsph.diagnostics import richardson_extrapolate, richardson_order, strouhal, surface_drag
 
 DATA = Path(__file__).resolve().parent.parent / "docs" / "data"
 
@@ -503,6 +503,55 @@ def inlet64_and_long_depth_runs(say) -> None:
             f"{r['wall_s']:.1f} s, {card(r)}, {r['card_shared_with']} sharing")
 
 
+BOX60_RE20 = "cylinder-re20-depth1-retraction0.1-box60-inlet64-h0.078-h0.039-h200-2026-12-24.jsonl"
+BOX60_RE100 = "cylinder-re100-box60-inlet32-t150-h0.078-h200-h0.052-h100-2026-12-24.jsonl"
+SWIMMER_FINE = "swimmer2d-h256-h200-h320-h100-8cycles-2026-12-24.jsonl"
+RE40_REPEAT = "cylinder-re40-direct-forcing-box30-inlet16-repeat-h100-2026-12-24.jsonl"
+
+
+def far_boundaries(say) -> None:
+    """The Re 20 series in the 60 d box (64 d inlet), Re 100 in the 60 d box (32 d inlet) and the 2D swimmer's finest
+    lattices, with the coarser swimmer series."""
+    say("## cylinder Re 20, interior forcing beyond 1 h, points 0.1 h inside, 60 d box, 64 d inlet (t = 30-40)")
+    rs = runs(BOX60_RE20)
+    base = sorted((r for f in INLET64 for r in runs(f)), key=lambda r: -r["h_over_d"])
+    for r, b in zip(rs, base, strict=True):
+        say(f"h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'cd_re20')}, "
+            f"{100.0 * (r['cd_mean'] / 2.05 - 1.0):+.2f}% from 2.05), against the 30 d box "
+            f"{100.0 * (r['cd_mean'] / b['cd_mean'] - 1.0):+.2f}%; {r['particles']:,} particles, {r['steps']:,} "
+            f"steps, {r['wall_s']:.1f} s, {card(r)}, {r['card_shared_with']} sharing")
+    say_series(say, "Cd", [r["cd_mean"] for r in rs], [r["h_over_d"] for r in rs])
+    say("## cylinder Re 100, the scene's forcing, 60 d box, 32 d inlet (t = 100-150)")
+    for r in runs(BOX60_RE100):
+        say(f"h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} ({err(r['cd_mean'], 'cd_re100')}), St {st_of(r):.4f} "
+            f"({err(st_of(r), 'st_re100')}), C_L amplitude {r['cl_amplitude']:.4f}; {r['particles']:,} particles, "
+            f"{r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}")
+    say("## 2D swimmer, forward speed over cycles 7-8")
+    sw = runs("swimmer2d-h64-h128-h192-8cycles-h200-2026-12-23.jsonl")[1:] + runs(SWIMMER_FINE)
+    for r in sw:
+        say(f"h 1/{1.0 / r['h']:.0f}: U {r['forward_velocity']:.4f} ({err(r['forward_velocity'], 'swimmer2d_u')}), "
+            f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s, {card(r)}; per cycle "
+            + ", ".join(f"{u:.4f}" for u in per_cycle_speed(r)))
+    say_series(say, "U (h = 1/192, 1/256, 1/320)", [r["forward_velocity"] for r in sw[1:]], [r["h"] for r in sw[1:]])
+
+
+def wall_fields_drag(say) -> None:
+    """How much of the drag the direct forcing exchanges the wall fields it leaves carry: C_Dp from cp and C_Df from
+    the wall vorticity (the fit at the wall, and the value at the points) against the run's Cd."""
+    say("## the drag of the wall fields (warp_rsph.diagnostics.surface_drag) against the IB's Cd")
+    for r in runs(BOX60_RE20) + runs(RE40_REPEAT):
+        s = r["surface"]
+        cdp, cdf = surface_drag(s["angle_deg"], s["cp"], s["vorticity_fit"], r["reynolds"])
+        _, cdf_points = surface_drag(s["angle_deg"], s["cp"], s["vorticity"], r["reynolds"])
+        say(f"{r['case']}: Cd {r['cd_mean']:.4f}; C_Dp {cdp:.4f}, C_Df {cdf:.4f} (fit; at the points "
+            f"{cdf_points:.4f}); C_Dp + C_Df {cdp + cdf:.4f} = {100.0 * (cdp + cdf) / r['cd_mean']:.1f}% of Cd; wall "
+            f"vorticity RMS: fit {r['wall_vorticity_fit_rms']:.4f}, at the points {r['wall_vorticity_rms']:.4f}")
+    for key in ("wall_vorticity_fit_rms", "wall_vorticity_rms"):
+        for label, f in (("Re 20, 60 d box", BOX60_RE20), ("Re 40, direct forcing", RE40_REPEAT)):
+            rs = runs(f)
+            say_series(say, f"{label}: {key}", [r[key] for r in rs], [r["h_over_d"] for r in rs])
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -690,6 +739,8 @@ def main():
     interior_depth_series(print)
     inlet64_and_long_depth_runs(print)
     accuracy_cost_box30(print)
+    far_boundaries(print)
+    wall_fields_drag(print)
     bodies = body_tables(print)
     if args.plots:
         plot(cyl, bodies, Path(args.plots))

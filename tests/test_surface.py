@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import warp_rsph as wr
-from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_fields
+from warp_rsph.diagnostics import spectral_peaks, strouhal, surface_drag, surface_fields
 
 
 def cylinder_sim():
@@ -98,3 +98,19 @@ def test_surface_rms_is_independent_of_point_count():
     for n in (64, 256):
         theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
         assert abs(surface_rms(3.0 * np.sin(theta)) - 3.0 / np.sqrt(2.0)) < 1e-12
+
+
+def test_surface_drag_of_known_wall_distributions():
+    """cp = c0 - a cos(theta) gives C_Dp = a pi / 2 and omega = -b sin(theta) + c sin(3 theta) gives C_Df = b pi / Re,
+    whatever the mean pressure and the third harmonic, from 400 points at shuffled, uneven angles; mirrored
+    distributions (cp even about the axis, omega odd) give no drag from the parts that do not point along x."""
+    rng = np.random.default_rng(7)
+    angle = np.sort(rng.uniform(0.0, 360.0, 400))
+    angle = angle[rng.permutation(len(angle))]
+    th = np.radians(angle)
+    a, b, c, re = 0.7, 3.1, 1.3, 20.0
+    cdp, cdf = surface_drag(angle, 0.4 - a * np.cos(th), -b * np.sin(th) + c * np.sin(3.0 * th), re)
+    assert cdp == pytest.approx(a * np.pi / 2.0, rel=2e-3)
+    assert cdf == pytest.approx(b * np.pi / re, rel=2e-3)
+    cdp0, cdf0 = surface_drag(angle, 1.0 - 4.0 * np.sin(th) ** 2, np.cos(th), re)  # potential flow's cp: no drag
+    assert abs(cdp0) < 5e-3 and abs(cdf0) < 5e-4

@@ -114,6 +114,26 @@ def surface_rms(values: np.ndarray, weights: np.ndarray | None = None) -> float:
     return float(np.sqrt(np.sum(w * v * v) / np.sum(w)))
 
 
+def surface_drag(angle_deg, cp, vorticity, reynolds: float) -> tuple[float, float]:
+    """(pressure drag, viscous drag) coefficients of a circular cylinder in a stream along +x from its wall fields:
+    C_Dp = -1/2 int cp cos(theta) d theta and C_Df = -(1 / Re) int omega sin(theta) d theta over the closed wall
+    (theta the points' polar angle from the downstream axis, degrees, counter-clockwise; omega in U / d; the wall
+    shear on the body is -mu omega along the counter-clockwise tangent), by the periodic trapezoidal rule over the
+    points sorted by angle. With the wall's exact fields the sum is the drag; set against the force a coupling
+    exchanges, it tells how much of that force the fields left at the wall carry."""
+    th = np.radians(np.asarray(angle_deg, dtype=np.float64))
+    order = np.argsort(th)
+    th = th[order]
+    cp = np.asarray(cp, dtype=np.float64)[order]
+    w = np.asarray(vorticity, dtype=np.float64)[order]
+    t = np.concatenate([th, [th[0] + 2.0 * np.pi]])
+
+    def closed(y: np.ndarray) -> float:
+        return float(np.trapezoid(np.concatenate([y, [y[0]]]), t))
+
+    return -0.5 * closed(cp * np.cos(th)), -closed(w * np.sin(th)) / reynolds
+
+
 def richardson_order(coarse: float, medium: float, fine: float, ratio: float) -> float:
     """Observed order p of a quantity computed at h, h / r, h / r^2 (Richardson):
     p = log(|q_h - q_{h/r}| / |q_{h/r} - q_{h/r^2}|) / log r. NaN when the differences do not shrink
