@@ -34,7 +34,7 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
     import numpy as np
 
     from warp_rsph import Simulation, load_scene
-    from warp_rsph.diagnostics import surface_fields, surface_rms
+    from warp_rsph.diagnostics import surface_drag, surface_fields, surface_rms
 
     scene = load_scene("cylinder").replace(**{
         "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": 20.0,
@@ -54,12 +54,15 @@ def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
     cv = sim.solver.bodies.control_volume_forces([(0, a * r, b * r) for a, b in CV_SHELLS])[:, 0] / q
     # the wall vorticity at t = 20, RMS over the boundary points, as examples/flow_past_body.py reports it: the cubic
     # fit at the wall, the value interpolated at the points and d/4 into the fluid
-    wall = {"wall_vorticity_fit_rms": surface_rms(sim.solver.bodies.wall_vorticity()),
-            "wall_vorticity_rms": surface_rms(surface_fields(sim)["vorticity"]),
+    fit, surf = sim.solver.bodies.wall_vorticity(), surface_fields(sim)
+    wall = {"wall_vorticity_fit_rms": surface_rms(fit), "wall_vorticity_rms": surface_rms(surf["vorticity"]),
             "vorticity_rms_0.25d": surface_rms(surface_fields(sim, offset=0.5 * r)["vorticity"])}
+    # the pressure and viscous drag of the wall fields (cp at the points, the fit's vorticity): what of the drag
+    # the fields left at the wall carry
+    split = surface_drag(surf["angle_deg"], surf["cp"], fit, scene.fluid.reynolds)
     return {"cells": per_d, "h": 1.0 / per_d, "cd": float(cd[late].mean()), "cd_swing": float(np.ptp(cd[late])),
             "cd_control_volume": [round(float(c), 5) for c in cv], "steps": sim.step_count,
-            **{k: round(v, 5) for k, v in wall.items()}}
+            **{k: round(v, 5) for k, v in wall.items()}, "cd_wall_fields": [round(float(c), 5) for c in split]}
 
 
 def step_cost(schemes, cells: int, coupling: str = "ghost", steps: int = 100, rounds: int = 5) -> None:
