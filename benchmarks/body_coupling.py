@@ -28,16 +28,16 @@ RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "channel-aligne
 CV_SHELLS = ((1.2, 3.0), (1.5, 4.0), (2.0, 5.0))  # the cylinder's control volumes [body radii]
 
 
-def run_cylinder20(per_d: int, coupling: str, **numerics) -> dict:
-    """The built-in cylinder scene at Re = 20 in a small box (12 d x 6 d, centre 4 d from the inlet, off the nodes),
-    Mach 0.1, no inlet perturbation, to t = 20 d / U: Cd as the mean over t = 18-20 (d = per_d h)."""
+def run_cylinder20(per_d: int, coupling: str, reynolds: float = 20.0, **numerics) -> dict:
+    """The built-in cylinder scene at Re = 20 (``reynolds``) in a small box (12 d x 6 d, centre 4 d from the inlet,
+    off the nodes), Mach 0.1, no inlet perturbation, to t = 20 d / U: Cd as the mean over t = 18-20 (d = per_d h)."""
     import numpy as np
 
     from warp_rsph import Simulation, load_scene
     from warp_rsph.diagnostics import surface_drag, surface_fields, surface_rms
 
     scene = load_scene("cylinder").replace(**{
-        "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": 20.0,
+        "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": reynolds,
         "fluid.mach": 0.1, "boundaries.perturbation": 0.0, "boundaries.sponge_length": 3.0,
         "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d], "time.t_end": 20.0, "time.dt": None,
         "numerics.body_coupling": coupling, "output.diagnostics_every": 20, "output.fields_every": None,
@@ -137,6 +137,7 @@ def main() -> None:
                     help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
                     "per remeshing of the 3D Taylor-Green scene at 24^3")
     ap.add_argument("--cells", type=int, default=64, help="the lattice of --step-cost")
+    ap.add_argument("--cylinder-reynolds", type=float, default=20.0, help="the Reynolds number of the cylinder20 case")
     ap.add_argument("--resolutions", type=int, nargs="+", default=None,
                     help="the resolutions of every case (cells, or cells per diameter for cylinder20)")
     args = ap.parse_args()
@@ -162,7 +163,7 @@ def main() -> None:
             for n in args.resolutions or RESOLUTIONS[case]:
                 t0 = time.process_time()
                 if case == "cylinder20":
-                    row = run_cylinder20(n, coupling, **kw)
+                    row = run_cylinder20(n, coupling, args.cylinder_reynolds, **kw)
                 elif case == "channel-aligned":
                     row = af.run_channel(n, coupling, **af.CHANNEL_ALIGNED, **kw, **steady)
                 elif case == "galilean":
