@@ -412,8 +412,7 @@ def test_wall_vorticity_fit_on_the_exact_couette_field():
     fit's (the traction's) on the curved inner wall at every h."""
     from warp_rsph.ghost import wall_vorticity
 
-    omega = 1.0 / af.COUETTE_R1
-    a = -omega * af.COUETTE_R1**2 / (af.COUETTE_R2**2 - af.COUETTE_R1**2)
+    exact = af.couette_vorticity_exact()  # 2 A
     cells = (48, 64, 96)
     errs, quad = [], []
     for n in cells:
@@ -423,7 +422,7 @@ def test_wall_vorticity_fit_on_the_exact_couette_field():
         body = sim.solver.bodies.points.body
 
         def rms(w, body=body):
-            return [np.sqrt(np.mean((w[body == b] - 2.0 * a) ** 2)) / abs(2.0 * a) for b in (0, 1)]
+            return [np.sqrt(np.mean((w[body == b] - exact) ** 2)) / abs(exact) for b in (0, 1)]
 
         errs.append(rms(sim.solver.bodies.wall_vorticity()))
         quad.append(rms(wall_vorticity(sim.solver.bodies, order=2, radius=2.5)))
