@@ -434,6 +434,32 @@ def test_wall_vorticity_fit_on_the_exact_couette_field():
     assert np.all(errs[:, 0] < quad[:, 0]), (errs[:, 0], quad[:, 0])
 
 
+def test_wall_vorticity_fit_resolves_a_wall_layer_of_the_re40_cylinder():
+    """The wall fit (cubic within 3.5 h, the wall value exact) on a wall layer as thin as the cylinder's at Re = 40
+    (af.boundary_layer_exact, delta = d / 10, the centre off the nodes): its RMS error is under 1.5% from d = 18 h
+    and falls at order >= 1.8 over d = 18, 24, 36 h (measured 1.28%, 0.68%, 0.22%). The fit's own truncation is
+    therefore not what makes the ghost coupling's simulated wall vorticity at Re = 40 converge at order 1.2 over
+    d = 12.8-25.6 h (docs/method.md, "The wall vorticity")."""
+    per_d = (18, 24, 36)
+    errs = []
+    for n in per_d:
+        scene = wr.load_scene("cylinder").replace(**{
+            "domain.cells": [3 * n, 3 * n], "domain.length": [3.0, 3.0],
+            "bodies.0.center": [1.5 + 0.31 / n, 1.5 + 0.17 / n], "numerics.body_coupling": "ghost",
+            "boundaries.sponge_length": 1.0, "time.dt": None,
+            "output.fields_every": None})  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        ib = sim.solver.bodies
+        center = ib.center.numpy()[0, :2]  # the bodies' frame: node i at i h
+        x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
+        u, exact = af.boundary_layer_exact(x, center, 0.5 * scene.bodies[0].diameter, 0.1)
+        af.start_from(sim, u)
+        w_exact = exact(ib.xb.numpy()[:, :2] - center)
+        errs.append(np.sqrt(np.mean((ib.wall_vorticity() - w_exact) ** 2) / np.mean(w_exact**2)))
+    assert errs[0] < 0.015, errs
+    assert af.observed_order(1.0 / np.asarray(per_d), errs) >= 1.8, errs
+
+
 def test_cylinder_array_agrees_with_sangani_acrivos():
     """Stokes flow through the square array of cylinders (analytic_flows; d = 0.4 in the unit box, phi = 0.1257; the
     F / (mu U) of Sangani & Acrivos' series 1982, U = 0.6601, about 0.2% above the exact U). The direct forcing's

@@ -18,6 +18,7 @@ the discrete steady state.
 """
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -72,6 +73,24 @@ def couette_vorticity_exact() -> float:
     """The vorticity of the Couette field, 2 A, the same everywhere in the gap (on both walls too)."""
     omega = 1.0 / COUETTE_R1
     return -2.0 * omega * COUETTE_R1**2 / (COUETTE_R2**2 - COUETTE_R1**2)
+
+
+def boundary_layer_exact(x: np.ndarray, center, radius: float, thickness: float,
+                         edge_speed: float = 1.5) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """A wall layer around a fixed cylinder, for the wall fits (not a solution of the flow equations): outside the
+    cylinder u = U_e(theta) (1 - exp(-y / delta)) e_theta, y = r - R, U_e = ``edge_speed`` sin(theta); inside 0.
+    Its wall vorticity is U_e(theta) / delta, returned as a function of the points' offsets from the centre.
+    ``x``: (n, 2) in the frame of ``center``. With delta = d / 10 it has about the wall layer of the cylinder at
+    Re = 40 (peak wall vorticity 15 U / d against the simulated 12-13.5; docs/method.md, "The wall vorticity")."""
+    rel = x - np.asarray(center)
+    r = np.linalg.norm(rel, axis=1)
+    th = np.arctan2(rel[:, 1], rel[:, 0])
+    ut = np.where(r > radius, edge_speed * np.sin(th) * (1.0 - np.exp(-(r - radius) / thickness)), 0.0)
+
+    def wall_vorticity(offsets: np.ndarray) -> np.ndarray:
+        return edge_speed * np.sin(np.arctan2(offsets[:, 1], offsets[:, 0])) / thickness
+
+    return np.stack([-np.sin(th) * ut, np.cos(th) * ut], axis=1), wall_vorticity
 
 
 def couette_torque_exact(mu: float) -> float:
