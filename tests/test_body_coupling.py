@@ -198,6 +198,16 @@ def test_ghost_remesh_gives_no_stability_warning():
     assert not any("ghost_remesh" in w for w in channel.stability_warnings())
 
 
+def test_euler_with_a_body_warns():
+    """Forward Euler blew up the cylinder at Re 40 (12 d x 6 d, d = 8 h) at t = 9.8-10.2 where RK4 ran it to t = 20: a
+    body scene with it gets the StabilityWarning; the same scene with RK4, and Euler without a body, do not."""
+    euler = {"time.integrator": "euler", "time.dt": None}
+    cylinder = wr.load_scene("cylinder")
+    assert any("'euler' with a body" in w for w in cylinder.replace(**euler).stability_warnings())
+    assert not any("'euler'" in w for w in cylinder.stability_warnings())
+    assert not any("'euler'" in w for w in wr.load_scene("taylor-green").replace(**euler).stability_warnings())
+
+
 def test_ghost_coupling_in_3d_warns():
     """The 3D ghost coupling blew up the cubic array of spheres (benchmarks/sphere_array.py, d = 8 h): a 3D scene
     with it and a body gets the StabilityWarning; the 2D one and the 3D direct forcing do not."""

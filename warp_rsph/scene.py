@@ -1082,6 +1082,11 @@ class Scene(_Model):
                          "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37, and its "
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
+        if self.time.integrator == "euler" and self.bodies:
+            found.append("time.integrator = 'euler' with a body blew up the cylinder at Re 40 (12 d x 6 d, d = 8 h, "
+                         "Mach 0.1, the ghost coupling) at t = 10.2 with M4' remeshing and at t = 9.8 with "
+                         "Lambda_{4,2}, where RK4 ran it to t = 20; it ran the Galilean pair to t = 1-2 "
+                         "(docs/method.md, 'The wall vorticity')")
         return found
 
     def replace(self, **overrides: Any) -> "Scene":
