@@ -447,9 +447,9 @@ def test_wall_vorticity_fit_on_the_exact_couette_field():
 def test_wall_vorticity_fit_resolves_a_wall_layer_of_the_re40_cylinder():
     """The wall fit (cubic within 3.5 h, the wall value exact) on a wall layer as thin as the cylinder's at Re = 40
     (af.boundary_layer_exact, delta = d / 10, the centre off the nodes): its RMS error is under 1.5% from d = 18 h
-    and falls at order >= 1.8 over d = 18, 24, 36 h (measured 1.28%, 0.68%, 0.22%). The fit's own truncation is
-    therefore not what makes the ghost coupling's simulated wall vorticity at Re = 40 converge at order 1.2 over
-    d = 12.8-25.6 h (docs/method.md, "The wall vorticity")."""
+    and falls at order >= 1.8 over d = 18, 24, 36 h (measured 1.28%, 0.68%, 0.22%). At d = 12 h it is 6.2%: the
+    fit's truncation at the validation's coarsest lattice is part of why the ghost coupling's simulated wall
+    vorticity at Re = 40 shows order 1.2 (docs/method.md, "The wall vorticity")."""
     per_d = (18, 24, 36)
     errs = []
     for n in per_d:
