@@ -30,14 +30,60 @@ QUAD_RADIUS = 3.0  # [h] the quadratic fit's reach around the wall point
 QUAD_BLOCK = 8  # nodes per axis searched around the wall point
 TRACTION_RADIUS = 2.5  # [h] fluid particles within this distance of a boundary point enter its stress fit
 TRACTION_BLOCK = 8  # nodes per axis searched around a boundary point (covers TRACTION_RADIUS plus a displacement)
+CUBIC_TRACTION_RADIUS = 3.5  # [h] the same for numerics.ghost_stress_fit = "cubic" (the wall vorticity's fit)
+CUBIC_TRACTION_BLOCK = 10
+
+
+def spd_solver(n: int, mat_t, vec_t, dtype):
+    """A Warp function solving m z = rhs for the symmetric positive definite n x n matrices mat_t."""
+
+    @wp.func
+    def solve_spd(m: mat_t, rhs: vec_t) -> vec_t:
+        """m z = rhs by Cholesky (m symmetric positive definite, regularised by 1e-12 of its trace)."""
+        tr = dtype(0.0)
+        for i in range(n):
+            tr += m[i, i]
+        reg = dtype(1.0e-12) * tr
+        low = mat_t()
+        for j in range(n):
+            sj = m[j, j] + reg
+            for k in range(j):
+                sj -= low[j, k] * low[j, k]
+            ljj = wp.sqrt(wp.max(sj, reg))
+            low[j, j] = ljj
+            for i in range(j + 1, n):
+                t = m[i, j]
+                for k in range(j):
+                    t -= low[i, k] * low[j, k]
+                low[i, j] = t / ljj
+        y = vec_t()
+        for i in range(n):
+            t = rhs[i]
+            for k in range(i):
+                t -= low[i, k] * y[k]
+            y[i] = t / low[i, i]
+        z = vec_t()
+        for ii in range(n):
+            i = n - 1 - ii
+            t = y[i]
+            for k in range(i + 1, n):
+                t -= low[k, i] * z[k]
+            z[i] = t / low[i, i]
+        return z
+
+    return solve_spd
 
 
 @cache
-def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
+def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str = "quadratic"):
     """``extension``: "odd" (2 u_wall - u(image), the image from a linear fit) or "quadratic" (the fluid's
-    quadratic least-squares fit through the wall value, evaluated at the ghost: the smooth continuation)."""
+    quadratic least-squares fit through the wall value, evaluated at the ghost: the smooth continuation).
+    ``stress_fit``: the traction's velocity fit, "quadratic" within TRACTION_RADIUS h or "cubic" within
+    CUBIC_TRACTION_RADIUS h."""
     if extension not in ("odd", "quadratic"):
         raise ValueError(f"ghost extension must be 'odd' or 'quadratic', got {extension!r}")
+    if stress_fit not in ("quadratic", "cubic"):
+        raise ValueError(f"ghost stress fit must be 'quadratic' or 'cubic', got {stress_fit!r}")
     quadratic = extension == "quadratic"
     lf = lattice_funcs(dim, dtype)
     ls = levelset_kernels(dim, dtype)
@@ -94,39 +140,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
                 i += 1
         return b
 
-    @wp.func
-    def solve_spd(m: mat_q, rhs: vec_q) -> vec_q:
-        """m z = rhs by Cholesky (m symmetric positive definite, regularised by 1e-12 of its trace)."""
-        tr = dtype(0.0)
-        for i in range(nq):
-            tr += m[i, i]
-        reg = dtype(1.0e-12) * tr
-        low = mat_q()
-        for j in range(nq):
-            sj = m[j, j] + reg
-            for k in range(j):
-                sj -= low[j, k] * low[j, k]
-            ljj = wp.sqrt(wp.max(sj, reg))
-            low[j, j] = ljj
-            for i in range(j + 1, nq):
-                t = m[i, j]
-                for k in range(j):
-                    t -= low[i, k] * low[j, k]
-                low[i, j] = t / ljj
-        y = vec_q()
-        for i in range(nq):
-            t = rhs[i]
-            for k in range(i):
-                t -= low[i, k] * y[k]
-            y[i] = t / low[i, i]
-        z = vec_q()
-        for ii in range(nq):
-            i = nq - 1 - ii
-            t = y[i]
-            for k in range(i + 1, nq):
-                t -= low[k, i] * z[k]
-            z[i] = t / low[i, i]
-        return z
+    solve_spd = spd_solver(nq, mat_q, vec_q, dtype)
 
     @wp.func
     def quadratic_continuation(xg: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype),
@@ -292,9 +306,31 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
                     return
         drho0[p] = dtype(0.0)
 
-    trad = dtype(TRACTION_RADIUS)
     mat_d = wp.types.matrix((dim, dim), dtype)
-    traction_nodes = TRACTION_BLOCK**dim
+    if stress_fit == "cubic":
+        ns = nq + dim * (dim + 1) * (dim + 2) // 6  # and the third-degree monomials
+        mat_s = wp.types.matrix((ns, ns), dtype)
+        vec_s = wp.types.vector(ns, dtype)
+        solve_s = spd_solver(ns, mat_s, vec_s, dtype)
+        trad, tblock = dtype(CUBIC_TRACTION_RADIUS), CUBIC_TRACTION_BLOCK
+
+        @wp.func
+        def stress_basis(r: vec) -> vec_s:
+            b = vec_s()
+            bq = quad_basis(r)
+            for i in range(nq):
+                b[i] = bq[i]
+            i = nq
+            for a in range(dim):
+                for c in range(a, dim):
+                    for e in range(c, dim):
+                        b[i] = r[a] * r[c] * r[e]
+                        i += 1
+            return b
+    else:
+        mat_s, vec_s, solve_s, stress_basis = mat_q, vec_q, solve_spd, quad_basis
+        trad, tblock = dtype(TRACTION_RADIUS), TRACTION_BLOCK
+    traction_nodes = tblock**dim
 
     @rolled_kernel
     def ghost_traction(lat: Lattice, mu: dtype, c0_sq: dtype, rho0: dtype, xb: wp.array(dtype=vec),
@@ -303,7 +339,8 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
                        sums: wp.array2d(dtype=wp.vec3d)):  # fmt: skip
         """Traction sigma . n of the fluid at boundary point b, sigma = -p I + mu (grad u + grad u^T - 2/3 div u I),
         p = c0^2 (rho - rho0): grad u from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 over the
-        fluid particles within TRACTION_RADIUS h, rho from a linear fit; adds traction x area to sums[body, 0] and
+        fluid particles within TRACTION_RADIUS h (``stress_fit = "cubic"``: with the cubic terms, within
+        CUBIC_TRACTION_RADIUS h), rho from a linear fit; adds traction x area to sums[body, 0] and
         its torque about the body's centre to sums[body, 1]."""
         b = wp.tid()
         x0 = xb[b]
@@ -311,17 +348,17 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
         d = parts.d
         dist, nrm = ls.shape_geometry(x0, shapes, bid, lat.box)
         uw = ub[b]
-        m = mat_q()
-        r0 = vec_q()
-        r1 = vec_q()
-        r2 = vec_q()
+        m = mat_s()
+        r0 = vec_s()
+        r1 = vec_s()
+        r2 = vec_s()
         m1 = wp.outer(vec_b(), vec_b())
         rr = vec_b()
-        base = fit_block_base(x0, lat.inv_h, TRACTION_BLOCK)
+        base = fit_block_base(x0, lat.inv_h, tblock)
         for k in range(traction_nodes):
-            q, r, w = fit_sample(base, k, TRACTION_BLOCK, x0, trad, lat, phi, d)
+            q, r, w = fit_sample(base, k, tblock, x0, trad, lat, phi, d)
             if w > dtype(0.0):
-                bq = quad_basis(r)
+                bq = stress_basis(r)
                 m = m + w * wp.outer(bq, bq)
                 y = parts.u[q] - uw
                 r0 = r0 + (w * y[0]) * bq
@@ -334,9 +371,9 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic"):
                 rr = rr + (w * (parts.drho0[q] - rho0 * ev) / (dtype(1.0) + ev)) * bl
         grad = mat_d()
         for a in range(dim):
-            e = vec_q()
+            e = vec_s()
             e[a] = dtype(1.0)
-            z = solve_spd(m, e)  # grad[c, a] = (m^-1 rhs_c)[a] = z_a . rhs_c (m symmetric)
+            z = solve_s(m, e)  # grad[c, a] = (m^-1 rhs_c)[a] = z_a . rhs_c (m symmetric)
             grad[0, a] = wp.dot(z, r0) * lat.inv_h
             grad[1, a] = wp.dot(z, r1) * lat.inv_h
             if wp.static(dim == 3):

@@ -470,6 +470,50 @@ def test_wall_vorticity_fit_resolves_a_wall_layer_of_the_re40_cylinder():
     assert af.observed_order(1.0 / np.asarray(per_d), errs) >= 1.8, errs
 
 
+def _wall_layer_friction(cells: int, stress_fit: str) -> tuple[float, float]:
+    """(largest |device traction - host fit| over the largest host traction, the device's friction drag over the
+    exact one - 1) on af.boundary_layer_exact (delta = d / 10) around the cylinder in a 3.75 d box of ``cells``."""
+    from warp_rsph.ghost import surface_tractions
+
+    h = 3.75 / cells
+    scene = wr.load_scene("cylinder").replace(**{
+        "domain.cells": [cells, cells], "domain.length": [3.75, 3.75], "bodies.0.center": [1.875 + 0.31 * h,
+        1.875 + 0.17 * h], "numerics.body_coupling": "ghost", "numerics.ghost_stress_fit": stress_fit,
+        "boundaries.sponge_length": 1.0, "time.dt": None, "output.fields_every": None})  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    ib = sim.solver.bodies
+    center = ib.center.numpy()[0, :2]
+    x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
+    u, exact = af.boundary_layer_exact(x, center, 0.5 * scene.bodies[0].diameter, 0.1)
+    af.start_from(sim, u)
+    device, area = ib.surface_tractions()
+    host, _ = surface_tractions(ib, **({"order": 3, "radius": 3.5} if stress_fit == "cubic" else {}))
+    off = ib.xb.numpy()[:, :2] - center
+    tangent_x = -off[:, 1] / np.linalg.norm(off, axis=1)
+    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
+    friction = np.sum(area * mu * exact(off) * tangent_x)
+    return float(np.abs(device - host).max() / np.abs(host).max()), float(np.sum(area * device[:, 0]) / friction - 1)
+
+
+def test_cubic_stress_fit_cuts_the_friction_error_of_a_thin_wall_layer():
+    """numerics.ghost_stress_fit = "cubic": the device traction is the host's cubic 3.5 h fit (to 1e-8), and on a
+    wall layer as thin as the Re = 40 cylinder's (delta = d / 10) its friction drag errs by at most 0.6 times the
+    quadratic 2.5 h fit's at h = d / 12.8, d / 19.2, d / 25.6 (measured -6.5%, -2.2%, -1.1% against -11.2%, -5.6%,
+    -3.5%), falling at order >= 2 (measured 2.6)."""
+    cells = (48, 72, 96)
+    quadratic = [_wall_layer_friction(n, "quadratic") for n in cells]
+    cubic = [_wall_layer_friction(n, "cubic") for n in cells]
+    assert max(q[0] for q in quadratic + cubic) < 1e-7, (quadratic, cubic)  # the Cholesky regularisation
+    for q, c in zip(quadratic, cubic, strict=True):
+        assert abs(c[1]) < 0.6 * abs(q[1]), (quadratic, cubic)
+    assert af.observed_order(3.75 / np.asarray(cells), [abs(c[1]) for c in cubic]) >= 2.0, cubic
+
+
+def test_stress_fit_needs_the_ghost_coupling():
+    with pytest.raises(wr.SceneError, match="ghost_stress_fit"):
+        wr.load_scene("cylinder").replace(**{"numerics.ghost_stress_fit": "cubic"})
+
+
 def test_cylinder_array_agrees_with_sangani_acrivos():
     """Stokes flow through the square array of cylinders (analytic_flows; d = 0.4 in the unit box, phi = 0.1257; the
     F / (mu U) of Sangani & Acrivos' series 1982, U = 0.6601, about 0.2% above the exact U). The direct forcing's

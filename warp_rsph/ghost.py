@@ -24,7 +24,7 @@ class GhostVelocities:
         self.ib = ib
         sv = ib.solver
         s = sv.state
-        self.k = ghost_kernels(ib.dim, ib.dtype, sv.scene.numerics.ghost_extension)
+        self.k = ghost_kernels(ib.dim, ib.dtype, sv.scene.numerics.ghost_extension, sv.scene.numerics.ghost_stress_fit)
         self.u_ops = wp.zeros(s.count, dtype=s.vec, device=ib.device)
         self.band = ib.dtype(sv.scene.neighbour_reach * s.lattice.h)
         vec3 = wp.types.vector(3, ib.dtype)

@@ -534,6 +534,14 @@ class Numerics(_Model):
                                                               "body, with the rate of its momentum between "
                                                               "diagnostics; cylinders in 2D, spheres in 3D, the "
                                                               "shell moving with the body; docs/method.md).")
+    ghost_stress_fit: Literal["quadratic", "cubic"] = Field("quadratic", description="The ghost coupling's "
+                                                            "surface traction (its surface force, and the force on "
+                                                            "free bodies): the fluid velocity's weighted "
+                                                            "least-squares fit at each boundary point, 'quadratic' "
+                                                            "within 2.5 h or 'cubic' within 3.5 h (the wall "
+                                                            "vorticity's fit; on a thin wall layer a third to a "
+                                                            "half of the quadratic's friction error: "
+                                                            "docs/method.md, 'Forces from the surface stress').")
     ghost_force_shell: tuple[float, float] = Field((1.2, 3.0), description="The control volume's shell "
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
                                                    "the centre, 1 < a < b.")
@@ -782,6 +790,9 @@ class Scene(_Model):
 
     @model_validator(mode="after")
     def _ghost_coupling_usable(self):
+        if self.numerics.ghost_stress_fit != "quadratic" and self.numerics.body_coupling != "ghost":
+            raise ValueError("numerics.ghost_stress_fit is the ghost coupling's traction: it needs "
+                             "numerics.body_coupling = 'ghost'")  # fmt: skip
         if self.numerics.ghost_remesh:
             if self.numerics.body_coupling != "ghost":
                 raise ValueError("numerics.ghost_remesh hands the remeshing the ghost velocities: it needs "
