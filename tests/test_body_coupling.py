@@ -509,6 +509,27 @@ def test_cubic_stress_fit_cuts_the_friction_error_of_a_thin_wall_layer():
     assert af.observed_order(3.75 / np.asarray(cells), [abs(c[1]) for c in cubic]) >= 2.0, cubic
 
 
+def test_last_step_stress_drag_reads_the_device_traction():
+    """warp_rsph.diagnostics.last_step_stress_drag (in examples/flow_past_body.py's summary): its quadratic and
+    cubic values are the ghost coupling's own surface force with numerics.ghost_stress_fit = "quadratic" and
+    "cubic" (the same field: the wall layer of af.boundary_layer_exact), to 1e-8."""
+    from warp_rsph.diagnostics import last_step_stress_drag
+
+    for fit, key in (("quadratic", "quadratic_2.5h"), ("cubic", "cubic_3.5h")):
+        scene = wr.load_scene("cylinder").replace(**{
+            "domain.cells": [48, 48], "domain.length": [3.75, 3.75], "bodies.0.center": [1.899, 1.888],
+            "numerics.body_coupling": "ghost", "numerics.ghost_stress_fit": fit, "boundaries.sponge_length": 1.0,
+            "time.dt": None, "output.fields_every": None})  # fmt: skip
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        ib = sim.solver.bodies
+        x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
+        af.start_from(sim, af.boundary_layer_exact(x, ib.center.numpy()[0, :2], 0.5, 0.1)[0])
+        device = ib.forces(sim.time)[0, 0] / (0.5 * scene.fluid.density * scene.fluid.velocity**2)
+        drag = last_step_stress_drag(sim)
+        assert abs(drag[key] / device - 1.0) < 1e-8, (fit, drag, device)
+        assert abs(drag["cubic_3.5h"] - drag["quadratic_2.5h"]) > 0.01 * abs(device), drag
+
+
 def test_stress_fit_needs_the_ghost_coupling():
     with pytest.raises(wr.SceneError, match="ghost_stress_fit"):
         wr.load_scene("cylinder").replace(**{"numerics.ghost_stress_fit": "cubic"})

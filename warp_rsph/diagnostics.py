@@ -272,4 +272,17 @@ def flow_past_body_summary(sim, average_from: float) -> dict:
         out["vorticity_rms_off_wall"] = {
             f"{f:g}d": surface_rms(surface_fields(sim, offset=f * body.diameter)["vorticity"]) for f in (0.25, 0.5)
         }
+        out["cd_last_step_stress_fits"] = last_step_stress_drag(sim)
     return out
+
+
+def last_step_stress_drag(sim) -> dict[str, float]:
+    """2D: Cd of the first body at the current state by the surface integral of the stress with the quadratic 2.5 h
+    fit (the ghost coupling's default traction) and the cubic 3.5 h fit (numerics.ghost_stress_fit = "cubic"), host
+    (warp_rsph.ghost.surface_forces_torques), whatever the coupling: an instantaneous value, not a time average."""
+    from .ghost import surface_forces_torques
+
+    fluid, body = sim.scene.fluid, sim.scene.bodies[0]
+    q = 0.5 * fluid.density * fluid.velocity**2 * body.diameter
+    fits = {"quadratic_2.5h": {"order": 2, "radius": 2.5}, "cubic_3.5h": {"order": 3, "radius": 3.5}}
+    return {name: float(surface_forces_torques(sim.solver.bodies, **fit)[0][0, 0]) / q for name, fit in fits.items()}
