@@ -539,8 +539,8 @@ class Numerics(_Model):
                                                             "free bodies): the fluid velocity's weighted "
                                                             "least-squares fit at each boundary point, 'quadratic' "
                                                             "within 2.5 h or 'cubic' within 3.5 h (the wall "
-                                                            "vorticity's fit; on a thin wall layer a third to a "
-                                                            "half of the quadratic's friction error: "
+                                                            "vorticity's fit; on a thin wall layer 0.2-0.6 times "
+                                                            "the quadratic's friction error: "
                                                             "docs/method.md, 'Forces from the surface stress').")
     ghost_force_shell: tuple[float, float] = Field((1.2, 3.0), description="The control volume's shell "
                                                    "(ghost_force = 'control-volume'): from a to b body radii from "
