@@ -530,6 +530,22 @@ def test_last_step_stress_drag_reads_the_device_traction():
         assert abs(drag["cubic_3.5h"] - drag["quadratic_2.5h"]) > 0.01 * abs(device), drag
 
 
+def test_cubic_stress_fit_makes_the_couette_torques_opposite_to_1e_3():
+    """Circular Couette flow with the ghost coupling: with numerics.ghost_stress_fit = "cubic" the surface integral's
+    torques on the two cylinders are opposite to 1e-3 of the exact torque at h = 1/64 (measured 4.3e-4; the
+    quadratic fit's 9.9e-3) and each within 0.5% of it (measured +0.23%, +0.27%); the outer one's error falls from
+    h = 1/48 (0.43%)."""
+    errs = {}
+    for n in (48, 64):
+        r = af.run_couette(n, "ghost", scene_set={"numerics.ghost_stress_fit": "cubic"})
+        exact = r["torque_exact"]
+        errs[n] = (-r["torque_inner"] / exact - 1.0, r["torque_outer"] / exact - 1.0,
+                   abs(r["torque_inner"] + r["torque_outer"]) / exact)  # fmt: skip
+    assert errs[64][2] < 1e-3, errs
+    assert abs(errs[64][0]) < 5e-3 and abs(errs[64][1]) < 5e-3, errs
+    assert abs(errs[64][1]) < abs(errs[48][1]), errs
+
+
 def test_stress_fit_needs_the_ghost_coupling():
     with pytest.raises(wr.SceneError, match="ghost_stress_fit"):
         wr.load_scene("cylinder").replace(**{"numerics.ghost_stress_fit": "cubic"})
