@@ -444,6 +444,24 @@ def test_wall_vorticity_fit_on_the_exact_couette_field():
     assert np.all(errs[:, 0] < quad[:, 0]), (errs[:, 0], quad[:, 0])
 
 
+def _wall_layer_sim(cells: int, length: float, stress_fit: str = "quadratic"):
+    """(sim, the body's centre in the bodies' frame, the exact wall vorticity of the points' offsets): the cylinder
+    (d = 1, ghost coupling) in a ``length`` box of ``cells`` with its centre off the nodes, started from the wall
+    layer of af.boundary_layer_exact (delta = d / 10)."""
+    h = length / cells
+    scene = wr.load_scene("cylinder").replace(**{
+        "domain.cells": [cells, cells], "domain.length": [length, length],
+        "bodies.0.center": [0.5 * length + 0.31 * h, 0.5 * length + 0.17 * h], "numerics.body_coupling": "ghost",
+        "numerics.ghost_stress_fit": stress_fit, "boundaries.sponge_length": 1.0, "time.dt": None,
+        "output.fields_every": None})  # fmt: skip
+    sim = wr.Simulation(scene, device="cpu", precision="float64")
+    center = sim.solver.bodies.center.numpy()[0, :2]  # the bodies' frame: node i at i h
+    x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
+    u, exact = af.boundary_layer_exact(x, center, 0.5 * scene.bodies[0].diameter, 0.1)
+    af.start_from(sim, u)
+    return sim, center, exact
+
+
 def test_wall_vorticity_fit_resolves_a_wall_layer_of_the_re40_cylinder():
     """The wall fit (cubic within 3.5 h, the wall value exact) on a wall layer as thin as the cylinder's at Re = 40
     (af.boundary_layer_exact, delta = d / 10, the centre off the nodes): its RMS error is under 1.5% from d = 18 h
@@ -453,17 +471,8 @@ def test_wall_vorticity_fit_resolves_a_wall_layer_of_the_re40_cylinder():
     per_d = (18, 24, 36)
     errs = []
     for n in per_d:
-        scene = wr.load_scene("cylinder").replace(**{
-            "domain.cells": [3 * n, 3 * n], "domain.length": [3.0, 3.0],
-            "bodies.0.center": [1.5 + 0.31 / n, 1.5 + 0.17 / n], "numerics.body_coupling": "ghost",
-            "boundaries.sponge_length": 1.0, "time.dt": None,
-            "output.fields_every": None})  # fmt: skip
-        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        sim, center, exact = _wall_layer_sim(3 * n, 3.0)
         ib = sim.solver.bodies
-        center = ib.center.numpy()[0, :2]  # the bodies' frame: node i at i h
-        x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
-        u, exact = af.boundary_layer_exact(x, center, 0.5 * scene.bodies[0].diameter, 0.1)
-        af.start_from(sim, u)
         w_exact = exact(ib.xb.numpy()[:, :2] - center)
         errs.append(np.sqrt(np.mean((ib.wall_vorticity() - w_exact) ** 2) / np.mean(w_exact**2)))
     assert errs[0] < 0.015, errs
@@ -475,23 +484,13 @@ def _wall_layer_friction(cells: int, stress_fit: str) -> tuple[float, float]:
     exact one - 1) on af.boundary_layer_exact (delta = d / 10) around the cylinder in a 3.75 d box of ``cells``."""
     from warp_rsph.ghost import surface_tractions
 
-    h = 3.75 / cells
-    scene = wr.load_scene("cylinder").replace(**{
-        "domain.cells": [cells, cells], "domain.length": [3.75, 3.75], "bodies.0.center": [1.875 + 0.31 * h,
-        1.875 + 0.17 * h], "numerics.body_coupling": "ghost", "numerics.ghost_stress_fit": stress_fit,
-        "boundaries.sponge_length": 1.0, "time.dt": None, "output.fields_every": None})  # fmt: skip
-    sim = wr.Simulation(scene, device="cpu", precision="float64")
-    ib = sim.solver.bodies
-    center = ib.center.numpy()[0, :2]
-    x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
-    u, exact = af.boundary_layer_exact(x, center, 0.5 * scene.bodies[0].diameter, 0.1)
-    af.start_from(sim, u)
+    sim, center, exact = _wall_layer_sim(cells, 3.75, stress_fit)
+    ib, fluid = sim.solver.bodies, sim.scene.fluid
     device, area = ib.surface_tractions()
     host, _ = surface_tractions(ib, **({"order": 3, "radius": 3.5} if stress_fit == "cubic" else {}))
     off = ib.xb.numpy()[:, :2] - center
     tangent_x = -off[:, 1] / np.linalg.norm(off, axis=1)
-    mu = scene.fluid.density * scene.fluid.kinematic_viscosity
-    friction = np.sum(area * mu * exact(off) * tangent_x)
+    friction = np.sum(area * fluid.density * fluid.kinematic_viscosity * exact(off) * tangent_x)
     return float(np.abs(device - host).max() / np.abs(host).max()), float(np.sum(area * device[:, 0]) / friction - 1)
 
 
@@ -516,15 +515,9 @@ def test_last_step_stress_drag_reads_the_device_traction():
     from warp_rsph.diagnostics import last_step_stress_drag
 
     for fit, key in (("quadratic", "quadratic_2.5h"), ("cubic", "cubic_3.5h")):
-        scene = wr.load_scene("cylinder").replace(**{
-            "domain.cells": [48, 48], "domain.length": [3.75, 3.75], "bodies.0.center": [1.899, 1.888],
-            "numerics.body_coupling": "ghost", "numerics.ghost_stress_fit": fit, "boundaries.sponge_length": 1.0,
-            "time.dt": None, "output.fields_every": None})  # fmt: skip
-        sim = wr.Simulation(scene, device="cpu", precision="float64")
-        ib = sim.solver.bodies
-        x = sim.state.lattice.node_positions()[:, :2] - np.asarray(sim.state.lattice.origin[:2])
-        af.start_from(sim, af.boundary_layer_exact(x, ib.center.numpy()[0, :2], 0.5, 0.1)[0])
-        device = ib.forces(sim.time)[0, 0] / (0.5 * scene.fluid.density * scene.fluid.velocity**2)
+        sim, _, _ = _wall_layer_sim(48, 3.75, fit)
+        fluid = sim.scene.fluid
+        device = sim.solver.bodies.forces(sim.time)[0, 0] / (0.5 * fluid.density * fluid.velocity**2)
         drag = last_step_stress_drag(sim)
         assert abs(drag[key] / device - 1.0) < 1e-8, (fit, drag, device)
         assert abs(drag["cubic_3.5h"] - drag["quadratic_2.5h"]) > 0.01 * abs(device), drag

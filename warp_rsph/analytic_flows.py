@@ -81,7 +81,7 @@ def boundary_layer_exact(x: np.ndarray, center, radius: float, thickness: float,
     cylinder u = U_e(theta) (1 - exp(-y / delta)) e_theta, y = r - R, U_e = ``edge_speed`` sin(theta); inside 0.
     Its wall vorticity is U_e(theta) / delta, returned as a function of the points' offsets from the centre.
     ``x``: (n, 2) in the frame of ``center``. With delta = d / 10 it has about the wall layer of the cylinder at
-    Re = 40 (peak wall vorticity 15 U / d against the simulated 12-13.5; docs/method.md, "The wall vorticity")."""
+    Re = 40 (peak wall vorticity 15 U / d against the simulated 12.4-13.7; docs/method.md, "The wall vorticity")."""
     rel = x - np.asarray(center)
     r = np.linalg.norm(rel, axis=1)
     th = np.arctan2(rel[:, 1], rel[:, 0])
