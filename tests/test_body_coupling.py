@@ -822,3 +822,25 @@ def test_interior_depth_refuses_what_it_does_not_serve(numerics, body, message):
     with pytest.raises(wr.SceneError, match=message):
         wr.scene_from_dict({"numerics": {"ib_interior_depth": 1.0, **numerics},
                             "bodies": [{"kind": "cylinder", "center": [0.5, 0.5], "diameter": 0.2, **body}]})
+
+
+def test_the_moving_cylinders_drag_spikes_come_from_the_density_fit():
+    """The moving cylinder of the Galilean pair (ghost coupling, d = 8 h, the cubic 3.5 h host stress fit): its
+    drag's step-to-step spikes are the density fit's. Weights ramped in from the wall over 1 h (``wall_ramp``) in
+    the velocity fit alone leave them; in both fits they fall below a sixth (docs/method.md, "Moving bodies: drag
+    spikes and momentum")."""
+    from warp_rsph.ghost import surface_forces_torques
+
+    variants = ({}, {"wall_ramp": 1.0, "ramp_density": False}, {"wall_ramp": 1.0})
+    sim = wr.Simulation(af.galilean_scene(32, True, "ghost", t_end=0.35), device="cpu", precision="float64")
+    drags = []
+    while sim.time < 0.35 - 1e-12:
+        sim.step()
+        if sim.time > 0.25:
+            ib = sim.solver.bodies
+            drags.append([-surface_forces_torques(ib, order=3, radius=3.5, **v)[0][0, 0] for v in variants])
+    d = np.asarray(drags)
+    spikes = np.abs(d[1:-1] - 0.5 * (d[:-2] + d[2:])).max(axis=0)
+    plain, velocity_ramped, both_ramped = spikes
+    assert velocity_ramped > 0.8 * plain, spikes
+    assert both_ramped < plain / 6.0, spikes

@@ -84,12 +84,17 @@ class GhostVelocities:
                   outputs=[self.traction, sums])  # fmt: skip
 
 
-def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray,
-                                                                                  np.ndarray]:
+def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS, wall_ramp: float = 0.0,
+                 ramp_density: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """(grad u (count, dim, dim), grad[b, c, a] = d u_c / d x_a; rho - rho0 (count,); the normal into the fluid
     (count, dim)) at every boundary point, host: a weighted least-squares fit u - u_wall = G r + r^T H r / 2 over
     the fluid particles within ``radius`` h (the wall value exact at the point: second order in the gradient), and a
-    linear fit of the density."""
+    linear fit of the density.
+
+    ``wall_ramp`` [h] > 0 (an analysis of where force spikes come from; the device fit has no such option): the
+    weights w of the particles within that distance of the wall (level set phi) are scaled by
+    sqrt(S(phi / (wall_ramp h))), S the C1 smoothstep, so that a particle the surface uncovers enters the fit
+    from zero weight; ``ramp_density = False`` ramps the velocity fit only."""
     sv = ib.solver
     s, scene = sv.state, sv.scene
     lat = s.lattice
@@ -129,22 +134,28 @@ def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tupl
         sel = (phi[idx] > 0.0) & (dist < radius)
         r, idx = r[sel], idx[sel]
         w = np.sqrt((1.0 - (dist[sel] / radius) ** 2) ** 2)
+        w_rho = w
+        if wall_ramp > 0.0:
+            z = np.clip(phi[idx] / (wall_ramp * h), 0.0, 1.0)
+            w = w * np.sqrt(z * z * (3.0 - 2.0 * z))
+            w_rho = w if ramp_density else w_rho
         a = np.stack([np.prod(r[:, list(t)], axis=1) for t in terms], 1)
         coef = np.linalg.lstsq(w[:, None] * a, w[:, None] * (u[idx] - ub[i]), rcond=None)[0]
         grad = coef[:dim].T / h  # grad[c, a] = d u_c / d x_a
         a1 = np.concatenate([np.ones((len(r), 1)), r], 1)
         grads[i] = grad
-        rhos[i] = np.linalg.lstsq(w[:, None] * a1, w * drho[idx], rcond=None)[0][0]
+        rhos[i] = np.linalg.lstsq(w_rho[:, None] * a1, w_rho * drho[idx], rcond=None)[0][0]
     return grads, rhos, normal
 
 
-def surface_traction_parts(ib, *, order: int = 2,
-                           radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+def surface_traction_parts(ib, *, order: int = 2, radius: float = TRACTION_RADIUS,
+                           **ramp) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
     """(viscous traction mu (grad u + grad u^T - 2/3 div u I) . n, pressure traction -p n, each (count, dim), surface
     element (count,)) of the fluid on the body at every boundary point, host: p = c0^2 (rho - rho0); n points into
-    the fluid; grad u and rho from ``surface_fits`` (TRACTION_RADIUS h: second order in the gradient)."""
+    the fluid; grad u and rho from ``surface_fits`` (TRACTION_RADIUS h: second order in the gradient; ``ramp``: its
+    ``wall_ramp`` and ``ramp_density``)."""
     scene = ib.solver.scene
-    grads, rhos, normal = surface_fits(ib, order=order, radius=radius)
+    grads, rhos, normal = surface_fits(ib, order=order, radius=radius, **ramp)
     dim = grads.shape[1]
     mu = scene.fluid.density * scene.fluid.kinematic_viscosity if scene.effects.viscosity else 0.0
     c0_sq = scene.fluid.sound_speed**2
@@ -155,10 +166,11 @@ def surface_traction_parts(ib, *, order: int = 2,
     return viscous, pressure, ib.points.area.copy()
 
 
-def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS) -> tuple[np.ndarray, np.ndarray]:
+def surface_tractions(ib, *, order: int = 2, radius: float = TRACTION_RADIUS,
+                      **ramp) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
     """(traction sigma . n of the fluid on the body at every boundary point (count, dim), surface element (count,)),
     host. sigma = -p I + mu (grad u + grad u^T - 2/3 div u I) (``surface_traction_parts``)."""
-    viscous, pressure, area = surface_traction_parts(ib, order=order, radius=radius)
+    viscous, pressure, area = surface_traction_parts(ib, order=order, radius=radius, **ramp)
     return viscous + pressure, area
 
 
@@ -191,7 +203,8 @@ def _multi_indices(dim: int, degree: int) -> list[tuple[int, ...]]:
 
 def surface_forces_torques(ib, **fit) -> tuple[np.ndarray, np.ndarray]:
     """(force (bodies, dim), torque about each body's centre (bodies,) in 2D, (bodies, 3) in 3D) of the fluid on
-    every body: the surface integral of the traction (``surface_tractions``; ``fit``: its order and radius)."""
+    every body: the surface integral of the traction (``surface_tractions``; ``fit``: its order, radius, wall_ramp and
+    ramp_density)."""
     t, area = surface_tractions(ib, **fit)
     dim = t.shape[1]
     nb = len(ib.scene.bodies)
