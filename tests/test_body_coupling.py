@@ -274,7 +274,9 @@ def test_direct_forcing_retraction_halves_the_couette_and_channel_errors():
 def test_galilean_pair_forces_agree():
     """A cylinder (d = 12 h, Re = 20, Mach 0.2) moving at U through fluid at rest and the same cylinder fixed in fluid
     starting at -U: the mean drags over t = 0.5-1 agree to < 1% (measured 0.32%; over 0.25-0.5: 0.9%; the direct
-    forcing: 2.1% and 3.1%). The moving body crosses the lattice, so its particles are covered and uncovered."""
+    forcing: 2.1% and 3.1%). The moving body crosses the lattice, so its particles are covered and uncovered. The
+    agreement is the sum's: by parts the moving body's friction is +5.4% and its pressure -3.6% (docs/method.md,
+    "The pair's drag by parts")."""
     r = af.run_galilean(48, "ghost", windows=((0.5, 1.0),))
     assert r["difference"] < 0.01, (r["moving"], r["fixed"])
     assert r["fixed"] > 0.0
