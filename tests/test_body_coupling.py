@@ -159,9 +159,7 @@ def test_lambda42_ghost_remesh_and_the_cubic_fit_meet_every_target_with_rk2_when
     outer = [abs(r["torque_outer"] - exact) / exact for r in rows]
     assert af.observed_order(hs, outer) >= 1.5 and abs(-rows[-1]["torque_inner"] - exact) < 5e-3 * exact, outer
     assert abs(rows[-1]["torque_inner"] + rows[-1]["torque_outer"]) < 1e-3 * exact, rows[-1]
-    g = opts(48)
-    r = af.run_galilean(48, "ghost", windows=((0.5, 1.0),), remesh=g["remesh"], ghost_remesh=True,
-                        scene_set=g["scene_set"])  # fmt: skip
+    r = af.run_galilean(48, "ghost", windows=((0.5, 1.0),), **opts(48))
     assert r["difference"] < 0.01, (r["moving"], r["fixed"])
 
 

@@ -138,7 +138,8 @@ def surface_fits(ib, *, order: int = 2, radius: float = TRACTION_RADIUS, wall_ra
         if wall_ramp > 0.0:
             z = np.clip(phi[idx] / (wall_ramp * h), 0.0, 1.0)
             w = w * np.sqrt(z * z * (3.0 - 2.0 * z))
-            w_rho = w if ramp_density else w_rho
+            if ramp_density:
+                w_rho = w
         a = np.stack([np.prod(r[:, list(t)], axis=1) for t in terms], 1)
         coef = np.linalg.lstsq(w[:, None] * a, w[:, None] * (u[idx] - ub[i]), rcond=None)[0]
         grad = coef[:dim].T / h  # grad[c, a] = d u_c / d x_a
