@@ -875,3 +875,24 @@ def test_the_moving_cylinders_drag_spikes_come_from_the_density_fit():
     plain, velocity_ramped, both_ramped = spikes
     assert velocity_ramped > 0.8 * plain, spikes
     assert both_ramped < plain / 6.0, spikes
+
+
+@pytest.mark.skipif(not wr.Simulation.__init__.__globals__["wp"].is_cuda_available(), reason="needs CUDA")
+def test_the_lambda42_ghost_configuration_agrees_on_cpu_and_cuda():
+    """The configuration that meets every analytic target (Lambda_{4,2}, numerics.ghost_remesh, the cubic fit,
+    RK2) on the moving cylinder of the Galilean pair (d = 8 h, 40 steps), float64 on the CPU and on CUDA: the kernels
+    that only the configuration launches (ghost_remesh_carry, ghost_remesh_density, the 6-node remeshing) give the
+    same flow and force, to the atomic sums' order of addition."""
+    scene = af.galilean_scene(32, True, "ghost", remesh="lambda42-eq17", ghost_remesh=True,
+                              ghost_stress_fit="cubic")  # fmt: skip
+    runs = {}
+    for device in ("cpu", "cuda:0"):
+        sim = wr.Simulation(scene, device=device, precision="float64")
+        for _ in range(40):
+            sim.step()
+        s = sim.solver.state
+        runs[device] = (s.u.numpy(), s.drho0.numpy(), np.asarray(sim.solver.bodies.forces(sim.time)[0]))
+    (v0, r0, f0), (v1, r1, f1) = runs["cpu"], runs["cuda:0"]
+    assert np.isfinite(v1).all() and np.abs(v1 - v0).max() < 1e-9 * np.abs(v0).max(), np.abs(v1 - v0).max()
+    assert np.abs(r1 - r0).max() < 1e-9 * max(np.abs(r0).max(), 1e-12), np.abs(r1 - r0).max()
+    assert np.abs(f1 - f0).max() < 1e-7 * np.abs(f0).max(), (f0, f1)
