@@ -95,6 +95,49 @@ def step_cost(schemes, cells: int, coupling: str = "ghost", steps: int = 100, ro
                           "ms_per_step_rounds": [round(t, 3) for t in per_step[r]]}), flush=True)  # fmt: skip
 
 
+# the couplings the cylinder series of docs/validation.md compare, as numerics keys ("label": {key: value})
+CYLINDER_COUPLINGS = {
+    "direct forcing": {"body_coupling": "direct-forcing"},
+    "ghost": {"body_coupling": "ghost"},
+    "ghost, control-volume force": {"body_coupling": "ghost", "ghost_force": "control-volume"},
+    "ghost, Lambda42, ghost_remesh, cubic fit, control-volume force": {
+        "body_coupling": "ghost", "ghost_force": "control-volume", "remesh": "lambda42-eq17", "ghost_remesh": True,
+        "ghost_stress_fit": "cubic"},
+}
+
+
+def cylinder_step_cost(per_d: int, steps: int = 100, rounds: int = 5) -> None:
+    """CPU ms per step of the cylinder scene (RK4, its diagnostics every 100 steps) in the 12 d x 6 d box of
+    run_cylinder20 at d = per_d h, for each coupling of CYLINDER_COUPLINGS: one Simulation each, past the inflow's
+    first 20 steps (compilation), then ``rounds`` interleaved rounds of ``steps`` steps (100: one diagnostics step,
+    with the control volume's host sums, in each), the median of the rounds."""
+    import statistics
+
+    from warp_rsph import Simulation, load_scene
+
+    sims = {}
+    for label, numerics in CYLINDER_COUPLINGS.items():
+        scene = load_scene("cylinder").replace(**{
+            "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "boundaries.perturbation": 0.0,
+            "boundaries.sponge_length": 3.0, "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d],
+            "time.t_end": 100.0, "output.fields_every": None, "output.usd_every": None,
+            **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
+        sims[label] = Simulation(scene, device="cpu", precision="float64")
+        sims[label].step(20)
+    per_step = {label: [] for label in sims}
+    for _ in range(rounds):
+        for label, sim in sims.items():
+            t0 = time.process_time()
+            sim.step(steps)
+            per_step[label].append(1e3 * (time.process_time() - t0) / steps)
+    base = statistics.median(per_step["direct forcing"])
+    for label, sim in sims.items():
+        ms = statistics.median(per_step[label])
+        print(json.dumps({"cylinder_step_cost": label, "cells_per_d": per_d, "particles": sim.state.count,
+                          "ms_per_step": round(ms, 3), "against_direct_forcing": round(ms / base, 3),
+                          "ms_per_step_rounds": [round(t, 3) for t in per_step[label]]}), flush=True)  # fmt: skip
+
+
 def remesh_cost_3d(schemes, cells: int = 24, calls: int = 20, rounds: int = 5) -> None:
     """CPU ms per remeshing (Solver.remesh) of the 3D Taylor-Green scene at ``cells``^3 for each numerics.remesh in
     ``schemes``: interleaved rounds of ``calls`` remeshings after one step, the median of the rounds."""
@@ -137,11 +180,18 @@ def main() -> None:
                     help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
                     "per remeshing of the 3D Taylor-Green scene at 24^3")
     ap.add_argument("--cells", type=int, default=64, help="the lattice of --step-cost")
+    ap.add_argument("--cylinder-cost", action="store_true",
+                    help="only the CPU ms per step of the cylinder (12 d x 6 d) with each coupling of the cylinder "
+                    "series, at each of --resolutions cells per diameter (default 8)")
     ap.add_argument("--cylinder-reynolds", type=float, default=20.0, help="the Reynolds number of the cylinder20 case")
     ap.add_argument("--resolutions", type=int, nargs="+", default=None,
                     help="the resolutions of every case (cells, or cells per diameter for cylinder20)")
     args = ap.parse_args()
     wp.config.quiet = True
+    if args.cylinder_cost:
+        for per_d in args.resolutions or [8]:
+            cylinder_step_cost(per_d)
+        return
     if args.step_cost:
         for coupling in args.coupling:
             step_cost(args.step_cost, args.cells, coupling)

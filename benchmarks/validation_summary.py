@@ -376,7 +376,8 @@ FALLING_VARIANTS = ("falling-sphere-h8-t20-variants-h200-2026-12-24.jsonl",
                     "falling-sphere-h16-t20-ghost-h200-2026-12-24.jsonl",
                     "falling-sphere-h8-h12-h16-t20-body-rate-depth0.5-h200-2026-12-24.jsonl",
                     "falling-sphere-h8-h12-h16-t20-volume-rate-depth0.5-h100-2026-12-24.jsonl",
-                    "falling-sphere-h32-t20-h200-2026-12-24.jsonl")
+                    "falling-sphere-h32-t20-h200-2026-12-24.jsonl",
+                    "falling-sphere-h24-t20-h100-2026-12-25.jsonl")
 
 
 def falling_variants(say) -> None:
