@@ -108,32 +108,37 @@ def _relative_mass_drift(h: dict) -> float:
 def impulsive_cylinder(*, cells_per_diameter: int = 6, length: float = 8.0, height: float = 4.0,
                        center: tuple[float, float] = (2.5, 2.0), reynolds: float = 100.0, mach: float = 0.1,
                        t_end: float = 3.0, perturbation: float = 0.0, sponge_length: float = 2.0,
-                       integrator: str = "rk4", diagnostics_every: int = 10, device=None,
-                       precision=None) -> CaseResult:  # fmt: skip
+                       integrator: str = "rk4", diagnostics_every: int = 10, numerics: dict | None = None,
+                       ramp_time: float = 0.0, device=None, precision=None) -> CaseResult:  # fmt: skip
     """A cylinder (d = 1) in a uniform stream switched on at t = 0 (initial.kind = "uniform", no ramp), with
-    characteristic inflow/outflow and an outflow sponge.
+    characteristic inflow/outflow and an outflow sponge; ``ramp_time`` > 0 starts from rest with the inflow ramped
+    up over that time instead.
 
-    Checks: the flow speed stays below 3 U (potential flow peaks at 2 U on the shoulders); the density stays within
-    rho0 (1 +- 2 Mach) (an impulsive start sends a water-hammer pulse dp = rho0 c0 U, i.e. drho / rho0 = Mach, which
-    doubles where it reflects from the inflow, whose prescribed velocity acts as a wall for it);
+    Checks: the fluid's speed stays below 3 U (potential flow peaks at 2 U on the shoulders); the density stays
+    within rho0 (1 +- 2 Mach) (an impulsive start sends a water-hammer pulse dp = rho0 c0 U, i.e. drho / rho0 =
+    Mach, which doubles where it reflects from the inflow, whose prescribed velocity acts as a wall for it);
     the fluid enclosed by the body stays at rest (within 1% of U); the mean drag coefficient of the second half is
     positive and below 3 / (1 - d/H)^2 (2D cylinders measure 1.3-1.6 for Re 100-1000; blockage d/H raises the
     drag as (1 - d/H)^-2). Without a perturbation the flow is symmetric: |C_L| stays below 1e-6 C_D.
+    ``numerics``: scene numerics keys (e.g. the ghost coupling). With ``ghost_remesh`` the enclosed particles carry
+    the fluid's continuation into the body (up to about 10 U at Re 100 and d = 8-16 h), not the body's velocity,
+    so the enclosed-rest check is left out and ``enclosed_speed`` reports their largest speed.
     """
     params = dict(cells_per_diameter=cells_per_diameter, reynolds=reynolds, mach=mach, t_end=t_end,
-                  box=(length, height), perturbation=perturbation)  # fmt: skip
+                  box=(length, height), perturbation=perturbation, ramp_time=ramp_time)  # fmt: skip
     res = CaseResult("impulsive cylinder", params)
     h = 1.0 / cells_per_diameter
     data = {
         "name": "impulsive-cylinder",
         "domain": {"dim": 2, "cells": [round(length / h), round(height / h)], "length": [length, height]},
         "fluid": {"reynolds": reynolds, "mach": mach},
-        "initial": {"kind": "uniform", "velocity": [1.0, 0.0]},
-        "boundaries": {"x": "inflow-outflow", "ramp_time": 0.0, "sponge_length": sponge_length,
+        "initial": {"kind": "uniform", "velocity": [1.0, 0.0]} if ramp_time == 0.0 else {"kind": "rest"},
+        "boundaries": {"x": "inflow-outflow", "ramp_time": ramp_time, "sponge_length": sponge_length,
                        "perturbation": perturbation, "perturbation_period": 6.0,
                        "perturbation_until": 12.0 if perturbation > 0.0 else 0.0},  # fmt: skip
         "bodies": [{"kind": "cylinder", "name": "cylinder", "center": list(center), "diameter": 1.0}],
         "time": {"t_end": t_end, "integrator": integrator},
+        "numerics": dict(numerics or {}),
         "output": {"diagnostics_every": diagnostics_every},
     }
     sim = _new(data, device=device, precision=precision)
@@ -144,13 +149,14 @@ def impulsive_cylinder(*, cells_per_diameter: int = 6, length: float = 8.0, heig
     ix = np.arange(lat.count) % lat.cells[0]
     fluid = (ix >= g) & (ix < lat.cells[0] - g) & (r > 0.5)
     enclosed = r < 0.5 - 2.0 * h  # beyond the reach of the regularised delta (2 h)
-    track = {"drho": 0.0, "enclosed": 0.0}
+    track = {"drho": 0.0, "enclosed": 0.0, "fluid_speed": 0.0}
 
     def watch(s):
         rho = s.densities()
         u = s.velocities()
         track["drho"] = max(track["drho"], float(np.max(np.abs(rho[fluid] - 1.0))))
         track["enclosed"] = max(track["enclosed"], float(np.max(np.linalg.norm(u[enclosed], axis=1), initial=0.0)))
+        track["fluid_speed"] = max(track["fluid_speed"], float(np.max(np.linalg.norm(u[fluid], axis=1))))
 
     _run(sim, res, watch)
     hist = sim.history_arrays()
@@ -161,16 +167,18 @@ def impulsive_cylinder(*, cells_per_diameter: int = 6, length: float = 8.0, heig
     cd_mean = float(np.mean(cd[late])) if late.any() else math.nan
     blockage = 1.0 / height
     res.numbers.update(cd_mean=cd_mean, cd_max=float(np.max(cd)), cl_max=float(np.max(np.abs(cl))),
-                       max_speed=float(np.max(hist["max_speed"])), max_drho=track["drho"],
-                       enclosed_speed=track["enclosed"])  # fmt: skip
+                       max_speed=float(np.max(hist["max_speed"])), max_fluid_speed=track["fluid_speed"],
+                       max_drho=track["drho"], enclosed_speed=track["enclosed"])  # fmt: skip
     res.checks += [
-        Check("max speed / U", res.numbers["max_speed"], 3.0, why="potential flow: 2 U on the shoulders"),
+        Check("max fluid speed / U", track["fluid_speed"], 3.0, why="potential flow: 2 U on the shoulders"),
         Check("max |rho - rho0| / rho0", track["drho"], 2.0 * mach, why="water-hammer pulse Mach, reflected"),
-        Check("enclosed fluid speed / U", track["enclosed"], 0.01, why="interior held at the body's velocity"),
         Check("mean C_D (second half)", cd_mean, 0.0, ">=", why="the stream pushes the body downstream"),
         Check("mean C_D (second half) ", cd_mean, 3.0 / (1.0 - blockage) ** 2,
               why="measured 1.3-1.6, blockage (1 - d/H)^-2"),  # fmt: skip
     ]
+    if not sim.scene.numerics.ghost_remesh:
+        res.checks.append(Check("enclosed fluid speed / U", track["enclosed"], 0.01,
+                                why="interior held at the body's velocity"))  # fmt: skip
     if perturbation == 0.0:
         res.checks.append(Check("max |C_L| / mean C_D", res.numbers["cl_max"] / max(abs(cd_mean), 1e-300), 1e-6,
                                 why="symmetric set-up"))  # fmt: skip

@@ -49,6 +49,9 @@ MAX_PARTICLES = (1 << 31) - 1  # kernels index particles with 32-bit ints
 MAX_MACH = 0.5  # flow Mach number (largest prescribed speed / c0) of the weakly compressible model
 M4P_MAX_ACOUSTIC_CELL_RE = 62.5  # c0 h / nu: plain M4' remeshing stayed stable up to here (docs/stability.md)
 LAMBDA42_MAX_ACOUSTIC_CELL_RE = 25.0  # the same for plain Lambda_{4,2} (numerics.remesh = "lambda42")
+# U h / nu: the 2D ghost coupling held the cylinder at Re 100 in every run up to here (docs/stability.md)
+GHOST_MAX_CELL_RE = 14.3
+GHOST_REMESH_MAX_CELL_RE = 9.1  # the same with numerics.ghost_remesh
 
 
 class StabilityWarning(UserWarning):
@@ -1093,6 +1096,19 @@ class Scene(_Model):
                          "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37, and its "
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
+        if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
+            re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
+            limit, what = ((GHOST_REMESH_MAX_CELL_RE, "with numerics.ghost_remesh blew up in 5 of 8 ramped runs at "
+                            "10-14.3 (d = 7-10 h) and started impulsively at 11.1 (d = 9 h), and held every run at "
+                            "9.1 and below (d = 11-16 h)")
+                           if self.numerics.ghost_remesh else
+                           (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
+                            "impulsively, t = 4.7 ramped), and held every run at 14.3 and below "
+                            "(d = 7-12 h)"))  # fmt: skip
+            if re_h > limit:
+                found.append(f"numerics.body_coupling = 'ghost' at a cell Reynolds number U h / nu = {re_h:.3g} "
+                             f"(above {limit}): the cylinder at Re 100 (8 d x 4 d, Mach 0.1, RK4) {what}; use a "
+                             f"finer lattice (docs/stability.md, 'The ghost coupling on coarse lattices')")
         if self.time.integrator == "euler" and self.bodies:
             found.append("time.integrator = 'euler' with a body blew up the cylinder at Re 40 (12 d x 6 d, d = 8 h, "
                          "Mach 0.1, the ghost coupling) at t = 10.2 with M4' remeshing and at t = 9.8 with "

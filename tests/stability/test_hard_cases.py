@@ -7,6 +7,8 @@ import warnings
 import pytest
 
 from warp_rsph import hardcases as hc
+from warp_rsph import load_scene
+from warp_rsph.scene import StabilityWarning
 
 
 def assert_case(result: hc.CaseResult) -> None:
@@ -141,3 +143,43 @@ def test_swimmer_needs_a_filter_and_the_body_masked_one_suffices():
     assert np.abs(m / m[0] - 1.0).max() < 5e-3
     tail_speed = 2.0 * np.pi * 1.0 * 0.125
     assert h["max_speed"].max() < 2.0 * tail_speed, h["max_speed"].max()
+
+
+GHOST_REMESH = {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True}
+
+
+def test_impulsively_started_cylinder_with_the_ghost_remesh_configuration():
+    """The impulsive cylinder of the first test with the ghost coupling, Lambda_{4,2} remeshing and the carried ghosts
+    at d = 12 h (U h / nu = 8.3, below the warning's 9.1): the same bounds on the fluid (measured: speed 1.94 U,
+    |drho| 0.125 rho0, C_D 1.59), no warning; the enclosed particles carry the fluid's continuation (10.9 U)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StabilityWarning)
+        r = hc.impulsive_cylinder(cells_per_diameter=12, reynolds=100.0, t_end=3.0, numerics=GHOST_REMESH, device="cpu")
+    assert_case(r)
+    assert r.numbers["max_fluid_speed"] < 2.5 and r.numbers["enclosed_speed"] > 2.0, r.numbers
+
+
+@pytest.mark.parametrize("numerics, cells, cell_re",
+                         [({"body_coupling": "ghost"}, 6, "16.7"), (GHOST_REMESH, 9, "11.1")],
+                         ids=["ghost-d6h", "ghost-remesh-d9h"])  # fmt: skip
+def test_the_ghost_couplings_coarse_lattice_warning_is_real(numerics, cells, cell_re):
+    """Where the scene warns for the ghost coupling's cell Reynolds number (warp_rsph.scene.GHOST_MAX_CELL_RE,
+    GHOST_REMESH_MAX_CELL_RE), the impulsive cylinder at Re 100 blows up and the guard stops it (measured: t = 1.94
+    at d = 6 h, t = 0.61 at d = 9 h with the carried ghosts; benchmarks/ghost_coarse_lattices.py)."""
+    with pytest.warns(StabilityWarning, match=f"U h / nu = {cell_re}"):
+        r = hc.impulsive_cylinder(cells_per_diameter=cells, reynolds=100.0, t_end=3.0, numerics=numerics,
+                                  device="cpu")  # fmt: skip
+    assert r.error is not None and "blow-up" in r.error, r.report()
+
+
+def test_the_ghost_couplings_warning_starts_above_the_cell_reynolds_numbers_that_held():
+    """The cylinder scene at Re 100 with the ghost coupling: no warning at d = 7 h (U h / nu 14.3) and one at 6 h
+    (16.7); with numerics.ghost_remesh none at 11 h (9.09) and one at 10 h (10). The direct forcing gets none."""
+    def warned(per_d, **numerics):
+        scene = load_scene("cylinder").replace(**{"domain.cells": [30 * per_d, 15 * per_d],
+                                                  **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
+        return any("cell Reynolds number" in w for w in scene.stability_warnings())
+
+    assert not warned(7, body_coupling="ghost") and warned(6, body_coupling="ghost")
+    assert not warned(11, **GHOST_REMESH) and warned(10, **GHOST_REMESH)
+    assert not warned(4)
