@@ -180,6 +180,7 @@ def main() -> None:
                     help="only the CPU ms per step and per remeshing of the channel for these numerics.remesh, and "
                     "per remeshing of the 3D Taylor-Green scene at 24^3")
     ap.add_argument("--cells", type=int, default=64, help="the lattice of --step-cost")
+    ap.add_argument("--rounds", type=int, default=5, help="the interleaved rounds of --cylinder-cost")
     ap.add_argument("--cylinder-cost", action="store_true",
                     help="only the CPU ms per step of the cylinder (12 d x 6 d) with each coupling of the cylinder "
                     "series, at each of --resolutions cells per diameter (default 8)")
@@ -190,7 +191,7 @@ def main() -> None:
     wp.config.quiet = True
     if args.cylinder_cost:
         for per_d in args.resolutions or [8]:
-            cylinder_step_cost(per_d)
+            cylinder_step_cost(per_d, rounds=args.rounds)
         return
     if args.step_cost:
         for coupling in args.coupling:

@@ -1,5 +1,5 @@
 """The 2D ghost coupling on coarse lattices: the cylinder at Re = 100 (warp_rsph.hardcases.impulsive_cylinder:
-8 d x 4 d, Mach 0.1, RK4, no perturbation) at d = 6-16 h, its centre on a node or off the nodes by (0.31, 0.17) h,
+8 d x 4 d, Mach 0.1, RK4, no perturbation) at d = 6-16 h, its centre at (2.5, 2) d or shifted by (0.31, 0.17) h,
 started impulsively or ramped over 2 time units; prints a Markdown table (coupling, d / h, U h / nu, centre, start,
 t_end, result, the fluid's and the enclosed particles' largest speeds) and writes JSON lines. The scene's
 StabilityWarning thresholds (warp_rsph.scene.GHOST_MAX_CELL_RE, GHOST_REMESH_MAX_CELL_RE) come from this table
@@ -26,7 +26,7 @@ COUPLINGS = {
     "ghost": {"body_coupling": "ghost"},
     "ghost-remesh": {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True},
 }
-# (coupling, cells per diameter, centre off the nodes, ramp time, t_end): the runs of docs/stability.md
+# (coupling, cells per diameter, centre shifted, ramp time, t_end): the runs of docs/stability.md
 ROWS = [("ghost", 6, False, 0.0, 3.0), ("ghost", 6, False, 2.0, 8.0), ("ghost", 6, True, 2.0, 6.0),
         ("ghost", 7, False, 2.0, 6.0), ("ghost", 7, True, 2.0, 6.0), ("ghost", 8, False, 2.0, 15.0),
         ("ghost", 8, True, 2.0, 6.0), ("ghost", 10, False, 2.0, 15.0), ("ghost", 12, False, 0.0, 3.0)]
@@ -44,12 +44,12 @@ def run_row(coupling: str, per_d: int, off: bool, ramp: float, t_end: float, dev
         r = hc.impulsive_cylinder(cells_per_diameter=per_d, center=center, reynolds=100.0, t_end=t_end,
                                   ramp_time=ramp, numerics=COUPLINGS[coupling], device=device,
                                   precision="float64")  # fmt: skip
-    # the case's |C_L| / C_D < 1e-6 is left out: off the nodes the set-up is not symmetric, and on a node the Re 100
-    # wake breaks its symmetry from round-off within 15 time units (C_L / C_D 0.24 at d = 10 h); boundedness is
-    # what this table records
+    # the case's |C_L| / C_D < 1e-6 is left out: the shifted centre is not symmetric on the lattice, and the Re 100
+    # wake breaks its symmetry from round-off within 6-15 time units (C_L / C_D 0.24 at d = 10 h by t = 15);
+    # boundedness is what this table records
     blew = r.error is not None
     t_stop = float(r.error.split("(t = ")[1].split(")")[0]) if blew else t_end
-    return {"coupling": coupling, "cells_per_diameter": per_d, "cell_reynolds": 100.0 * h, "centre_off_nodes": off,
+    return {"coupling": coupling, "cells_per_diameter": per_d, "cell_reynolds": 100.0 * h, "centre_shifted": off,
             "ramp_time": ramp, "t_end": t_end, "blew_up_at": t_stop if blew else None,
             "max_fluid_speed": r.numbers.get("max_fluid_speed"), "enclosed_speed": r.numbers.get("enclosed_speed"),
             "failed_checks": [str(c) for c in r.checks if not c.ok and not c.name.startswith("max |C_L|")],
@@ -75,7 +75,7 @@ def main() -> None:
         row = run_row(coupling, per_d, off, ramp, args.t_end or t_end, args.device)
         result = f"blew up at t = {row['blew_up_at']:.2f}" if row["blew_up_at"] is not None else \
             ("held" if not row["failed_checks"] else "ran; failed: " + "; ".join(row["failed_checks"]))  # fmt: skip
-        print(f"| {coupling} | {per_d} | {row['cell_reynolds']:.3g} | {'off the nodes' if off else 'on a node'} | "
+        print(f"| {coupling} | {per_d} | {row['cell_reynolds']:.3g} | {'+(0.31, 0.17) h' if off else '(2.5, 2)'} | "
               f"{'ramped' if ramp else 'impulsive'} | {row['t_end']:g} | {result} | {row['max_fluid_speed']:.2f} | "
               f"{row['enclosed_speed']:.2f} |", flush=True)
         if out:

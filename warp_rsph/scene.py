@@ -1103,8 +1103,8 @@ class Scene(_Model):
                             "9.1 and below (d = 11-16 h)")
                            if self.numerics.ghost_remesh else
                            (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
-                            "impulsively, t = 4.7 ramped), and held every run at 14.3 and below "
-                            "(d = 7-12 h)"))  # fmt: skip
+                            "impulsively, t = 4.8 ramped; the third broke its speed and density bounds), and held "
+                            "every run at 14.3 and below (d = 7-12 h)"))  # fmt: skip
             if re_h > limit:
                 found.append(f"numerics.body_coupling = 'ghost' at a cell Reynolds number U h / nu = {re_h:.3g} "
                              f"(above {limit}): the cylinder at Re 100 (8 d x 4 d, Mach 0.1, RK4) {what}; use a "
