@@ -176,6 +176,8 @@ def cylinder_domain_and_convergence(say) -> dict:
     return series
 
 GHOST_CV = "cylinder-ghost-cv-re20-re100-inlet16-convergence-h200-2026-12-23.jsonl"
+# the same series with Lambda_{4,2} remeshing, ghost_remesh and the cubic fit (docs/method.md, "Which configuration")
+GHOST_LAMBDA42_CV = "cylinder-re20-re100-ghost-lambda42-cv-box30-inlet16-h100-2026-12-25.jsonl"
 INLET32 = "cylinder-domain-inlet32-re20-re100-h0.078-h200-2026-12-23.jsonl"
 RE40_INLET16 = "cylinder-re40-inlet16-convergence-h200-2026-12-23.jsonl"
 SPHERE_RE100 = "sphere-re100-h8-h12-h16-h200-2026-12-23.jsonl"
@@ -224,16 +226,21 @@ def inlet_and_body_series(say) -> None:
         f"{100 * (cl32 / cl16 - 1):+.2f}%, St {100 * (st32 / st16 - 1):+.2f}%")
     say("## cylinder, ghost coupling with the control-volume force (30 d box, 16 d inlet)")
     cv = {r["case"]: r for r in runs(GHOST_CV)}
-    for re in (20, 100):
-        rs = [cv[f"cylinder-re{re}-ghost-cv-box30-inlet16-h{h}"] for h in ("0.078", "0.052", "0.039")]
-        hs = [r["h_over_d"] for r in rs]
-        for r in rs:
-            say(f"Re {re} h {r['h_over_d']:.4f}: {r['particles']:,} particles, {r['steps']:,} steps, "
-                f"{r['wall_s']:.1f} s, {r['legs']} leg(s), {card(r)}")
-        say_series(say, f"Re {re} Cd", [r["cd_mean"] for r in rs], hs)
-        if re == 100:
-            say_series(say, "Re 100 St", [st_from(r, 50.0) for r in rs], hs)
-            say_series(say, "Re 100 C_L amplitude", [r["cl_amplitude"] for r in rs], hs)
+    cv.update({r["case"]: r for r in runs(GHOST_LAMBDA42_CV)})
+    for variant in ("ghost-cv", "ghost-lambda42-cv"):
+        if variant != "ghost-cv":
+            say(f"## the same with Lambda_{{4,2}} remeshing, ghost_remesh and the cubic fit ({variant})")
+        for re in (20, 100):
+            rs = [cv[f"cylinder-re{re}-{variant}-box30-inlet16-h{h}"] for h in ("0.078", "0.052", "0.039")]
+            hs = [r["h_over_d"] for r in rs]
+            for r in rs:
+                legs = f"{r['legs']} leg(s)" if "legs" in r else f"{r['runs_sharing_card']} runs sharing the card"
+                say(f"Re {re} h {r['h_over_d']:.4f}: {r['particles']:,} particles, {r['steps']:,} steps, "
+                    f"{r['wall_s']:.1f} s, {legs}, {card(r)}")
+            say_series(say, f"Re {re} Cd", [r["cd_mean"] for r in rs], hs)
+            if re == 100:
+                say_series(say, "Re 100 St", [st_from(r, 50.0) for r in rs], hs)
+                say_series(say, "Re 100 C_L amplitude", [r["cl_amplitude"] for r in rs], hs)
     say("## cylinder Re 40, direct forcing, 30 d box, 16 d inlet (t = 30-40)")
     rs = runs(RE40_INLET16)
     hs = [r["h_over_d"] for r in rs]
