@@ -49,9 +49,10 @@ MAX_PARTICLES = (1 << 31) - 1  # kernels index particles with 32-bit ints
 MAX_MACH = 0.5  # flow Mach number (largest prescribed speed / c0) of the weakly compressible model
 M4P_MAX_ACOUSTIC_CELL_RE = 62.5  # c0 h / nu: plain M4' remeshing stayed stable up to here (docs/stability.md)
 LAMBDA42_MAX_ACOUSTIC_CELL_RE = 25.0  # the same for plain Lambda_{4,2} (numerics.remesh = "lambda42")
-# U h / nu: the 2D ghost coupling held the cylinder at Re 100 in every run up to here (docs/stability.md)
-GHOST_MAX_CELL_RE = 14.3
-GHOST_REMESH_MAX_CELL_RE = 9.1  # the same with numerics.ghost_remesh
+# U h / nu: the 2D ghost coupling held the cylinder at Re 100 in every run up to here (d = 7 h; docs/stability.md)
+GHOST_MAX_CELL_RE = 100.0 / 7.0
+GHOST_LAMBDA42_MAX_CELL_RE = 100.0 / 9.0  # the same with Lambda_{4,2} remeshing (d = 9 h)
+GHOST_REMESH_MAX_CELL_RE = 100.0 / 11.0  # and with numerics.ghost_remesh too (d = 11 h)
 
 
 class StabilityWarning(UserWarning):
@@ -1098,16 +1099,21 @@ class Scene(_Model):
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
-            limit, what = ((GHOST_REMESH_MAX_CELL_RE, "with numerics.ghost_remesh blew up in 5 of 8 ramped runs at "
-                            "10-14.3 (d = 7-10 h) and started impulsively at 11.1 (d = 9 h), and held every run at "
-                            "9.1 and below (d = 11-16 h)")
-                           if self.numerics.ghost_remesh else
-                           (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
-                            "impulsively, t = 4.8 ramped; the third broke its speed and density bounds), and held "
-                            "every run at 14.3 and below (d = 7-12 h)"))  # fmt: skip
+            if self.numerics.ghost_remesh:
+                limit, what = (GHOST_REMESH_MAX_CELL_RE, "with numerics.ghost_remesh blew up in 5 of 8 ramped runs "
+                               "at 10-14.3 (d = 7-10 h) and started impulsively at 11.1 (d = 9 h), and held every run "
+                               "at 9.1 and below (d = 11-16 h)")  # fmt: skip
+            elif self.numerics.remesh.startswith("lambda42"):
+                limit, what = (GHOST_LAMBDA42_MAX_CELL_RE, "with Lambda_{4,2} remeshing blew up in 2 of 4 ramped runs "
+                               "at 12.5-14.3 (d = 7-8 h, the centre off the nodes), and held every run at 11.1 and "
+                               "below (d = 9-11 h)")  # fmt: skip
+            else:
+                limit, what = (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
+                               "impulsively, t = 4.8 ramped; the third broke its speed and density bounds), and held "
+                               "every run at 14.3 and below (d = 7-12 h)")  # fmt: skip
             if re_h > limit:
                 found.append(f"numerics.body_coupling = 'ghost' at a cell Reynolds number U h / nu = {re_h:.3g} "
-                             f"(above {limit}): the cylinder at Re 100 (8 d x 4 d, Mach 0.1, RK4) {what}; use a "
+                             f"(above {limit:.3g}): the cylinder at Re 100 (8 d x 4 d, Mach 0.1, RK4) {what}; use a "
                              f"finer lattice (docs/stability.md, 'The ghost coupling on coarse lattices')")
         if self.time.integrator == "euler" and self.bodies:
             found.append("time.integrator = 'euler' with a body blew up the cylinder at Re 40 (12 d x 6 d, d = 8 h, "

@@ -174,12 +174,15 @@ def test_the_ghost_couplings_coarse_lattice_warning_is_real(numerics, cells, cel
 
 def test_the_ghost_couplings_warning_starts_above_the_cell_reynolds_numbers_that_held():
     """The cylinder scene at Re 100 with the ghost coupling: no warning at d = 7 h (U h / nu 14.3) and one at 6 h
-    (16.7); with numerics.ghost_remesh none at 11 h (9.09) and one at 10 h (10). The direct forcing gets none."""
+    (16.7); with Lambda_{4,2} remeshing none at 9 h (11.1) and one at 8 h (12.5); with numerics.ghost_remesh too
+    none at 11 h (9.09) and one at 10 h (10). The direct forcing gets none."""
     def warned(per_d, **numerics):
         scene = load_scene("cylinder").replace(**{"domain.cells": [30 * per_d, 15 * per_d],
                                                   **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
         return any("cell Reynolds number" in w for w in scene.stability_warnings())
 
     assert not warned(7, body_coupling="ghost") and warned(6, body_coupling="ghost")
+    lambda42 = {"body_coupling": "ghost", "remesh": "lambda42-eq17"}
+    assert not warned(9, **lambda42) and warned(8, **lambda42)
     assert not warned(11, **GHOST_REMESH) and warned(10, **GHOST_REMESH)
     assert not warned(4)
