@@ -1073,7 +1073,9 @@ class Scene(_Model):
         after 1.5-12 time units) or infinite (inviscid, t ~ 1) and stayed bounded for 2e4 steps where it was at most
         M4P_MAX_ACOUSTIC_CELL_RE = 62.5. Plain Lambda_{4,2} (``"lambda42"``) is bounded to 25
         (LAMBDA42_MAX_ACOUSTIC_CELL_RE) and grew or blew up from 37.5 (16^2). Without viscosity the Eq. 17 variant
-        lasts longer but blew up too (16^2, t ~ 10). See docs/stability.md.
+        lasts longer but blew up too (16^2, t ~ 10). The 2D ghost coupling blew up the cylinder at Re 100 on coarse
+        lattices: it warns above U h / nu = GHOST_MAX_CELL_RE (GHOST_LAMBDA42_MAX_CELL_RE with Lambda_{4,2},
+        GHOST_REMESH_MAX_CELL_RE with numerics.ghost_remesh). See docs/stability.md.
         """
         found = []
         limits = {"m4p": M4P_MAX_ACOUSTIC_CELL_RE, "lambda42": LAMBDA42_MAX_ACOUSTIC_CELL_RE}
@@ -1104,14 +1106,14 @@ class Scene(_Model):
                                "at 10-14.3 (d = 7-10 h) and started impulsively at 11.1 (d = 9 h), and held every run "
                                "at 9.1 and below (d = 11-16 h)")  # fmt: skip
             elif self.numerics.remesh.startswith("lambda42"):
-                limit, what = (GHOST_LAMBDA42_MAX_CELL_RE, "with Lambda_{4,2} remeshing blew up in 2 of 4 ramped runs "
-                               "at 12.5-14.3 (d = 7-8 h, the centre off the nodes), and held every run at 11.1 and "
-                               "below (d = 9-11 h)")  # fmt: skip
+                limit, what = (GHOST_LAMBDA42_MAX_CELL_RE, "with Lambda_{4,2} remeshing (measured with "
+                               "'lambda42-eq17') blew up in 2 of 4 ramped runs at 12.5-14.3 (d = 7-8 h, the centre "
+                               "off the nodes), and held every run at 11.1 and below (d = 9-11 h)")  # fmt: skip
             else:
                 limit, what = (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
                                "impulsively, t = 4.8 ramped; the third broke its speed and density bounds), and held "
                                "every run at 14.3 and below (d = 7-12 h)")  # fmt: skip
-            if re_h > limit:
+            if re_h > limit * (1.0 + 1e-9):  # the limits are the measured lattices' own values
                 found.append(f"numerics.body_coupling = 'ghost' at a cell Reynolds number U h / nu = {re_h:.3g} "
                              f"(above {limit:.3g}): the cylinder at Re 100 (8 d x 4 d, Mach 0.1, RK4) {what}; use a "
                              f"finer lattice (docs/stability.md, 'The ghost coupling on coarse lattices')")
