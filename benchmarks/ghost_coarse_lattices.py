@@ -26,6 +26,8 @@ COUPLINGS = {
     "ghost": {"body_coupling": "ghost"},
     "ghost-lambda42": {"body_coupling": "ghost", "remesh": "lambda42-eq17"},
     "ghost-remesh": {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True},
+    "ghost-remesh-body": {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True,
+                          "ghost_remesh_displacement": "body"},
 }
 # (coupling, cells per diameter, centre shifted, ramp time, t_end): the runs of docs/stability.md
 ROWS = [("ghost", 6, False, 0.0, 3.0), ("ghost", 6, False, 2.0, 8.0), ("ghost", 6, True, 2.0, 6.0),
@@ -35,6 +37,8 @@ ROWS += [("ghost-remesh", n, off, 2.0, 15.0 if n in (8, 10, 12, 16) and not (n =
          for n in (7, 8, 9, 10, 11, 12, 13, 14, 16) for off in (False, True)]
 ROWS += [("ghost-remesh", 9, False, 0.0, 3.0), ("ghost-remesh", 12, False, 0.0, 3.0)]
 ROWS += [("ghost-lambda42", n, off, 2.0, 6.0) for n in (7, 8, 9, 10, 11) for off in (False, True)]
+ROWS += [("ghost-remesh-body", n, off, 2.0, 6.0) for n in (7, 8, 9, 10, 11) for off in (False, True)]
+ROWS += [("ghost-remesh-body", 9, False, 0.0, 3.0)]
 
 
 def run_row(coupling: str, per_d: int, off: bool, ramp: float, t_end: float, device: str) -> dict:

@@ -284,6 +284,22 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         parts.d[p] = dt * ug
         parts.u[p] = ug
 
+    @rolled_kernel
+    def ghost_remesh_carry_body(lat: Lattice, band: dtype, dt: dtype, shapes: BodyShapes, body_u: wp.array(dtype=vec),
+                                body_w: wp.array(dtype=vec3), phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
+                                u_ops: wp.array(dtype=vec), parts: Particles):  # fmt: skip
+        """ghost_remesh_carry with numerics.ghost_remesh_displacement = "body": the band's ghost carries its ghost
+        velocity but is displaced by the body's rigid velocity at it, d = dt u_body(x) (0 for a fixed body). The
+        displacement by the ghost velocity (up to about 10 U at Re 100) is what blew up coarse lattices
+        (docs/stability.md, "The ghost coupling on coarse lattices")."""
+        p = wp.tid()
+        bid = inside[p]
+        if bid < 0 or phi[p] <= -band:
+            return
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
+        parts.d[p] = dt * rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(x - shapes.center[bid], lat.box))
+        parts.u[p] = u_ops[p]
+
     support = dtype(QUARTIC_SUPPORT)
 
     @rolled_kernel
@@ -392,4 +408,5 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         wp.atomic_add(sums, bid, 0, f3)
         wp.atomic_add(sums, bid, 1, wp.cross(a3, f3))
 
-    return named(ghost_velocity, ghost_divergence, ghost_traction, ghost_remesh_carry, ghost_remesh_density)
+    return named(ghost_velocity, ghost_divergence, ghost_traction, ghost_remesh_carry, ghost_remesh_carry_body,
+                 ghost_remesh_density)

@@ -134,23 +134,28 @@ def test_lambda42_with_ghost_remesh_and_euler_meets_every_target():
     assert af.observed_order(hs, inner) >= 1.5 and af.observed_order(hs, outer) >= 1.5, (inner, outer)
 
 
-def test_lambda42_ghost_remesh_and_the_cubic_fit_meet_every_target_with_rk2_when_dt_falls_as_h2():
+@pytest.mark.parametrize("displacement, channel_bound", [("ghost", 5e-4), ("body", 8e-4)])
+def test_lambda42_ghost_remesh_and_the_cubic_fit_meet_every_target_with_rk2_when_dt_falls_as_h2(displacement,
+                                                                                                channel_bound):
     """The same remeshing with RK2 and the cubic stress fit, the time step falling as h^2 (time.cfl_acoustic =
     0.25 x 32 / cells: the later stage's O(dt) error, which is not the coupling's, then falls as h^2 too). Channel:
     velocity error 1.458e-3, 6.07e-4, 3.39e-4 (order 2.11; with dt falling as h: 1.46e-3, 9.18e-4, 5.87e-4, order
     1.30), each face's shear within 1.04e-3 at h = 1/64; Couette: 2.00e-2, 7.47e-3, 3.83e-3 (order 2.39), torques
     opposite to 2.1e-4 at 1/64, the outer one's error 1.39%, 0.41%, 0.26% (the inner one's -3.0%, -0.13%, +0.24%
     changes sign); the Galilean pair at d = 12 h, t = 0.5-1: 0.16% (docs/method.md, "Which configuration meets which
-    target")."""
+    target"). With numerics.ghost_remesh_displacement = "body" (the carried ghosts moved with the body, which holds
+    coarser lattices: docs/stability.md): channel 3.57e-3, 1.33e-3, 5.84e-4 (order 2.60), faces within 1.56e-3;
+    Couette 2.08e-2, 7.43e-3, 3.53e-3 (2.56), torques opposite to 2.0e-4; the pair 0.20%."""
     def opts(n):
         return {"remesh": "lambda42-eq17", "ghost_remesh": True,
-                "scene_set": {"numerics.ghost_stress_fit": "cubic", "time.cfl_acoustic": 0.25 * 32 / n}}  # fmt: skip
+                "scene_set": {"numerics.ghost_stress_fit": "cubic", "time.cfl_acoustic": 0.25 * 32 / n,
+                              "numerics.ghost_remesh_displacement": displacement}}  # fmt: skip
     rows = [af.run_channel(n, "ghost", **opts(n)) for n in CELLS]
     hs = [r["h"] for r in rows]
     errors = [r["error"] for r in rows]
     exact = rows[0]["wall_shear_exact"]
     faces = [max(abs(f - exact) / exact for f in r["wall_shear_faces"]) for r in rows]
-    assert af.observed_order(hs, errors) >= 1.8 and errors[-1] < 5e-4, errors
+    assert af.observed_order(hs, errors) >= 1.8 and errors[-1] < channel_bound, errors
     assert af.observed_order(hs, faces) >= 1.5 and faces[-1] < 2e-3, faces
     rows = [af.run_couette(n, "ghost", **opts(n)) for n in CELLS]
     errors = [r["error"] for r in rows]
@@ -875,6 +880,12 @@ def test_the_moving_cylinders_drag_spikes_come_from_the_density_fit():
     plain, velocity_ramped, both_ramped = spikes
     assert velocity_ramped > 0.8 * plain, spikes
     assert both_ramped < plain / 6.0, spikes
+
+
+def test_ghost_remesh_displacement_needs_ghost_remesh():
+    """numerics.ghost_remesh_displacement moves what numerics.ghost_remesh carries: without it, a clear error."""
+    with pytest.raises(ValueError, match="needs numerics.ghost_remesh = true"):
+        af.galilean_scene(32, False, "ghost", remesh="lambda42-eq17", ghost_remesh_displacement="body")
 
 
 @pytest.mark.skipif(not wr.Simulation.__init__.__globals__["wp"].is_cuda_available(), reason="needs CUDA")

@@ -59,6 +59,12 @@ class GhostVelocities:
         the end of the step and are displaced by it over the step (kernels/ghost.py, ghost_remesh_carry)."""
         ib, sv = self.ib, self.ib.solver
         self.fill()
+        if sv.scene.numerics.ghost_remesh_displacement == "body":
+            body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
+            sv.launch(self.k.ghost_remesh_carry_body, dim=sv.state.count,
+                      inputs=[sv.lattice_args(), self.band, ib.dtype(dt), ib.shape_args(), ib.body_u, body_w, ib.phi,
+                              ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
+            return
         sv.launch(self.k.ghost_remesh_carry, dim=sv.state.count,
                   inputs=[self.band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
 

@@ -52,7 +52,7 @@ LAMBDA42_MAX_ACOUSTIC_CELL_RE = 25.0  # the same for plain Lambda_{4,2} (numeric
 # U h / nu: the 2D ghost coupling held the cylinder at Re 100 in every run up to here (d = 7 h; docs/stability.md)
 GHOST_MAX_CELL_RE = 100.0 / 7.0
 GHOST_LAMBDA42_MAX_CELL_RE = 100.0 / 9.0  # the same with Lambda_{4,2} remeshing (d = 9 h)
-GHOST_REMESH_MAX_CELL_RE = 100.0 / 11.0  # and with numerics.ghost_remesh too (d = 11 h)
+GHOST_REMESH_MAX_CELL_RE = 100.0 / 11.0  # and with numerics.ghost_remesh too (d = 11 h; its displacement "body": 9 h)
 
 
 class StabilityWarning(UserWarning):
@@ -531,6 +531,11 @@ class Numerics(_Model):
                                "with their ghost velocity and displaced by it over the step, so that the 3-cell "
                                "stencil sees the fluid's continuation across the surface instead of a kink "
                                "(docs/method.md, 'Why the inclined channel stays below order 1.8').")
+    ghost_remesh_displacement: Literal["ghost", "body"] = Field("ghost", description="With numerics.ghost_remesh: "
+                                                                "what displaces the carried ghosts over the step, "
+                                                                "their ghost velocity ('ghost') or the body's rigid "
+                                                                "velocity at them ('body'; docs/stability.md, 'The "
+                                                                "ghost coupling on coarse lattices').")
     ghost_force: Literal["surface", "control-volume"] = Field("surface", description="The force and Cd that the "
                                                               "ghost coupling reports: 'surface' (the surface "
                                                               "integral of the fitted stress) or 'control-volume' "
@@ -797,6 +802,9 @@ class Scene(_Model):
         if self.numerics.ghost_stress_fit != "quadratic" and self.numerics.body_coupling != "ghost":
             raise ValueError("numerics.ghost_stress_fit is the ghost coupling's traction: it needs "
                              "numerics.body_coupling = 'ghost'")  # fmt: skip
+        if self.numerics.ghost_remesh_displacement != "ghost" and not self.numerics.ghost_remesh:
+            raise ValueError("numerics.ghost_remesh_displacement moves the ghosts that numerics.ghost_remesh carries: "
+                             "it needs numerics.ghost_remesh = true")  # fmt: skip
         if self.numerics.ghost_remesh:
             if self.numerics.body_coupling != "ghost":
                 raise ValueError("numerics.ghost_remesh hands the remeshing the ghost velocities: it needs "
@@ -1101,14 +1109,15 @@ class Scene(_Model):
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
-            if self.numerics.ghost_remesh:
+            if self.numerics.ghost_remesh and self.numerics.ghost_remesh_displacement == "ghost":
                 limit, what = (GHOST_REMESH_MAX_CELL_RE, "with numerics.ghost_remesh blew up in 5 of 8 ramped runs "
                                "at 10-14.3 (d = 7-10 h) and started impulsively at 11.1 (d = 9 h), and held every run "
                                "at 9.1 and below (d = 11-16 h)")  # fmt: skip
             elif self.numerics.remesh.startswith("lambda42"):
                 limit, what = (GHOST_LAMBDA42_MAX_CELL_RE, "with Lambda_{4,2} remeshing (measured with "
-                               "'lambda42-eq17') blew up in 2 of 4 ramped runs at 12.5-14.3 (d = 7-8 h, the centre "
-                               "off the nodes), and held every run at 11.1 and below (d = 9-11 h)")  # fmt: skip
+                               "'lambda42-eq17'), and so with numerics.ghost_remesh_displacement = 'body', blew up in "
+                               "2 of 4 ramped runs at 12.5-14.3 (d = 7-8 h, the centre off the nodes), and held every "
+                               "run at 11.1 and below (d = 9-11 h)")  # fmt: skip
             else:
                 limit, what = (GHOST_MAX_CELL_RE, "blew up in 2 of 3 runs at 16.7 (d = 6 h: t = 1.9 started "
                                "impulsively, t = 4.8 ramped; the third broke its speed and density bounds), and held "

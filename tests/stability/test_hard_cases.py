@@ -148,13 +148,20 @@ def test_swimmer_needs_a_filter_and_the_body_masked_one_suffices():
 GHOST_REMESH = {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True}
 
 
-def test_impulsively_started_cylinder_with_the_ghost_remesh_configuration():
+GHOST_REMESH_BODY = {**GHOST_REMESH, "ghost_remesh_displacement": "body"}
+
+
+@pytest.mark.parametrize("numerics, cells", [(GHOST_REMESH, 12), (GHOST_REMESH_BODY, 9)],
+                         ids=["ghost-d12h", "body-d9h"])  # fmt: skip
+def test_impulsively_started_cylinder_with_the_ghost_remesh_configuration(numerics, cells):
     """The impulsive cylinder of the first test with the ghost coupling, Lambda_{4,2} remeshing and the carried ghosts
     at d = 12 h (U h / nu = 8.3, below the warning's 9.1): the same bounds on the fluid (measured: speed 1.94 U,
-    |drho| 0.125 rho0, C_D 1.59), no warning; the enclosed particles carry the fluid's continuation (10.9 U)."""
+    |drho| 0.125 rho0, C_D 1.59), no warning; the enclosed particles carry the fluid's continuation (10.9 U). With
+    the carried ghosts moved with the body (numerics.ghost_remesh_displacement = "body") the same holds at d = 9 h
+    (11.1, the warning's limit for it), where the ghost displacement blew up at t = 0.61 (fluid speed 2.21 U)."""
     with warnings.catch_warnings():
         warnings.simplefilter("error", StabilityWarning)
-        r = hc.impulsive_cylinder(cells_per_diameter=12, reynolds=100.0, t_end=3.0, numerics=GHOST_REMESH, device="cpu")
+        r = hc.impulsive_cylinder(cells_per_diameter=cells, reynolds=100.0, t_end=3.0, numerics=numerics, device="cpu")
     assert_case(r)
     assert r.numbers["max_fluid_speed"] < 2.5 and r.numbers["enclosed_speed"] > 2.0, r.numbers
 
@@ -175,7 +182,8 @@ def test_the_ghost_couplings_coarse_lattice_warning_is_real(numerics, cells, cel
 def test_the_ghost_couplings_warning_starts_above_the_cell_reynolds_numbers_that_held():
     """The cylinder scene at Re 100 with the ghost coupling: no warning at d = 7 h (U h / nu 14.3) and one at 6 h
     (16.7); with Lambda_{4,2} remeshing none at 9 h (11.1) and one at 8 h (12.5); with numerics.ghost_remesh too
-    none at 11 h (9.09) and one at 10 h (10). The direct forcing gets none."""
+    none at 11 h (9.09) and one at 10 h (10), and with its displacement "body" none at 9 h and one at 8 h. The direct
+    forcing gets none."""
     def warned(per_d, **numerics):
         scene = load_scene("cylinder").replace(**{"domain.cells": [30 * per_d, 15 * per_d],
                                                   **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
@@ -185,4 +193,5 @@ def test_the_ghost_couplings_warning_starts_above_the_cell_reynolds_numbers_that
     lambda42 = {"body_coupling": "ghost", "remesh": "lambda42-eq17"}
     assert not warned(9, **lambda42) and warned(8, **lambda42)
     assert not warned(11, **GHOST_REMESH) and warned(10, **GHOST_REMESH)
+    assert not warned(9, **GHOST_REMESH_BODY) and warned(8, **GHOST_REMESH_BODY)
     assert not warned(4)
