@@ -28,6 +28,13 @@ RESOLUTIONS = {"couette": (32, 48, 64), "channel": (32, 48, 64), "channel-aligne
 CV_SHELLS = ((1.2, 3.0), (1.5, 4.0), (2.0, 5.0))  # the cylinder's control volumes [body radii]
 
 
+def box_12d_6d(per_d: int) -> dict:
+    """Scene overrides of the cylinder scene's small box: 12 d x 6 d at d = per_d h, the centre 4 d from the inlet and
+    off the nodes, no inlet perturbation, a 3 d sponge."""
+    return {"domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "boundaries.perturbation": 0.0,
+            "boundaries.sponge_length": 3.0, "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d]}
+
+
 def run_cylinder20(per_d: int, coupling: str, reynolds: float = 20.0, **numerics) -> dict:
     """The built-in cylinder scene at Re = 20 (``reynolds``) in a small box (12 d x 6 d, centre 4 d from the inlet,
     off the nodes), Mach 0.1, no inlet perturbation, to t = 20 d / U: Cd as the mean over t = 18-20 (d = per_d h)."""
@@ -37,9 +44,7 @@ def run_cylinder20(per_d: int, coupling: str, reynolds: float = 20.0, **numerics
     from warp_rsph.diagnostics import surface_drag, surface_fields, surface_rms
 
     scene = load_scene("cylinder").replace(**{
-        "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "fluid.reynolds": reynolds,
-        "fluid.mach": 0.1, "boundaries.perturbation": 0.0, "boundaries.sponge_length": 3.0,
-        "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d], "time.t_end": 20.0, "time.dt": None,
+        **box_12d_6d(per_d), "fluid.reynolds": reynolds, "fluid.mach": 0.1, "time.t_end": 20.0, "time.dt": None,
         "numerics.body_coupling": coupling, "output.diagnostics_every": 20, "output.fields_every": None,
         **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
     sim = Simulation(scene, device="cpu", precision="float64")
@@ -107,10 +112,10 @@ CYLINDER_COUPLINGS = {
 
 
 def cylinder_step_cost(per_d: int, steps: int = 100, rounds: int = 5) -> None:
-    """CPU ms per step of the cylinder scene (RK4, its diagnostics every 100 steps) in the 12 d x 6 d box of
-    run_cylinder20 at d = per_d h, for each coupling of CYLINDER_COUPLINGS: one Simulation each, past the inflow's
-    first 20 steps (compilation), then ``rounds`` interleaved rounds of ``steps`` steps (100: one diagnostics step,
-    with the control volume's host sums, in each), the median of the rounds."""
+    """CPU ms per step of the cylinder scene (its Re 100, Mach 0.05, RK4, diagnostics every 100 steps) in the box of
+    run_cylinder20 (box_12d_6d) at d = per_d h, for each coupling of CYLINDER_COUPLINGS: one Simulation each, past
+    the inflow's first 20 steps (compilation), then ``rounds`` interleaved rounds of ``steps`` steps (100: one
+    diagnostics step, with the control volume's host sums, in each), the median of the rounds."""
     import statistics
 
     from warp_rsph import Simulation, load_scene
@@ -118,9 +123,7 @@ def cylinder_step_cost(per_d: int, steps: int = 100, rounds: int = 5) -> None:
     sims = {}
     for label, numerics in CYLINDER_COUPLINGS.items():
         scene = load_scene("cylinder").replace(**{
-            "domain.cells": [12 * per_d, 6 * per_d], "domain.length": [12.0, 6.0], "boundaries.perturbation": 0.0,
-            "boundaries.sponge_length": 3.0, "bodies.0.center": [4.0 + 0.31 / per_d, 3.0 + 0.17 / per_d],
-            "time.t_end": 100.0, "output.fields_every": None, "output.usd_every": None,
+            **box_12d_6d(per_d), "time.t_end": 100.0, "output.fields_every": None, "output.usd_every": None,
             **{f"numerics.{k}": v for k, v in numerics.items()}})  # fmt: skip
         sims[label] = Simulation(scene, device="cpu", precision="float64")
         sims[label].step(20)
