@@ -5,6 +5,10 @@ For a wake with more than one frequency (the sphere at Re = 300 here: docs/valid
 the summary's ``strouhal`` reports is not necessarily the shedding frequency; this shows all of them.
 
     python benchmarks/lift_spectrum.py docs/data/sphere-re300-h12-h100-2026-12-14.jsonl --from 20 40 55
+    python benchmarks/lift_spectrum.py docs/data/sphere-re300-h16-h200-2026-12-25.jsonl --from 20 40 --every 5
+
+``--every W`` adds each signal's mean and range (largest - smallest) over consecutive windows of W time units: whether
+an oscillation grows, holds or dies out.
 """
 
 import argparse
@@ -24,7 +28,11 @@ def main():
     p.add_argument("--count", type=int, default=5)
     p.add_argument("--diameter", type=float, default=1.0)
     p.add_argument("--velocity", type=float, default=1.0)
+    p.add_argument("--every", type=float, default=None, help="also each signal's mean and range over consecutive "
+                   "windows of this many time units")
     args = p.parse_args()
+    if args.every is not None and args.every <= 0.0:
+        p.error("--every must be positive")
     with open(args.summary) as f:
         run = json.loads(f.readlines()[args.line])
     h = run["history"]
@@ -42,6 +50,30 @@ def main():
             peaks = spectral_peaks(t[sel], y[sel], args.diameter, args.velocity, count=args.count)
             text = ", ".join(f"{st:.4f} ({rel:.2f})" for st, rel in peaks)
             print(f"| {a:g}-{t[-1]:.1f} | {name} | {y[sel].mean():.4f} | {y[sel].std():.4f} | {text} |")
+    if args.every is not None:
+        print_windows(t, signals, args.every)
+
+
+def window_stats(t: np.ndarray, signals: dict, width: float) -> list[tuple[float, dict]]:
+    """Mean and range (largest - smallest) of each signal over consecutive windows [t0, t0 + width) from the run's
+    start, as (t0, {name: (mean, range)}); a window with fewer than two records is left out."""
+    rows, t0 = [], float(t[0])
+    while t0 + width <= t[-1] + 1e-9:
+        sel = (t >= t0) & (t < t0 + width)
+        if sel.sum() >= 2:
+            rows.append((t0, {n: (float(y[sel].mean()), float(np.ptp(y[sel]))) for n, y in signals.items()}))
+        t0 += width
+    return rows
+
+
+def print_windows(t: np.ndarray, signals: dict, width: float) -> None:
+    names = list(signals)
+    print()
+    print("| window | " + " | ".join(f"{n} mean | {n} range" for n in names) + " |")
+    print("|---|" + "---|---|" * len(names))
+    for t0, stats in window_stats(t, signals, width):
+        cells = " | ".join(f"{stats[n][0]:.4f} | {stats[n][1]:.4f}" for n in names)
+        print(f"| {t0:g}-{t0 + width:g} | {cells} |")
 
 
 if __name__ == "__main__":

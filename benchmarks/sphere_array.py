@@ -14,6 +14,7 @@ force at a time t of the start-up are the quantities to converge with h.
 
     python benchmarks/sphere_array.py --cells 15 20 25 --coupling ghost direct-forcing --t-end 0.6
     python benchmarks/sphere_array.py --dim 2 --cells 24 32 48 --coupling ghost direct-forcing --t-end 0.6
+    python benchmarks/sphere_array.py --cells 15 20 --coupling ghost --t-end 1.5 --set numerics.remesh=lambda42-eq17
 """
 
 import argparse
@@ -26,19 +27,22 @@ import warp as wp
 import warp_rsph as wr
 from warp_rsph import analytic_flows as af
 from warp_rsph.analytic_flows import ARRAY_D, ARRAY_G, ARRAY_SHELL, sangani_acrivos_cubic
+from warp_rsph.scene import parse_override
 
 DIAMETER, BODY_FORCE = ARRAY_D, ARRAY_G
 
 
 def array_scene(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0,
-                interior_depth: float = 0.0) -> wr.Scene:
+                interior_depth: float = 0.0, overrides: dict | None = None) -> wr.Scene:
     """The array of warp_rsph.analytic_flows (sphere_array_scene, cylinder_array_scene), with diagnostics every 50
-    steps; the direct forcing's numerics.ib_retraction and numerics.ib_interior_depth [h] if nonzero."""
+    steps; the direct forcing's numerics.ib_retraction and numerics.ib_interior_depth [h] if nonzero; then the
+    scene fields of ``overrides`` (dotted keys, as ``--set``)."""
     make = af.sphere_array_scene if dim == 3 else af.cylinder_array_scene
     numerics = {"ib_retraction": retraction} if retraction else {}
     if interior_depth:
         numerics["ib_interior_depth"] = interior_depth
-    return make(cells, coupling, t_end=t_end, **numerics).replace(**{"output.diagnostics_every": 50})
+    scene = make(cells, coupling, t_end=t_end, **numerics)
+    return scene.replace(**{"output.diagnostics_every": 50, **(overrides or {})})
 
 
 def traction_parts(sim) -> tuple[float, float]:
@@ -50,8 +54,8 @@ def traction_parts(sim) -> tuple[float, float]:
 
 
 def run(cells: int, coupling: str, t_end: float, dim: int = 3, retraction: float = 0.0,
-        interior_depth: float = 0.0) -> dict:
-    scene = array_scene(cells, coupling, t_end, dim, retraction, interior_depth)
+        interior_depth: float = 0.0, overrides: dict | None = None) -> dict:
+    scene = array_scene(cells, coupling, t_end, dim, retraction, interior_depth, overrides)
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     start = time.process_time()
     sim.run()
@@ -90,7 +94,10 @@ def main():
                    help="direct forcing: numerics.ib_retraction values [h], a row each")
     p.add_argument("--interior-depth", type=float, default=0.0,
                    help="direct forcing: numerics.ib_interior_depth [h] (every direct-forcing row)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="a scene field of every run (TOML value), e.g. numerics.remesh=lambda42-eq17")
     args = p.parse_args()
+    overrides = dict(parse_override(text) for text in args.set)
     wp.config.log_level = wp.LOG_WARNING
     print("| coupling | retraction [h] | interior depth [h] | cells | d / h | t | steps | U | U exact | U error | "
           "force / (g V_cell) | "
@@ -101,7 +108,7 @@ def main():
         for retraction in args.retraction if coupling == "direct-forcing" else [0.0]:
             for cells in args.cells:
                 depth = args.interior_depth if coupling == "direct-forcing" else 0.0
-                r = run(cells, coupling, args.t_end, args.dim, retraction, depth)
+                r = run(cells, coupling, args.t_end, args.dim, retraction, depth, overrides)
                 parts = (f"{r['viscous_over_g_cell']:.4f} / {r['pressure_over_g_cell']:.4f}"
                          if "viscous_over_g_cell" in r else "")  # fmt: skip
                 print(f"| {coupling} | {retraction:g} | {depth:g} | {cells} | {r['d_over_h']:.1f} | {r['t']:.3g} | "

@@ -1,5 +1,8 @@
 """Surface diagnostics of bodies: pressure coefficient, wall vorticity, Strouhal number."""
 
+import sys
+from pathlib import Path
+
 import h5py
 import numpy as np
 import pytest
@@ -65,6 +68,26 @@ def test_spectral_peaks_of_a_modulated_lift():
         assert abs(rel - a) < 0.1, (rel, a)
     assert abs(strouhal(t, lift, 1.0, 1.0) - 0.042) < 2e-3
     assert spectral_peaks(t, np.zeros_like(t), 1.0, 1.0) == []
+
+
+def test_lift_windows_tell_a_damped_mode_from_a_sustained_one():
+    """benchmarks/lift_spectrum.py --every: over windows of one period, a lift oscillation decaying as exp(-t / 20)
+    shows ranges falling by exp(-W / 20) from window to window (within 5%, the sampling's phase), a sustained one
+    ranges constant to 1%; the means are the signal's offset to within its decay over a window."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    import lift_spectrum
+
+    t = np.linspace(0.0, 60.0, 265)  # as the sphere's records: every 0.227 time units
+    period, tau = 20.0, 20.0
+    damped = 0.07 + 0.02 * np.exp(-t / tau) * np.sin(2 * np.pi * t / period)
+    sustained = -0.05 + 0.02 * np.sin(2 * np.pi * t / period)
+    rows = lift_spectrum.window_stats(t, {"damped": damped, "sustained": sustained}, period)
+    assert [t0 for t0, _ in rows] == [0.0, 20.0, 40.0]
+    ranges = np.array([stats["damped"][1] for _, stats in rows])
+    assert np.allclose(ranges[1:] / ranges[:-1], np.exp(-period / tau), rtol=0.05), ranges
+    held = np.array([stats["sustained"][1] for _, stats in rows])
+    assert np.allclose(held, 0.04, rtol=0.01), held
+    assert all(abs(stats["sustained"][0] + 0.05) < 1e-3 for _, stats in rows)
 
 
 def test_surface_fields_written_to_diagnostics(tmp_path):
