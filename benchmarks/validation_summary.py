@@ -560,6 +560,32 @@ def wall_fields_drag(say) -> None:
             say_series(say, f"{label}: {key}", [r[key] for r in rs], [r["h_over_d"] for r in rs])
 
 
+GHOST_BODY_CV = "cylinder-re100-ghost-lambda42-body-cv-box30-inlet16-h200-2026-12-25.jsonl"
+SPHERE_RE300 = ("sphere-re300-h12-h100-2026-12-14.jsonl", "sphere-re300-h16-h200-2026-12-25.jsonl")
+
+
+def body_displacement_and_sphere300(say) -> None:
+    """The configuration with its carried ghosts displaced by the body (two resolutions) against the configuration's
+    same h, and the Re = 300 sphere at d/12 and d/16: Cd, the mean lift's magnitude and the lift's range per 20 d/U."""
+    say("## cylinder Re 100, Lambda_{4,2}, ghost_remesh displaced by the body, cubic fit, control volume (t = 50-80)")
+    ref = {round(r["h_over_d"], 4): r for r in runs(GHOST_LAMBDA42_CV) if r["reynolds"] == 100.0}
+    for r in runs(GHOST_BODY_CV):
+        c = ref[round(r["h_over_d"], 4)]
+        say(f"h {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} (the configuration {c['cd_mean']:.4f}, "
+            f"{100.0 * (r['cd_mean'] / c['cd_mean'] - 1.0):+.1f}%), St {r['strouhal']:.4f} ({c['strouhal']:.4f}), "
+            f"C_L amplitude {r['cl_amplitude']:.4f} ({c['cl_amplitude']:.4f}); {card(r)}, {r['steps']:,} steps")
+    say("## sphere Re 300, the paper's forcing: the mean over the run's window, the lift's range per 20 d/U")
+    for f in SPHERE_RE300:
+        r = runs(f)[-1]
+        h = r["history"]
+        t, cy = np.asarray(h["time"]), np.asarray(h["cl"])
+        ranges = [np.ptp(cy[(t >= a) & (t < a + 20.0)]) for a in np.arange(20.0, t[-1] - 19.99, 20.0)]
+        say(f"h/d {r['h_over_d']:.4f}: Cd {r['cd_mean']:.4f} ({100.0 * (r['cd_mean'] / 0.66 - 1.0):+.1f}% from "
+            f"0.66), mean lift {r['cl_mean']:.4f} ({100.0 * (r['cl_mean'] / 0.069 - 1.0):+.0f}% from 0.069), largest "
+            f"peak St {r['strouhal']:.4f}; C_y range per 20 d/U from t = 20: {', '.join(f'{x:.4f}' for x in ranges)}; "
+            f"{r['particles']:,} particles, {r['steps']:,} steps, {card(r)}")
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -749,6 +775,7 @@ def main():
     accuracy_cost_box30(print)
     far_boundaries(print)
     wall_fields_drag(print)
+    body_displacement_and_sphere300(print)
     bodies = body_tables(print)
     if args.plots:
         plot(cyl, bodies, Path(args.plots))
