@@ -118,6 +118,37 @@ def test_paper_coupling_is_one_option(name):
     assert paper.model_dump() == {**keys.model_dump(), "paper_coupling": True}
 
 
+@pytest.mark.parametrize("name", ["cylinder", "falling-sphere"])
+def test_second_order_coupling_is_one_option(name):
+    """numerics.second_order_coupling = true gives the same numerics as setting the ghost coupling, Lambda_{4,2} with
+    Eq. 17, the carried ghosts, the cubic fit and the control-volume force one by one, over the scene's own values
+    and over another override of them; refused with the paper's coupling."""
+    flag = {"numerics.second_order_coupling": True}
+    one = wr.load_scene(name).replace(**flag).numerics
+    keys = wr.load_scene(name).replace(**{"numerics.body_coupling": "ghost", "numerics.remesh": "lambda42-eq17",
+                                          "numerics.ghost_remesh": True, "numerics.ghost_stress_fit": "cubic",
+                                          "numerics.ghost_force": "control-volume", "numerics.ib_interior_depth": 0.0,
+                                          "numerics.ib_retraction": 0.0}).numerics  # fmt: skip
+    assert (one.body_coupling, one.remesh, one.ghost_remesh, one.ghost_stress_fit, one.ghost_force) == (
+        "ghost", "lambda42-eq17", True, "cubic", "control-volume")
+    assert one.model_dump() == {**keys.model_dump(), "second_order_coupling": True}
+    later = wr.load_scene(name).replace(**flag).replace(**{"numerics.remesh": "m4p-eq17"}).numerics
+    assert later.remesh == "lambda42-eq17"
+    with pytest.raises(wr.SceneError, match="two different couplings"):
+        wr.load_scene(name).replace(**flag, **{"numerics.paper_coupling": True})
+
+
+def test_second_order_coupling_warns_below_its_lattice():
+    """The option takes the coarse-lattice warning of numerics.ghost_remesh: the cylinder at Re 100 with d = 10 h
+    (U h / nu = 10, above 100 / 11) warns, with d = 12 h it does not."""
+    for cells, warned in (([80, 40], True), ([96, 48], False)):
+        scene = wr.load_scene("cylinder").replace(**{
+            "numerics.second_order_coupling": True, "domain.cells": cells, "domain.length": [8.0, 4.0],
+            "bodies.0.center": [3.0, 2.0], "boundaries.sponge_length": 2.0})  # fmt: skip
+        msgs = [m for m in scene.stability_warnings() if "numerics.ghost_remesh blew up" in m]
+        assert bool(msgs) == warned, (cells, scene.domain.h, msgs)
+
+
 def test_sphere_scenes_take_the_interior_depth_and_the_retraction():
     for name in ("sphere", "falling-sphere"):
         n = wr.load_scene(name).numerics

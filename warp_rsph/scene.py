@@ -412,6 +412,14 @@ DEFAULT_CFL_ACOUSTIC = {"euler": 0.1, "rk2": 0.25, "rk4": 0.4}
 midpoint RK2 amplifies imaginary eigenvalues (|1 + iz - z^2/2| > 1) and grew visibly at 0.5; RK4 diverged at 0.7."""
 
 
+SECOND_ORDER_COUPLING = {"body_coupling": "ghost", "remesh": "lambda42-eq17", "ghost_remesh": True,
+                         "ghost_stress_fit": "cubic", "ghost_force": "control-volume", "ib_interior_depth": 0.0,
+                         "ib_retraction": 0.0}
+"""The numerics keys that ``numerics.second_order_coupling = true`` sets: the configuration that meets every analytic
+target on the CPU and settles the cylinder's Cd on the GPU (docs/method.md, docs/validation.md), and the direct
+forcing's own keys that the sphere scenes set back to their defaults (the ghost coupling refuses them)."""
+
+
 class Numerics(_Model):
     """How the equations are discretised (docs/method.md)."""
 
@@ -562,15 +570,33 @@ class Numerics(_Model):
                                  "numerics.ib_enclosed_rate = 'fluid' over whatever the scene gives them; refused "
                                  "with the ghost coupling).")
 
+    second_order_coupling: bool = Field(False, description="true: the 2D body coupling that meets every analytic "
+                                        "target (docs/method.md, 'Which configuration meets which target'): the "
+                                        "ghost coupling with numerics.remesh = 'lambda42-eq17', "
+                                        "numerics.ghost_remesh, the cubic stress fit and the control-volume force "
+                                        "(sets numerics.body_coupling and those four keys, and the direct forcing's "
+                                        "ib_interior_depth and "
+                                        "ib_retraction to 0, over whatever the scene or another override gives "
+                                        "them; refused with numerics.paper_coupling). It needs d >= 11 h at Re 100 "
+                                        "(docs/stability.md) and is not validated in 3D.")
+
     @model_validator(mode="before")
     @classmethod
     def _paper_coupling(cls, data):
-        """numerics.paper_coupling = true overrides the keys that the body scenes set away from the paper's."""
-        if isinstance(data, dict) and data.get("paper_coupling") is True:
+        """numerics.paper_coupling = true overrides the keys that the body scenes set away from the paper's;
+        numerics.second_order_coupling = true sets the keys of the ghost configuration."""
+        if not isinstance(data, dict):
+            return data
+        if data.get("paper_coupling") is True:
+            if data.get("second_order_coupling") is True:
+                raise ValueError("numerics.paper_coupling and numerics.second_order_coupling are two different "
+                                 "couplings: set one")
             if data.get("body_coupling", "direct-forcing") != "direct-forcing":
                 raise ValueError("numerics.paper_coupling is the paper's direct forcing: it cannot go with "
                                  f"numerics.body_coupling = {data['body_coupling']!r}")  # fmt: skip
             data = {**data, "ib_interior_depth": 0.0, "ib_retraction": 0.0, "ib_enclosed_rate": "fluid"}
+        if data.get("second_order_coupling") is True:
+            data = {**data, **SECOND_ORDER_COUPLING}
         return data
 
     @field_validator("neighbour_tiles", "neighbour_lanes", mode="before")
@@ -1104,7 +1130,8 @@ class Scene(_Model):
                              f"viscosity")  # fmt: skip
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 3 and self.bodies:
             found.append("numerics.body_coupling = 'ghost' in 3D blew up Stokes flow through a cubic array of "
-                         "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37, and its "
+                         "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37 (at 1.26 with "
+                         "numerics.second_order_coupling), and its "
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
