@@ -882,6 +882,21 @@ def test_the_moving_cylinders_drag_spikes_come_from_the_density_fit():
     assert both_ramped < plain / 6.0, spikes
 
 
+def test_second_order_couplings_drag_spikes_stay_below_the_direct_forcings_at_the_same_step():
+    """The moving cylinder of the Galilean pair at d = 12 h with the configuration of numerics.second_order_coupling
+    (Lambda_{4,2}, the carried ghosts, the cubic fit; the time step falling as h^2): the largest spike of its drag
+    over t = 0.25-1 is below 0.8 of the direct forcing's at the same time step (measured 0.00552 against 0.00858;
+    0.00531 for the direct forcing at its own, larger step: benchmarks/galilean_spikes.py), and the pair's mean
+    drags over t = 0.5-1 agree to 1%."""
+    step = {"time.cfl_acoustic": 0.25 * 32 / 48}
+    windows = ((0.25, 1.0), (0.5, 1.0))
+    second = af.run_galilean(48, "ghost", windows=windows, remesh="lambda42-eq17", ghost_remesh=True,
+                             scene_set={"numerics.ghost_stress_fit": "cubic", **step})  # fmt: skip
+    direct = af.run_galilean(48, "direct-forcing", windows=windows, scene_set=step)
+    assert second["moving_spike"] < 0.8 * direct["moving_spike"], (second["moving_spike"], direct["moving_spike"])
+    assert second["difference_1"] < 0.01, (second["moving_1"], second["fixed_1"])
+
+
 def test_ghost_remesh_displacement_needs_ghost_remesh():
     """numerics.ghost_remesh_displacement moves what numerics.ghost_remesh carries: without it, a clear error."""
     with pytest.raises(ValueError, match="needs numerics.ghost_remesh = true"):
