@@ -1,12 +1,13 @@
 """Drag spikes of a moving body: the Galilean pair of warp_rsph.analytic_flows (a cylinder at Re 20, Mach 0.2, moving
 at U through fluid at rest, against the same cylinder fixed in a stream of -U; drag at every step, CPU, float64) with
 the configuration of numerics.second_order_coupling (the ghost coupling, Lambda_{4,2}, the carried ghosts, the cubic
-surface fit; RK2 with the time step falling as h^2, as in its analytic targets) against the direct forcing at the
-same time step and at its own. The spike of a drag history is its largest |D_k - (D_k-1 + D_k+1) / 2| over a window:
-for the moving body, the particles it uncovers; the fixed body's is the floor. Prints a Markdown table and writes
-JSON lines (docs/method.md, "Moving bodies: drag spikes and momentum").
+surface fit; RK2 with the time step falling as h^2, as in its analytic targets), by its surface force (what moves a
+free body) and by its control-volume force taken at every step (what the option reports, at its records), against
+the direct forcing at the same time step and at its own. The spike of a drag history is its largest
+|D_k - (D_k-1 + D_k+1) / 2| over a window: for the moving body, the particles it uncovers; the fixed body's is the
+floor. Prints a Markdown table and writes JSON lines (docs/method.md, "Moving bodies: drag spikes and momentum").
 
-    python benchmarks/galilean_spikes.py --cells 32 48 64 --out spikes.jsonl     # about 2.5 CPU min
+    python benchmarks/galilean_spikes.py --cells 32 48 64 --out spikes.jsonl     # about 4 CPU min
 """
 
 import argparse
@@ -29,9 +30,12 @@ def variants(cells: int) -> list[tuple[str, str, dict]]:
     """(label, coupling, run_galilean keywords): the time step of the configuration's targets falls as h^2
     (time.cfl_acoustic = 0.25 x 32 / cells), the scene's own as h."""
     step = {"time.cfl_acoustic": 0.25 * 32 / cells}
+    second = {"remesh": "lambda42-eq17", "ghost_remesh": True,
+              "scene_set": {"numerics.ghost_stress_fit": "cubic", **step}}
+    control = {**second, "scene_set": {**second["scene_set"], "numerics.ghost_force": "control-volume"}}
     return [
-        ("second-order coupling", "ghost", {"remesh": "lambda42-eq17", "ghost_remesh": True,
-                                            "scene_set": {"numerics.ghost_stress_fit": "cubic", **step}}),
+        ("second-order coupling, its surface force (the cubic fit: what moves a free body)", "ghost", second),
+        ("second-order coupling, its control-volume force (what it reports), every step", "ghost", control),
         ("direct forcing, the same time step", "direct-forcing", {"scene_set": step}),
         ("direct forcing, its own time step", "direct-forcing", {}),
     ]  # fmt: skip
