@@ -36,6 +36,8 @@ def variants(cells: int) -> list[tuple[str, str, dict]]:
     return [
         ("second-order coupling, its surface force (the cubic fit: what moves a free body)", "ghost", second),
         ("second-order coupling, its control-volume force (what it reports), every step", "ghost", control),
+        ("second-order coupling, its control-volume force over 10 steps (as between records)", "ghost",
+         {**control, "every": 10}),
         ("direct forcing, the same time step", "direct-forcing", {"scene_set": step}),
         ("direct forcing, its own time step", "direct-forcing", {}),
     ]  # fmt: skip

@@ -897,6 +897,17 @@ def test_second_order_couplings_drag_spikes_stay_below_the_direct_forcings_at_th
     assert second["difference_1"] < 0.01, (second["moving_1"], second["fixed_1"])
 
 
+def test_the_control_volume_of_a_moving_body_with_carried_ghosts_takes_the_rigid_velocity_inside():
+    """With numerics.ghost_remesh the ghost band stores its ghost velocities, reset at every step; the moving body's
+    control volume counts the enclosed particles at the body's rigid velocity. The Galilean pair at d = 8 h (shell
+    1.2-3 radii, drag every step, t = 0.5-1): the mean drags agree to 1% (measured -0.21%; +5.91% with the stored
+    velocities) and the moving drag's largest spike is under 0.8 (0.469; 2.20 with them)."""
+    r = af.run_galilean(32, "ghost", windows=((0.5, 1.0),), remesh="lambda42-eq17", ghost_remesh=True,
+                        ghost_force="control-volume")  # fmt: skip
+    assert r["difference"] < 0.01, (r["moving"], r["fixed"])
+    assert r["moving_spike"] < 0.8, r["moving_spike"]
+
+
 def test_ghost_remesh_displacement_needs_ghost_remesh():
     """numerics.ghost_remesh_displacement moves what numerics.ghost_remesh carries: without it, a clear error."""
     with pytest.raises(ValueError, match="needs numerics.ghost_remesh = true"):

@@ -293,13 +293,16 @@ def galilean_scene(cells: int, moving: bool, coupling: str = "direct-forcing", t
 
 
 def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 0.25),), scene_set: dict | None = None,
-                 device: str = "cpu", **kw) -> dict:  # fmt: skip
+                 device: str = "cpu", *, every: int = 1, **kw) -> dict:  # fmt: skip
     """Drag (the force along -x) history of both; returns for each window (t0, t1) the mean drags, their relative
     difference (``change``: (moving - fixed) / fixed; ``difference``: its size), the largest step-to-step jump of
     each drag in it and its largest spike |D_k - (D_k-1 + D_k+1) / 2| (for the moving body: with the particles it
-    uncovers); keys suffixed by the window's index (none for the first). The drag is the coupling's force at
-    every step (``forces(time)``). ``scene_set``: dotted scene keys to replace (e.g. {"time.integrator": "euler"});
-    ``device``: where both run (float64)."""
+    uncovers); keys suffixed by the window's index (none for the first). The drag is the coupling's force every
+    ``every`` steps (``forces(time)``: a control volume's rate is then taken over those steps, as between a run's
+    records). ``scene_set``: dotted scene keys to replace (e.g. {"time.integrator": "euler"}); ``device``: where
+    both run (float64)."""
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(f"every must be a whole number of steps >= 1, got {every!r}")
     t_end = max(w[1] for w in windows)
     hist = {}
     for moving in (True, False):
@@ -307,10 +310,10 @@ def run_galilean(cells: int, coupling: str = "direct-forcing", windows=((0.125, 
         sim = Simulation(scene.replace(**scene_set) if scene_set else scene, device=device, precision="float64")
         drag = []
         while sim.time < t_end - 1e-12:
-            sim.step()
+            sim.step(every)
             drag.append((sim.time, -sim.solver.bodies.forces(sim.time)[0, 0]))  # the time: a control volume's rate
         hist["moving" if moving else "fixed"] = np.asarray(drag)
-    out = {"cells": cells, "steps": len(hist["fixed"])}
+    out = {"cells": cells, "steps": sim.step_count, "records": len(hist["fixed"])}
     for i, (t0, t1) in enumerate(windows):
         tag = "" if i == 0 else f"_{i}"
         for key, drag in hist.items():

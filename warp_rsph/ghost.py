@@ -274,7 +274,8 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
     pi R^3 in 3D) the momentum that the fluid on a wall spinning at omega and translating at U carries across the
     region's inner face (zero unless both; the torque is that of a body whose centre does not move). The momentum
     whose rate the force subtracts is, for a fixed body, that of the fluid particles in the region; for a moving
-    one, that of all the particles in it (the enclosed ones too) less rho0 V U, the rigid momentum of the enclosed
+    one, that of all the particles in it (the enclosed ones too; with numerics.ghost_remesh, whose band stores the
+    ghost velocities, the enclosed ones at the body's rigid velocity) less rho0 V U, the rigid momentum of the enclosed
     region: the same quantity without the jumps of particles the surface covers and uncovers, which the fluid-only
     sum has at every step (the continuous region's surface term that balances them averages to zero only over the
     whole surface), sigma = -p I + mu (grad u + grad u^T - 2/3 div u I), p = c0^2 (rho - rho0), grad u the
@@ -317,7 +318,14 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
         else:  # the enclosed particles too, less the body's rigid share rho0 V U (derivation below)
             chi_all = _smooth_region(t)
             mass = np.where(fluid, rho * vol, rho0 * h**dim)  # the enclosed particles' ghost densities are reset
-            momenta.append(((chi_all * mass)[:, None] * u).sum(axis=0)
+            u_region = u
+            if scene.numerics.ghost_remesh:  # the band's stored velocities are then its ghost velocities, reset at
+                # every step, which the body's momentum does not carry: the enclosed particles at its rigid velocity
+                w = body_w[body]
+                rigid = body_u[body] + (np.stack([-w[2] * rel[:, 1], w[2] * rel[:, 0]], axis=1) if dim == 2
+                                        else np.cross(w, rel))  # fmt: skip
+                u_region = np.where(fluid[:, None], u, rigid)
+            momenta.append(((chi_all * mass)[:, None] * u_region).sum(axis=0)
                            - rho0 * enclosed[body] * body_u[body])  # fmt: skip
         sel = (t > 0.0) & (t < 1.0) & fluid
         dchi = -30.0 * t[sel] ** 2 * (1.0 - t[sel]) ** 2 / (b - a)  # d chi / dr (fluid outside)
