@@ -1131,8 +1131,8 @@ class Scene(_Model):
                              f"viscosity")  # fmt: skip
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 3 and self.bodies:
             found.append("numerics.body_coupling = 'ghost' in 3D blew up Stokes flow through a cubic array of "
-                         "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37 (at 1.26 with "
-                         "numerics.second_order_coupling), and its "
+                         "spheres (d = 8 h, Re 1, Mach 0.02; benchmarks/sphere_array.py) at t = 1.37 with Eq. 17 "
+                         "remeshing (at 1.26 with numerics.second_order_coupling; plain M4' held), and its "
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
