@@ -315,18 +315,10 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
             chi = 1.0 - chi
         if scene.bodies[body].motion == "fixed":
             momenta.append(((chi * rho[fluid] * vol[fluid])[:, None] * u[fluid]).sum(axis=0))
-        else:  # the enclosed particles too, less the body's rigid share rho0 V U (derivation below)
-            chi_all = _smooth_region(t)
-            mass = np.where(fluid, rho * vol, rho0 * h**dim)  # the enclosed particles' ghost densities are reset
-            u_region = u
-            if scene.numerics.ghost_remesh:  # the band's stored velocities are then its ghost velocities, reset at
-                # every step, which the body's momentum does not carry: the enclosed particles at its rigid velocity
-                w = body_w[body]
-                rigid = body_u[body] + (np.stack([-w[2] * rel[:, 1], w[2] * rel[:, 0]], axis=1) if dim == 2
-                                        else np.cross(w, rel))  # fmt: skip
-                u_region = np.where(fluid[:, None], u, rigid)
-            momenta.append(((chi_all * mass)[:, None] * u_region).sum(axis=0)
-                           - rho0 * enclosed[body] * body_u[body])  # fmt: skip
+        else:  # the enclosed particles too (their ghost densities are reset), less the body's rigid share rho0 V U
+            mass = np.where(fluid, rho * vol, rho0 * h**dim) * _smooth_region(t)
+            u_region = _region_velocity(u, fluid, rel, body_u[body], body_w[body], scene.numerics.ghost_remesh)
+            momenta.append((mass[:, None] * u_region).sum(axis=0) - rho0 * enclosed[body] * body_u[body])
         sel = (t > 0.0) & (t < 1.0) & fluid
         dchi = -30.0 * t[sel] ** 2 * (1.0 - t[sel]) ** 2 / (b - a)  # d chi / dr (fluid outside)
         if kinds[body] == BODY_BALL_INSIDE:  # the fluid inside
@@ -345,6 +337,17 @@ def control_volume_forces(ib, shells, *, u_ops: bool = True) -> tuple[np.ndarray
         forces.append(integrand.sum(axis=0) + wall)
         torques.append(torque)
     return np.asarray(forces), np.asarray(torques), np.asarray(momenta)
+
+
+def _region_velocity(u, fluid, rel, body_u, body_w, ghost_remesh: bool) -> np.ndarray:
+    """The velocities whose momentum a moving body's control volume sums: the particles' own, but with
+    numerics.ghost_remesh, whose band stores its ghost velocities (reset at every step, which the body's momentum
+    does not carry), the enclosed particles at the body's rigid velocity U + w x (x - c)."""
+    if not ghost_remesh:
+        return u
+    spin = (np.stack([-body_w[2] * rel[:, 1], body_w[2] * rel[:, 0]], axis=1) if rel.shape[1] == 2
+            else np.cross(body_w, rel))  # fmt: skip
+    return np.where(fluid[:, None], u, body_u + spin)
 
 
 def _smooth_region(t: np.ndarray) -> np.ndarray:
