@@ -575,9 +575,9 @@ class Numerics(_Model):
                                         "ghost coupling with numerics.remesh = 'lambda42-eq17', "
                                         "numerics.ghost_remesh, the cubic stress fit and the control-volume force "
                                         "(sets numerics.body_coupling and those four keys, and the direct forcing's "
-                                        "ib_interior_depth and "
-                                        "ib_retraction to 0, over whatever the scene or another override gives "
-                                        "them; refused with numerics.paper_coupling). Cylinders (2D) and spheres (3D) "
+                                        "ib_interior_depth and ib_retraction to 0, over whatever the scene or another "
+                                        "override gives them; refused with numerics.paper_coupling). Cylinders (2D) "
+                                        "and spheres (3D) "
                                         "with the fluid outside and room for the control volume's shell; it needs "
                                         "d >= 11 h at Re 100 (docs/stability.md) and is not validated in 3D.")
 
