@@ -56,9 +56,10 @@ def _kernel4(fn):
 
 @cache
 def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, filter_order: int = 2,
-                   filter_masked: bool = False, advance_clock: bool = False):
+                   filter_masked: bool = False, advance_clock: bool = False, eq17_masked: bool = False):
     """remesh_scatter_m4p and remesh_finalize for one configuration (cached). ``filter_masked``: the filter
-    spares the nodes near bodies (remesh_finalize_filtered's mask arguments are read). ``advance_clock``: the
+    spares the nodes near bodies (remesh_finalize_filtered's mask arguments are read). ``eq17_masked`` (Eq. 17
+    only): remesh_finalize takes a mask, and the nodes near bodies take the plain finalisation. ``advance_clock``: the
     scatter (or gather) also advances the device clock of time-dependent effects by ``clock_dt`` (one thread: no
     launch of its own; the remeshing does not read the clock)."""
     if scheme not in REMESH_SCHEMES:
@@ -394,14 +395,28 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         parts.d[j] = vec()
         parts.eps_v[j] = dtype(0.0)
 
+    @wp.func
+    def filter_mask(phi: dtype, lo: dtype, inv_width: dtype) -> dtype:
+        """The masked filter's weight of a node: 0 within lo of a body, rising linearly to 1 over 1 / inv_width."""
+        return wp.clamp((phi - lo) * inv_width, dtype(0.0), dtype(1.0))
+
     @rolled_kernel
-    def remesh_finalize(rho0: dtype, nodes: NodeSums, parts: Particles):
+    def remesh_finalize(rho0: dtype, nodes: NodeSums, mask: FilterMask, parts: Particles):
         """New particles on the nodes: density and velocity from the scattered sums (Eq. 17); the sums are
-        cleared for the next scatter."""
+        cleared for the next scatter.
+
+        Masked Eq. 17 (``eq17_masked``; the mask is read only then): with m_j = clamp((phi_j - lo) inv_width, 0, 1),
+        0 inside and near the bodies, the node's volume normalisation is m_j dvol_j, so
+        rho_j - rho0 = (node_drho + (1 - m_j) rho0 dvol_j) / (1 + m_j dvol_j): Eq. 17 where m = 1, the plain
+        (mass-conserving) finalisation where m = 0 (node_drho + rho0 dvol is the plain scatter's sum)."""
         j = wp.tid()
         dr = nodes.drho[j]
         if wp.static(eq17):
             dv = nodes.dvol[j]
+            if wp.static(eq17_masked):
+                m = filter_mask(mask.phi[j], mask.lo, mask.inv_width)
+                dr = dr + (dtype(1.0) - m) * rho0 * dv
+                dv = m * dv
             dr = dr / (dtype(1.0) + dv)
             new_particle(parts, j, nodes.mom[j] / ((rho0 + dr) * (dtype(1.0) + dv)), dr)
         else:
@@ -417,11 +432,6 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
         if a == 1 or a == 3:
             return fw_next
         return fw_edge
-
-    @wp.func
-    def filter_mask(phi: dtype, lo: dtype, inv_width: dtype) -> dtype:
-        """The masked filter's weight of a node: 0 within lo of a body, rising linearly to 1 over 1 / inv_width."""
-        return wp.clamp((phi - lo) * inv_width, dtype(0.0), dtype(1.0))
 
     @rolled_kernel
     def remesh_finalize_filtered(lat: Lattice, rho0: dtype, nodes: NodeSums, mask: FilterMask, parts: Particles):
@@ -514,7 +524,8 @@ def remesh_kernels(dim: int, dtype, scheme: str, filter_momentum: bool = True, f
     # the kernels, and the node sums' functions (the tests' references of the block walks build on them)
     found = named(remesh_scatter_m4p, remesh_scatter_m4p_tiled, remesh_gather_m4p, remesh_finalize,
                   remesh_finalize_filtered, remesh_clear, interpolate_m4p, gather_weight, home_defect, node_share,
-                  new_particle, filter_weight, filter_mask, eq17=eq17, filter_masked=filter_masked, wide=wide)
+                  new_particle, filter_weight, filter_mask, eq17=eq17, filter_masked=filter_masked,
+                  eq17_masked=eq17_masked, wide=wide)
     if wide:  # the tiled scatter, the gather and the interpolation are written for the 4 nodes of M4' (never built)
         found.remesh_scatter_m4p_tiled = found.remesh_gather_m4p = found.interpolate_m4p = None
     return found

@@ -261,3 +261,57 @@ def test_filter_damps_the_taylor_green_vortex_by_its_transfer_function(order):
     gain = (1.0 - np.sin(np.pi / 16) ** order) ** 2
     predicted = 1.0 - gain ** (steps // every)
     assert abs(errors[True] - predicted) <= 2.0 * errors[False] + 0.01 * predicted, (errors, predicted)
+
+
+def eq17_scene(dim: int, scheme: str, band: float | None) -> wr.Scene:
+    scene = body_scene(dim, scheme)
+    return scene if band is None else scene.replace(**{"numerics.remesh_eq17_body_band": band})
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("scheme", ["m4p-eq17", "lambda42-eq17"])
+def test_masked_eq17_is_the_plain_finalisation_near_bodies_and_eq17_away(device, dim, scheme):
+    """numerics.remesh_eq17_body_band: from one random state with volume strain, every node's density and velocity
+    are the blend of the two finalisations' formulas with m = clamp((phi - band h) / (ramp h), 0, 1) (the node's
+    volume strain recovered from the two unmasked remeshings); the nodes within the band are the plain scheme's and
+    those beyond the ramp Eq. 17's, and the remeshing's mass change is the plain one's share of the band."""
+    plain_scheme = scheme.removesuffix("-eq17")
+    plain = wr.Simulation(body_scene(dim, plain_scheme), device=device, precision="float64")
+    eq17 = wr.Simulation(eq17_scene(dim, scheme, None), device=device, precision="float64")
+    masked = wr.Simulation(eq17_scene(dim, scheme, BAND), device=device, precision="float64")
+    lat, rho0 = plain.state.lattice, float(plain.solver.rho0)
+    state = random_state(lat, 23 + dim, volume=True)
+    p, e, got = (remesh_from(s, state, filtered=False) for s in (plain, eq17, masked))
+    phi = masked.solver.bodies.phi.numpy().astype(np.float64)
+    m = np.clip((phi - BAND * lat.h) / (FILTER_MASK_RAMP * lat.h), 0.0, 1.0)
+    assert np.count_nonzero((m > 0.0) & (m < 1.0)) > 10 and np.count_nonzero(m == 0.0) > 10
+    # plain: rho - rho0 = S + rho0 V; Eq. 17: (rho - rho0) = S / (1 + V), with S, V the node sums of Eq. 17's scatter
+    dvol = (p["drho0"] - e["drho0"]) / (e["drho0"] + rho0)
+    assert np.abs(dvol).max() > 1e-3  # the volume strain is there to be normalised
+    sums = e["drho0"] * (1.0 + dvol)
+    drho_ref = (sums + (1.0 - m) * rho0 * dvol) / (1.0 + m * dvol)
+    mom = (rho0 + p["drho0"])[:, None] * p["u"]
+    u_ref = mom / ((rho0 + drho_ref) * (1.0 + m * dvol))[:, None]
+    np.testing.assert_allclose(got["drho0"], drho_ref, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(got["u"], u_ref, rtol=0, atol=1e-12 * np.abs(u_ref).max())
+    for ref, nodes in ((p, m == 0.0), (e, m == 1.0)):
+        for k in ("u", "drho0"):
+            np.testing.assert_allclose(got[k][nodes], ref[k][nodes], rtol=0, atol=1e-12 * np.abs(ref[k]).max())
+    mass = {name: (r["drho0"] - state["drho0"]).sum() for name, r in (("plain", p), ("eq17", e), ("masked", got))}
+    assert abs(mass["plain"]) < 1e-12 * np.abs(state["drho0"]).sum()
+    assert abs(mass["masked"] - mass["eq17"]) > 1e-6 * abs(mass["eq17"])
+
+
+def test_eq17_body_band_needs_eq17_a_body_and_no_filter(generated_code):
+    """The option's refusals; without it the finalisation reads no level set (no load, no branch)."""
+    with pytest.raises(wr.SceneError, match="remesh_eq17_body_band"):
+        body_scene(2, "m4p").replace(**{"numerics.remesh_eq17_body_band": 1.0})
+    with pytest.raises(wr.SceneError, match="remesh_eq17_body_band"):
+        wr.load_scene("taylor-green").replace(**{"numerics.remesh_eq17_body_band": 1.0})
+    with pytest.raises(wr.SceneError, match="remesh_eq17_body_band"):
+        eq17_scene(2, "m4p-eq17", 1.0).replace(**{"effects.filter_every": 10})
+    for band in (None, BAND):
+        sim = wr.Simulation(eq17_scene(2, "m4p-eq17", band), device="cpu", precision="float64")
+        _, body = generated_code(sim.solver.remesh_k.remesh_finalize)
+        uses = [ln for ln in body if (".phi" in ln or ".lo" in ln) and "_wp_args" not in ln]
+        assert (len(uses) > 0) == (band is not None), uses

@@ -431,6 +431,11 @@ class Numerics(_Model):
         "'lambda42-eq17' the same two finalisations with the C2 kernel Lambda_{4,2} (6 nodes per axis; it conserves "
         "the moments up to the fourth, so remeshing a shear across the lattice adds no O(h^2) dispersion): the "
         "scatter sums only, one rank only.")
+    remesh_eq17_body_band: float | None = Field(None, ge=0.0, description="Eq. 17 spares the bodies: nodes inside "
+                                                "or within this distance of a surface take the plain finalisation "
+                                                "(mass-conserving), the volume normalisation rising to Eq. 17's over "
+                                                "2 h more. Needs an '-eq17' remesh and a body; not with the filter. "
+                                                "None: Eq. 17 everywhere. [h]")
     # "auto" picks what was measured faster: the gather for 3D on CUDA (4.5% on an H100), the scatter otherwise
     # (2D on CUDA 2.8% faster, the CPU 1.2-1.3x faster); docs/performance.md
     remesh_sums: Literal["auto", "scatter", "gather", "tiled"] = Field(
@@ -706,6 +711,18 @@ class Scene(_Model):
         if self.effects.filter_body_band is not None and (self.effects.filter_every is None or not self.bodies):
             raise ValueError("effects.filter_body_band needs effects.filter_every and at least one body (it masks "
                              "the filter by the bodies' level set)")
+        return self
+
+    @model_validator(mode="after")
+    def _eq17_band_needs_eq17_and_bodies(self):
+        if self.numerics.remesh_eq17_body_band is None:
+            return self
+        if not self.numerics.remesh.endswith("-eq17") or not self.bodies:
+            raise ValueError("numerics.remesh_eq17_body_band masks Eq. 17's volume normalisation by the bodies' "
+                             "level set: it needs numerics.remesh = 'm4p-eq17' or 'lambda42-eq17' and a body")
+        if self.effects.filter_every is not None:
+            raise ValueError("numerics.remesh_eq17_body_band is not combined with effects.filter_every (the filtered "
+                             "finalisation applies Eq. 17 everywhere)")
         return self
 
     @model_validator(mode="after")

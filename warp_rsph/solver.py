@@ -131,6 +131,9 @@ class Solver:
         # the filter's mask (effects.filter_body_band): 0 within band h of a body, rising to 1 over FILTER_MASK_RAMP h
         band = scene.effects.filter_body_band
         self.filter_mask_args = [dtype((band or 0.0) * lat.h), dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
+        # Eq. 17's mask (numerics.remesh_eq17_body_band): the plain finalisation within band h of a body
+        eq17_band = scene.numerics.remesh_eq17_body_band
+        self.eq17_mask_args = [dtype((eq17_band or 0.0) * lat.h), dtype(1.0 / (FILTER_MASK_RAMP * lat.h))]
         sums = scene.numerics.remesh_sums
         if sums == "auto":  # the faster one as measured (docs/performance.md), where the gather applies
             wide = scene.numerics.remesh.startswith("lambda42")  # Lambda_{4,2}: the scatter only
@@ -211,7 +214,8 @@ class Solver:
         fx = scene.effects
         self.remesh_k = remesh_kernels(dim, dtype, scene.numerics.remesh, fx.filter_momentum, fx.filter_order,
                                        fx.filter_body_band is not None,
-                                       advance_clock=scene.boundaries.x == "inflow-outflow")  # fmt: skip
+                                       advance_clock=scene.boundaries.x == "inflow-outflow",
+                                       eq17_masked=scene.numerics.remesh_eq17_body_band is not None)  # fmt: skip
 
     def _neighbour_tiles(self, scene: Scene):
         """numerics.neighbour_tiles: the tiled lattice passes (kernels/sph.py, eval_divergence_tiled,
@@ -487,7 +491,7 @@ class Solver:
             self.launch(k.remesh_finalize_filtered, dim=count,
                         inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
         else:
-            self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, parts])
+            self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, self._eq17_mask(), parts])
         self.state.on_nodes = True
         if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
             # overwrites the node sums, so it needs no clearing
@@ -510,6 +514,17 @@ class Solver:
         mask.phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
         mask.lo, mask.inv_width = self.filter_mask_args
         return mask
+
+    def _eq17_mask(self):
+        """Eq. 17's mask (numerics.remesh_eq17_body_band): the nodes' level set, one step old as the filter's."""
+
+        def build():
+            mask = pass_structs(self.dim, self.dtype).FilterMask()
+            mask.phi = self.bodies.phi if self.remesh_k.eq17_masked else self._empty_scalar
+            mask.lo, mask.inv_width = self.eq17_mask_args
+            return mask
+
+        return self._kept("eq17_mask", build)
 
     def exchange_halo(self, arrays) -> None:
         """Several ranks only: fill the halo rows of ``arrays`` from the ranks that own them."""
