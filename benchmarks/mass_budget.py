@@ -1,8 +1,9 @@
 """Where a run's total mass changes: the change across each solver phase, summed over a number of steps.
 
 Wraps the solver's phases (RK stage updates, IB forcing, unfiltered and filtered remeshing, the level-set reset
-with its ghost densities, the open boundaries) and adds up the change of the total mass across each, relative to
-the initial mass. The phases' sum equals the run's drift, so the table says which phase drifts.
+with its ghost densities, the carried ghosts of numerics.ghost_remesh, the open boundaries) and adds up the change of
+the total mass across each, relative to the initial mass. The phases' sum equals the run's drift, so the table says
+which phase drifts.
 
     python benchmarks/mass_budget.py --scene swimmer-2d --steps 1000 --set domain.cells=[128,64] \
         --set domain.length=[2.0,1.0] --set bodies.0.center=[1.0,0.5] [--set effects.filter_body_band=2.0]
@@ -49,13 +50,17 @@ def main() -> None:
     if sv.bodies is not None:
         wrap(sv.bodies, "apply", lambda kw: "ib forcing")
         wrap(sv.bodies, "reset_levelset", lambda kw: "reset_levelset + ghost density")
+        if sv.ghost_remesh:  # the band's ghosts carried into the remeshing, and the enclosed nodes' density after it
+            wrap(sv.bodies.ghost_velocities, "remesh_carry", lambda kw: "ghost_remesh carry")
+            wrap(sv.bodies.ghost_velocities, "remesh_density", lambda kw: "ghost_remesh density")
     if sv.open_x is not None:
         wrap(sv.open_x, "apply", lambda kw: "open boundaries")
     m_start = mass()
     sim.step(args.steps)
     drift = (mass() - m_start) / m_start
     print(f"{scene.name}, {args.steps} steps, {sim.precision}, remesh {scene.numerics.remesh}, "
-          f"filter every {scene.effects.filter_every}, body band {scene.effects.filter_body_band}")
+          f"filter every {scene.effects.filter_every}, body band {scene.effects.filter_body_band}, "
+          f"Eq. 17 body band {scene.numerics.remesh_eq17_body_band}")
     print("| phase | relative mass change |\n|---|---|")
     for key, value in change.items():
         print(f"| {key} | {value / m_start:+.3e} |")
