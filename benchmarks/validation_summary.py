@@ -586,6 +586,48 @@ def body_displacement_and_sphere300(say) -> None:
             f"{r['particles']:,} particles, {r['steps']:,} steps, {card(r)}")
 
 
+RE40_SECOND_ORDER = "cylinder-re40-second-order-box30-inlet16-h200-2026-12-25.jsonl"
+BOX60_SECOND_ORDER = "cylinder-re100-ghost-lambda42-cv-box60-inlet32-t150-h0.078-h200-2026-12-25.jsonl"
+SPHERE_SECOND_ORDER = "sphere-re100-second-order-h8-h12-h200-2026-12-25.jsonl"
+
+
+def second_order_series(say) -> None:
+    """numerics.second_order_coupling at Re = 40 (three resolutions: the wall vorticity, Cd, off the wall), its
+    Re = 100 run in the 60 d box with the 32 d inlet against the 30 d box at h = 0.078 d, and the sphere runs."""
+    say("## cylinder Re 40, numerics.second_order_coupling, 30 d box, 16 d inlet (t = 30-40)")
+    rs = runs(RE40_SECOND_ORDER)
+    hs = [r["h_over_d"] for r in rs]
+    for label, values in (("wall fit RMS", [r["wall_vorticity_fit_rms"] for r in rs]),
+                          ("RMS at the points", [r["wall_vorticity_rms"] for r in rs]),
+                          ("d/4", [r["vorticity_rms_off_wall"]["0.25d"] for r in rs]),
+                          ("d/2", [r["vorticity_rms_off_wall"]["0.5d"] for r in rs]),
+                          ("Cd, control volume", [r["cd_mean"] for r in rs]),
+                          ("Cd, last step's cubic fit", [r["cd_last_step_stress_fits"]["cubic_3.5h"] for r in rs])):
+        say_series(say, label, values, hs)
+    say("  " + "; ".join(f"{r['particles']:,} particles, {r['steps']:,} steps, {r['wall_s']:.1f} s" for r in rs))
+    say("## cylinder Re 100, numerics.second_order_coupling: the 60 d box, 32 d inlet (t = 100-150) against the "
+        "30 d box, 16 d inlet (t = 50-80), h = 0.078 d")
+    b60 = runs(BOX60_SECOND_ORDER)[-1]
+    b30 = {round(r["h_over_d"], 4): r for r in runs(GHOST_LAMBDA42_CV) if r["reynolds"] == 100.0}[0.0781]
+    for key in ("cd_mean", "strouhal", "cl_amplitude"):
+        say(f"  {key}: {b60[key]:.4f} against {b30[key]:.4f} ({100.0 * (b60[key] / b30[key] - 1.0):+.2f}%)")
+    for w in ((80.0, 110.0), (110.0, 150.0)):
+        cd, _, st = window_means(b60, [w])[0]
+        say(f"  t = {w[0]:g}-{w[1]:g}: Cd {cd:.4f}, St {st:.4f}")
+    say(f"  {b60['particles']:,} particles, {b60['steps']:,} steps, {b60['wall_s']:.1f} s, {card(b60)}")
+    say("## sphere Re 100: numerics.second_order_coupling and its variants (t to 20)")
+    for r in runs(SPHERE_SECOND_ORDER):
+        if "blow_up_t" in r:
+            x = np.asarray(r["last_good_fastest_at"]) - np.asarray([4.0, 5.0, 5.0])  # the scene's sphere, d = 1
+            h = 1.0 / (8 if r["case"].endswith("-h8") else 12)
+            say(f"  {r['case']}: blew up at t = {r['blow_up_t']:.3g} (step {r['blow_up_step']}); the last good "
+                f"state's fastest |u| {r['last_good_fastest_speed']:.3g}, {(0.5 - np.linalg.norm(x)) / h:.2f} h "
+                f"inside the surface")
+        else:
+            say(f"  {r['case']}: held, Cd {r['cd_mean']:.4f} ({100.0 * (r['cd_mean'] / 1.087 - 1.0):+.1f}% from "
+                f"1.087), {r['particles']:,} particles, {r['wall_s']:.1f} s")
+
+
 def accuracy_cost_box30(say) -> None:
     """The accuracy-cost sweep of the cylinder in the 30 d box with the 16 d inlet (docs/accuracy-cost.md): each
     row's Cd and St errors against the unbounded references and against the series' finest run, its cost against the
@@ -776,6 +818,7 @@ def main():
     far_boundaries(print)
     wall_fields_drag(print)
     body_displacement_and_sphere300(print)
+    second_order_series(print)
     bodies = body_tables(print)
     if args.plots:
         plot(cyl, bodies, Path(args.plots))

@@ -149,6 +149,20 @@ def test_second_order_coupling_warns_below_its_lattice():
         assert bool(msgs) == warned, (cells, scene.domain.h, msgs)
 
 
+def test_carried_ghosts_warn_in_3d_only():
+    """numerics.ghost_remesh blew up the Re 100 sphere at d/8 and d/12 (docs/method.md, 'The ghost coupling in 3D'):
+    the sphere scene with numerics.second_order_coupling warns so, with the ghost coupling alone it does not, and
+    the cylinder with the option does not."""
+    def carried(scene):
+        return [m for m in scene.stability_warnings() if "numerics.ghost_remesh in 3D blew up" in m]
+
+    sphere = wr.load_scene("sphere")
+    assert carried(sphere.replace(**{"numerics.second_order_coupling": True}))
+    assert not carried(sphere.replace(**{"numerics.body_coupling": "ghost", "numerics.ib_interior_depth": 0.0,
+                                         "numerics.ib_retraction": 0.0}))  # fmt: skip
+    assert not carried(wr.load_scene("cylinder").replace(**{"numerics.second_order_coupling": True}))
+
+
 def test_sphere_scenes_take_the_interior_depth_and_the_retraction():
     for name in ("sphere", "falling-sphere"):
         n = wr.load_scene(name).numerics

@@ -584,7 +584,9 @@ class Numerics(_Model):
                                         "override gives them; refused with numerics.paper_coupling). Cylinders (2D) "
                                         "and spheres (3D) "
                                         "with the fluid outside and room for the control volume's shell; it needs "
-                                        "d >= 11 h at Re 100 (docs/stability.md) and is not validated in 3D.")
+                                        "d >= 11 h at Re 100 (docs/stability.md); in 3D its carried ghosts blew "
+                                        "up the sphere at Re 100 at d = 8 h and 12 h (docs/method.md, 'The ghost "
+                                        "coupling in 3D').")
 
     @model_validator(mode="before")
     @classmethod
@@ -1152,6 +1154,11 @@ class Scene(_Model):
                          "remeshing (at 1.26 with numerics.second_order_coupling; plain M4' held), and its "
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
+            if self.numerics.ghost_remesh:
+                found.append("numerics.ghost_remesh in 3D blew up the fixed sphere at Re 100 at d = 8 h and 12 h "
+                             "(t = 5.0-8.6, the fastest particles 2-2.6 h inside the surface), with or without "
+                             "numerics.remesh_eq17_body_band; without the carried ghosts the same runs held "
+                             "(docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
             if self.numerics.ghost_remesh and self.numerics.ghost_remesh_displacement == "ghost":
