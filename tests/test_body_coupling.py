@@ -933,3 +933,30 @@ def test_the_lambda42_ghost_configuration_agrees_on_cpu_and_cuda():
     assert np.isfinite(v1).all() and np.abs(v1 - v0).max() < 1e-9 * np.abs(v0).max(), np.abs(v1 - v0).max()
     assert np.abs(r1 - r0).max() < 1e-9 * max(np.abs(r0).max(), 1e-12), np.abs(r1 - r0).max()
     assert np.abs(f1 - f0).max() < 1e-7 * np.abs(f0).max(), (f0, f1)
+
+
+def test_ghost_remesh_depth_carries_only_the_shallower_ghosts():
+    """numerics.ghost_remesh_depth = D: the carry gives the ghost velocity and its displacement to the enclosed
+    particles within D h of the surface only; the deeper band keeps what it had, and without the option the whole
+    band (the neighbour reach) is carried. Refused without numerics.ghost_remesh."""
+    carried = {}
+    for depth in (None, 1.0):
+        scene = af.galilean_scene(32, False, "ghost", remesh="lambda42-eq17", ghost_remesh=True)
+        if depth is not None:
+            scene = scene.replace(**{"numerics.ghost_remesh_depth": depth})
+        sim = wr.Simulation(scene, device="cpu", precision="float64")
+        sim.step(3)
+        ib, s = sim.solver.bodies, sim.solver.state
+        rng = np.random.default_rng(3)
+        s.set(u=rng.normal(size=s.u.numpy().shape), d=np.zeros(s.d.numpy().shape))
+        before = s.u.numpy().copy()
+        ib.ghost_velocities.remesh_carry(1e-3)
+        moved = np.any(s.u.numpy() != before, axis=1) | np.any(s.d.numpy() != 0.0, axis=1)
+        phi, inside, h = ib.phi.numpy(), ib.inside.numpy(), s.lattice.h
+        reach = (scene.neighbour_reach if depth is None else depth) * h
+        expected = (inside >= 0) & (phi > -reach)
+        np.testing.assert_array_equal(moved, expected)
+        carried[depth] = int(moved.sum())
+    assert 0 < carried[1.0] < carried[None], carried
+    with pytest.raises(wr.SceneError, match="ghost_remesh_depth"):
+        af.galilean_scene(32, False, "ghost", remesh="lambda42-eq17").replace(**{"numerics.ghost_remesh_depth": 2.0})

@@ -27,6 +27,8 @@ class GhostVelocities:
         self.k = ghost_kernels(ib.dim, ib.dtype, sv.scene.numerics.ghost_extension, sv.scene.numerics.ghost_stress_fit)
         self.u_ops = wp.zeros(s.count, dtype=s.vec, device=ib.device)
         self.band = ib.dtype(sv.scene.neighbour_reach * s.lattice.h)
+        depth = sv.scene.numerics.ghost_remesh_depth  # the carried ghosts' depth (numerics.ghost_remesh)
+        self.carry_band = self.band if depth is None else ib.dtype(min(depth, sv.scene.neighbour_reach) * s.lattice.h)
         vec3 = wp.types.vector(3, ib.dtype)
         self.fixed_w = wp.zeros(len(sv.scene.bodies), dtype=vec3, device=ib.device)
         self.traction = wp.zeros(ib.points.count, dtype=s.vec, device=ib.device)
@@ -62,11 +64,12 @@ class GhostVelocities:
         if sv.scene.numerics.ghost_remesh_displacement == "body":
             body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
             sv.launch(self.k.ghost_remesh_carry_body, dim=sv.state.count,
-                      inputs=[sv.lattice_args(), self.band, ib.dtype(dt), ib.shape_args(), ib.body_u, body_w, ib.phi,
-                              ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
+                      inputs=[sv.lattice_args(), self.carry_band, ib.dtype(dt), ib.shape_args(), ib.body_u, body_w,
+                              ib.phi, ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
             return
         sv.launch(self.k.ghost_remesh_carry, dim=sv.state.count,
-                  inputs=[self.band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
+                  inputs=[self.carry_band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops,
+                          sv.particle_args()])  # fmt: skip
 
     def remesh_density(self) -> None:
         """numerics.ghost_remesh, after the remeshing and the level set: the enclosed particles the ghost density

@@ -544,6 +544,10 @@ class Numerics(_Model):
                                "with their ghost velocity and displaced by it over the step, so that the 3-cell "
                                "stencil sees the fluid's continuation across the surface instead of a kink "
                                "(docs/method.md, 'Why the inclined channel stays below order 1.8').")
+    ghost_remesh_depth: float | None = Field(None, gt=0.0, description="With numerics.ghost_remesh: only the "
+                                             "ghosts within this depth below the surface are carried into the "
+                                             "remeshing (the deeper band remeshes at its node's velocity). None: "
+                                             "the whole band (the neighbour reach). [h]")
     ghost_remesh_displacement: Literal["ghost", "body"] = Field("ghost", description="With numerics.ghost_remesh: "
                                                                 "what displaces the carried ghosts over the step, "
                                                                 "their ghost velocity ('ghost') or the body's rigid "
@@ -848,6 +852,9 @@ class Scene(_Model):
         if self.numerics.ghost_stress_fit != "quadratic" and self.numerics.body_coupling != "ghost":
             raise ValueError("numerics.ghost_stress_fit is the ghost coupling's traction: it needs "
                              "numerics.body_coupling = 'ghost'")  # fmt: skip
+        if self.numerics.ghost_remesh_depth is not None and not self.numerics.ghost_remesh:
+            raise ValueError("numerics.ghost_remesh_depth limits the ghosts that numerics.ghost_remesh carries: it "
+                             "needs numerics.ghost_remesh = true")  # fmt: skip
         if self.numerics.ghost_remesh_displacement != "ghost" and not self.numerics.ghost_remesh:
             raise ValueError("numerics.ghost_remesh_displacement moves the ghosts that numerics.ghost_remesh carries: "
                              "it needs numerics.ghost_remesh = true")  # fmt: skip
