@@ -1162,9 +1162,10 @@ class Scene(_Model):
                          "surface force exceeded the momentum bound there by 3.9% at d = 10 h; it ran the sphere "
                          "at Re 100 and the falling sphere to t = 20 (docs/method.md, 'The ghost coupling in 3D')")
             if self.numerics.ghost_remesh:
-                found.append("numerics.ghost_remesh in 3D blew up the fixed sphere at Re 100 at d = 8 h and 12 h "
-                             "(t = 5.0-8.6, the fastest particles 2-2.6 h inside the surface), with or without "
-                             "numerics.remesh_eq17_body_band; without the carried ghosts the same runs held "
+                found.append("numerics.ghost_remesh in 3D blew up the fixed sphere at Re 100 at d = 8 h (t = 5.0-8.6, "
+                             "with or without numerics.remesh_eq17_body_band) and 12 h (t = 6.7, with it), the "
+                             "fastest particles 2-2.6 h inside the surface; without the carried ghosts the d = 8 h "
+                             "runs held "
                              "(docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
