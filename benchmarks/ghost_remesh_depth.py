@@ -13,6 +13,7 @@ shows whether the carried ghosts run away, not the drag.
 
     python benchmarks/ghost_remesh_depth.py --analytic --depths none 1.5 2
     python benchmarks/ghost_remesh_depth.py --sphere --depths none 2 --t-end 8
+    python benchmarks/ghost_remesh_depth.py --sphere --depths none --set numerics.ghost_remesh_displacement=body
 """
 
 import argparse
@@ -24,6 +25,7 @@ import warp as wp
 
 import warp_rsph as wr
 from warp_rsph import analytic_flows as af
+from warp_rsph.scene import parse_override
 
 CELLS = (32, 48, 64)
 SPHERE_BOX = {"domain.cells": [48, 32, 32], "domain.length": [6.0, 4.0, 4.0], "bodies.0.center": [2.0, 2.0, 2.0],
@@ -56,13 +58,14 @@ def analytic(depth: float | None) -> None:
     print(f"| {depth} | {cells(err)} | {cells(shear)} | {cells(cerr)} | {cells(inner)} / {cells(outer)} |", flush=True)
 
 
-def sphere(depth: float | None, t_end: float, every: int) -> None:
-    scene = wr.load_scene("sphere").replace(**{**SPHERE_BOX, **depth_set(depth)})
+def sphere(depth: float | None, t_end: float, every: int, overrides: dict) -> None:
+    scene = wr.load_scene("sphere").replace(**{**SPHERE_BOX, **depth_set(depth), **overrides})
     sim = wr.Simulation(scene, device="cpu", precision="float64")
     lat = sim.state.lattice
     center, radius, h = np.asarray(SPHERE_BOX["bodies.0.center"]), 0.5, lat.h
     t0, steps = time.time(), 0
-    print(f"## depth {depth}: {lat.count:,} particles, h = d/{1.0 / h:g}")
+    print(f"## depth {depth}{''.join(f', {k} = {v}' for k, v in overrides.items())}: {lat.count:,} particles, "
+          f"h = d/{1.0 / h:g}")
     print("| t | steps | fluid max \\|u\\| | band (0-3 h deep) max \\|u\\| | deeper max \\|u\\| | fastest's depth [h] "
           "| CPU s |\n|---|---|---|---|---|---|---|")
     while sim.time < t_end:
@@ -87,6 +90,7 @@ def main() -> None:
     p.add_argument("--depths", nargs="+", default=["none", "2"], help="numerics.ghost_remesh_depth values [h]")
     p.add_argument("--t-end", type=float, default=8.0)
     p.add_argument("--every", type=int, default=50)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="--sphere: another scene field")
     args = p.parse_args()
     wp.config.quiet = True
     warnings.simplefilter("ignore")  # the 3D ghost coupling's StabilityWarning: what this measures
@@ -98,7 +102,7 @@ def main() -> None:
             analytic(d)
     if args.sphere:
         for d in depths:
-            sphere(d, args.t_end, args.every)
+            sphere(d, args.t_end, args.every, dict(parse_override(o) for o in args.set))
 
 
 if __name__ == "__main__":
