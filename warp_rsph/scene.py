@@ -1165,7 +1165,8 @@ class Scene(_Model):
                 found.append("numerics.ghost_remesh in 3D blew up the fixed sphere at Re 100 at d = 8 h (t = 5.0-8.6, "
                              "with or without numerics.remesh_eq17_body_band) and 12 h (t = 6.7, with it), the "
                              "fastest particles 2-2.6 h inside the surface; without the carried ghosts the d = 8 h "
-                             "runs held "
+                             "runs held, and displaced by the body (numerics.ghost_remesh_displacement = 'body') "
+                             "they held a small CPU sphere at d = 8 h to t = 7 "
                              "(docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
