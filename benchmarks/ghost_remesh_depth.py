@@ -6,9 +6,10 @@ target") with Lambda_{4,2} and Eq. 17, the carried ghosts and Euler, at h = 1/32
 (``none``: the whole band, the neighbour reach): the velocity error and its order, the wall shear's, the torques'.
 
 ``--sphere``: the fixed sphere at Re 100 with ``numerics.second_order_coupling`` at d = 8 h in a box small enough
-for the CPU (6 d x 4 d x 4 d, the inlet 1.5 d ahead of it, a 1.5 d sponge; 48 x 32 x 32 particles; the scene's
-Mach 0.1 and RK4), for each depth: every ``--every`` steps the largest speed of the fluid, of the band within 3 h
-below the surface and of the deeper interior, and the depth of the fastest particle. This box is not the scene's: it
+for the CPU (6 d x 4 d x 4 d, the inlet 1.5 d ahead of it, a 1.5 d sponge; 48 x 32 x 32 cells, 61,440 particles
+with the inflow/outflow image layers; the scene's Mach 0.1 and RK4), for each depth: every ``--every`` steps the
+largest speed of the fluid, of the band within 3 h below the surface and of the deeper interior, the depth of the
+fastest particle, and the wall seconds so far. This box is not the scene's: it
 shows whether the carried ghosts run away, not the drag.
 
     python benchmarks/ghost_remesh_depth.py --analytic --depths none 1.5 2
@@ -67,7 +68,7 @@ def sphere(depth: float | None, t_end: float, every: int, overrides: dict) -> No
     print(f"## depth {depth}{''.join(f', {k} = {v}' for k, v in overrides.items())}: {lat.count:,} particles, "
           f"h = d/{1.0 / h:g}")
     print("| t | steps | fluid max \\|u\\| | band (0-3 h deep) max \\|u\\| | deeper max \\|u\\| | fastest's depth [h] "
-          "| CPU s |\n|---|---|---|---|---|---|---|")
+          "| wall s |\n|---|---|---|---|---|---|---|")
     while sim.time < t_end:
         sim.step(every)
         steps += every
