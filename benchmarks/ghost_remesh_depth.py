@@ -52,9 +52,8 @@ def analytic(depth: float | None) -> None:
     inner = [abs(-r["torque_inner"] - texact) / texact for r in couette]
     outer = [abs(r["torque_outer"] - texact) / texact for r in couette]
 
-    def cells(values, order=True):
-        text = ", ".join(f"{v:.3e}" for v in values)
-        return text + (f" ({af.observed_order(hs, values):.2f})" if order else "")
+    def cells(values):
+        return ", ".join(f"{v:.3e}" for v in values) + f" ({af.observed_order(hs, values):.2f})"
 
     print(f"| {depth} | {cells(err)} | {cells(shear)} | {cells(cerr)} | {cells(inner)} / {cells(outer)} |", flush=True)
 

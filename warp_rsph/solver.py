@@ -488,10 +488,11 @@ class Solver:
         else:
             self.launch(k.remesh_gather_m4p if self.remesh_gather else k.remesh_scatter_m4p, dim=count, inputs=inputs)
         if filtered:
-            self.launch(k.remesh_finalize_filtered, dim=count,
-                        inputs=[lat, self.rho0, nodes, self._filter_mask(), parts])  # fmt: skip
+            mask = self._body_mask("filter_mask", k.filter_masked, self.filter_mask_args)
+            self.launch(k.remesh_finalize_filtered, dim=count, inputs=[lat, self.rho0, nodes, mask, parts])
         else:
-            self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, self._eq17_mask(), parts])
+            mask = self._body_mask("eq17_mask", k.eq17_masked, self.eq17_mask_args)
+            self.launch(k.remesh_finalize, dim=count, inputs=[self.rho0, nodes, mask, parts])
         self.state.on_nodes = True
         if filtered and not self.remesh_gather:  # the filtered finalisation cannot clear as it goes; a gather
             # overwrites the node sums, so it needs no clearing
@@ -507,24 +508,19 @@ class Solver:
 
         return self._kept("nodes", build)
 
-    def _filter_mask(self):
-        """The filtered finalisation's mask: the level set of the nodes (one step old: particles sit on the nodes
-        after remeshing, and bodies move far less than h per step) where the scene spares the bodies."""
-        mask = pass_structs(self.dim, self.dtype).FilterMask()
-        mask.phi = self.bodies.phi if self.remesh_k.filter_masked else self._empty_scalar
-        mask.lo, mask.inv_width = self.filter_mask_args
-        return mask
-
-    def _eq17_mask(self):
-        """Eq. 17's mask (numerics.remesh_eq17_body_band): the nodes' level set, one step old as the filter's."""
+    def _body_mask(self, name: str, masked: bool, args):
+        """A masked finalisation's mask (kernels/remesh.py, FilterMask; the filter's of effects.filter_body_band,
+        Eq. 17's of numerics.remesh_eq17_body_band), built once: the level set of the nodes (one step old: particles
+        sit on the nodes after remeshing, and bodies move far less than h per step) where ``masked``, with its
+        (lo, inv_width)."""
 
         def build():
             mask = pass_structs(self.dim, self.dtype).FilterMask()
-            mask.phi = self.bodies.phi if self.remesh_k.eq17_masked else self._empty_scalar
-            mask.lo, mask.inv_width = self.eq17_mask_args
+            mask.phi = self.bodies.phi if masked else self._empty_scalar
+            mask.lo, mask.inv_width = args
             return mask
 
-        return self._kept("eq17_mask", build)
+        return self._kept(name, build)
 
     def exchange_halo(self, arrays) -> None:
         """Several ranks only: fill the halo rows of ``arrays`` from the ranks that own them."""
