@@ -94,6 +94,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
     vec3 = wp.types.vector(3, dtype)
     nb = dim + 1
     vec_b = wp.types.vector(nb, dtype)
+    mat_b = wp.types.matrix((nb, nb), dtype)
     radius = dtype(IMAGE_RADIUS)
     nq = dim + dim * (dim + 1) // 2  # gradient and Hessian entries
     mat_q = wp.types.matrix((nq, nq), dtype)
@@ -143,16 +144,16 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
     solve_spd = spd_solver(nq, mat_q, vec_q, dtype)
 
     @wp.func
-    def quadratic_continuation(xg: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype),
-                               d: wp.array(dtype=vec), u: wp.array(dtype=vec)) -> vec:  # fmt: skip
-        """u at xg from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 (r = (x - xb) / h) over the
-        fluid particles within QUAD_RADIUS h of the wall point xb: the smooth continuation of the fluid."""
+    def quadratic_sums(xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                       u: wp.array(dtype=vec), first: int, stride: int):  # fmt: skip
+        """The normal matrix and right-hand sides of the quadratic fit around the wall point xb over the block's
+        nodes first, first + stride, ... (the whole block: 0, 1)."""
         m = mat_q()
         r0 = vec_q()
         r1 = vec_q()
         r2 = vec_q()
         base = fit_block_base(xb, lat.inv_h, QUAD_BLOCK)
-        for k in range(quad_nodes):
+        for k in range(first, quad_nodes, stride):
             q, r, w = fit_sample(base, k, QUAD_BLOCK, xb, qradius, lat, phi, d)
             if w > dtype(0.0):
                 bq = quad_basis(r)
@@ -162,13 +163,27 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
                 r1 = r1 + (w * y[1]) * bq
                 if wp.static(dim == 3):
                     r2 = r2 + (w * y[2]) * bq
-        z = solve_spd(m, quad_basis((xg - xb) * lat.inv_h))
+        return m, r0, r1, r2
+
+    @wp.func
+    def quadratic_value(m: mat_q, r0: vec_q, r1: vec_q, r2: vec_q, xg: vec, xb: vec, ub: vec,
+                        inv_h: dtype) -> vec:  # fmt: skip
+        """The quadratic fit's value at xg from its sums."""
+        z = solve_spd(m, quad_basis((xg - xb) * inv_h))
         out = ub
         out[0] = out[0] + wp.dot(z, r0)
         out[1] = out[1] + wp.dot(z, r1)
         if wp.static(dim == 3):
             out[2] = out[2] + wp.dot(z, r2)
         return out
+
+    @wp.func
+    def quadratic_continuation(xg: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype),
+                               d: wp.array(dtype=vec), u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+        """u at xg from the weighted least-squares fit u - u_wall = G r + r^T H r / 2 (r = (x - xb) / h) over the
+        fluid particles within QUAD_RADIUS h of the wall point xb: the smooth continuation of the fluid."""
+        m, r0, r1, r2 = quadratic_sums(xb, ub, lat, phi, d, u, 0, 1)
+        return quadratic_value(m, r0, r1, r2, xg, xb, ub, lat.inv_h)
 
     @wp.func
     def basis(r: vec) -> vec_b:
@@ -179,20 +194,23 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         return b
 
     @wp.func
-    def image_fit(xi: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
-                  u: wp.array(dtype=vec)) -> vec:  # fmt: skip
-        """The value at xi of the weighted linear least-squares fit to the fluid particles within IMAGE_RADIUS h of
-        xi and the wall sample (xb, ub) (coordinates in h around xi, weight (1 - (r / R)^2)^2, the wall's 1)."""
-        rb = (xb - xi) * lat.inv_h
-        bb = basis(rb)
-        m = wp.outer(bb, bb)
-        rhs0 = bb * ub[0]
-        rhs1 = bb * ub[1]
+    def image_sums(xi: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                   u: wp.array(dtype=vec), first: int, stride: int):  # fmt: skip
+        """The linear image fit's normal matrix and right-hand sides over the block's nodes first, first + stride,
+        ...; the wall sample (xb, ub) in the sums of first = 0 only."""
+        m = mat_b()
+        rhs0 = vec_b()
+        rhs1 = vec_b()
         rhs2 = vec_b()
-        if wp.static(dim == 3):
-            rhs2 = bb * ub[2]
+        if first == 0:
+            bb = basis((xb - xi) * lat.inv_h)
+            m = wp.outer(bb, bb)
+            rhs0 = bb * ub[0]
+            rhs1 = bb * ub[1]
+            if wp.static(dim == 3):
+                rhs2 = bb * ub[2]
         base = fit_block_base(xi, lat.inv_h, BLOCK)
-        for k in range(image_nodes):
+        for k in range(first, image_nodes, stride):
             q, r, w = fit_sample(base, k, BLOCK, xi, radius, lat, phi, d)
             if w > dtype(0.0):
                 bq = basis(r)
@@ -202,6 +220,10 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
                 rhs1 = rhs1 + (w * uq[1]) * bq
                 if wp.static(dim == 3):
                     rhs2 = rhs2 + (w * uq[2]) * bq
+        return m, rhs0, rhs1, rhs2
+
+    @wp.func
+    def image_value(m: mat_b, rhs0: vec_b, rhs1: vec_b, rhs2: vec_b) -> vec:
         minv = wp.inverse(m)
         out = vec()
         out[0] = (minv * rhs0)[0]
@@ -211,18 +233,34 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         return out
 
     @wp.func
-    def scalar_fit(xi: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
-                   f: wp.array(dtype=dtype)) -> dtype:  # fmt: skip
-        """The value at xi of the weighted linear least-squares fit to f over the fluid particles near xi."""
-        m = wp.outer(vec_b(), vec_b())
+    def image_fit(xi: vec, xb: vec, ub: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                  u: wp.array(dtype=vec)) -> vec:  # fmt: skip
+        """The value at xi of the weighted linear least-squares fit to the fluid particles within IMAGE_RADIUS h of
+        xi and the wall sample (xb, ub) (coordinates in h around xi, weight (1 - (r / R)^2)^2, the wall's 1)."""
+        m, rhs0, rhs1, rhs2 = image_sums(xi, xb, ub, lat, phi, d, u, 0, 1)
+        return image_value(m, rhs0, rhs1, rhs2)
+
+    @wp.func
+    def scalar_sums(xi: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                    f: wp.array(dtype=dtype), first: int, stride: int):  # fmt: skip
+        """The linear fit's normal matrix and right-hand side for f over the block's nodes first, first + stride,
+        ..."""
+        m = mat_b()
         rhs = vec_b()
         base = fit_block_base(xi, lat.inv_h, BLOCK)
-        for k in range(image_nodes):
+        for k in range(first, image_nodes, stride):
             q, r, w = fit_sample(base, k, BLOCK, xi, radius, lat, phi, d)
             if w > dtype(0.0):
                 bq = basis(r)
                 m = m + w * wp.outer(bq, bq)
                 rhs = rhs + (w * f[q]) * bq
+        return m, rhs
+
+    @wp.func
+    def scalar_fit(xi: vec, lat: Lattice, phi: wp.array(dtype=dtype), d: wp.array(dtype=vec),
+                   f: wp.array(dtype=dtype)) -> dtype:  # fmt: skip
+        """The value at xi of the weighted linear least-squares fit to f over the fluid particles near xi."""
+        m, rhs = scalar_sums(xi, lat, phi, d, f, 0, 1)
         return (wp.inverse(m) * rhs)[0]
 
     @rolled_kernel
@@ -268,6 +306,107 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         depth = wp.max(-dist, dtype(0.0))
         xi = x + dtype(2.0) * depth * nrm
         div_u[p] = scalar_fit(xi, lat, phi, parts.d, div_u)
+
+    # the lane passes (launch_tiled over the enclosed particles of fixed bodies, a block of lanes each): lane l sums
+    # the fit's nodes l, l + block_dim, ...; one tile sum of the packed sums; lane 0 solves and writes
+    fit_rows = nq if quadratic else nb
+    fit_mat = mat_q if quadratic else mat_b
+    fit_vec = vec_q if quadratic else vec_b
+    packed_v = wp.types.vector(fit_rows * fit_rows + 3 * fit_rows, dtype)
+    packed_s = wp.types.vector(nb * nb + nb, dtype)
+
+    @wp.func
+    def pack_v(m: fit_mat, r0: fit_vec, r1: fit_vec, r2: fit_vec) -> packed_v:
+        out = packed_v()
+        n = fit_rows
+        for i in range(n):
+            for j in range(n):
+                out[i * n + j] = m[i, j]
+            out[n * n + i] = r0[i]
+            out[n * n + n + i] = r1[i]
+            out[n * n + 2 * n + i] = r2[i]
+        return out
+
+    @wp.func
+    def unpack_v(t: packed_v):
+        m = fit_mat()
+        r0 = fit_vec()
+        r1 = fit_vec()
+        r2 = fit_vec()
+        n = fit_rows
+        for i in range(n):
+            for j in range(n):
+                m[i, j] = t[i * n + j]
+            r0[i] = t[n * n + i]
+            r1[i] = t[n * n + n + i]
+            r2[i] = t[n * n + 2 * n + i]
+        return m, r0, r1, r2
+
+    @rolled_kernel
+    def ghost_velocity_lanes(lat: Lattice, band: dtype, shapes: BodyShapes, body_u: wp.array(dtype=vec),
+                             body_w: wp.array(dtype=vec3), phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
+                             parts: Particles, index: wp.array(dtype=int), u_ops: wp.array(dtype=vec)):  # fmt: skip
+        """ghost_velocity for the listed particles (``index``: the enclosed particles; u_ops holds u already), the
+        fit's nodes spread over the block's lanes (launch_tiled, dim = [listed], block_dim = LANES). Equal to it to
+        rounding (the order of the additions differs); with block_dim 1 (the CPU without
+        warp.config.enable_cpu_blocks) bit for bit."""
+        i, lane = wp.tid()
+        p = index[i]
+        bid = inside[p]
+        if bid < 0 or phi[p] <= -band:  # the same p for every lane: the whole block returns
+            return
+        d = parts.d
+        u = parts.u
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
+        depth = wp.max(-dist, dtype(0.0))
+        xb = x + depth * nrm
+        xi = xb + depth * nrm
+        uw = rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
+        if wp.static(quadratic):
+            m, r0, r1, r2 = quadratic_sums(xb, uw, lat, phi, d, u, lane, wp.block_dim())
+        else:
+            m, r0, r1, r2 = image_sums(xi, xb, uw, lat, phi, d, u, lane, wp.block_dim())
+        total = wp.tile_sum(wp.tile(pack_v(m, r0, r1, r2), preserve_type=True))[0]
+        if lane == 0:
+            m, r0, r1, r2 = unpack_v(total)
+            if wp.static(quadratic):
+                u_ops[p] = quadratic_value(m, r0, r1, r2, x, xb, uw, lat.inv_h)
+            else:
+                u_ops[p] = dtype(2.0) * uw - image_value(m, r0, r1, r2)
+
+    @rolled_kernel
+    def ghost_divergence_lanes(lat: Lattice, band: dtype, shapes: BodyShapes, phi: wp.array(dtype=dtype),
+                               inside: wp.array(dtype=int), parts: Particles, index: wp.array(dtype=int),
+                               div_u: wp.array(dtype=dtype)):  # fmt: skip
+        """ghost_divergence for the listed particles (the enclosed ones), its fit's nodes over the block's lanes as
+        in ghost_velocity_lanes."""
+        i, lane = wp.tid()
+        p = index[i]
+        bid = inside[p]
+        if bid < 0:
+            return
+        if phi[p] <= -band:
+            if lane == 0:
+                div_u[p] = dtype(0.0)
+            return
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
+        depth = wp.max(-dist, dtype(0.0))
+        xi = x + dtype(2.0) * depth * nrm
+        m, rhs = scalar_sums(xi, lat, phi, parts.d, div_u, lane, wp.block_dim())
+        part = packed_s()
+        for a in range(nb):
+            for c in range(nb):
+                part[a * nb + c] = m[a, c]
+            part[nb * nb + a] = rhs[a]
+        total = wp.tile_sum(wp.tile(part, preserve_type=True))[0]
+        if lane == 0:
+            for a in range(nb):
+                for c in range(nb):
+                    m[a, c] = total[a * nb + c]
+                rhs[a] = total[nb * nb + a]
+            div_u[p] = (wp.inverse(m) * rhs)[0]
 
     @rolled_kernel
     def ghost_remesh_carry(band: dtype, dt: dtype, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
@@ -408,5 +547,5 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         wp.atomic_add(sums, bid, 0, f3)
         wp.atomic_add(sums, bid, 1, wp.cross(a3, f3))
 
-    return named(ghost_velocity, ghost_divergence, ghost_traction, ghost_remesh_carry, ghost_remesh_carry_body,
-                 ghost_remesh_density)
+    return named(ghost_velocity, ghost_divergence, ghost_velocity_lanes, ghost_divergence_lanes, ghost_traction,
+                 ghost_remesh_carry, ghost_remesh_carry_body, ghost_remesh_density)

@@ -593,6 +593,8 @@ class ImmersedBodies:
         False)."""
         self.index_store = None
         self.interior_index = self.ghost_index = self.no_index
+        if self.ghost_velocities is not None:
+            self.ghost_velocities.set_enclosed_list(self.inside.numpy() if listed else None)
         if not listed:
             return
         inside = self.inside.numpy()

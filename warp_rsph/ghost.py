@@ -14,6 +14,7 @@ import numpy as np
 import warp as wp
 
 from .kernels.ghost import TRACTION_RADIUS, ghost_kernels
+from .kernels.ib import LANES
 from .kernels.levelset import BODY_BALL_INSIDE
 
 
@@ -36,12 +37,31 @@ class GhostVelocities:
         self.sums = wp.zeros((len(sv.scene.bodies), 2), dtype=wp.vec3d, device=ib.device)  # force, torque per body
         fluid = sv.scene.fluid
         self.c0_sq = ib.dtype(fluid.sound_speed**2)
+        self.enclosed_index = None  # set_enclosed_list: the lane passes' particles (fixed bodies, lanes on)
+
+    def set_enclosed_list(self, inside: np.ndarray | None) -> None:
+        """Fixed bodies with the lane passes (``ib.lanes``, CUDA's default): the ghost passes launch a block of
+        LANES threads per enclosed particle (``inside``, host, ascending) instead of a thread per particle, so that
+        the band's fits, a few hundred per body, are spread over lanes rather than run one after another in the
+        few threads that hold them. None: the full launches."""
+        self.enclosed_index = None
+        if inside is not None and self.ib.lanes:
+            self.enclosed_index = wp.array(np.flatnonzero(inside >= 0).astype(np.int32), dtype=int,
+                                           device=self.ib.device)  # fmt: skip
 
     def fill(self) -> None:
         """u_ops = u with the band's ghost velocities."""
         ib, sv = self.ib, self.ib.solver
         s = sv.state
         body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
+        if self.enclosed_index is not None:
+            wp.copy(self.u_ops, s.u)
+            if self.enclosed_index.shape[0] > 0:
+                sv.launch(self.k.ghost_velocity_lanes, dim=self.enclosed_index.shape[0], block_dim=LANES,
+                          inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.body_u, body_w, ib.phi, ib.inside,
+                                  sv.particle_args(), self.enclosed_index],
+                          outputs=[self.u_ops])  # fmt: skip
+            return
         sv.launch(self.k.ghost_velocity, dim=s.count,
                   inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.body_u, body_w, ib.phi, ib.inside,
                           sv.particle_args()],
@@ -52,6 +72,13 @@ class GhostVelocities:
         pass reads grad div)."""
         ib, sv = self.ib, self.ib.solver
         s = sv.state
+        if self.enclosed_index is not None:
+            if self.enclosed_index.shape[0] > 0:
+                sv.launch(self.k.ghost_divergence_lanes, dim=self.enclosed_index.shape[0], block_dim=LANES,
+                          inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args(),
+                                  self.enclosed_index],
+                          outputs=[sv.div_u])  # fmt: skip
+            return
         sv.launch(self.k.ghost_divergence, dim=s.count,
                   inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args()],
                   outputs=[sv.div_u])  # fmt: skip
