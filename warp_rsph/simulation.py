@@ -100,7 +100,9 @@ class Simulation:
             the stencil's nodes spread over threads (True) or one thread per point walking its stencil (False);
             both compute the same sums, to rounding. Default (None): the former on CUDA devices (a thread per point
             makes launches of a few tens of threads, each walking its stencil in series), the latter on the CPU,
-            whose backend runs one thread. For tests and benchmarks.
+            whose backend runs one thread. With the ghost coupling, the same choice for the band's fits of fixed
+            bodies (``ghost_velocity_lanes``, ``ghost_divergence_lanes``: a block of lanes per enclosed particle).
+            For tests and benchmarks.
         ib_fused: each RK stage's whole forcing of fixed bodies (the interior forcing, the passes over the boundary
             points, the interior forcing again) in one launch of one block (kernels/ib.py ``ib_stage_fused``) instead
             of six; where it cannot apply (moving bodies, the ghost coupling, several ranks, more than
