@@ -263,6 +263,26 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         m, rhs = scalar_sums(xi, lat, phi, d, f, 0, 1)
         return (wp.inverse(m) * rhs)[0]
 
+    @wp.func
+    def ghost_points(p: int, bid: int, lat: Lattice, shapes: BodyShapes, body_u: wp.array(dtype=vec),
+                     body_w: wp.array(dtype=vec3), d: wp.array(dtype=vec)):  # fmt: skip
+        """Ghost p's position x, its wall point x_b = x + s n, its image x_b + s n and the wall's velocity at x_b."""
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
+        depth = wp.max(-dist, dtype(0.0))
+        xb = x + depth * nrm
+        xi = xb + depth * nrm
+        uw = rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
+        return x, xb, xi, uw
+
+    @wp.func
+    def divergence_image(p: int, bid: int, lat: Lattice, shapes: BodyShapes, d: wp.array(dtype=vec)) -> vec:
+        """Ghost p's image x + 2 s n, where its divergence is fitted."""
+        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
+        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
+        depth = wp.max(-dist, dtype(0.0))
+        return x + dtype(2.0) * depth * nrm
+
     @rolled_kernel
     def ghost_velocity(lat: Lattice, band: dtype, shapes: BodyShapes, body_u: wp.array(dtype=vec),
                        body_w: wp.array(dtype=vec3), phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
@@ -275,12 +295,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         if bid < 0 or phi[p] <= -band:
             u_ops[p] = u[p]
             return
-        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
-        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
-        depth = wp.max(-dist, dtype(0.0))
-        xb = x + depth * nrm
-        xi = xb + depth * nrm
-        uw = rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
+        x, xb, xi, uw = ghost_points(p, bid, lat, shapes, body_u, body_w, d)
         if wp.static(quadratic):
             u_ops[p] = quadratic_continuation(x, xb, uw, lat, phi, d, u)
         else:
@@ -301,10 +316,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
         if phi[p] <= -band:
             div_u[p] = dtype(0.0)
             return
-        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
-        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
-        depth = wp.max(-dist, dtype(0.0))
-        xi = x + dtype(2.0) * depth * nrm
+        xi = divergence_image(p, bid, lat, shapes, parts.d)
         div_u[p] = scalar_fit(xi, lat, phi, parts.d, div_u)
 
     # the lane passes (launch_tiled over the enclosed particles of fixed bodies, a block of lanes each): lane l sums
@@ -357,12 +369,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
             return
         d = parts.d
         u = parts.u
-        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + d[p]
-        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
-        depth = wp.max(-dist, dtype(0.0))
-        xb = x + depth * nrm
-        xi = xb + depth * nrm
-        uw = rf.rigid_velocity(body_u[bid], body_w[bid], lf.min_image(xb - shapes.center[bid], lat.box))
+        x, xb, xi, uw = ghost_points(p, bid, lat, shapes, body_u, body_w, d)
         if wp.static(quadratic):
             m, r0, r1, r2 = quadratic_sums(xb, uw, lat, phi, d, u, lane, wp.block_dim())
         else:
@@ -390,10 +397,7 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
             if lane == 0:
                 div_u[p] = dtype(0.0)
             return
-        x = lf.node_position(lf.lattice_coords(p, lat.n), lat.h) + parts.d[p]
-        dist, nrm = ls.shape_geometry(x, shapes, bid, lat.box)
-        depth = wp.max(-dist, dtype(0.0))
-        xi = x + dtype(2.0) * depth * nrm
+        xi = divergence_image(p, bid, lat, shapes, parts.d)
         m, rhs = scalar_sums(xi, lat, phi, parts.d, div_u, lane, wp.block_dim())
         part = packed_s()
         for a in range(nb):
