@@ -1166,8 +1166,9 @@ class Scene(_Model):
                              "with or without numerics.remesh_eq17_body_band) and 12 h (t = 6.7, with it), the "
                              "fastest particles 2-2.6 h inside the surface; without the carried ghosts the d = 8 h "
                              "runs held, and displaced by the body (numerics.ghost_remesh_displacement = 'body') "
-                             "they held a small CPU sphere at d = 8 h to t = 7 "
-                             "(docs/method.md, 'The ghost coupling in 3D')")
+                             "they held a small CPU sphere at d = 8 h to t = 7 and the fixed sphere at Re 100 at "
+                             "d = 8 h and 12 h to t = 20, with a control-volume drag 28% and 12% below the "
+                             "reference's (docs/method.md, 'The ghost coupling in 3D')")
         if self.numerics.body_coupling == "ghost" and self.domain.dim == 2 and self.bodies:
             re_h = self.fluid.velocity * self.domain.h / self.fluid.kinematic_viscosity
             if self.numerics.ghost_remesh and self.numerics.ghost_remesh_displacement == "ghost":
