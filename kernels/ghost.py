@@ -412,15 +412,23 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
                 rhs[a] = total[nb * nb + a]
             div_u[p] = (wp.inverse(m) * rhs)[0]
 
+    @wp.func
+    def listed_particle(t: int, index: wp.array(dtype=int)) -> int:
+        """Thread t's particle: t over every particle (an empty ``index``), else the t-th listed one (the enclosed
+        particles of fixed bodies, GhostVelocities.enclosed_index)."""
+        if index.shape[0] > 0:
+            return index[t]
+        return t
+
     @rolled_kernel
     def ghost_remesh_carry(band: dtype, dt: dtype, phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
-                           u_ops: wp.array(dtype=vec), parts: Particles):  # fmt: skip
+                           u_ops: wp.array(dtype=vec), parts: Particles, index: wp.array(dtype=int)):  # fmt: skip
         """numerics.ghost_remesh, before the remeshing: an enclosed particle within ``band`` of the surface carries
         its ghost velocity (u_ops, filled at the end of the step) and is displaced by it over the step, d = dt u_ghost
         (not by what it moved in the stages: its velocity at the step's start is the remeshed node's, which the
         interior forcing then drove to the body's), so that the remeshing's stencil sees the fluid's continuation
         instead of a kink; the interior forcing of the next step drives the node back to the body's velocity."""
-        p = wp.tid()
+        p = listed_particle(wp.tid(), index)
         if inside[p] < 0 or phi[p] <= -band:
             return
         ug = u_ops[p]
@@ -430,12 +438,12 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
     @rolled_kernel
     def ghost_remesh_carry_body(lat: Lattice, band: dtype, dt: dtype, shapes: BodyShapes, body_u: wp.array(dtype=vec),
                                 body_w: wp.array(dtype=vec3), phi: wp.array(dtype=dtype), inside: wp.array(dtype=int),
-                                u_ops: wp.array(dtype=vec), parts: Particles):  # fmt: skip
+                                u_ops: wp.array(dtype=vec), parts: Particles, index: wp.array(dtype=int)):  # fmt: skip
         """ghost_remesh_carry with numerics.ghost_remesh_displacement = "body": the band's ghost carries its ghost
         velocity but is displaced by the body's rigid velocity at it, d = dt u_body(x) (0 for a fixed body). The
         displacement by the ghost velocity (up to about 10 U at Re 100) is what blew up coarse lattices
         (docs/stability.md, "The ghost coupling on coarse lattices")."""
-        p = wp.tid()
+        p = listed_particle(wp.tid(), index)
         bid = inside[p]
         if bid < 0 or phi[p] <= -band:
             return
@@ -447,14 +455,15 @@ def ghost_kernels(dim: int, dtype, extension: str = "quadratic", stress_fit: str
 
     @rolled_kernel
     def ghost_remesh_density(lat: Lattice, offsets: wp.array(dtype=wp.vec3i), phi: wp.array(dtype=dtype),
-                             inside: wp.array(dtype=int), drho0: wp.array(dtype=dtype)):  # fmt: skip
+                             inside: wp.array(dtype=int), index: wp.array(dtype=int),
+                             drho0: wp.array(dtype=dtype)):  # fmt: skip
         """numerics.ghost_remesh, after the remeshing and the level set: an enclosed particle with no fluid node
         within the quartic's support (which the ghost density therefore leaves alone: the deep interior, and band
         nodes at a convex wall whose nearest fluid node is farther than 2.5 eps) takes the reference density
         (drho0 = 0). The carried ghosts scatter mass into such nodes at every remeshing; nothing else resets them,
         and their mass drifts without bound (the Galilean pair's fixed cylinder at d = 8 h: |drho0| = 7e2 rho0 by
         t = 0.094, then the carry scatters it into the fluid)."""
-        p = wp.tid()
+        p = listed_particle(wp.tid(), index)
         if inside[p] < 0:
             return
         cp = lf.lattice_coords(p, lat.n)

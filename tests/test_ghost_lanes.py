@@ -75,19 +75,25 @@ def test_ghost_lane_passes_match_the_thread_passes(device, dim, extension):
 def test_steps_with_the_ghost_lane_passes(device):
     """Five steps of the cylinder array with the ghost coupling, Lambda_{4,2} remeshing and the carried ghosts (the
     remeshing of numerics.second_order_coupling, whose control-volume force does not fit this box): the lane
-    passes give the thread passes' flow bit for bit on the CPU's blocks of one thread, and to 1e-10 of the
-    velocity scale on CUDA."""
+    passes, and the carried ghosts' passes over the enclosed list, give the thread passes' flow (velocity and
+    density) bit for bit on the CPU's blocks of one thread, and to 1e-10 of each one's scale on
+    CUDA."""
     states = {}
     for lanes in (False, True):
         scene = cylinder_array_scene(16, "ghost", remesh="lambda42-eq17", ghost_remesh=True)
         sim = wr.Simulation(scene, device=device, precision="float64", ib_lanes=lanes, graph=False)
         sim.state.set(u=0.1 * np.random.default_rng(2).normal(size=(sim.state.count, 2)))
         sim.step(5)
-        assert sim.solver.launch_counts["ghost_velocity_lanes" if lanes else "ghost_velocity"] > 0
-        states[lanes] = sim.state.velocities()
-    scale = np.abs(states[False]).max()
-    assert scale > 0.0
-    if wp.get_device(device).is_cpu:
-        assert states[True].tobytes() == states[False].tobytes()
-    else:
-        np.testing.assert_allclose(states[True], states[False], rtol=0.0, atol=1e-10 * scale)
+        counts = sim.solver.launch_counts
+        assert counts["ghost_velocity_lanes" if lanes else "ghost_velocity"] > 0
+        assert counts["ghost_remesh_carry"] == 5 and counts["ghost_remesh_density"] == 5
+        # with the lanes the carried ghosts' passes launch over the enclosed particles only
+        assert (sim.solver.bodies.ghost_velocities.enclosed_index is not None) == lanes
+        states[lanes] = {"u": sim.state.velocities(), "drho0": sim.state.drho0.numpy()}
+    for key, ref in states[False].items():
+        scale = np.abs(ref).max()
+        assert scale > 0.0, key
+        if wp.get_device(device).is_cpu:
+            assert states[True][key].tobytes() == ref.tobytes(), key
+        else:
+            np.testing.assert_allclose(states[True][key], ref, rtol=0.0, atol=1e-10 * scale, err_msg=key)

@@ -83,28 +83,41 @@ class GhostVelocities:
                   inputs=[sv.lattice_args(), self.band, ib.shape_args(), ib.phi, ib.inside, sv.particle_args()],
                   outputs=[sv.div_u])  # fmt: skip
 
+    def _listed(self) -> tuple[int, object]:
+        """(launch dim, index) of the passes that touch enclosed particles only: the enclosed list where the lane
+        passes made one (fixed bodies), else every particle (an empty index)."""
+        if self.enclosed_index is not None:
+            return self.enclosed_index.shape[0], self.enclosed_index
+        return self.ib.solver.state.count, self.ib.no_index
+
     def remesh_carry(self, dt: float) -> None:
         """numerics.ghost_remesh, before the remeshing: the band's ghosts carry the ghost velocity of the state at
         the end of the step and are displaced by it over the step (kernels/ghost.py, ghost_remesh_carry)."""
         ib, sv = self.ib, self.ib.solver
         self.fill()
+        count, index = self._listed()
+        if count == 0:
+            return
         if sv.scene.numerics.ghost_remesh_displacement == "body":
             body_w = ib.motion.body_w if ib.motion is not None else self.fixed_w
-            sv.launch(self.k.ghost_remesh_carry_body, dim=sv.state.count,
+            sv.launch(self.k.ghost_remesh_carry_body, dim=count,
                       inputs=[sv.lattice_args(), self.carry_band, ib.dtype(dt), ib.shape_args(), ib.body_u, body_w,
-                              ib.phi, ib.inside, self.u_ops, sv.particle_args()])  # fmt: skip
+                              ib.phi, ib.inside, self.u_ops, sv.particle_args(), index])  # fmt: skip
             return
-        sv.launch(self.k.ghost_remesh_carry, dim=sv.state.count,
-                  inputs=[self.carry_band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops,
-                          sv.particle_args()])  # fmt: skip
+        sv.launch(self.k.ghost_remesh_carry, dim=count,
+                  inputs=[self.carry_band, ib.dtype(dt), ib.phi, ib.inside, self.u_ops, sv.particle_args(),
+                          index])  # fmt: skip
 
     def remesh_density(self) -> None:
         """numerics.ghost_remesh, after the remeshing and the level set: the enclosed particles the ghost density
         does not reach (no fluid node within its support) take the reference density (kernels/ghost.py,
         ghost_remesh_density)."""
         ib, sv = self.ib, self.ib.solver
-        sv.launch(self.k.ghost_remesh_density, dim=sv.state.count,
-                  inputs=[sv.lattice_args(), sv.lattice_offsets, ib.phi, ib.inside],
+        count, index = self._listed()
+        if count == 0:
+            return
+        sv.launch(self.k.ghost_remesh_density, dim=count,
+                  inputs=[sv.lattice_args(), sv.lattice_offsets, ib.phi, ib.inside, index],
                   outputs=[sv.state.drho0])  # fmt: skip
 
     def surface_sums(self, sums=None) -> None:
