@@ -7,7 +7,14 @@ import math
 
 import pytest
 
-from warp_rsph.bench import SCENE_OUTPUTS_OFF, baseline_scene_rows, bench_scene, time_scene
+from warp_rsph.bench import (
+    SCENE_OUTPUTS_OFF,
+    baseline_scene_rows,
+    bench_scene,
+    format_scene_comparison,
+    neighbours_cell,
+    time_scene,
+)
 from warp_rsph.cli import main
 from warp_rsph.scene import load_scene
 from warp_rsph.simulation import Simulation
@@ -289,3 +296,14 @@ def test_neighbour_lanes_time_each_scene_off_and_on(tmp_path, monkeypatch, capsy
     assert code == 2 and "Traceback" not in err and made == []
     assert err.startswith("warp-rsph: error: --scene hashgrid.toml --neighbour-lanes on: ") and \
         "numerics.neighbour_lanes needs numerics.neighbours = 'lattice'" in err
+
+
+def test_scene_comparison_names_the_passes_this_code_ran():
+    """The before / after table's neighbours cell is this code's row's, tiles or lanes included, as in the table of
+    the rows."""
+    row = {"scene": "sphere", "dim": 3, "lattice": "180x120x120", "neighbours": "lattice", "neighbour_tiles": True,
+           "remesh_sums": "gather", "precision": "float32", "integrator": "rk4", "ms_per_step": 10.0}
+    base = {("sphere", 3, "180x120x120", "float32", "rk4"): 12.5}
+    table = format_scene_comparison(base, [row])
+    assert neighbours_cell(row) == "lattice tiles"
+    assert "| sphere | 3 | 180x120x120 | lattice tiles | gather | float32 | rk4 | 12.500 | 10.000 | 1.25x |" in table

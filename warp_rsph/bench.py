@@ -540,7 +540,7 @@ def format_scene_comparison(base: dict, rows: list[dict]) -> str:
         key = (r["scene"], r["dim"], r["lattice"], r["precision"], r["integrator"])
         b = base.get(key)
         ratio = f"{b / r['ms_per_step']:.2f}x" if b else "-"
-        lines.append(f"| {r['scene']} | {r['dim']} | {r['lattice']} | {r['neighbours']} | {r['remesh_sums']} "
+        lines.append(f"| {r['scene']} | {r['dim']} | {r['lattice']} | {neighbours_cell(r)} | {r['remesh_sums']} "
                      f"| {r['precision']} | {r['integrator']} | {f'{b:.3f}' if b else '-'} | {r['ms_per_step']:.3f} "
                      f"| {ratio} |")  # fmt: skip
     return "\n".join(lines)
