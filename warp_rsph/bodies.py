@@ -593,11 +593,11 @@ class ImmersedBodies:
         False)."""
         self.index_store = None
         self.interior_index = self.ghost_index = self.no_index
+        inside = self.inside.numpy() if listed else None
         if self.ghost_velocities is not None:
-            self.ghost_velocities.set_enclosed_list(self.inside.numpy() if listed else None)
+            self.ghost_velocities.set_enclosed_list(inside)
         if not listed:
             return
-        inside = self.inside.numpy()
         phi = self.phi.numpy().astype(np.float64)
         band = float(QUARTIC_SUPPORT * self.scene.eps)
         enclosed = inside >= 0
